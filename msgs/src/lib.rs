@@ -1,0 +1,346 @@
+//! The magsim log contract, defined once for the writer (`sim`) and the readers
+//! (`estimator`, scoring, tests).
+//!
+//! A magsim log is an MCAP file in ROS 2 encoding: every channel has a `ros2msg`
+//! schema (the ROS `.msg` text with its dependencies, as `ros2 bag` writes it) and
+//! every message is CDR, little endian, with the 4-byte encapsulation header. The
+//! structs here mirror the ROS definitions field for field, so serde + the `cdr`
+//! crate produce exactly the bytes a ROS 2 node would.
+//!
+//! Units are SI, as ROS has them: tesla, metres, radians, seconds.
+
+use serde::de::{self, Deserializer, SeqAccess, Visitor};
+use serde::ser::{SerializeTuple, Serializer};
+use serde::{Deserialize, Serialize};
+
+mod schemas;
+pub use schemas::Schema;
+
+/// Topic names of the log contract (DESIGN.md, "The log contract").
+pub mod topics {
+    /// Raw (distorted, noisy) reading of sensor `i`: [`mag`](super::mag_topic).
+    pub const MAG_PREFIX: &str = "/mag/";
+    /// Undistorted, noiseless field in the sensor frame: [`truth_mag`](super::truth_mag_topic).
+    pub const TRUTH_MAG_PREFIX: &str = "/truth/mag/";
+    pub const ODOM: &str = "/odom";
+    pub const JOINT_STATES: &str = "/joint_states";
+    pub const TF_STATIC: &str = "/tf_static";
+    pub const GROUND_TRUTH_POSE: &str = "/ground_truth/pose";
+    pub const TRUTH_CALIBRATION: &str = "/truth/calibration";
+    pub const ESTIMATE_POSE: &str = "/estimate/pose";
+    pub const ESTIMATE_CALIBRATION: &str = "/estimate/calibration";
+    /// Name of the metadata record holding the run's settings.
+    pub const METADATA_NAME: &str = "magsim";
+}
+
+/// `/mag/<i>`.
+pub fn mag_topic(i: usize) -> String {
+    format!("{}{i}", topics::MAG_PREFIX)
+}
+
+/// `/truth/mag/<i>`.
+pub fn truth_mag_topic(i: usize) -> String {
+    format!("{}{i}", topics::TRUTH_MAG_PREFIX)
+}
+
+/// Frame of sensor `i`: `mag_<i>`.
+pub fn mag_frame(i: usize) -> String {
+    format!("mag_{i}")
+}
+
+/// Sensor index of a frame or topic suffix `mag_<i>` / `<i>`.
+pub fn parse_mag_index(s: &str) -> Option<usize> {
+    s.strip_prefix("mag_").unwrap_or(s).parse().ok()
+}
+
+/// `builtin_interfaces/msg/Time`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct Time {
+    pub sec: i32,
+    pub nanosec: u32,
+}
+
+impl Time {
+    /// From nanoseconds since the run's epoch (magsim stamps start at zero).
+    pub fn from_nanos(ns: u64) -> Self {
+        Self { sec: (ns / 1_000_000_000) as i32, nanosec: (ns % 1_000_000_000) as u32 }
+    }
+    pub fn to_nanos(self) -> u64 {
+        self.sec.max(0) as u64 * 1_000_000_000 + u64::from(self.nanosec)
+    }
+    pub fn to_secs(self) -> f64 {
+        f64::from(self.sec) + f64::from(self.nanosec) * 1e-9
+    }
+}
+
+/// `std_msgs/msg/Header`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Header {
+    pub stamp: Time,
+    pub frame_id: String,
+}
+
+/// `geometry_msgs/msg/Vector3` (also used for `Point`, same layout).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Vector3 {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+impl From<[f64; 3]> for Vector3 {
+    fn from([x, y, z]: [f64; 3]) -> Self {
+        Self { x, y, z }
+    }
+}
+
+impl From<Vector3> for [f64; 3] {
+    fn from(v: Vector3) -> Self {
+        [v.x, v.y, v.z]
+    }
+}
+
+/// `geometry_msgs/msg/Point`.
+pub type Point = Vector3;
+
+/// `geometry_msgs/msg/Quaternion`, Hamilton, (x, y, z, w).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Quaternion {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    pub w: f64,
+}
+
+impl Default for Quaternion {
+    fn default() -> Self {
+        Self { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }
+    }
+}
+
+/// `geometry_msgs/msg/Pose`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Pose {
+    pub position: Point,
+    pub orientation: Quaternion,
+}
+
+/// `geometry_msgs/msg/PoseStamped`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct PoseStamped {
+    pub header: Header,
+    pub pose: Pose,
+}
+
+/// A fixed-size `float64[N]`: CDR writes no length for fixed arrays, which serde's
+/// tuple form gives; serde itself stops at 32 elements, hence this wrapper.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FixedF64<const N: usize>(pub [f64; N]);
+
+impl<const N: usize> Default for FixedF64<N> {
+    fn default() -> Self {
+        Self([0.0; N])
+    }
+}
+
+impl<const N: usize> Serialize for FixedF64<N> {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        let mut tuple = serializer.serialize_tuple(N)?;
+        for v in &self.0 {
+            tuple.serialize_element(v)?;
+        }
+        tuple.end()
+    }
+}
+
+impl<'de, const N: usize> Deserialize<'de> for FixedF64<N> {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct FixedVisitor<const N: usize>;
+        impl<'de, const N: usize> Visitor<'de> for FixedVisitor<N> {
+            type Value = FixedF64<N>;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                write!(f, "float64[{N}]")
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
+                let mut out = [0.0; N];
+                for (i, slot) in out.iter_mut().enumerate() {
+                    *slot = seq.next_element()?.ok_or_else(|| de::Error::invalid_length(i, &self))?;
+                }
+                Ok(FixedF64(out))
+            }
+        }
+        deserializer.deserialize_tuple(N, FixedVisitor::<N>)
+    }
+}
+
+/// `geometry_msgs/msg/PoseWithCovariance`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct PoseWithCovariance {
+    pub pose: Pose,
+    pub covariance: FixedF64<36>,
+}
+
+/// `geometry_msgs/msg/Twist`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Twist {
+    pub linear: Vector3,
+    pub angular: Vector3,
+}
+
+/// `geometry_msgs/msg/TwistWithCovariance`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TwistWithCovariance {
+    pub twist: Twist,
+    pub covariance: FixedF64<36>,
+}
+
+/// `nav_msgs/msg/Odometry`: pose in `header.frame_id` (`odom`) of `child_frame_id`
+/// (`base_link`), twist in `child_frame_id`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Odometry {
+    pub header: Header,
+    pub child_frame_id: String,
+    pub pose: PoseWithCovariance,
+    pub twist: TwistWithCovariance,
+}
+
+/// `sensor_msgs/msg/MagneticField`, field in tesla in `header.frame_id`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MagneticField {
+    pub header: Header,
+    pub magnetic_field: Vector3,
+    /// Row-major 3×3, T²; all zeros means "unknown" in ROS.
+    pub magnetic_field_covariance: FixedF64<9>,
+}
+
+/// `sensor_msgs/msg/JointState`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct JointState {
+    pub header: Header,
+    pub name: Vec<String>,
+    pub position: Vec<f64>,
+    pub velocity: Vec<f64>,
+    pub effort: Vec<f64>,
+}
+
+/// `geometry_msgs/msg/Transform`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Transform {
+    pub translation: Vector3,
+    pub rotation: Quaternion,
+}
+
+/// `geometry_msgs/msg/TransformStamped`: `child_frame_id` expressed in `header.frame_id`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TransformStamped {
+    pub header: Header,
+    pub child_frame_id: String,
+    pub transform: Transform,
+}
+
+/// `tf2_msgs/msg/TFMessage`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TfMessage {
+    pub transforms: Vec<TransformStamped>,
+}
+
+/// `magsim_msgs/msg/MagnetometerCalibration`: θ of one sensor in the convention
+/// `B_env_in_sensor = C · B_raw + b` (paper Eq. 5).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MagnetometerCalibration {
+    pub frame_id: String,
+    /// C, row-major, dimensionless.
+    pub c: FixedF64<9>,
+    /// b, tesla.
+    pub b: FixedF64<3>,
+}
+
+/// A ROS 2 message type magsim logs: its full name and schema text.
+pub trait RosMessage: Serialize + for<'de> Deserialize<'de> {
+    const SCHEMA: Schema;
+}
+
+macro_rules! ros_message {
+    ($($ty:ty => $schema:ident),* $(,)?) => {
+        $(impl RosMessage for $ty { const SCHEMA: Schema = schemas::$schema; })*
+    };
+}
+
+ros_message! {
+    MagneticField => MAGNETIC_FIELD,
+    Odometry => ODOMETRY,
+    JointState => JOINT_STATE,
+    TfMessage => TF_MESSAGE,
+    PoseStamped => POSE_STAMPED,
+    MagnetometerCalibration => MAGNETOMETER_CALIBRATION,
+}
+
+/// A message that does not decode as its schema says.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot decode {type_name} message: {source}")]
+pub struct DecodeError {
+    pub type_name: &'static str,
+    #[source]
+    pub source: cdr::Error,
+}
+
+/// CDR-encode a message with the little-endian encapsulation header (`00 01 00 00`).
+pub fn encode<M: RosMessage>(msg: &M) -> Vec<u8> {
+    let mut out = Vec::with_capacity(128);
+    encode_into(msg, &mut out);
+    out
+}
+
+/// CDR-encode into a reused buffer (cleared first).
+pub fn encode_into<M: RosMessage>(msg: &M, out: &mut Vec<u8>) {
+    out.clear();
+    // Serializing plain structs into a Vec cannot fail: no size limit, no I/O.
+    cdr::serialize_into::<_, _, _, cdr::CdrLe>(&mut *out, msg, cdr::Infinite)
+        .expect("CDR serialization into memory is infallible for magsim message types");
+}
+
+/// Decode a CDR message (either endianness, as the encapsulation header says).
+pub fn decode<M: RosMessage>(bytes: &[u8]) -> Result<M, DecodeError> {
+    cdr::deserialize(bytes).map_err(|source| DecodeError { type_name: M::SCHEMA.name, source })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn magnetic_field_has_ros_layout() {
+        let msg = MagneticField {
+            header: Header { stamp: Time { sec: 1, nanosec: 2 }, frame_id: "mag_0".into() },
+            magnetic_field: Vector3 { x: 1.0, y: 2.0, z: 3.0 },
+            magnetic_field_covariance: FixedF64([0.5; 9]),
+        };
+        let bytes = encode(&msg);
+        assert_eq!(&bytes[..4], &[0, 1, 0, 0]);
+        // header: 4 + 4 (time) + 4 (len) + 6 ("mag_0\0") = 18 → pad to 24 for f64;
+        // then 3 + 9 doubles.
+        assert_eq!(bytes.len(), 4 + 24 + 12 * 8);
+        assert_eq!(decode::<MagneticField>(&bytes).unwrap(), msg);
+    }
+
+    #[test]
+    fn odometry_round_trips() {
+        let mut msg = Odometry { child_frame_id: "base_link".into(), ..Default::default() };
+        msg.pose.covariance.0[35] = 0.25;
+        msg.twist.twist.angular.z = -0.5;
+        assert_eq!(decode::<Odometry>(&encode(&msg)).unwrap(), msg);
+    }
+
+    #[test]
+    fn truncated_message_is_an_error() {
+        let bytes = encode(&PoseStamped::default());
+        assert!(decode::<PoseStamped>(&bytes[..bytes.len() - 3]).is_err());
+    }
+
+    #[test]
+    fn time_round_trips_nanos() {
+        let t = Time::from_nanos(12_345_678_901);
+        assert_eq!(t, Time { sec: 12, nanosec: 345_678_901 });
+        assert_eq!(t.to_nanos(), 12_345_678_901);
+    }
+}

@@ -1,0 +1,107 @@
+//! `ros2msg` schema texts: each type's `.msg` definition followed by its
+//! dependencies, separated as the MCAP ROS 2 profile specifies (a line of 80 `=`
+//! and `MSG: pkg/Type`). Comments of the upstream definitions are left out.
+
+/// A message type's full ROS 2 name and its `ros2msg` schema text.
+#[derive(Clone, Copy, Debug)]
+pub struct Schema {
+    pub name: &'static str,
+    pub text: &'static str,
+}
+
+macro_rules! sep {
+    ($name:literal) => {
+        concat!(
+            "================================================================================\nMSG: ",
+            $name,
+            "\n"
+        )
+    };
+}
+
+macro_rules! header_deps {
+    () => {
+        concat!(
+            sep!("std_msgs/Header"),
+            "builtin_interfaces/Time stamp\nstring frame_id\n",
+            sep!("builtin_interfaces/Time"),
+            "int32 sec\nuint32 nanosec\n"
+        )
+    };
+}
+
+pub const MAGNETIC_FIELD: Schema = Schema {
+    name: "sensor_msgs/msg/MagneticField",
+    text: concat!(
+        "std_msgs/Header header\ngeometry_msgs/Vector3 magnetic_field\nfloat64[9] magnetic_field_covariance\n",
+        header_deps!(),
+        sep!("geometry_msgs/Vector3"),
+        "float64 x\nfloat64 y\nfloat64 z\n"
+    ),
+};
+
+pub const POSE_STAMPED: Schema = Schema {
+    name: "geometry_msgs/msg/PoseStamped",
+    text: concat!(
+        "std_msgs/Header header\nPose pose\n",
+        header_deps!(),
+        sep!("geometry_msgs/Pose"),
+        "Point position\nQuaternion orientation\n",
+        sep!("geometry_msgs/Point"),
+        "float64 x\nfloat64 y\nfloat64 z\n",
+        sep!("geometry_msgs/Quaternion"),
+        "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n"
+    ),
+};
+
+pub const ODOMETRY: Schema = Schema {
+    name: "nav_msgs/msg/Odometry",
+    text: concat!(
+        "std_msgs/Header header\nstring child_frame_id\ngeometry_msgs/PoseWithCovariance pose\ngeometry_msgs/TwistWithCovariance twist\n",
+        header_deps!(),
+        sep!("geometry_msgs/PoseWithCovariance"),
+        "Pose pose\nfloat64[36] covariance\n",
+        sep!("geometry_msgs/Pose"),
+        "Point position\nQuaternion orientation\n",
+        sep!("geometry_msgs/Point"),
+        "float64 x\nfloat64 y\nfloat64 z\n",
+        sep!("geometry_msgs/Quaternion"),
+        "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n",
+        sep!("geometry_msgs/TwistWithCovariance"),
+        "Twist twist\nfloat64[36] covariance\n",
+        sep!("geometry_msgs/Twist"),
+        "Vector3 linear\nVector3 angular\n",
+        sep!("geometry_msgs/Vector3"),
+        "float64 x\nfloat64 y\nfloat64 z\n"
+    ),
+};
+
+pub const JOINT_STATE: Schema = Schema {
+    name: "sensor_msgs/msg/JointState",
+    text: concat!(
+        "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n",
+        header_deps!()
+    ),
+};
+
+pub const TF_MESSAGE: Schema = Schema {
+    name: "tf2_msgs/msg/TFMessage",
+    text: concat!(
+        "geometry_msgs/TransformStamped[] transforms\n",
+        sep!("geometry_msgs/TransformStamped"),
+        "std_msgs/Header header\nstring child_frame_id\nTransform transform\n",
+        header_deps!(),
+        sep!("geometry_msgs/Transform"),
+        "Vector3 translation\nQuaternion rotation\n",
+        sep!("geometry_msgs/Vector3"),
+        "float64 x\nfloat64 y\nfloat64 z\n",
+        sep!("geometry_msgs/Quaternion"),
+        "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n"
+    ),
+};
+
+pub const MAGNETOMETER_CALIBRATION: Schema = Schema {
+    name: "magsim_msgs/msg/MagnetometerCalibration",
+    text: "string frame_id\nfloat64[9] c\nfloat64[3] b\n",
+};
+

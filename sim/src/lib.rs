@@ -1,0 +1,29 @@
+//! magsim's generator: a warehouse world, a Scout Mini from its URDF, rapier
+//! physics, magnetometers with known distortion, and an MCAP log of it all.
+//!
+//! Data flow of one run ([`run::generate`]):
+//!
+//! ```text
+//! world.toml ──> World ──> steel::world_dipoles ──> field::FieldModel ─┐
+//!           └──> World::obstacles ──┐                                  │
+//! robot.urdf ──> Robot ─────────────┴─> physics::Physics ──> poses ────┤
+//!                                        (skid steer, route follower)   │
+//!        sensors: B_raw = C⁻¹ (Rᵀ M(p) − b) + n, wheel odometry <──────┘
+//!                                   └──> log::LogWriter (MCAP, ROS 2)
+//! ```
+//!
+//! Pure math (field, steel, sensors, follower) has no I/O; loading and writing sit
+//! at the edges (`from_file`, [`log`]).
+
+pub mod drive;
+pub mod error;
+pub mod field;
+pub mod log;
+pub mod physics;
+pub mod robot;
+pub mod run;
+pub mod sensors;
+pub mod steel;
+pub mod world;
+
+pub use error::{Error, Result};

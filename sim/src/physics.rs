@@ -1,0 +1,270 @@
+//! rapier3d physics: the floor and the world's obstacles as fixed boxes, the robot
+//! from its URDF (rapier3d-urdf, impulse joints) with a force-based velocity motor
+//! on each wheel.
+//!
+//! Skid steering is left to the contact model: the wheels cannot steer, so every
+//! turn scrubs them sideways, the robot turns slower than a differential drive
+//! would and the encoders disagree with the motion. That is where the odometry's
+//! drift comes from; nothing synthetic is added.
+
+use std::collections::HashSet;
+use std::path::Path;
+
+use nalgebra::Isometry3;
+use rapier3d::prelude::*;
+use rapier3d_urdf::{UrdfLoaderOptions, UrdfRobot};
+
+use crate::error::{Error, Result};
+use crate::robot::Robot;
+use crate::world::World;
+
+/// Physics settings.
+#[derive(Clone, Copy, Debug)]
+pub struct PhysicsConfig {
+    /// Step, s. Default 0.01 (100 Hz, the magnetometers' rate).
+    pub dt: f64,
+    /// Wheel–floor friction coefficient. Default 0.8 (rubber on sealed concrete).
+    pub wheel_friction: f64,
+    /// Velocity motor gain, N·m·s/rad. Default 20.
+    pub motor_damping: f64,
+    /// Motor torque limit per wheel, N·m. Default 15 (hub motors).
+    pub motor_max_torque: f64,
+}
+
+impl Default for PhysicsConfig {
+    fn default() -> Self {
+        Self { dt: 0.01, wheel_friction: 0.8, motor_damping: 20.0, motor_max_torque: 15.0 }
+    }
+}
+
+struct WheelJoint {
+    handle: ImpulseJointHandle,
+    left: bool,
+    last_wrapped: f32,
+    angle: f64,
+}
+
+/// The simulated world and robot.
+pub struct Physics {
+    gravity: Vector,
+    params: IntegrationParameters,
+    pipeline: PhysicsPipeline,
+    islands: IslandManager,
+    broad_phase: DefaultBroadPhase,
+    narrow_phase: NarrowPhase,
+    bodies: RigidBodySet,
+    colliders: ColliderSet,
+    impulse_joints: ImpulseJointSet,
+    multibody_joints: MultibodyJointSet,
+    soft_bodies: SoftBodySet,
+    ccd: CCDSolver,
+    chassis: RigidBodyHandle,
+    robot_colliders: Vec<ColliderHandle>,
+    obstacle_colliders: HashSet<ColliderHandle>,
+    wheels: Vec<WheelJoint>,
+    config: PhysicsConfig,
+}
+
+impl Physics {
+    /// Build the world and place the robot's `base_link` at (x, y) with heading `yaw`,
+    /// wheels just above the floor.
+    pub fn new(world: &World, robot: &Robot, start: [f64; 3], config: PhysicsConfig) -> Result<Self> {
+        let mut params = IntegrationParameters::default();
+        params.dt = config.dt as f32;
+        let mut bodies = RigidBodySet::new();
+        let mut colliders = ColliderSet::new();
+
+        let ground = bodies.insert(RigidBodyBuilder::fixed());
+        let [sx, sy] = world.size_m.map(|v| v as f32);
+        // Floor slab with its top at z = 0, a little larger than the building.
+        colliders.insert_with_parent(
+            ColliderBuilder::cuboid(sx / 2.0 + 1.0, sy / 2.0 + 1.0, 0.25)
+                .translation(Vector::new(sx / 2.0, sy / 2.0, -0.25))
+                .friction(1.0),
+            ground,
+            &mut bodies,
+        );
+        let mut obstacle_colliders = HashSet::new();
+        for o in world.obstacles() {
+            let [cx, cy, cz] = o.center_m.map(|v| v as f32);
+            let [hx, hy, hz] = o.half_extents_m.map(|v| v as f32);
+            let h = colliders.insert_with_parent(
+                ColliderBuilder::cuboid(hx, hy, hz).translation(Vector::new(cx, cy, cz)).friction(0.5),
+                ground,
+                &mut bodies,
+            );
+            obstacle_colliders.insert(h);
+        }
+
+        let [x, y, yaw] = start.map(|v| v as f32);
+        let options = UrdfLoaderOptions {
+            create_colliders_from_collision_shapes: true,
+            create_colliders_from_visual_shapes: false,
+            apply_imported_mass_props: true,
+            enable_joint_collisions: false,
+            make_roots_fixed: false,
+            shift: Pose::from_parts(Vector::new(x, y, robot.wheel_radius_m as f32 + 0.002), Rotation::from_rotation_z(yaw)),
+            collider_blueprint: ColliderBuilder::default().density(0.0).friction(config.wheel_friction as f32),
+            rigid_body_blueprint: RigidBodyBuilder::dynamic().can_sleep(false),
+            ..Default::default()
+        };
+        let physics_urdf = robot.physics_urdf();
+        let urdf_robot = UrdfRobot::from_robot(&physics_urdf, options, Path::new("."));
+        // Handles come back in the loader's order; names only through the URDF indices,
+        // so collect them before the insert consumes the robot.
+        let link_names: Vec<String> =
+            urdf_robot.links.iter().map(|l| physics_urdf.links[l.urdf_link_index].name.clone()).collect();
+        let joint_names: Vec<String> =
+            urdf_robot.joints.iter().map(|j| physics_urdf.joints[j.urdf_joint_index].name.clone()).collect();
+        let mut impulse_joints = ImpulseJointSet::new();
+        let handles = urdf_robot.insert_using_impulse_joints(&mut bodies, &mut colliders, &mut impulse_joints);
+        let base = link_names
+            .iter()
+            .position(|n| n == "base_link")
+            .ok_or_else(|| Error::Physics("the URDF's base_link made no rigid body".into()))?;
+        let chassis = handles.links[base].body;
+        let robot_colliders = handles.links.iter().flat_map(|l| l.colliders.iter().map(|c| c.handle)).collect();
+        let mut wheels = Vec::new();
+        for wheel in &robot.wheels {
+            let index = joint_names
+                .iter()
+                .position(|n| *n == wheel.joint)
+                .ok_or_else(|| Error::Physics(format!("wheel joint '{}' made no rapier joint", wheel.joint)))?;
+            let handle = handles.joints[index].joint;
+            let joint = impulse_joints.get_mut(handle, true).ok_or_else(|| Error::Physics("lost a wheel joint".into()))?;
+            // The loader aligns the joint's local x with the URDF axis, so the wheel turns about AngX.
+            joint
+                .data
+                .set_motor_model(JointAxis::AngX, MotorModel::ForceBased)
+                .set_motor_velocity(JointAxis::AngX, 0.0, config.motor_damping as f32)
+                .set_motor_max_force(JointAxis::AngX, config.motor_max_torque as f32);
+            wheels.push(WheelJoint { handle, left: wheel.left, last_wrapped: 0.0, angle: 0.0 });
+        }
+        let mut physics = Self {
+            gravity: Vector::new(0.0, 0.0, -9.81),
+            params,
+            pipeline: PhysicsPipeline::new(),
+            islands: IslandManager::new(),
+            broad_phase: DefaultBroadPhase::new(),
+            narrow_phase: NarrowPhase::new(),
+            bodies,
+            colliders,
+            impulse_joints,
+            multibody_joints: MultibodyJointSet::new(),
+            soft_bodies: SoftBodySet::new(),
+            ccd: CCDSolver::new(),
+            chassis,
+            robot_colliders,
+            obstacle_colliders,
+            wheels,
+            config,
+        };
+        for w in 0..physics.wheels.len() {
+            physics.wheels[w].last_wrapped = physics.wrapped_angle(w);
+        }
+        Ok(physics)
+    }
+
+    /// Wheel speed targets, rad/s, for the left and right sides.
+    pub fn set_wheel_speeds(&mut self, left: f64, right: f64) {
+        let damping = self.config.motor_damping as f32;
+        for w in &self.wheels {
+            let target = if w.left { left } else { right } as f32;
+            if let Some(joint) = self.impulse_joints.get_mut(w.handle, true) {
+                joint.data.set_motor_velocity(JointAxis::AngX, target, damping);
+            }
+        }
+    }
+
+    /// Advance one step and update the encoders.
+    pub fn step(&mut self) {
+        self.pipeline.step(
+            self.gravity,
+            &self.params,
+            &mut self.islands,
+            &mut self.broad_phase,
+            &mut self.narrow_phase,
+            &mut self.bodies,
+            &mut self.colliders,
+            &mut self.impulse_joints,
+            &mut self.multibody_joints,
+            &mut self.soft_bodies,
+            &mut self.ccd,
+            &(),
+            &(),
+        );
+        for w in 0..self.wheels.len() {
+            let wrapped = self.wrapped_angle(w);
+            let wheel = &mut self.wheels[w];
+            // Unwrap: a wheel turns far less than π per step (< 314 rad/s at 100 Hz).
+            wheel.angle += f64::from(wrap_pi(wrapped - wheel.last_wrapped));
+            wheel.last_wrapped = wrapped;
+        }
+    }
+
+    /// The true pose of `base_link` in `map`.
+    pub fn map_from_base(&self) -> Isometry3<f64> {
+        let pose: nalgebra::Isometry3<f32> = (*self.bodies[self.chassis].position()).into();
+        pose.cast::<f64>()
+    }
+
+    /// Linear (map frame, m/s) and angular (rad/s) velocity of `base_link`.
+    pub fn base_velocity(&self) -> ([f64; 3], [f64; 3]) {
+        let body = &self.bodies[self.chassis];
+        let (v, w) = (body.linvel(), body.angvel());
+        ([v.x, v.y, v.z].map(f64::from), [w.x, w.y, w.z].map(f64::from))
+    }
+
+    /// Encoder angles of the wheels (rad, unwrapped since the start), in the URDF's
+    /// wheel order.
+    pub fn wheel_angles(&self) -> impl Iterator<Item = (bool, f64)> + '_ {
+        self.wheels.iter().map(|w| (w.left, w.angle))
+    }
+
+    /// Wheel joint rates, rad/s, in the same order.
+    pub fn wheel_rates(&self) -> Vec<f64> {
+        self.wheels
+            .iter()
+            .map(|w| {
+                let Some(joint) = self.impulse_joints.get(w.handle) else { return 0.0 };
+                let (b1, b2) = (&self.bodies[joint.body1()], &self.bodies[joint.body2()]);
+                let axis = *b1.rotation() * (joint.data.local_frame1.rotation * Vector::X);
+                f64::from((b2.angvel() - b1.angvel()).dot(axis))
+            })
+            .collect()
+    }
+
+    /// Whether any part of the robot penetrates an obstacle (not merely comes within
+    /// the contact prediction distance).
+    pub fn touching_obstacle(&self) -> bool {
+        self.robot_colliders.iter().any(|&c| {
+            self.narrow_phase.contact_pairs_with(c).any(|pair| {
+                let other = if pair.collider1 == c { pair.collider2 } else { pair.collider1 };
+                self.obstacle_colliders.contains(&other)
+                    && pair.manifolds().iter().any(|m| m.points.iter().any(|p| p.dist <= 0.0))
+            })
+        })
+    }
+
+    /// Twist of a wheel about its axis relative to the chassis, wrapped to (−π, π].
+    fn wrapped_angle(&self, w: usize) -> f32 {
+        let Some(joint) = self.impulse_joints.get(self.wheels[w].handle) else { return 0.0 };
+        let (b1, b2) = (&self.bodies[joint.body1()], &self.bodies[joint.body2()]);
+        let f1 = *b1.rotation() * joint.data.local_frame1.rotation;
+        let f2 = *b2.rotation() * joint.data.local_frame2.rotation;
+        let q = f1.inverse() * f2;
+        wrap_pi(2.0 * q.x.atan2(q.w))
+    }
+}
+
+fn wrap_pi(a: f32) -> f32 {
+    let tau = std::f32::consts::TAU;
+    let mut a = a % tau;
+    if a > std::f32::consts::PI {
+        a -= tau;
+    }
+    if a <= -std::f32::consts::PI {
+        a += tau;
+    }
+    a
+}

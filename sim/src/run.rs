@@ -1,0 +1,361 @@
+//! One run: drive a route in physics, sample the sensors, write the log.
+//!
+//! Per physics step (100 Hz): follower → wheel motors → rapier step → true pose →
+//! for each magnetometer `B_raw = C⁻¹ (R_map_from_sensorᵀ · M(p_sensor) − b) + n`
+//! → `/mag/<i>`, `/truth/mag/<i>`, `/ground_truth/pose`, all with one stamp.
+//! Every `odom_every` steps (50 Hz): encoders → `/joint_states`, wheel odometry →
+//! `/odom`. `/tf_static` and `/truth/calibration` open the log; the world file and
+//! the URDF travel as attachments, the settings as the `magsim` metadata record.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use nalgebra::{Isometry3, Vector3};
+use rand::SeedableRng;
+use serde::Serialize;
+
+use magsim_msgs as msgs;
+use msgs::topics;
+
+use crate::drive::{wheel_speeds, Follower, FollowerConfig};
+use crate::error::{Error, Result};
+use crate::field::FieldModel;
+use crate::log::LogWriter;
+use crate::physics::{Physics, PhysicsConfig};
+use crate::robot::Robot;
+use crate::sensors::{Distortion, DistortionSpec, Noise, WheelOdometry};
+use crate::world::World;
+
+/// Settings of one run. Defaults: the world's localization route, seed 0, the whole
+/// route, the default distortion set, σ = 0.2 µT, magnetometers at 100 Hz,
+/// odometry at 50 Hz.
+#[derive(Clone, Debug)]
+pub struct RunConfig {
+    pub route: Option<String>,
+    pub seed: u64,
+    /// Simulated seconds; `None` drives the route once.
+    pub duration_s: Option<f64>,
+    pub distortion: DistortionSpec,
+    pub noise_ut: f64,
+    /// Odometry and joint states are published every this many 100 Hz steps.
+    pub odom_every: u32,
+    /// Skid-steer effective track as a multiple of the geometric track, for the
+    /// drive's mixing and the odometry. Default [`SKID_TRACK_SCALE`].
+    pub track_scale: f64,
+}
+
+/// A skid steer's effective track over its geometric track. rapier's contact model
+/// gives about 2 for the Scout Mini on a concrete floor (DESIGN.md's trial; measured
+/// again by the `odometry` test in `tests/generate.rs`).
+pub const SKID_TRACK_SCALE: f64 = 2.0;
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        Self {
+            route: None,
+            seed: 0,
+            duration_s: None,
+            distortion: DistortionSpec::Default,
+            noise_ut: 0.2,
+            odom_every: 2,
+            track_scale: SKID_TRACK_SCALE,
+        }
+    }
+}
+
+/// What a run did, for the program's report and for tests.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct RunSummary {
+    pub route: String,
+    pub duration_s: f64,
+    pub distance_m: f64,
+    pub frames: u64,
+    pub messages: u64,
+    pub dipoles: usize,
+    /// Steps in which the robot penetrated an obstacle.
+    pub contact_steps: u64,
+    /// Largest distance of the robot from the floor plane's expected height, m.
+    pub max_height_error_m: f64,
+    pub route_finished: bool,
+    /// Odometry position error at the end, m, and per 100 m driven.
+    pub odom_final_error_m: f64,
+    pub odom_error_per_100m: f64,
+    pub odom_final_yaw_error_rad: f64,
+}
+
+/// Magnetometer rate: one reading per physics step.
+pub const STEP_S: f64 = 0.01;
+const STEP_NS: u64 = 10_000_000;
+
+/// Generate one run into `out`. `progress(simulated_s, total_s)` is called now and
+/// then for a progress bar.
+pub fn generate(
+    world: &World,
+    world_text: &str,
+    robot: &Robot,
+    config: &RunConfig,
+    out: &Path,
+    progress: &mut dyn FnMut(f64, f64),
+) -> Result<RunSummary> {
+    if let Some(d) = config.duration_s {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(Error::Invalid { what: format!("duration must be a positive number of seconds, got {d}") });
+        }
+    }
+    if !(config.odom_every >= 1 && config.track_scale > 0.0) {
+        return Err(Error::Invalid { what: "odometry divider and track scale must be positive".into() });
+    }
+    let route = match &config.route {
+        Some(name) => world.route(name)?,
+        None => world.default_route()?,
+    };
+    let noise = Noise::new(config.noise_ut)?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(config.seed);
+    let distortions = config.distortion.resolve(robot.sensors.len(), &mut rng)?;
+
+    let dipoles = crate::steel::world_dipoles(world);
+    let field = FieldModel::new(world.earth_field_t(), &dipoles);
+    let mut follower = Follower::new(route, FollowerConfig::default());
+    let start = follower.start_pose();
+    let mut physics = Physics::new(world, robot, start, PhysicsConfig::default())?;
+    let effective_track = robot.track_m * config.track_scale;
+    let max_wheel_rate = 3.0 / robot.wheel_radius_m;
+
+    // Let the robot settle onto its wheels before the log starts.
+    for _ in 0..50 {
+        physics.step();
+    }
+
+    let lap_s = follower.lap_length_m() / route.speed_mps;
+    let total_s = config.duration_s.unwrap_or(lap_s * 1.3 + 10.0);
+    // A route that cannot be finished (robot stuck) must not run forever.
+    let limit_s = config.duration_s.unwrap_or(lap_s * 3.0 + 60.0);
+
+    let mut log = LogWriter::create(out)?;
+    write_header(&mut log, world, world_text, robot, config, route, &distortions, dipoles.len())?;
+
+    let mut odometry = WheelOdometry::new(robot.wheel_radius_m, effective_track);
+    let map_from_odom = planar(physics.map_from_base());
+    let mut summary = RunSummary { route: route.name.clone(), dipoles: dipoles.len(), ..Default::default() };
+    let mut last_xy = {
+        let p = physics.map_from_base().translation.vector;
+        [p.x, p.y]
+    };
+    let start_z = physics.map_from_base().translation.z;
+    let mut step: u64 = 0;
+    loop {
+        let t_ns = step * STEP_NS;
+        let t_s = step as f64 * STEP_S;
+        let map_from_base = physics.map_from_base();
+
+        // Sensors at this instant.
+        let stamp = msgs::Time::from_nanos(t_ns);
+        for (sensor, distortion) in robot.sensors.iter().zip(&distortions) {
+            let map_from_sensor = map_from_base * sensor.base_from_sensor;
+            let p = map_from_sensor.translation.vector;
+            let b_map = field.field([p.x, p.y, p.z]);
+            let b_sensor_ut = map_from_sensor.rotation.inverse() * Vector3::from(b_map) * 1e6;
+            let raw_ut = distortion.distort(&b_sensor_ut) + noise.sample(&mut rng);
+            let header = msgs::Header { stamp, frame_id: sensor.frame_id.clone() };
+            log.write(&msgs::mag_topic(sensor.index), t_ns, &magnetic_field(header.clone(), raw_ut, config.noise_ut))?;
+            log.write(&msgs::truth_mag_topic(sensor.index), t_ns, &magnetic_field(header, b_sensor_ut, 0.0))?;
+        }
+        log.write(
+            topics::GROUND_TRUTH_POSE,
+            t_ns,
+            &msgs::PoseStamped { header: msgs::Header { stamp, frame_id: "map".into() }, pose: pose_msg(&map_from_base) },
+        )?;
+        summary.messages += 2 * robot.sensors.len() as u64 + 1;
+        summary.frames += 1;
+
+        if step % u64::from(config.odom_every) == 0 {
+            let (left, right) = side_angles(&physics);
+            odometry.update(left, right, STEP_S * f64::from(config.odom_every));
+            write_odometry(&mut log, &physics, robot, &odometry, stamp, t_ns)?;
+            summary.messages += 2;
+        }
+
+        let p = map_from_base.translation.vector;
+        summary.distance_m += ((p.x - last_xy[0]).powi(2) + (p.y - last_xy[1]).powi(2)).sqrt();
+        last_xy = [p.x, p.y];
+        summary.max_height_error_m = summary.max_height_error_m.max((p.z - start_z).abs());
+        if step % 100 == 0 {
+            progress(t_s, total_s);
+        }
+
+        let done = match config.duration_s {
+            Some(d) => t_s + STEP_S > d + 1e-9 || follower.finished(),
+            None => follower.finished(),
+        };
+        if done || t_s > limit_s {
+            summary.route_finished = follower.finished() || config.duration_s.is_some_and(|d| t_s + STEP_S > d + 1e-9);
+            summary.duration_s = t_s;
+            let odom_in_map = map_from_odom * Isometry3::from_parts(
+                nalgebra::Translation3::new(odometry.x, odometry.y, 0.0),
+                nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, odometry.yaw),
+            );
+            let e = odom_in_map.translation.vector - map_from_base.translation.vector;
+            summary.odom_final_error_m = (e.x * e.x + e.y * e.y).sqrt();
+            summary.odom_error_per_100m = summary.odom_final_error_m / summary.distance_m.max(1e-9) * 100.0;
+            let yaw_truth = map_from_base.rotation.euler_angles().2;
+            summary.odom_final_yaw_error_rad = crate::drive::wrap(odom_in_map.rotation.euler_angles().2 - yaw_truth).abs();
+            break;
+        }
+
+        // Drive to the next instant.
+        let (_, _, yaw) = map_from_base.rotation.euler_angles();
+        let cmd = follower.command(p.x, p.y, yaw, STEP_S);
+        let (left, right) = wheel_speeds(cmd, robot.wheel_radius_m, effective_track, max_wheel_rate);
+        physics.set_wheel_speeds(left, right);
+        physics.step();
+        if physics.touching_obstacle() {
+            summary.contact_steps += 1;
+        }
+        step += 1;
+    }
+    progress(summary.duration_s, summary.duration_s);
+    log.finish()?;
+    Ok(summary)
+}
+
+fn magnetic_field(header: msgs::Header, b_ut: Vector3<f64>, sigma_ut: f64) -> msgs::MagneticField {
+    let var = (sigma_ut * 1e-6).powi(2);
+    msgs::MagneticField {
+        header,
+        magnetic_field: msgs::Vector3 { x: b_ut.x * 1e-6, y: b_ut.y * 1e-6, z: b_ut.z * 1e-6 },
+        magnetic_field_covariance: msgs::FixedF64([var, 0.0, 0.0, 0.0, var, 0.0, 0.0, 0.0, var]),
+    }
+}
+
+pub fn pose_msg(iso: &Isometry3<f64>) -> msgs::Pose {
+    let t = iso.translation.vector;
+    let q = iso.rotation.into_inner().coords; // (i, j, k, w)
+    msgs::Pose {
+        position: msgs::Vector3 { x: t.x, y: t.y, z: t.z },
+        orientation: msgs::Quaternion { x: q[0], y: q[1], z: q[2], w: q[3] },
+    }
+}
+
+/// The yaw-only part of a pose at floor level: the `odom` frame's origin.
+fn planar(iso: Isometry3<f64>) -> Isometry3<f64> {
+    let (_, _, yaw) = iso.rotation.euler_angles();
+    let t = iso.translation.vector;
+    Isometry3::from_parts(nalgebra::Translation3::new(t.x, t.y, 0.0), nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, yaw))
+}
+
+/// Mean encoder angle of each side.
+fn side_angles(physics: &Physics) -> (f64, f64) {
+    let (mut l, mut nl, mut r, mut nr) = (0.0, 0, 0.0, 0);
+    for (left, angle) in physics.wheel_angles() {
+        if left {
+            l += angle;
+            nl += 1;
+        } else {
+            r += angle;
+            nr += 1;
+        }
+    }
+    (l / nl.max(1) as f64, r / nr.max(1) as f64)
+}
+
+fn write_odometry(log: &mut LogWriter, physics: &Physics, robot: &Robot, odo: &WheelOdometry, stamp: msgs::Time, t_ns: u64) -> Result<()> {
+    let angles: Vec<f64> = physics.wheel_angles().map(|(_, a)| a).collect();
+    log.write(
+        topics::JOINT_STATES,
+        t_ns,
+        &msgs::JointState {
+            header: msgs::Header { stamp, frame_id: String::new() },
+            name: robot.wheels.iter().map(|w| w.joint.clone()).collect(),
+            position: angles,
+            velocity: physics.wheel_rates(),
+            effort: Vec::new(),
+        },
+    )?;
+    let pose = Isometry3::from_parts(
+        nalgebra::Translation3::new(odo.x, odo.y, 0.0),
+        nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, odo.yaw),
+    );
+    // Covariances: the integrated pose's is unknown and growing; publish the per-step
+    // twist noise a user would configure for a skid steer (documented, not used here).
+    let mut twist_cov = [0.0; 36];
+    twist_cov[0] = 0.05f64.powi(2);
+    twist_cov[35] = 0.1f64.powi(2);
+    log.write(
+        topics::ODOM,
+        t_ns,
+        &msgs::Odometry {
+            header: msgs::Header { stamp, frame_id: "odom".into() },
+            child_frame_id: "base_link".into(),
+            pose: msgs::PoseWithCovariance { pose: pose_msg(&pose), covariance: msgs::FixedF64([0.0; 36]) },
+            twist: msgs::TwistWithCovariance {
+                twist: msgs::Twist { linear: msgs::Vector3 { x: odo.v, y: 0.0, z: 0.0 }, angular: msgs::Vector3 { x: 0.0, y: 0.0, z: odo.omega } },
+                covariance: msgs::FixedF64(twist_cov),
+            },
+        },
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+fn write_header(
+    log: &mut LogWriter,
+    world: &World,
+    world_text: &str,
+    robot: &Robot,
+    config: &RunConfig,
+    route: &crate::world::Route,
+    distortions: &[Distortion],
+    dipoles: usize,
+) -> Result<()> {
+    let mut settings = BTreeMap::new();
+    let mut set = |k: &str, v: String| {
+        settings.insert(k.to_string(), v);
+    };
+    set("version", env!("CARGO_PKG_VERSION").into());
+    set("world", world.name.clone());
+    set("robot", robot.name.clone());
+    set("route", route.name.clone());
+    set("route_kind", format!("{:?}", route.kind).to_lowercase());
+    set("seed", config.seed.to_string());
+    set("duration_s", config.duration_s.map(|d| d.to_string()).unwrap_or_else(|| "route".into()));
+    set("distortion", config.distortion.to_string());
+    set("noise_ut", config.noise_ut.to_string());
+    set("mag_rate_hz", "100".into());
+    set("odom_rate_hz", format!("{}", 100 / config.odom_every));
+    set("ground_truth_rate_hz", "100".into());
+    set("sensors", robot.sensors.len().to_string());
+    set("dipoles", dipoles.to_string());
+    set("magnetics_seed", world.magnetics.seed.to_string());
+    set("wheel_radius_m", robot.wheel_radius_m.to_string());
+    set("odometry_effective_track_m", (robot.track_m * config.track_scale).to_string());
+    set("units", "SI: tesla, metres, radians, seconds".into());
+    log.metadata(topics::METADATA_NAME, settings)?;
+    log.attach("world.toml", "application/toml", world_text.as_bytes())?;
+    log.attach("robot.urdf", "application/xml", robot.urdf_text.as_bytes())?;
+
+    let stamp = msgs::Time::from_nanos(0);
+    let transforms = robot
+        .sensors
+        .iter()
+        .map(|s| {
+            let pose = pose_msg(&s.base_from_sensor);
+            msgs::TransformStamped {
+                header: msgs::Header { stamp, frame_id: "base_link".into() },
+                child_frame_id: s.frame_id.clone(),
+                transform: msgs::Transform { translation: pose.position, rotation: pose.orientation },
+            }
+        })
+        .collect();
+    log.write(topics::TF_STATIC, 0, &msgs::TfMessage { transforms })?;
+    for (s, d) in robot.sensors.iter().zip(distortions) {
+        log.write(
+            topics::TRUTH_CALIBRATION,
+            0,
+            &msgs::MagnetometerCalibration {
+                frame_id: s.frame_id.clone(),
+                c: msgs::FixedF64(std::array::from_fn(|k| d.c[(k / 3, k % 3)])),
+                b: msgs::FixedF64([d.b_ut.x * 1e-6, d.b_ut.y * 1e-6, d.b_ut.z * 1e-6]),
+            },
+        )?;
+    }
+    Ok(())
+}

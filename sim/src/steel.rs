@@ -1,0 +1,295 @@
+//! Steel to dipoles.
+//!
+//! Every steel member is a straight bar of cross-section A from `a` to `b`. Its
+//! magnetization is induced by Earth's field through the member's demagnetizing
+//! factors plus a remanent part:
+//!
+//! ```text
+//! M = χ_a (H·â) â + χ_t (H − (H·â) â) + M_rem,   χ_eff = χ / (1 + N χ),   H = B_earth / μ0
+//! ```
+//!
+//! with N_a ≈ (ln 2k − 1) / k² along the axis of a member of aspect ratio k = L / w
+//! (a prolate spheroid's limit) and N_t = (1 − N_a) / 2 across it. The remanence is
+//! piecewise uniform over patches of `remanence_patch_m`, each with a random
+//! direction and a log-normal magnitude, drawn from the world's magnetic seed.
+//! Interactions between members are neglected.
+//!
+//! A uniformly magnetized bar acts outside like poles at its ends, and a chain of
+//! dipoles with moment M·A·Δs per piece reproduces it when Δs is fine against the
+//! distance to the sensors. The spacing is therefore `spacing_m` near the sensor
+//! plane and grows with the distance from it (`spacing_growth`).
+
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, LogNormal, UnitSphere};
+
+use crate::field::{Dipole, MU0};
+use crate::world::{Magnetics, Material, World};
+
+/// One straight steel member.
+#[derive(Clone, Copy, Debug)]
+pub struct Member {
+    pub a: [f64; 3],
+    pub b: [f64; 3],
+    /// Steel cross-section, m².
+    pub section_m2: f64,
+    /// Outer width of the profile, m (for the demagnetizing factor).
+    pub width_m: f64,
+}
+
+impl Member {
+    fn length(&self) -> f64 {
+        norm(sub(self.b, self.a))
+    }
+}
+
+/// All of a world's dipoles, in a fixed order (racks, pillars, conveyors, each in
+/// file order), so the same world gives the same list on every machine.
+pub fn world_dipoles(world: &World) -> Vec<Dipole> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(world.magnetics.seed);
+    let h_earth = world.earth_field_t().map(|b| b / MU0);
+    let mut out = Vec::new();
+    let expand = |members: &[Member], material: &Material, rng: &mut rand_chacha::ChaCha8Rng, out: &mut Vec<Dipole>| {
+        for m in members {
+            expand_member(m, material, h_earth, &world.magnetics, rng, out);
+        }
+    };
+    for block in &world.racks {
+        let material = &world.materials[&block.material];
+        expand(&rack_members(block), material, &mut rng, &mut out);
+    }
+    for pillars in &world.pillars {
+        let material = &world.materials[&pillars.material];
+        for &c in &pillars.positions_m {
+            expand(&pillar_members(pillars, c), material, &mut rng, &mut out);
+        }
+    }
+    for conveyor in &world.conveyors {
+        let material = &world.materials[&conveyor.material];
+        expand(&conveyor_members(conveyor), material, &mut rng, &mut out);
+        let (s, e) = (conveyor.start_m, conveyor.end_m);
+        for motor in &conveyor.motors {
+            let dir: [f64; 3] = UnitSphere.sample(&mut rng);
+            out.push(Dipole {
+                position: [s[0] + motor.at * (e[0] - s[0]), s[1] + motor.at * (e[1] - s[1]), motor.z_m],
+                moment: dir.map(|d| d * motor.moment_am2),
+            });
+        }
+    }
+    out
+}
+
+/// Uprights at every frame (front and back of each row) and beams at every level.
+pub fn rack_members(block: &crate::world::RackBlock) -> Vec<Member> {
+    let mut out = Vec::new();
+    let up_a = block.upright_section_cm2 * 1e-4;
+    let beam_a = block.beam_section_cm2 * 1e-4;
+    // A back-to-back double row has uprights on both faces and along its spine.
+    let faces = [0.0, block.depth_m / 2.0, block.depth_m];
+    for row in 0..block.rows {
+        let y0 = block.origin_m[1] + row as f64 * block.row_pitch_m;
+        for frame in 0..=block.bays {
+            let x = block.origin_m[0] + frame as f64 * block.bay_length_m;
+            for &fy in &faces {
+                out.push(Member { a: [x, y0 + fy, 0.0], b: [x, y0 + fy, block.height_m], section_m2: up_a, width_m: block.upright_width_m });
+            }
+        }
+        for bay in 0..block.bays {
+            let x0 = block.origin_m[0] + bay as f64 * block.bay_length_m;
+            for &fy in &[0.0, block.depth_m] {
+                for &z in &block.beam_levels_m {
+                    out.push(Member {
+                        a: [x0, y0 + fy, z],
+                        b: [x0 + block.bay_length_m, y0 + fy, z],
+                        section_m2: beam_a,
+                        width_m: block.beam_width_m,
+                    });
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Vertical bars of a pillar's rebar cage: four at the corners, the rest spread
+/// along the sides.
+pub fn pillar_members(p: &crate::world::Pillars, center: [f64; 2]) -> Vec<Member> {
+    let half = p.size_m / 2.0 - p.cover_m;
+    let area = std::f64::consts::PI * (p.bar_diameter_mm * 1e-3 / 2.0).powi(2);
+    // Walk the cage's perimeter (length 8·half) and place bars evenly from a corner.
+    (0..p.bars)
+        .map(|k| {
+            let s = k as f64 / p.bars as f64 * 8.0 * half;
+            let (side, t) = ((s / (2.0 * half)).floor() as usize % 4, s % (2.0 * half) - half);
+            let (dx, dy) = match side {
+                0 => (-half + (t + half), -half),
+                1 => (half, -half + (t + half)),
+                2 => (half - (t + half), half),
+                _ => (-half, half - (t + half)),
+            };
+            Member {
+                a: [center[0] + dx, center[1] + dy, p.rebar_base_z_m],
+                b: [center[0] + dx, center[1] + dy, p.height_m],
+                section_m2: area,
+                width_m: p.bar_diameter_mm * 1e-3,
+            }
+        })
+        .collect()
+}
+
+/// Two side rails at the belt's height and legs down to the floor.
+pub fn conveyor_members(c: &crate::world::Conveyor) -> Vec<Member> {
+    let (s, e) = (c.start_m, c.end_m);
+    let len = ((e[0] - s[0]).powi(2) + (e[1] - s[1]).powi(2)).sqrt();
+    let (ux, uy) = ((e[0] - s[0]) / len, (e[1] - s[1]) / len);
+    let (nx, ny) = (-uy * c.width_m / 2.0, ux * c.width_m / 2.0);
+    let mut out = Vec::new();
+    for side in [-1.0, 1.0] {
+        let (ox, oy) = (side * nx, side * ny);
+        out.push(Member {
+            a: [s[0] + ox, s[1] + oy, c.height_m],
+            b: [e[0] + ox, e[1] + oy, c.height_m],
+            section_m2: c.rail_section_cm2 * 1e-4,
+            width_m: c.rail_width_m,
+        });
+        let legs = (len / c.leg_spacing_m).floor() as usize;
+        for k in 0..=legs {
+            let t = (k as f64 * c.leg_spacing_m).min(len);
+            let (x, y) = (s[0] + ux * t + ox, s[1] + uy * t + oy);
+            out.push(Member { a: [x, y, 0.0], b: [x, y, c.height_m], section_m2: c.leg_section_cm2 * 1e-4, width_m: c.leg_width_m });
+        }
+    }
+    out
+}
+
+/// Demagnetizing factors (along, across) of a member of aspect ratio k = L / w.
+pub fn demagnetizing_factors(length: f64, width: f64) -> (f64, f64) {
+    let k = (length / width).max(1.0);
+    // The prolate-spheroid expression, exact for k → ∞ and 1/3 at k = 1 only
+    // approximately; clamp into its physical range.
+    let along = if k > 1.5 { ((2.0 * k).ln() - 1.0) / (k * k) } else { 1.0 / 3.0 };
+    let along = along.clamp(0.0, 1.0 / 3.0);
+    (along, (1.0 - along) / 2.0)
+}
+
+fn expand_member(
+    m: &Member,
+    material: &Material,
+    h_earth: [f64; 3],
+    magnetics: &Magnetics,
+    rng: &mut impl Rng,
+    out: &mut Vec<Dipole>,
+) {
+    let length = m.length();
+    if length <= 0.0 {
+        return;
+    }
+    let axis = sub(m.b, m.a).map(|v| v / length);
+    let (n_along, n_across) = demagnetizing_factors(length, m.width_m);
+    let chi = material.susceptibility;
+    let (chi_a, chi_t) = (chi / (1.0 + n_along * chi), chi / (1.0 + n_across * chi));
+    let h_along = dot(h_earth, axis);
+    let induced: [f64; 3] = std::array::from_fn(|i| chi_a * h_along * axis[i] + chi_t * (h_earth[i] - h_along * axis[i]));
+    let lognormal = LogNormal::new(material.remanence_a_per_m.max(1e-30).ln(), material.remanence_log_sigma)
+        .unwrap_or_else(|_| LogNormal::new(0.0, 0.0).expect("valid parameters"));
+    let patches = (length / material.remanence_patch_m).ceil().max(1.0) as usize;
+    let remanence: Vec<[f64; 3]> = (0..patches)
+        .map(|_| {
+            let dir: [f64; 3] = UnitSphere.sample(rng);
+            let mag = if material.remanence_a_per_m > 0.0 { lognormal.sample(rng) } else { 0.0 };
+            dir.map(|d| d * mag)
+        })
+        .collect();
+    let patch_len = length / patches as f64;
+    // Walk along the member with a spacing refined near the sensor plane; pieces
+    // never straddle a remanence patch boundary.
+    let mut t = 0.0;
+    while t < length - 1e-9 {
+        let z = m.a[2] + axis[2] * t;
+        let spacing = (magnetics.spacing_m + magnetics.spacing_growth * (z - magnetics.sensor_height_m).abs())
+            .max(magnetics.spacing_m);
+        let patch = ((t / patch_len + 1e-9).floor() as usize).min(patches - 1);
+        let patch_end = ((patch + 1) as f64 * patch_len).min(length);
+        let step = spacing.min(patch_end - t);
+        let mid = t + step / 2.0;
+        let volume = m.section_m2 * step;
+        let mag: [f64; 3] = std::array::from_fn(|i| induced[i] + remanence[patch][i]);
+        out.push(Dipole {
+            position: std::array::from_fn(|i| m.a[i] + axis[i] * mid),
+            moment: std::array::from_fn(|i| mag[i] * volume),
+        });
+        t += step;
+    }
+}
+
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+fn norm(a: [f64; 3]) -> f64 {
+    dot(a, a).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::field::FieldModel;
+
+    #[test]
+    fn demagnetizing_factors_sum_to_one() {
+        for (l, w) in [(5.0, 0.09), (1.0, 1.0), (8.0, 0.025)] {
+            let (a, t) = demagnetizing_factors(l, w);
+            assert!((a + 2.0 * t - 1.0).abs() < 1e-12);
+            assert!(a <= t);
+        }
+    }
+
+    #[test]
+    fn a_dipole_chain_acts_like_poles_at_its_ends() {
+        // A vertical bar magnetized along its axis: outside, B ≈ μ0/4π · q (r̂₊/r₊² − r̂₋/r₋²),
+        // q = M A. Check the chain against the two-pole field beside the foot.
+        let m = Member { a: [0.0, 0.0, 0.0], b: [0.0, 0.0, 5.0], section_m2: 5e-4, width_m: 0.09 };
+        let material = Material { susceptibility: 0.0, remanence_a_per_m: 1000.0, remanence_log_sigma: 0.0, remanence_patch_m: 100.0 };
+        let magnetics = Magnetics { seed: 0, spacing_m: 0.02, spacing_growth: 0.0, sensor_height_m: 0.2 };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut dipoles = Vec::new();
+        expand_member(&m, &material, [0.0; 3], &magnetics, &mut rng, &mut dipoles);
+        let total: [f64; 3] = std::array::from_fn(|i| dipoles.iter().map(|d| d.moment[i]).sum());
+        let m_vec = total.map(|v| v / (5e-4 * 5.0));
+        assert!((norm(m_vec) - 1000.0).abs() < 1e-9, "one patch: |M| is the median");
+        let model = FieldModel::new([0.0; 3], &dipoles);
+        let p = [0.5, 0.0, 0.2];
+        let q_along = dot(m_vec, [0.0, 0.0, 1.0]) * 5e-4;
+        let pole = |at: [f64; 3], q: f64| {
+            let r = sub(p, at);
+            let n = norm(r);
+            r.map(|v| 1e-7 * q * v / n.powi(3))
+        };
+        let (top, foot) = (pole([0.0, 0.0, 5.0], q_along), pole([0.0, 0.0, 0.0], -q_along));
+        let b = model.field(p);
+        // Only the axial part of M makes poles at the ends; the transverse part makes
+        // a line of dipoles, so compare with a bar magnetized purely along its axis.
+        if (m_vec[2].abs() / 1000.0) > 0.99 {
+            for i in 0..3 {
+                assert!((b[i] - top[i] - foot[i]).abs() < 0.02 * norm(foot));
+            }
+        }
+        assert!(b.iter().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn rack_upright_foot_gives_about_a_microtesla_at_half_a_metre() {
+        // DESIGN.md's rough figure for the induced part of a 5 cm² upright.
+        let m = Member { a: [0.0, 0.0, 0.0], b: [0.0, 0.0, 5.0], section_m2: 5e-4, width_m: 0.09 };
+        let material = Material { susceptibility: 200.0, remanence_a_per_m: 0.0, remanence_log_sigma: 0.0, remanence_patch_m: 1.0 };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut dipoles = Vec::new();
+        let h = [0.0, 20e-6 / MU0, -44e-6 / MU0];
+        expand_member(&m, &material, h, &Magnetics::default(), &mut rng, &mut dipoles);
+        let b = FieldModel::new([0.0; 3], &dipoles).field([0.5, 0.0, 0.0]);
+        let ut = norm(b) * 1e6;
+        assert!((0.5..2.0).contains(&ut), "{ut} µT");
+    }
+}

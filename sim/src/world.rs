@@ -1,0 +1,480 @@
+//! Worlds: a TOML description of a building (floor, walls, racks, pillars,
+//! conveyors, Earth's field, named routes), loaded as `from_file` → `from_str` →
+//! `from_parsed`.
+//!
+//! A world file describes steel physically (dimensions, cross-sections, material);
+//! [`crate::steel`] turns it into dipoles and [`World::obstacles`] into boxes for
+//! physics. The remanent magnetization is part of the building, so it is drawn from
+//! the world's own `magnetics.seed`, not from a run's seed: a survey and a later
+//! localization run see the same field.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// A whole world file.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct World {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    /// Floor extent from the origin, m: x in [0, size[0]], y in [0, size[1]].
+    pub size_m: [f64; 2],
+    /// Perimeter walls (non-magnetic), with this height in m; 0 for none.
+    #[serde(default = "default_wall_height")]
+    pub wall_height_m: f64,
+    pub earth: Earth,
+    #[serde(default)]
+    pub magnetics: Magnetics,
+    #[serde(default)]
+    pub materials: std::collections::BTreeMap<String, Material>,
+    #[serde(default)]
+    pub racks: Vec<RackBlock>,
+    #[serde(default)]
+    pub pillars: Vec<Pillars>,
+    #[serde(default)]
+    pub conveyors: Vec<Conveyor>,
+    #[serde(default)]
+    pub routes: Vec<Route>,
+}
+
+fn default_wall_height() -> f64 {
+    3.0
+}
+
+/// Earth's field, a constant vector in `map`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Earth {
+    /// µT, map frame (x, y on the floor, z up: negative z in the northern hemisphere).
+    pub field_ut: [f64; 3],
+}
+
+/// How steel is expanded into dipoles.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Magnetics {
+    /// Seed of the building's remanent magnetization. Default 1.
+    pub seed: u64,
+    /// Dipole spacing along a member near the sensor plane, m. Default 0.1.
+    pub spacing_m: f64,
+    /// Spacing grows by this fraction of the distance from the sensor plane. Default 0.3.
+    pub spacing_growth: f64,
+    /// Height of the sensor plane the spacing is refined for, m. Default 0.2.
+    pub sensor_height_m: f64,
+}
+
+impl Default for Magnetics {
+    fn default() -> Self {
+        Self { seed: 1, spacing_m: 0.1, spacing_growth: 0.3, sensor_height_m: 0.2 }
+    }
+}
+
+/// Magnetic properties of a steel grade.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Material {
+    /// Intrinsic (initial) susceptibility χ, dimensionless. Each member's effective
+    /// susceptibility along and across its axis follows from its demagnetizing factors.
+    pub susceptibility: f64,
+    /// Median magnitude of the remanent magnetization, A/m.
+    pub remanence_a_per_m: f64,
+    /// Remanence magnitude is log-normal with this σ of its logarithm. Default 0.5.
+    #[serde(default = "default_remanence_sigma")]
+    pub remanence_log_sigma: f64,
+    /// Length over which the remanence is uniform, m; it changes direction and size
+    /// between patches, which makes poles along a member, not only at its ends.
+    /// Default 1.0.
+    #[serde(default = "default_patch")]
+    pub remanence_patch_m: f64,
+}
+
+fn default_remanence_sigma() -> f64 {
+    0.5
+}
+fn default_patch() -> f64 {
+    1.0
+}
+
+/// Rows of back-to-back pallet racks along x.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RackBlock {
+    pub name: String,
+    /// South-west corner of the first row's footprint, m.
+    pub origin_m: [f64; 2],
+    pub rows: usize,
+    /// Distance between the south edges of successive rows, m.
+    pub row_pitch_m: f64,
+    pub bays: usize,
+    pub bay_length_m: f64,
+    /// Footprint depth of one (double) row, m.
+    pub depth_m: f64,
+    pub height_m: f64,
+    /// Heights of the beam levels, m.
+    pub beam_levels_m: Vec<f64>,
+    /// Steel cross-section of one upright, cm².
+    pub upright_section_cm2: f64,
+    /// Outer width of an upright's profile, m (sets its demagnetizing factor).
+    pub upright_width_m: f64,
+    /// Steel cross-section of one beam, cm².
+    pub beam_section_cm2: f64,
+    /// Outer height of a beam's profile, m.
+    pub beam_width_m: f64,
+    pub material: String,
+}
+
+/// Reinforced-concrete pillars; their rebar cages are the steel.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Pillars {
+    pub name: String,
+    /// Pillar centres, m.
+    pub positions_m: Vec<[f64; 2]>,
+    /// Side of the square section, m.
+    pub size_m: f64,
+    pub height_m: f64,
+    /// Bottom of the rebar (it continues into the footing below the floor), m.
+    pub rebar_base_z_m: f64,
+    /// Number of vertical bars, spread evenly round the cage (4 at the corners first).
+    pub bars: usize,
+    pub bar_diameter_mm: f64,
+    /// Concrete cover to the bars' centres, m.
+    pub cover_m: f64,
+    pub material: String,
+}
+
+/// A belt conveyor on a steel frame.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Conveyor {
+    pub name: String,
+    pub start_m: [f64; 2],
+    pub end_m: [f64; 2],
+    pub width_m: f64,
+    pub height_m: f64,
+    /// Cross-section of each of the two side rails, cm².
+    pub rail_section_cm2: f64,
+    pub rail_width_m: f64,
+    pub leg_spacing_m: f64,
+    pub leg_section_cm2: f64,
+    pub leg_width_m: f64,
+    pub material: String,
+    /// Drive motors: permanent-magnet dipoles.
+    #[serde(default)]
+    pub motors: Vec<Motor>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Motor {
+    /// Position along the conveyor, 0 at `start_m` to 1 at `end_m`.
+    pub at: f64,
+    /// Height of the motor's centre, m.
+    pub z_m: f64,
+    /// Dipole moment magnitude, A·m² (its direction is drawn from the world seed).
+    pub moment_am2: f64,
+}
+
+/// A named route: a polyline the robot follows.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Route {
+    pub name: String,
+    /// `survey` (covers the floor for mapping) or `localization`.
+    pub kind: RouteKind,
+    /// Cruise speed, m/s. Default 1.0.
+    #[serde(default = "default_speed")]
+    pub speed_mps: f64,
+    /// Drive back to the first waypoint and repeat, when the run lasts longer.
+    #[serde(default)]
+    pub closed: bool,
+    pub waypoints_m: Vec<[f64; 2]>,
+}
+
+fn default_speed() -> f64 {
+    1.0
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RouteKind {
+    Survey,
+    Localization,
+}
+
+/// An axis-aligned box in `map`: a solid obstacle (or the floor) for physics.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Obstacle {
+    pub center_m: [f64; 3],
+    pub half_extents_m: [f64; 3],
+    pub kind: ObstacleKind,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ObstacleKind {
+    Rack,
+    Pillar,
+    Conveyor,
+    Wall,
+}
+
+impl Route {
+    /// Polyline length, m (one pass; a closed route includes the way back).
+    pub fn length_m(&self) -> f64 {
+        let mut pts = self.waypoints_m.clone();
+        if self.closed {
+            pts.extend(self.waypoints_m.first().copied());
+        }
+        pts.windows(2).map(|w| ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt()).sum()
+    }
+}
+
+/// Clearance a route must keep from every obstacle, m: the Scout Mini's half
+/// diagonal (0.43 m) plus a margin for the follower cutting corners.
+pub const ROUTE_CLEARANCE_M: f64 = 0.6;
+
+impl World {
+    /// Load and validate a world file.
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.into(), source })?;
+        Self::from_str(&text).map_err(|e| e.in_file(path))
+    }
+
+    /// Parse and validate a world from TOML text.
+    #[allow(clippy::should_implement_trait)]
+    pub fn from_str(text: &str) -> Result<Self> {
+        let parsed: World = toml::from_str(text).map_err(|e| Error::Parse {
+            path: None,
+            line: e.span().map(|s| line_of(text, s.start)),
+            message: e.message().to_string(),
+        })?;
+        Self::from_parsed(parsed)
+    }
+
+    /// Validate a world built in code.
+    pub fn from_parsed(world: World) -> Result<Self> {
+        world.validate()?;
+        Ok(world)
+    }
+
+    /// The embedded default world (the warehouse).
+    pub fn warehouse() -> Self {
+        Self::from_str(WAREHOUSE_TOML).expect("the embedded warehouse world is valid")
+    }
+
+    pub fn route(&self, name: &str) -> Result<&Route> {
+        self.routes.iter().find(|r| r.name == name).ok_or_else(|| Error::UnknownRoute {
+            name: name.into(),
+            available: self.routes.iter().map(|r| r.name.clone()).collect(),
+        })
+    }
+
+    /// The route a run drives when none is named: the first localization route.
+    pub fn default_route(&self) -> Result<&Route> {
+        self.routes.iter().find(|r| r.kind == RouteKind::Localization).ok_or_else(|| Error::Invalid {
+            what: format!("world '{}' has no localization route", self.name),
+        })
+    }
+
+    /// Earth's field, T.
+    pub fn earth_field_t(&self) -> [f64; 3] {
+        self.earth.field_ut.map(|v| v * 1e-6)
+    }
+
+    /// Every solid obstacle as a box (racks as whole row footprints).
+    pub fn obstacles(&self) -> Vec<Obstacle> {
+        let mut out = Vec::new();
+        for block in &self.racks {
+            let length = block.bays as f64 * block.bay_length_m;
+            for row in 0..block.rows {
+                let y0 = block.origin_m[1] + row as f64 * block.row_pitch_m;
+                out.push(Obstacle {
+                    center_m: [block.origin_m[0] + length / 2.0, y0 + block.depth_m / 2.0, block.height_m / 2.0],
+                    half_extents_m: [length / 2.0, block.depth_m / 2.0, block.height_m / 2.0],
+                    kind: ObstacleKind::Rack,
+                });
+            }
+        }
+        for pillars in &self.pillars {
+            for p in &pillars.positions_m {
+                out.push(Obstacle {
+                    center_m: [p[0], p[1], pillars.height_m / 2.0],
+                    half_extents_m: [pillars.size_m / 2.0, pillars.size_m / 2.0, pillars.height_m / 2.0],
+                    kind: ObstacleKind::Pillar,
+                });
+            }
+        }
+        for c in &self.conveyors {
+            let (dx, dy) = (c.end_m[0] - c.start_m[0], c.end_m[1] - c.start_m[1]);
+            // Conveyors run along x or y (validated), so their box is axis-aligned.
+            let (hx, hy) = if dx.abs() > dy.abs() { (dx.abs() / 2.0, c.width_m / 2.0) } else { (c.width_m / 2.0, dy.abs() / 2.0) };
+            out.push(Obstacle {
+                center_m: [(c.start_m[0] + c.end_m[0]) / 2.0, (c.start_m[1] + c.end_m[1]) / 2.0, c.height_m / 2.0],
+                half_extents_m: [hx, hy, c.height_m / 2.0],
+                kind: ObstacleKind::Conveyor,
+            });
+        }
+        if self.wall_height_m > 0.0 {
+            let [sx, sy] = self.size_m;
+            let (t, h) = (0.1, self.wall_height_m / 2.0);
+            for (c, e) in [
+                ([sx / 2.0, -t, h], [sx / 2.0 + 2.0 * t, t, h]),
+                ([sx / 2.0, sy + t, h], [sx / 2.0 + 2.0 * t, t, h]),
+                ([-t, sy / 2.0, h], [t, sy / 2.0, h]),
+                ([sx + t, sy / 2.0, h], [t, sy / 2.0, h]),
+            ] {
+                out.push(Obstacle { center_m: c, half_extents_m: e, kind: ObstacleKind::Wall });
+            }
+        }
+        out
+    }
+
+    fn validate(&self) -> Result<()> {
+        let invalid = |what: String| Err(Error::Invalid { what });
+        let positive = |name: &str, v: f64| -> Result<()> {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(Error::Invalid { what: format!("{name} must be a positive number, got {v}") })
+            }
+        };
+        positive("size_m[0]", self.size_m[0])?;
+        positive("size_m[1]", self.size_m[1])?;
+        if !self.earth.field_ut.iter().all(|v| v.is_finite()) {
+            return invalid("earth.field_ut must be finite".into());
+        }
+        positive("magnetics.spacing_m", self.magnetics.spacing_m)?;
+        if !(self.magnetics.spacing_growth >= 0.0) {
+            return invalid("magnetics.spacing_growth must be ≥ 0".into());
+        }
+        for (name, m) in &self.materials {
+            if !(m.susceptibility >= 0.0 && m.remanence_a_per_m >= 0.0 && m.remanence_log_sigma >= 0.0) {
+                return invalid(format!("material '{name}': susceptibility and remanence must be ≥ 0"));
+            }
+            positive(&format!("material '{name}' remanence_patch_m"), m.remanence_patch_m)?;
+        }
+        let material = |owner: &str, name: &str| -> Result<()> {
+            if self.materials.contains_key(name) {
+                Ok(())
+            } else {
+                Err(Error::Invalid { what: format!("{owner} uses unknown material '{name}'") })
+            }
+        };
+        for r in &self.racks {
+            material(&format!("racks '{}'", r.name), &r.material)?;
+            for (k, v) in [
+                ("row_pitch_m", r.row_pitch_m),
+                ("bay_length_m", r.bay_length_m),
+                ("depth_m", r.depth_m),
+                ("height_m", r.height_m),
+                ("upright_section_cm2", r.upright_section_cm2),
+                ("upright_width_m", r.upright_width_m),
+                ("beam_section_cm2", r.beam_section_cm2),
+                ("beam_width_m", r.beam_width_m),
+            ] {
+                positive(&format!("racks '{}' {k}", r.name), v)?;
+            }
+            if r.rows == 0 || r.bays == 0 {
+                return invalid(format!("racks '{}' needs at least one row and one bay", r.name));
+            }
+        }
+        for p in &self.pillars {
+            material(&format!("pillars '{}'", p.name), &p.material)?;
+            for (k, v) in [("size_m", p.size_m), ("height_m", p.height_m), ("bar_diameter_mm", p.bar_diameter_mm)] {
+                positive(&format!("pillars '{}' {k}", p.name), v)?;
+            }
+            if p.bars < 4 || 2.0 * p.cover_m >= p.size_m || p.rebar_base_z_m >= p.height_m {
+                return invalid(format!("pillars '{}': need ≥ 4 bars, cover < size/2, rebar base below the top", p.name));
+            }
+        }
+        for c in &self.conveyors {
+            material(&format!("conveyor '{}'", c.name), &c.material)?;
+            for (k, v) in [
+                ("width_m", c.width_m),
+                ("height_m", c.height_m),
+                ("rail_section_cm2", c.rail_section_cm2),
+                ("rail_width_m", c.rail_width_m),
+                ("leg_spacing_m", c.leg_spacing_m),
+                ("leg_section_cm2", c.leg_section_cm2),
+                ("leg_width_m", c.leg_width_m),
+            ] {
+                positive(&format!("conveyor '{}' {k}", c.name), v)?;
+            }
+            let (dx, dy) = (c.end_m[0] - c.start_m[0], c.end_m[1] - c.start_m[1]);
+            if (dx != 0.0) == (dy != 0.0) {
+                return invalid(format!("conveyor '{}' must run along x or along y", c.name));
+            }
+            if c.motors.iter().any(|m| !(0.0..=1.0).contains(&m.at) || !m.moment_am2.is_finite()) {
+                return invalid(format!("conveyor '{}': motor 'at' must be in [0, 1]", c.name));
+            }
+        }
+        let mut names = std::collections::BTreeSet::new();
+        let obstacles = self.obstacles();
+        for route in &self.routes {
+            if !names.insert(route.name.as_str()) {
+                return invalid(format!("route '{}' is defined twice", route.name));
+            }
+            if !(route.speed_mps > 0.0 && route.speed_mps <= 3.0) {
+                return invalid(format!("route '{}': speed_mps must be in (0, 3] (the Scout Mini's top speed)", route.name));
+            }
+            if route.waypoints_m.len() < 2 {
+                return invalid(format!("route '{}' needs at least two waypoints", route.name));
+            }
+            let mut pts = route.waypoints_m.clone();
+            if route.closed {
+                pts.push(route.waypoints_m[0]);
+            }
+            for (i, w) in pts.windows(2).enumerate() {
+                for o in obstacles.iter().filter(|o| o.kind != ObstacleKind::Wall) {
+                    let d = segment_box_distance(w[0], w[1], o);
+                    if d < ROUTE_CLEARANCE_M {
+                        return invalid(format!(
+                            "route '{}' segment {i} ({:?} → {:?}) passes {d:.2} m from a {:?} at ({:.2}, {:.2}); it must keep {ROUTE_CLEARANCE_M} m",
+                            route.name, w[0], w[1], o.kind, o.center_m[0], o.center_m[1]
+                        ));
+                    }
+                }
+                for p in [w[0], w[1]] {
+                    let margin = ROUTE_CLEARANCE_M;
+                    if p[0] < margin || p[1] < margin || p[0] > self.size_m[0] - margin || p[1] > self.size_m[1] - margin {
+                        return invalid(format!("route '{}' waypoint {p:?} is within {margin} m of the walls", route.name));
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Shortest distance in the floor plane between a segment and a box's footprint.
+fn segment_box_distance(a: [f64; 2], b: [f64; 2], o: &Obstacle) -> f64 {
+    let (cx, cy) = (o.center_m[0], o.center_m[1]);
+    let (hx, hy) = (o.half_extents_m[0], o.half_extents_m[1]);
+    let point_box = |p: [f64; 2]| {
+        let dx = ((p[0] - cx).abs() - hx).max(0.0);
+        let dy = ((p[1] - cy).abs() - hy).max(0.0);
+        (dx * dx + dy * dy).sqrt()
+    };
+    // The distance along the segment is convex, so a fine sampling plus a golden
+    // search would do; 200 samples per segment are exact enough for a clearance check.
+    let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
+    let n = ((len / 0.02).ceil() as usize).clamp(1, 10_000);
+    (0..=n)
+        .map(|k| {
+            let t = k as f64 / n as f64;
+            point_box([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])])
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// 1-based line of a byte offset.
+pub(crate) fn line_of(text: &str, offset: usize) -> usize {
+    text.as_bytes().iter().take(offset).filter(|&&c| c == b'\n').count() + 1
+}
+
+/// The warehouse world, embedded so `magsim demo` needs no files.
+pub const WAREHOUSE_TOML: &str = include_str!("../../worlds/warehouse.toml");

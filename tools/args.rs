@@ -1,0 +1,61 @@
+//! Command-line arguments (clap derive), validated into configs by each subcommand.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+#[derive(Parser, Debug)]
+#[command(name = "magsim", version, about = "Magnetometer-array datasets and closed-loop tests for magnetic localization and calibration")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Drive a route in a world and write the run as an MCAP log (ROS 2 encoding).
+    Generate(GenerateArgs),
+    /// Print the world's magnetic sources as JSON (Earth's field and every dipole).
+    Sources(SourcesArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct GenerateArgs {
+    /// World file (TOML), e.g. worlds/warehouse.toml.
+    #[arg(long)]
+    pub world: PathBuf,
+    /// Robot description (URDF). Default: the embedded Scout Mini (robots/scout_mini.urdf).
+    #[arg(long)]
+    pub robot: Option<PathBuf>,
+    /// Route name. Default: the world's first localization route.
+    #[arg(long)]
+    pub route: Option<String>,
+    /// Seed of the run's RNG (noise, random distortions).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Simulated seconds. Default: drive the route once.
+    #[arg(long, allow_negative_numbers = true)]
+    pub duration: Option<f64>,
+    /// Sensor distortions: default, random, identity, or a TOML file.
+    #[arg(long, default_value = "default")]
+    pub distortion: String,
+    /// Reading noise σ per axis, µT.
+    #[arg(long = "noise-ut", default_value_t = 0.2, allow_negative_numbers = true)]
+    pub noise_ut: f64,
+    /// Output log (.mcap); written under a temporary name and renamed when complete.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct SourcesArgs {
+    /// World file (TOML).
+    #[arg(long)]
+    pub world: PathBuf,
+    /// Write to this file instead of standard output.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}

@@ -1,0 +1,37 @@
+//! `magsim`: generate magnetometer-array datasets, build maps, run and score
+//! estimators. One file per subcommand; `main` alone maps errors to exit codes.
+
+mod args;
+mod generate;
+mod progress;
+mod sources;
+
+use clap::Parser;
+
+fn main() -> std::process::ExitCode {
+    let cli = args::Cli::parse();
+    let result = match cli.command {
+        args::Command::Generate(a) => generate::run(a),
+        args::Command::Sources(a) => sources::run(a),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            // One line: the error and its causes, outermost first.
+            let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
+            eprintln!("magsim: error: {}", dedup_chain(&chain).join(": "));
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+/// Drop causes whose text the outer message already contains.
+fn dedup_chain(chain: &[String]) -> Vec<String> {
+    let mut out: Vec<String> = Vec::new();
+    for c in chain {
+        if !out.iter().any(|o| o.contains(c.as_str())) {
+            out.push(c.clone());
+        }
+    }
+    out
+}

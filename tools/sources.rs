@@ -1,0 +1,30 @@
+//! `magsim sources`: the world's magnetic sources as JSON, so any tool can
+//! recompute the field: `earth_field` (T, map frame) and `dipoles`
+//! `[{ "position": [x, y, z] (m), "moment": [mx, my, mz] (A·m²) }]`.
+
+use anyhow::{Context, Result};
+
+use crate::args::SourcesArgs;
+
+#[derive(serde::Serialize)]
+struct Sources<'a> {
+    world: &'a str,
+    earth_field: [f64; 3],
+    dipoles: Vec<sim::field::Dipole>,
+}
+
+pub fn run(args: SourcesArgs) -> Result<()> {
+    let world = sim::world::World::from_file(&args.world)?;
+    let sources = Sources { world: &world.name, earth_field: world.earth_field_t(), dipoles: sim::steel::world_dipoles(&world) };
+    let json = serde_json::to_string(&sources)?;
+    match &args.out {
+        Some(path) => {
+            crate::generate::check_output(path)?;
+            let tmp = sim::log::temporary_path(path);
+            std::fs::write(&tmp, json).with_context(|| format!("cannot write {}", path.display()))?;
+            std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
+        }
+        None => println!("{json}"),
+    }
+    Ok(())
+}
