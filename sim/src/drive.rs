@@ -33,6 +33,8 @@ pub struct Follower {
     /// Arc length at each point, m.
     cumulative: Vec<f64>,
     closed: bool,
+    /// Keep lapping a closed route (a run with a duration); otherwise stop after one lap.
+    keep_lapping: bool,
     speed: f64,
     config: FollowerConfig,
     /// Arc length driven so far along the path (grows past one lap on closed routes).
@@ -50,7 +52,7 @@ pub struct Command {
 }
 
 impl Follower {
-    pub fn new(route: &Route, config: FollowerConfig) -> Self {
+    pub fn new(route: &Route, config: FollowerConfig, keep_lapping: bool) -> Self {
         let mut points = route.waypoints_m.clone();
         if route.closed {
             points.push(route.waypoints_m[0]);
@@ -60,7 +62,7 @@ impl Follower {
             let last = *cumulative.last().unwrap_or(&0.0);
             cumulative.push(last + dist(w[0], w[1]));
         }
-        Self { points, cumulative, closed: route.closed, speed: route.speed_mps, config, progress_m: 0.0, v_cmd: 0.0 }
+        Self { points, cumulative, closed: route.closed, keep_lapping, speed: route.speed_mps, config, progress_m: 0.0, v_cmd: 0.0 }
     }
 
     /// The start pose (x, y, yaw): the first waypoint, facing the second.
@@ -78,9 +80,9 @@ impl Follower {
         self.progress_m
     }
 
-    /// True once an open route's end is reached.
+    /// True once the route's end is reached (one lap of a closed route, unless lapping).
     pub fn finished(&self) -> bool {
-        !self.closed && self.progress_m >= self.lap_length_m() - 0.05
+        !(self.closed && self.keep_lapping) && self.progress_m >= self.lap_length_m() - 0.05
     }
 
     /// The command for the robot at (x, y, yaw), `dt` s after the last one.
@@ -93,7 +95,7 @@ impl Follower {
         let target = self.point_at(self.progress_m + self.config.lookahead_m);
         let (dx, dy) = (target[0] - x, target[1] - y);
         let alpha = wrap(dy.atan2(dx) - yaw);
-        let remaining = if self.closed { f64::INFINITY } else { self.lap_length_m() - self.progress_m };
+        let remaining = if self.closed && self.keep_lapping { f64::INFINITY } else { self.lap_length_m() - self.progress_m };
         // Slow for the end of the route and before sharp corners.
         let corner = self.distance_to_sharp_corner();
         let v_target = if alpha.abs() > self.config.turn_in_place_rad {
@@ -162,7 +164,7 @@ impl Follower {
                 break;
             }
         }
-        best.1.max(self.progress_m).min(if self.closed { f64::INFINITY } else { lap })
+        best.1.max(self.progress_m).min(if self.closed && self.keep_lapping { f64::INFINITY } else { lap })
     }
 
     /// The path point at arc length `s` (wrapping on closed routes, clamped on open).
@@ -208,7 +210,7 @@ mod tests {
 
     #[test]
     fn a_unicycle_follows_a_square_and_stops_at_the_end() {
-        let mut f = Follower::new(&square(false), FollowerConfig::default());
+        let mut f = Follower::new(&square(false), FollowerConfig::default(), false);
         let [mut x, mut y, mut yaw] = f.start_pose();
         let dt = 0.01;
         let mut worst: f64 = 0.0;
@@ -237,7 +239,7 @@ mod tests {
 
     #[test]
     fn a_closed_route_loops() {
-        let mut f = Follower::new(&square(true), FollowerConfig::default());
+        let mut f = Follower::new(&square(true), FollowerConfig::default(), true);
         let [mut x, mut y, mut yaw] = f.start_pose();
         for _ in 0..8000 {
             let c = f.command(x, y, yaw, 0.01);

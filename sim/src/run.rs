@@ -19,7 +19,7 @@ use msgs::topics;
 
 use crate::drive::{wheel_speeds, Follower, FollowerConfig};
 use crate::error::{Error, Result};
-use crate::field::FieldModel;
+use crate::field::{FieldModel, TileConfig, TiledField};
 use crate::log::LogWriter;
 use crate::physics::{Physics, PhysicsConfig};
 use crate::robot::Robot;
@@ -44,10 +44,12 @@ pub struct RunConfig {
     pub track_scale: f64,
 }
 
-/// A skid steer's effective track over its geometric track. rapier's contact model
-/// gives about 2 for the Scout Mini on a concrete floor (DESIGN.md's trial; measured
-/// again by the `odometry` test in `tests/generate.rs`).
-pub const SKID_TRACK_SCALE: f64 = 2.0;
+/// A skid steer's effective track over its geometric track, as a user calibrates
+/// it: the ratio of the yaw the encoders imply with the geometric track to the true
+/// yaw. rapier's contact model gives 2.19 turning in place and 2.22 in moving turns
+/// for the Scout Mini at friction 0.8 (DESIGN.md's trial found "about 2"); the
+/// `skid_steer_track_scale_is_calibrated` test in `tests/generate.rs` measures it.
+pub const SKID_TRACK_SCALE: f64 = 2.22;
 
 impl Default for RunConfig {
     fn default() -> Self {
@@ -114,8 +116,12 @@ pub fn generate(
     let distortions = config.distortion.resolve(robot.sensors.len(), &mut rng)?;
 
     let dipoles = crate::steel::world_dipoles(world);
-    let field = FieldModel::new(world.earth_field_t(), &dipoles);
-    let mut follower = Follower::new(route, FollowerConfig::default());
+    let field = TiledField::new(
+        FieldModel::new(world.earth_field_t(), &dipoles),
+        [[0.0, world.size_m[0]], [0.0, world.size_m[1]]],
+        TileConfig::default(),
+    );
+    let mut follower = Follower::new(route, FollowerConfig::default(), config.duration_s.is_some());
     let start = follower.start_pose();
     let mut physics = Physics::new(world, robot, start, PhysicsConfig::default())?;
     let effective_track = robot.track_m * config.track_scale;
@@ -133,89 +139,155 @@ pub fn generate(
 
     let mut log = LogWriter::create(out)?;
     write_header(&mut log, world, world_text, robot, config, route, &distortions, dipoles.len())?;
-
-    let mut odometry = WheelOdometry::new(robot.wheel_radius_m, effective_track);
-    let map_from_odom = planar(physics.map_from_base());
     let mut summary = RunSummary { route: route.name.clone(), dipoles: dipoles.len(), ..Default::default() };
-    let mut last_xy = {
-        let p = physics.map_from_base().translation.vector;
-        [p.x, p.y]
+
+    // Two stages on two threads: physics produces the true state of every step, the
+    // sensor stage turns it into readings and log records, in step order.
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Frame>(512);
+    let sensor_stage = SensorStage {
+        robot,
+        field: &field,
+        distortions: &distortions,
+        noise,
+        noise_ut: config.noise_ut,
+        odom_every: config.odom_every,
+        odometry: WheelOdometry::new(robot.wheel_radius_m, effective_track),
+        map_from_odom: planar(physics.map_from_base()),
+        wheel_joints: robot.wheels.iter().map(|w| w.joint.clone()).collect(),
     };
-    let start_z = physics.map_from_base().translation.z;
-    let mut step: u64 = 0;
-    loop {
-        let t_ns = step * STEP_NS;
-        let t_s = step as f64 * STEP_S;
-        let map_from_base = physics.map_from_base();
-
-        // Sensors at this instant.
-        let stamp = msgs::Time::from_nanos(t_ns);
-        for (sensor, distortion) in robot.sensors.iter().zip(&distortions) {
-            let map_from_sensor = map_from_base * sensor.base_from_sensor;
-            let p = map_from_sensor.translation.vector;
-            let b_map = field.field([p.x, p.y, p.z]);
-            let b_sensor_ut = map_from_sensor.rotation.inverse() * Vector3::from(b_map) * 1e6;
-            let raw_ut = distortion.distort(&b_sensor_ut) + noise.sample(&mut rng);
-            let header = msgs::Header { stamp, frame_id: sensor.frame_id.clone() };
-            log.write(&msgs::mag_topic(sensor.index), t_ns, &magnetic_field(header.clone(), raw_ut, config.noise_ut))?;
-            log.write(&msgs::truth_mag_topic(sensor.index), t_ns, &magnetic_field(header, b_sensor_ut, 0.0))?;
+    let outcome = std::thread::scope(|scope| {
+        let worker = scope.spawn(move || sensor_stage.run(rx, &mut log, &mut rng).map(|o| (o, log)));
+        let start_z = physics.map_from_base().translation.z;
+        let mut last_xy = None::<[f64; 2]>;
+        let mut step: u64 = 0;
+        loop {
+            let t_s = step as f64 * STEP_S;
+            let map_from_base = physics.map_from_base();
+            let odometry_step = step % u64::from(config.odom_every) == 0;
+            let frame = Frame {
+                step,
+                map_from_base,
+                wheels: if odometry_step {
+                    Some((side_angles(&physics), physics.wheel_angles().map(|(_, a)| a).collect(), physics.wheel_rates()))
+                } else {
+                    None
+                },
+            };
+            if tx.send(frame).is_err() {
+                break; // the sensor stage failed; its error is reported below
+            }
+            let p = map_from_base.translation.vector;
+            if let Some([x, y]) = last_xy {
+                summary.distance_m += ((p.x - x).powi(2) + (p.y - y).powi(2)).sqrt();
+            }
+            last_xy = Some([p.x, p.y]);
+            summary.max_height_error_m = summary.max_height_error_m.max((p.z - start_z).abs());
+            summary.frames += 1;
+            if step % 100 == 0 {
+                progress(t_s, total_s);
+            }
+            let done = match config.duration_s {
+                Some(d) => t_s + STEP_S > d + 1e-9 || follower.finished(),
+                None => follower.finished(),
+            };
+            if done || t_s > limit_s {
+                summary.route_finished = follower.finished() || config.duration_s.is_some_and(|d| t_s + STEP_S > d + 1e-9);
+                summary.duration_s = t_s;
+                break;
+            }
+            // Drive to the next instant.
+            let (_, _, yaw) = map_from_base.rotation.euler_angles();
+            let cmd = follower.command(p.x, p.y, yaw, STEP_S);
+            let (left, right) = wheel_speeds(cmd, robot.wheel_radius_m, effective_track, max_wheel_rate);
+            physics.set_wheel_speeds(left, right);
+            physics.step();
+            if physics.touching_obstacle() {
+                summary.contact_steps += 1;
+            }
+            step += 1;
         }
-        log.write(
-            topics::GROUND_TRUTH_POSE,
-            t_ns,
-            &msgs::PoseStamped { header: msgs::Header { stamp, frame_id: "map".into() }, pose: pose_msg(&map_from_base) },
-        )?;
-        summary.messages += 2 * robot.sensors.len() as u64 + 1;
-        summary.frames += 1;
-
-        if step % u64::from(config.odom_every) == 0 {
-            let (left, right) = side_angles(&physics);
-            odometry.update(left, right, STEP_S * f64::from(config.odom_every));
-            write_odometry(&mut log, &physics, robot, &odometry, stamp, t_ns)?;
-            summary.messages += 2;
-        }
-
-        let p = map_from_base.translation.vector;
-        summary.distance_m += ((p.x - last_xy[0]).powi(2) + (p.y - last_xy[1]).powi(2)).sqrt();
-        last_xy = [p.x, p.y];
-        summary.max_height_error_m = summary.max_height_error_m.max((p.z - start_z).abs());
-        if step % 100 == 0 {
-            progress(t_s, total_s);
-        }
-
-        let done = match config.duration_s {
-            Some(d) => t_s + STEP_S > d + 1e-9 || follower.finished(),
-            None => follower.finished(),
-        };
-        if done || t_s > limit_s {
-            summary.route_finished = follower.finished() || config.duration_s.is_some_and(|d| t_s + STEP_S > d + 1e-9);
-            summary.duration_s = t_s;
-            let odom_in_map = map_from_odom * Isometry3::from_parts(
-                nalgebra::Translation3::new(odometry.x, odometry.y, 0.0),
-                nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, odometry.yaw),
-            );
-            let e = odom_in_map.translation.vector - map_from_base.translation.vector;
-            summary.odom_final_error_m = (e.x * e.x + e.y * e.y).sqrt();
-            summary.odom_error_per_100m = summary.odom_final_error_m / summary.distance_m.max(1e-9) * 100.0;
-            let yaw_truth = map_from_base.rotation.euler_angles().2;
-            summary.odom_final_yaw_error_rad = crate::drive::wrap(odom_in_map.rotation.euler_angles().2 - yaw_truth).abs();
-            break;
-        }
-
-        // Drive to the next instant.
-        let (_, _, yaw) = map_from_base.rotation.euler_angles();
-        let cmd = follower.command(p.x, p.y, yaw, STEP_S);
-        let (left, right) = wheel_speeds(cmd, robot.wheel_radius_m, effective_track, max_wheel_rate);
-        physics.set_wheel_speeds(left, right);
-        physics.step();
-        if physics.touching_obstacle() {
-            summary.contact_steps += 1;
-        }
-        step += 1;
-    }
+        drop(tx);
+        worker.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic))
+    });
+    let (outcome, log) = outcome?;
+    summary.messages = outcome.messages;
+    let e = outcome.odom_in_map.translation.vector - outcome.last_map_from_base.translation.vector;
+    summary.odom_final_error_m = (e.x * e.x + e.y * e.y).sqrt();
+    summary.odom_error_per_100m = summary.odom_final_error_m / summary.distance_m.max(1e-9) * 100.0;
+    let yaw_truth = outcome.last_map_from_base.rotation.euler_angles().2;
+    summary.odom_final_yaw_error_rad = crate::drive::wrap(outcome.odom_in_map.rotation.euler_angles().2 - yaw_truth).abs();
     progress(summary.duration_s, summary.duration_s);
     log.finish()?;
     Ok(summary)
+}
+
+/// The true state of one physics step, passed from physics to the sensor stage.
+struct Frame {
+    step: u64,
+    map_from_base: Isometry3<f64>,
+    /// On odometry steps: mean (left, right) encoder angles, each wheel's angle and rate.
+    wheels: Option<((f64, f64), Vec<f64>, Vec<f64>)>,
+}
+
+/// Readings, odometry and log records from the true states.
+struct SensorStage<'a> {
+    robot: &'a Robot,
+    field: &'a TiledField,
+    distortions: &'a [Distortion],
+    noise: Noise,
+    noise_ut: f64,
+    odom_every: u32,
+    odometry: WheelOdometry,
+    map_from_odom: Isometry3<f64>,
+    wheel_joints: Vec<String>,
+}
+
+struct SensorOutcome {
+    messages: u64,
+    odom_in_map: Isometry3<f64>,
+    last_map_from_base: Isometry3<f64>,
+}
+
+impl SensorStage<'_> {
+    fn run(mut self, rx: std::sync::mpsc::Receiver<Frame>, log: &mut LogWriter, rng: &mut impl rand::Rng) -> Result<SensorOutcome> {
+        let mut messages = 0;
+        let mut last = Isometry3::identity();
+        let topics: Vec<(String, String)> =
+            self.robot.sensors.iter().map(|s| (msgs::mag_topic(s.index), msgs::truth_mag_topic(s.index))).collect();
+        for frame in rx {
+            let t_ns = frame.step * STEP_NS;
+            let stamp = msgs::Time::from_nanos(t_ns);
+            let map_from_base = frame.map_from_base;
+            for ((sensor, distortion), (raw_topic, truth_topic)) in self.robot.sensors.iter().zip(self.distortions).zip(&topics) {
+                let map_from_sensor = map_from_base * sensor.base_from_sensor;
+                let p = map_from_sensor.translation.vector;
+                let b_map = self.field.field([p.x, p.y, p.z]);
+                let b_sensor_ut = map_from_sensor.rotation.inverse() * Vector3::from(b_map) * 1e6;
+                let raw_ut = distortion.distort(&b_sensor_ut) + self.noise.sample(rng);
+                let header = msgs::Header { stamp, frame_id: sensor.frame_id.clone() };
+                log.write(raw_topic, t_ns, &magnetic_field(header.clone(), raw_ut, self.noise_ut))?;
+                log.write(truth_topic, t_ns, &magnetic_field(header, b_sensor_ut, 0.0))?;
+            }
+            log.write(
+                topics::GROUND_TRUTH_POSE,
+                t_ns,
+                &msgs::PoseStamped { header: msgs::Header { stamp, frame_id: "map".into() }, pose: pose_msg(&map_from_base) },
+            )?;
+            messages += 2 * self.robot.sensors.len() as u64 + 1;
+            if let Some(((left, right), angles, rates)) = frame.wheels {
+                self.odometry.update(left, right, STEP_S * f64::from(self.odom_every));
+                write_odometry(log, &self.wheel_joints, angles, rates, &self.odometry, stamp, t_ns)?;
+                messages += 2;
+            }
+            last = map_from_base;
+        }
+        let odom_in_map = self.map_from_odom
+            * Isometry3::from_parts(
+                nalgebra::Translation3::new(self.odometry.x, self.odometry.y, 0.0),
+                nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, self.odometry.yaw),
+            );
+        Ok(SensorOutcome { messages, odom_in_map, last_map_from_base: last })
+    }
 }
 
 fn magnetic_field(header: msgs::Header, b_ut: Vector3<f64>, sigma_ut: f64) -> msgs::MagneticField {
@@ -258,16 +330,23 @@ fn side_angles(physics: &Physics) -> (f64, f64) {
     (l / nl.max(1) as f64, r / nr.max(1) as f64)
 }
 
-fn write_odometry(log: &mut LogWriter, physics: &Physics, robot: &Robot, odo: &WheelOdometry, stamp: msgs::Time, t_ns: u64) -> Result<()> {
-    let angles: Vec<f64> = physics.wheel_angles().map(|(_, a)| a).collect();
+fn write_odometry(
+    log: &mut LogWriter,
+    joints: &[String],
+    angles: Vec<f64>,
+    rates: Vec<f64>,
+    odo: &WheelOdometry,
+    stamp: msgs::Time,
+    t_ns: u64,
+) -> Result<()> {
     log.write(
         topics::JOINT_STATES,
         t_ns,
         &msgs::JointState {
             header: msgs::Header { stamp, frame_id: String::new() },
-            name: robot.wheels.iter().map(|w| w.joint.clone()).collect(),
+            name: joints.to_vec(),
             position: angles,
-            velocity: physics.wheel_rates(),
+            velocity: rates,
             effort: Vec::new(),
         },
     )?;

@@ -75,7 +75,60 @@ pub fn world_dipoles(world: &World) -> Vec<Dipole> {
             });
         }
     }
+    for mesh in &world.floor_mesh {
+        let material = &world.materials[&mesh.material];
+        floor_mesh_dipoles(mesh, material, h_earth, &mut rng, &mut out);
+    }
     out
+}
+
+/// One dipole per cell of a floor mesh: induced along the bars (half the steel runs
+/// along x, half along y; across a bar the demagnetizing factor is 1/2) plus a
+/// remanence interpolated bilinearly between random vectors on a lattice.
+pub fn floor_mesh_dipoles(mesh: &crate::world::FloorMesh, material: &Material, h_earth: [f64; 3], rng: &mut impl Rng, out: &mut Vec<Dipole>) {
+    let [[x0, x1], [y0, y1]] = mesh.region_m;
+    let (nx, ny) = (((x1 - x0) / mesh.cell_m).round().max(1.0) as usize, ((y1 - y0) / mesh.cell_m).round().max(1.0) as usize);
+    let bar_area = std::f64::consts::PI * (mesh.bar_diameter_mm * 1e-3 / 2.0).powi(2);
+    // Steel volume per floor area, both layers.
+    let steel_per_m2 = 2.0 * bar_area / mesh.bar_pitch_m;
+    let cell_volume = steel_per_m2 * mesh.cell_m * mesh.cell_m;
+    let chi = material.susceptibility;
+    let (n_along, n_across) = (0.0, 0.5);
+    let (chi_a, chi_t) = (chi / (1.0 + n_along * chi), chi / (1.0 + n_across * chi));
+    // Along x: the x-bars (half the steel) carry χ_a, the y-bars χ_t; same for y; z is
+    // across every bar.
+    let induced = [
+        0.5 * (chi_a + chi_t) * h_earth[0],
+        0.5 * (chi_a + chi_t) * h_earth[1],
+        chi_t * h_earth[2],
+    ];
+    let lattice = material.remanence_patch_m;
+    let (lx, ly) = (((x1 - x0) / lattice).ceil() as usize + 1, ((y1 - y0) / lattice).ceil() as usize + 1);
+    let lognormal = LogNormal::new(material.remanence_a_per_m.max(1e-30).ln(), material.remanence_log_sigma)
+        .unwrap_or_else(|_| LogNormal::new(0.0, 0.0).expect("valid parameters"));
+    let knots: Vec<[f64; 3]> = (0..lx * ly)
+        .map(|_| {
+            let dir: [f64; 3] = UnitSphere.sample(rng);
+            let mag = if material.remanence_a_per_m > 0.0 { lognormal.sample(rng) } else { 0.0 };
+            dir.map(|d| d * mag)
+        })
+        .collect();
+    for j in 0..ny {
+        for i in 0..nx {
+            let (x, y) = (x0 + (i as f64 + 0.5) * mesh.cell_m, y0 + (j as f64 + 0.5) * mesh.cell_m);
+            let (u, v) = ((x - x0) / lattice, (y - y0) / lattice);
+            let (iu, iv) = ((u.floor() as usize).min(lx - 2), (v.floor() as usize).min(ly - 2));
+            let (fu, fv) = (u - iu as f64, v - iv as f64);
+            let k = |a: usize, b: usize| knots[b * lx + a];
+            let rem: [f64; 3] = std::array::from_fn(|c| {
+                (1.0 - fu) * (1.0 - fv) * k(iu, iv)[c] + fu * (1.0 - fv) * k(iu + 1, iv)[c] + (1.0 - fu) * fv * k(iu, iv + 1)[c] + fu * fv * k(iu + 1, iv + 1)[c]
+            });
+            out.push(Dipole {
+                position: [x, y, -mesh.depth_m],
+                moment: std::array::from_fn(|c| (induced[c] + rem[c]) * cell_volume),
+            });
+        }
+    }
 }
 
 /// Uprights at every frame (front and back of each row) and beams at every level.

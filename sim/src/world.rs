@@ -38,6 +38,8 @@ pub struct World {
     #[serde(default)]
     pub conveyors: Vec<Conveyor>,
     #[serde(default)]
+    pub floor_mesh: Vec<FloorMesh>,
+    #[serde(default)]
     pub routes: Vec<Route>,
 }
 
@@ -177,6 +179,27 @@ pub struct Motor {
     pub z_m: f64,
     /// Dipole moment magnitude, A·m² (its direction is drawn from the world seed).
     pub moment_am2: f64,
+}
+
+/// The reinforcing mesh of a concrete floor slab: two layers of bars (along x and
+/// along y) just below the surface. Its steel is lumped into one dipole per square
+/// cell; its remanence varies smoothly (bilinear between random vectors on a lattice
+/// of the material's `remanence_patch_m`), and where it varies the mesh makes the
+/// floor's anomalies, the richest signal under a ground robot.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FloorMesh {
+    pub name: String,
+    /// [[x0, x1], [y0, y1]], m.
+    pub region_m: [[f64; 2]; 2],
+    /// Depth of the mesh below the floor surface, m.
+    pub depth_m: f64,
+    /// Side of the cells the steel is lumped into, m.
+    pub cell_m: f64,
+    pub bar_diameter_mm: f64,
+    /// Bar spacing in each layer, m.
+    pub bar_pitch_m: f64,
+    pub material: String,
 }
 
 /// A named route: a polyline the robot follows.
@@ -410,6 +433,16 @@ impl World {
             }
             if c.motors.iter().any(|m| !(0.0..=1.0).contains(&m.at) || !m.moment_am2.is_finite()) {
                 return invalid(format!("conveyor '{}': motor 'at' must be in [0, 1]", c.name));
+            }
+        }
+        for f in &self.floor_mesh {
+            material(&format!("floor_mesh '{}'", f.name), &f.material)?;
+            for (k, v) in [("depth_m", f.depth_m), ("cell_m", f.cell_m), ("bar_diameter_mm", f.bar_diameter_mm), ("bar_pitch_m", f.bar_pitch_m)] {
+                positive(&format!("floor_mesh '{}' {k}", f.name), v)?;
+            }
+            let [[x0, x1], [y0, y1]] = f.region_m;
+            if !(x1 > x0 && y1 > y0) || ((x1 - x0) / f.cell_m) * ((y1 - y0) / f.cell_m) > 4e6 {
+                return invalid(format!("floor_mesh '{}': region must be non-empty and hold at most 4 million cells", f.name));
             }
         }
         let mut names = std::collections::BTreeSet::new();
