@@ -1,0 +1,69 @@
+//! Shared by the closed-loop tests: generate runs into a temporary folder and read
+//! logs back with the mcap crate and the log contract's types.
+
+#![allow(dead_code)]
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use magsim_msgs as msgs;
+use sim::run::{RunConfig, RunSummary};
+
+pub fn warehouse() -> (sim::world::World, String) {
+    (sim::world::World::warehouse(), sim::world::WAREHOUSE_TOML.to_string())
+}
+
+/// Generate a warehouse run into `dir/name`.
+pub fn generate(dir: &Path, name: &str, config: &RunConfig) -> (PathBuf, RunSummary) {
+    let (world, text) = warehouse();
+    let robot = sim::robot::Robot::scout_mini();
+    let out = dir.join(name);
+    let summary = sim::run::generate(&world, &text, &robot, config, &out, &mut |_, _| {}).expect("generation succeeds");
+    (out, summary)
+}
+
+/// Every message of a log, by topic: (log time ns, schema name, payload).
+pub struct Log {
+    pub topics: BTreeMap<String, Vec<(u64, String, Vec<u8>)>>,
+    pub metadata: BTreeMap<String, BTreeMap<String, String>>,
+    pub attachments: BTreeMap<String, Vec<u8>>,
+}
+
+pub fn read_log(path: &Path) -> Log {
+    let bytes = std::fs::read(path).expect("log readable");
+    let mut topics: BTreeMap<String, Vec<(u64, String, Vec<u8>)>> = BTreeMap::new();
+    for message in mcap::MessageStream::new(&bytes).expect("valid MCAP") {
+        let message = message.expect("message decodes");
+        let schema = message.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default();
+        assert_eq!(message.channel.message_encoding, "cdr");
+        topics.entry(message.channel.topic.clone()).or_default().push((message.log_time, schema, message.data.into_owned()));
+    }
+    let summary = mcap::Summary::read(&bytes).expect("summary").expect("has a summary");
+    let mut metadata = BTreeMap::new();
+    for index in &summary.metadata_indexes {
+        let m = mcap::read::metadata(&bytes, index).expect("metadata");
+        metadata.insert(m.name.clone(), m.metadata.clone());
+    }
+    let mut attachments = BTreeMap::new();
+    for index in &summary.attachment_indexes {
+        let a = mcap::read::attachment(&bytes, index).expect("attachment");
+        attachments.insert(a.name.clone(), a.data.into_owned());
+    }
+    Log { topics, metadata, attachments }
+}
+
+pub fn decode_all<M: msgs::RosMessage>(log: &Log, topic: &str) -> Vec<(u64, M)> {
+    log.topics
+        .get(topic)
+        .unwrap_or_else(|| panic!("topic {topic} present"))
+        .iter()
+        .map(|(t, schema, data)| {
+            assert_eq!(schema, M::SCHEMA.name, "{topic} has type {}", M::SCHEMA.name);
+            (*t, msgs::decode::<M>(data).unwrap_or_else(|e| panic!("{topic}: {e}")))
+        })
+        .collect()
+}
+
+pub fn vec3(v: &msgs::Vector3) -> nalgebra::Vector3<f64> {
+    nalgebra::Vector3::new(v.x, v.y, v.z)
+}
