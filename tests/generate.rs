@@ -99,8 +99,8 @@ fn noise_residual_has_the_configured_sigma() {
             let std = (sum2[axis] / count - mean[axis].powi(2)).sqrt();
             eprintln!("σ = {sigma}: axis {axis}: residual mean {:+.4} µT, std {std:.4} µT over {count} readings", mean[axis]);
             assert!((std / sigma - 1.0).abs() < 0.05, "std {std} vs σ {sigma}");
-            // The mean of n samples has σ/√n ≈ 0.001 σ here; 0.01 σ is ten of those.
-            assert!(mean[axis].abs() < 0.01 * sigma, "mean {}", mean[axis]);
+            // The mean of n samples has a standard error σ/√n; allow four of them.
+            assert!(mean[axis].abs() < 4.0 * sigma / count.sqrt(), "mean {}", mean[axis]);
         }
     }
 }

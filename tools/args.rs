@@ -21,9 +21,9 @@ pub enum Command {
 
 #[derive(Args, Debug)]
 pub struct GenerateArgs {
-    /// World file (TOML), e.g. worlds/warehouse.toml.
+    /// World file (TOML), e.g. worlds/warehouse.toml. Default: the embedded warehouse.
     #[arg(long)]
-    pub world: PathBuf,
+    pub world: Option<PathBuf>,
     /// Robot description (URDF). Default: the embedded Scout Mini (robots/scout_mini.urdf).
     #[arg(long)]
     pub robot: Option<PathBuf>,
@@ -52,9 +52,9 @@ pub struct GenerateArgs {
 
 #[derive(Args, Debug)]
 pub struct SourcesArgs {
-    /// World file (TOML).
+    /// World file (TOML). Default: the embedded warehouse.
     #[arg(long)]
-    pub world: PathBuf,
+    pub world: Option<PathBuf>,
     /// Write to this file instead of standard output.
     #[arg(long)]
     pub out: Option<PathBuf>,

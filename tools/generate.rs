@@ -10,8 +10,7 @@ pub fn run(args: GenerateArgs) -> Result<()> {
     }
     anyhow::ensure!(args.noise_ut.is_finite() && args.noise_ut >= 0.0, "--noise-ut must be a finite σ ≥ 0 µT, got {}", args.noise_ut);
     check_output(&args.out)?;
-    let world_text = std::fs::read_to_string(&args.world).with_context(|| format!("cannot read world file {}", args.world.display()))?;
-    let world = sim::world::World::from_str(&world_text).map_err(|e| e.in_file(&args.world))?;
+    let (world, world_text) = load_world(args.world.as_deref())?;
     let robot = match &args.robot {
         Some(path) => sim::robot::Robot::from_file(path)?,
         None => sim::robot::Robot::scout_mini(),
@@ -65,4 +64,16 @@ pub fn check_output(out: &std::path::Path) -> Result<()> {
     std::fs::File::create(&probe).with_context(|| format!("cannot write {}", out.display()))?;
     let _ = std::fs::remove_file(&probe);
     Ok(())
+}
+
+/// A world file, or the embedded warehouse; with its text for the log's attachment.
+pub fn load_world(path: Option<&std::path::Path>) -> Result<(sim::world::World, String)> {
+    match path {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("cannot read world file {}", path.display()))?;
+            let world = sim::world::World::from_str(&text).map_err(|e| e.in_file(path))?;
+            Ok((world, text))
+        }
+        None => Ok((sim::world::World::warehouse(), sim::world::WAREHOUSE_TOML.to_string())),
+    }
 }

@@ -14,7 +14,7 @@ struct Sources<'a> {
 }
 
 pub fn run(args: SourcesArgs) -> Result<()> {
-    let world = sim::world::World::from_file(&args.world)?;
+    let (world, _) = crate::generate::load_world(args.world.as_deref())?;
     let sources = Sources { world: &world.name, earth_field: world.earth_field_t(), dipoles: sim::steel::world_dipoles(&world) };
     let json = serde_json::to_string(&sources)?;
     match &args.out {

@@ -59,6 +59,11 @@ impl Robot {
 
     #[allow(clippy::should_implement_trait)]
     pub fn from_str(text: &str) -> Result<Self> {
+        // urdf-rs reports XML errors without a position; a well-formedness pass first
+        // gives the line.
+        if let Err(e) = roxmltree::Document::parse(text) {
+            return Err(Error::Parse { path: None, line: Some(e.pos().row as usize), message: format!("not well-formed XML: {e}") });
+        }
         let urdf = urdf_rs::read_from_string(text).map_err(|e| Error::Parse {
             path: None,
             line: None,

@@ -88,6 +88,8 @@ pub struct RunSummary {
 /// Magnetometer rate: one reading per physics step.
 pub const STEP_S: f64 = 0.01;
 const STEP_NS: u64 = 10_000_000;
+/// Frames per batch of the sensor stage.
+const BATCH: usize = 32;
 
 /// Generate one run into `out`. `progress(simulated_s, total_s)` is called now and
 /// then for a progress bar.
@@ -254,32 +256,52 @@ impl SensorStage<'_> {
         let mut last = Isometry3::identity();
         let topics: Vec<(String, String)> =
             self.robot.sensors.iter().map(|s| (msgs::mag_topic(s.index), msgs::truth_mag_topic(s.index))).collect();
-        for frame in rx {
-            let t_ns = frame.step * STEP_NS;
-            let stamp = msgs::Time::from_nanos(t_ns);
-            let map_from_base = frame.map_from_base;
-            for ((sensor, distortion), (raw_topic, truth_topic)) in self.robot.sensors.iter().zip(self.distortions).zip(&topics) {
-                let map_from_sensor = map_from_base * sensor.base_from_sensor;
-                let p = map_from_sensor.translation.vector;
-                let b_map = self.field.field([p.x, p.y, p.z]);
-                let b_sensor_ut = map_from_sensor.rotation.inverse() * Vector3::from(b_map) * 1e6;
-                let raw_ut = distortion.distort(&b_sensor_ut) + self.noise.sample(rng);
-                let header = msgs::Header { stamp, frame_id: sensor.frame_id.clone() };
-                log.write(raw_topic, t_ns, &magnetic_field(header.clone(), raw_ut, self.noise_ut))?;
-                log.write(truth_topic, t_ns, &magnetic_field(header, b_sensor_ut, 0.0))?;
+        // Frames arrive in batches; the batch's fields are computed in parallel (the
+        // physics thread leaves a core partly idle), then written in step order with
+        // the noise drawn sequentially, so the bytes do not depend on the threads.
+        let mut batch: Vec<Frame> = Vec::with_capacity(BATCH);
+        let mut fields: Vec<[f64; 3]> = Vec::new();
+        let mut frames = rx.into_iter().peekable();
+        while frames.peek().is_some() {
+            batch.clear();
+            batch.extend(frames.by_ref().take(BATCH));
+            let points: Vec<[f64; 3]> = batch
+                .iter()
+                .flat_map(|f| self.robot.sensors.iter().map(move |s| (f.map_from_base * s.base_from_sensor).translation.vector))
+                .map(|p| [p.x, p.y, p.z])
+                .collect();
+            {
+                use rayon::prelude::*;
+                fields.clear();
+                points.par_iter().with_min_len(8).map(|&p| self.field.field(p)).collect_into_vec(&mut fields);
             }
-            log.write(
-                topics::GROUND_TRUTH_POSE,
-                t_ns,
-                &msgs::PoseStamped { header: msgs::Header { stamp, frame_id: "map".into() }, pose: pose_msg(&map_from_base) },
-            )?;
-            messages += 2 * self.robot.sensors.len() as u64 + 1;
-            if let Some(((left, right), angles, rates)) = frame.wheels {
-                self.odometry.update(left, right, STEP_S * f64::from(self.odom_every));
-                write_odometry(log, &self.wheel_joints, angles, rates, &self.odometry, stamp, t_ns)?;
-                messages += 2;
+            for (k, frame) in batch.drain(..).enumerate() {
+                let t_ns = frame.step * STEP_NS;
+                let stamp = msgs::Time::from_nanos(t_ns);
+                let map_from_base = frame.map_from_base;
+                let n = self.robot.sensors.len();
+                for (j, ((sensor, distortion), (raw_topic, truth_topic))) in self.robot.sensors.iter().zip(self.distortions).zip(&topics).enumerate() {
+                    let map_from_sensor = map_from_base * sensor.base_from_sensor;
+                    let b_map = fields[k * n + j];
+                    let b_sensor_ut = map_from_sensor.rotation.inverse() * Vector3::from(b_map) * 1e6;
+                    let raw_ut = distortion.distort(&b_sensor_ut) + self.noise.sample(rng);
+                    let header = msgs::Header { stamp, frame_id: sensor.frame_id.clone() };
+                    log.write(raw_topic, t_ns, &magnetic_field(header.clone(), raw_ut, self.noise_ut))?;
+                    log.write(truth_topic, t_ns, &magnetic_field(header, b_sensor_ut, 0.0))?;
+                }
+                log.write(
+                    topics::GROUND_TRUTH_POSE,
+                    t_ns,
+                    &msgs::PoseStamped { header: msgs::Header { stamp, frame_id: "map".into() }, pose: pose_msg(&map_from_base) },
+                )?;
+                messages += 2 * n as u64 + 1;
+                if let Some(((left, right), angles, rates)) = frame.wheels {
+                    self.odometry.update(left, right, STEP_S * f64::from(self.odom_every));
+                    write_odometry(log, &self.wheel_joints, angles, rates, &self.odometry, stamp, t_ns)?;
+                    messages += 2;
+                }
+                last = map_from_base;
             }
-            last = map_from_base;
         }
         let odom_in_map = self.map_from_odom
             * Isometry3::from_parts(
