@@ -87,3 +87,25 @@ fn generate_writes_a_log_and_sources_prints_json() {
     assert_eq!(dipoles[0]["position"].as_array().unwrap().len(), 3);
     assert_eq!(dipoles[0]["moment"].as_array().unwrap().len(), 3);
 }
+
+#[test]
+fn an_interrupted_run_leaves_no_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("long.mcap");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_magsim"))
+        .args(["generate", "--duration", "100000", "--quiet", "--out", out.to_str().unwrap()])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until the temporary log exists, then interrupt.
+    let started = std::time::Instant::now();
+    while std::fs::read_dir(dir.path()).unwrap().count() == 0 && started.elapsed().as_secs() < 60 {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let status = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    assert!(status.success());
+    let exit = child.wait().unwrap();
+    assert!(!exit.success());
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0, "no file, temporary or final");
+}

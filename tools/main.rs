@@ -10,6 +10,13 @@ use clap::Parser;
 
 fn main() -> std::process::ExitCode {
     let cli = args::Cli::parse();
+    // Ctrl-C: leave no temporary file behind (nothing is ever under the requested
+    // name until a log is complete).
+    let _ = ctrlc::set_handler(|| {
+        sim::log::remove_partial_files();
+        eprintln!("magsim: interrupted; no output written");
+        std::process::exit(130);
+    });
     let result = match cli.command {
         args::Command::Generate(a) => generate::run(a),
         args::Command::Sources(a) => sources::run(a),

@@ -14,6 +14,25 @@ use magsim_msgs::RosMessage;
 
 use crate::error::{Error, Result};
 
+/// Temporary files of unfinished logs, so an interrupt handler can remove them.
+static PARTIAL: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
+
+fn unregister(path: &Path) {
+    if let Ok(mut partial) = PARTIAL.lock() {
+        partial.retain(|p| p != path);
+    }
+}
+
+/// Remove every unfinished log's temporary file (for a SIGINT handler: the process
+/// is about to exit, so no writer will touch them again).
+pub fn remove_partial_files() {
+    if let Ok(partial) = PARTIAL.lock() {
+        for p in partial.iter() {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+}
+
 /// An MCAP writer for the log contract's typed topics.
 pub struct LogWriter {
     writer: Option<mcap::Writer<BufWriter<File>>>,
@@ -29,6 +48,9 @@ impl LogWriter {
     pub fn create(path: &Path) -> Result<Self> {
         let tmp_path = temporary_path(path);
         let file = File::create(&tmp_path).map_err(|source| Error::Io { path: path.into(), source })?;
+        if let Ok(mut partial) = PARTIAL.lock() {
+            partial.push(tmp_path.clone());
+        }
         let writer = mcap::WriteOptions::new()
             .profile("ros2")
             .library(concat!("magsim ", env!("CARGO_PKG_VERSION")))
@@ -112,6 +134,7 @@ impl LogWriter {
         file.sync_all().map_err(|source| Error::Io { path: self.path.clone(), source })?;
         drop(file);
         std::fs::rename(&self.tmp_path, &self.path).map_err(|source| Error::Io { path: self.path.clone(), source })?;
+        unregister(&self.tmp_path);
         Ok(self.path.clone())
     }
 }
@@ -122,6 +145,7 @@ impl Drop for LogWriter {
             // Unfinished: leave nothing behind.
             self.writer = None;
             let _ = std::fs::remove_file(&self.tmp_path);
+            unregister(&self.tmp_path);
         }
     }
 }
