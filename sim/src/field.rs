@@ -396,13 +396,16 @@ fn kernels() -> &'static Kernels {
     KERNELS.get_or_init(select_kernels)
 }
 
-/// `MAGSIM_FIELD_KERNEL=baseline|avx2` caps the kernel choice (for benchmarks);
-/// results are bitwise the same whichever runs.
+/// `MAGSIM_FIELD_KERNEL=baseline|avx2|avx512` sets the widest kernel tried (for
+/// benchmarks); results are bitwise the same whichever runs. The default is AVX2:
+/// on the Xeons measured here AVX-512 was no faster on one core (529 vs 552 M
+/// evaluations/s) and scaled worse on two (643 M/s against AVX2's 1.06 G/s), as
+/// wide vectors lower the clock.
 fn kernel_cap() -> u8 {
     match std::env::var("MAGSIM_FIELD_KERNEL").as_deref() {
         Ok("baseline") => 0,
-        Ok("avx2") => 1,
-        _ => 2,
+        Ok("avx512") => 2,
+        _ => 1,
     }
 }
 
