@@ -1,0 +1,20 @@
+//! magsim's estimator: everything that reads a log, as it would on a real robot.
+//!
+//! ```text
+//! survey.mcap ──> log::read_messages ──> map (GP over sliding windows) ─┐
+//! run.mcap ─────> log::read_robot_input (raw readings, odometry, tf) ───┴─> localizer::drive
+//!                                                                            (RoSLAC, …)
+//! run.mcap ─────> log::read_truth (scoring only) ──────────────────────────> score
+//! ```
+//!
+//! The estimator never depends on the simulator: it sees what a robot has — raw
+//! magnetometer readings, wheel odometry, the extrinsics, a map and a start pose.
+
+pub mod error;
+pub mod localizer;
+pub mod log;
+pub mod map;
+pub mod roslac;
+pub mod score;
+
+pub use error::{Error, Result};

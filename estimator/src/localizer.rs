@@ -1,0 +1,160 @@
+//! The interface every localizer shares, planar poses, and the one driver loop.
+//!
+//! A localizer gets, per 100 Hz frame, the wheel-odometry pose at that instant (in
+//! the `odom` frame: only its increments matter) and the raw readings, and answers
+//! with its pose and calibration estimate. The driver interpolates odometry to the
+//! frames, times each step, and collects the results.
+
+use nalgebra::{Matrix3, Vector3};
+
+use crate::log::{OdomSample, RobotInput};
+
+/// A planar pose (x, y in m, yaw in rad). magsim's robot drives on a flat floor, so
+/// the estimators keep z, roll and pitch at the start pose's values.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Planar {
+    pub x: f64,
+    pub y: f64,
+    pub yaw: f64,
+}
+
+impl Planar {
+    pub fn new(x: f64, y: f64, yaw: f64) -> Self {
+        Self { x, y, yaw }
+    }
+
+    /// self ∘ other.
+    pub fn compose(&self, other: &Planar) -> Planar {
+        let (s, c) = self.yaw.sin_cos();
+        Planar { x: self.x + c * other.x - s * other.y, y: self.y + s * other.x + c * other.y, yaw: wrap(self.yaw + other.yaw) }
+    }
+
+    pub fn inverse(&self) -> Planar {
+        let (s, c) = self.yaw.sin_cos();
+        Planar { x: -(c * self.x + s * self.y), y: s * self.x - c * self.y, yaw: wrap(-self.yaw) }
+    }
+
+    /// `self⁻¹ ∘ other`: other expressed in self's frame.
+    pub fn between(&self, other: &Planar) -> Planar {
+        self.inverse().compose(other)
+    }
+
+    pub fn rotation(&self) -> Matrix3<f64> {
+        rot_z(self.yaw)
+    }
+}
+
+pub fn rot_z(yaw: f64) -> Matrix3<f64> {
+    let (s, c) = yaw.sin_cos();
+    Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+}
+
+pub fn wrap(a: f64) -> f64 {
+    let mut a = a.rem_euclid(std::f64::consts::TAU);
+    if a > std::f64::consts::PI {
+        a -= std::f64::consts::TAU;
+    }
+    a
+}
+
+/// One sensor's calibration θ: `B_env_in_sensor = C · B_raw + b`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Calibration {
+    pub c: Matrix3<f64>,
+    pub b_ut: Vector3<f64>,
+}
+
+impl Calibration {
+    pub fn identity() -> Self {
+        Self { c: Matrix3::identity(), b_ut: Vector3::zeros() }
+    }
+
+    /// θ as the paper's twelve-vector (rows of C, then b).
+    pub fn theta(&self) -> [f64; 12] {
+        let mut t = [0.0; 12];
+        for r in 0..3 {
+            for k in 0..3 {
+                t[3 * r + k] = self.c[(r, k)];
+            }
+            t[9 + r] = self.b_ut[r];
+        }
+        t
+    }
+
+    pub fn from_theta(t: &[f64; 12]) -> Self {
+        Self { c: Matrix3::from_row_slice(&t[..9]), b_ut: Vector3::new(t[9], t[10], t[11]) }
+    }
+
+    pub fn apply(&self, raw_ut: &Vector3<f64>) -> Vector3<f64> {
+        self.c * raw_ut + self.b_ut
+    }
+}
+
+/// What a localizer reports after a frame.
+#[derive(Clone, Debug)]
+pub struct Estimate {
+    pub pose: Planar,
+    pub calibration: Vec<Calibration>,
+    /// Diagnostics: mean calibrated residual against the map, µT.
+    pub residual_ut: f64,
+}
+
+/// Predict with odometry, update with readings, report: the shared interface.
+pub trait Localizer {
+    fn name(&self) -> &'static str;
+    /// One frame: the odometry pose at its instant and the raw readings (µT).
+    fn step(&mut self, odom: Planar, readings_ut: &[Option<Vector3<f64>>]) -> Estimate;
+}
+
+/// Result of driving a localizer over a log.
+#[derive(Clone, Debug, Default)]
+pub struct Run {
+    pub t_ns: Vec<u64>,
+    pub estimates: Vec<Estimate>,
+    pub frame_ms: Vec<f64>,
+    /// Frames with missing readings (a sensor absent or not finite).
+    pub skipped_readings: u64,
+}
+
+/// Odometry at `t` by linear interpolation (yaw unwrapped between samples).
+pub fn odometry_at(odometry: &[OdomSample], t: u64) -> Planar {
+    let i = odometry.partition_point(|o| o.t_ns <= t);
+    let (a, b) = match i {
+        0 => (odometry[0], odometry[0]),
+        i if i >= odometry.len() => (odometry[odometry.len() - 1], odometry[odometry.len() - 1]),
+        i => (odometry[i - 1], odometry[i]),
+    };
+    let w = if b.t_ns > a.t_ns { (t.saturating_sub(a.t_ns)) as f64 / (b.t_ns - a.t_ns) as f64 } else { 0.0 };
+    Planar { x: a.x + w * (b.x - a.x), y: a.y + w * (b.y - a.y), yaw: wrap(a.yaw + w * wrap(b.yaw - a.yaw)) }
+}
+
+/// The driver loop: every frame through the localizer, timed.
+pub fn drive(localizer: &mut dyn Localizer, input: &RobotInput) -> Run {
+    let mut run = Run::default();
+    for frame in &input.frames {
+        let odom = odometry_at(&input.odometry, frame.t_ns);
+        run.skipped_readings += frame.readings_ut.iter().filter(|r| r.is_none()).count() as u64;
+        let started = std::time::Instant::now();
+        let estimate = localizer.step(odom, &frame.readings_ut);
+        run.frame_ms.push(started.elapsed().as_secs_f64() * 1e3);
+        run.t_ns.push(frame.t_ns);
+        run.estimates.push(estimate);
+    }
+    run
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn planar_algebra() {
+        let a = Planar::new(1.0, 2.0, 0.7);
+        let b = Planar::new(-0.3, 0.4, -2.0);
+        let ab = a.compose(&b);
+        let back = a.between(&ab);
+        assert!((back.x - b.x).abs() < 1e-12 && (back.y - b.y).abs() < 1e-12 && (back.yaw - b.yaw).abs() < 1e-12);
+        let id = a.compose(&a.inverse());
+        assert!(id.x.abs() < 1e-12 && id.y.abs() < 1e-12 && id.yaw.abs() < 1e-12);
+    }
+}

@@ -1,0 +1,226 @@
+//! Magnetic grid maps: B (µT, `map` frame) on a regular grid over the floor at a
+//! few heights, read by bilinear interpolation in (x, y) and linear in z, with the
+//! interpolant's exact gradient (paper IV-A: "bilinear interpolation on the grid").
+//!
+//! A map file is an MCAP with a metadata record `magsim_map` (what it is: extent,
+//! resolution, heights, units, frame, how it was made) and an attachment `grid`
+//! holding the values as little-endian f64, index order (z, y, x, component). It is
+//! validated when loaded.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use nalgebra::{Matrix3, Vector3};
+
+use crate::error::{Error, Result};
+
+/// Name of the map's metadata record and attachment.
+pub const MAP_METADATA: &str = "magsim_map";
+const GRID_ATTACHMENT: &str = "grid";
+
+/// A dense grid map.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GridMap {
+    /// (x, y) of node (0, 0), m.
+    pub origin_m: [f64; 2],
+    /// Node spacing, m.
+    pub resolution_m: f64,
+    pub nx: usize,
+    pub ny: usize,
+    /// Heights of the layers, m, increasing.
+    pub heights_m: Vec<f64>,
+    /// B in µT, index ((iz · ny + iy) · nx + ix).
+    pub values_ut: Vec<[f64; 3]>,
+    /// How the map was made (`truth`, `gp`), free text.
+    pub source: String,
+}
+
+/// B and its gradient at a point: `grad[(a, b)] = ∂B_a/∂p_b` (µT/m).
+#[derive(Clone, Copy, Debug)]
+pub struct MapSample {
+    pub b_ut: Vector3<f64>,
+    pub grad: Matrix3<f64>,
+}
+
+impl GridMap {
+    /// Sample `field_ut(p)` at every node.
+    pub fn sample(origin_m: [f64; 2], resolution_m: f64, nx: usize, ny: usize, heights_m: Vec<f64>, source: &str, field_ut: impl Fn([f64; 3]) -> [f64; 3] + Sync) -> Self {
+        use rayon::prelude::*;
+        let points: Vec<[f64; 3]> = heights_m
+            .iter()
+            .flat_map(|&z| (0..ny).flat_map(move |iy| (0..nx).map(move |ix| [origin_m[0] + ix as f64 * resolution_m, origin_m[1] + iy as f64 * resolution_m, z])))
+            .collect();
+        let values_ut = points.par_iter().with_min_len(64).map(|&p| field_ut(p)).collect();
+        Self { origin_m, resolution_m, nx, ny, heights_m, values_ut, source: source.into() }
+    }
+
+    /// Extent [[x0, x1], [y0, y1]] covered by nodes, m.
+    pub fn extent(&self) -> [[f64; 2]; 2] {
+        [
+            [self.origin_m[0], self.origin_m[0] + (self.nx - 1) as f64 * self.resolution_m],
+            [self.origin_m[1], self.origin_m[1] + (self.ny - 1) as f64 * self.resolution_m],
+        ]
+    }
+
+    /// Whether (x, y) lies inside the grid.
+    pub fn contains(&self, x: f64, y: f64) -> bool {
+        let [[x0, x1], [y0, y1]] = self.extent();
+        x >= x0 && x <= x1 && y >= y0 && y <= y1
+    }
+
+    fn node(&self, ix: usize, iy: usize, iz: usize) -> Vector3<f64> {
+        Vector3::from(self.values_ut[(iz * self.ny + iy) * self.nx + ix])
+    }
+
+    /// B and gradient at `p` (clamped into the grid; check [`GridMap::contains`]).
+    pub fn sample_at(&self, p: [f64; 3]) -> MapSample {
+        let r = self.resolution_m;
+        let fx = ((p[0] - self.origin_m[0]) / r).clamp(0.0, (self.nx - 1) as f64);
+        let fy = ((p[1] - self.origin_m[1]) / r).clamp(0.0, (self.ny - 1) as f64);
+        let ix = (fx.floor() as usize).min(self.nx.saturating_sub(2));
+        let iy = (fy.floor() as usize).min(self.ny.saturating_sub(2));
+        let (u, v) = (fx - ix as f64, fy - iy as f64);
+        let layer = |iz: usize| {
+            let (b00, b10, b01, b11) = (self.node(ix, iy, iz), self.node(ix + 1, iy, iz), self.node(ix, iy + 1, iz), self.node(ix + 1, iy + 1, iz));
+            let b = b00 * ((1.0 - u) * (1.0 - v)) + b10 * (u * (1.0 - v)) + b01 * ((1.0 - u) * v) + b11 * (u * v);
+            let dx = ((b10 - b00) * (1.0 - v) + (b11 - b01) * v) / r;
+            let dy = ((b01 - b00) * (1.0 - u) + (b11 - b10) * u) / r;
+            (b, dx, dy)
+        };
+        let nz = self.heights_m.len();
+        let (b, dx, dy, dz) = if nz == 1 {
+            let (b, dx, dy) = layer(0);
+            (b, dx, dy, Vector3::zeros())
+        } else {
+            let iz = self.heights_m.partition_point(|&h| h <= p[2]).clamp(1, nz - 1) - 1;
+            let (z0, z1) = (self.heights_m[iz], self.heights_m[iz + 1]);
+            let w = ((p[2] - z0) / (z1 - z0)).clamp(0.0, 1.0);
+            let (b0, dx0, dy0) = layer(iz);
+            let (b1, dx1, dy1) = layer(iz + 1);
+            (b0 * (1.0 - w) + b1 * w, dx0 * (1.0 - w) + dx1 * w, dy0 * (1.0 - w) + dy1 * w, (b1 - b0) / (z1 - z0))
+        };
+        MapSample { b_ut: b, grad: Matrix3::from_columns(&[dx, dy, dz]) }
+    }
+
+    /// Write the map as an MCAP file (temporary name, then renamed).
+    pub fn write(&self, path: &Path, extra: BTreeMap<String, String>) -> Result<()> {
+        let io = |source: std::io::Error| Error::Io { path: path.into(), source };
+        let tmp = path.with_file_name(format!(".{}.partial-{}", path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(), std::process::id()));
+        let result = (|| -> Result<()> {
+            let file = std::fs::File::create(&tmp).map_err(io)?;
+            let map_err = |e: mcap::McapError| Error::Log { path: path.into(), message: e.to_string() };
+            let mut w = mcap::WriteOptions::new().compression(Some(mcap::Compression::Zstd)).compression_threads(0).create(std::io::BufWriter::new(file)).map_err(map_err)?;
+            let mut meta = extra;
+            meta.insert("format".into(), "magsim grid map 1".into());
+            meta.insert("frame_id".into(), "map".into());
+            meta.insert("units".into(), "uT".into());
+            meta.insert("origin_m".into(), format!("{},{}", self.origin_m[0], self.origin_m[1]));
+            meta.insert("resolution_m".into(), self.resolution_m.to_string());
+            meta.insert("nx".into(), self.nx.to_string());
+            meta.insert("ny".into(), self.ny.to_string());
+            meta.insert("heights_m".into(), self.heights_m.iter().map(|h| h.to_string()).collect::<Vec<_>>().join(","));
+            meta.insert("layout".into(), "f64 little-endian, index ((z * ny + y) * nx + x) * 3 + component".into());
+            meta.insert("source".into(), self.source.clone());
+            w.write_metadata(&mcap::records::Metadata { name: MAP_METADATA.into(), metadata: meta }).map_err(map_err)?;
+            let mut data = Vec::with_capacity(self.values_ut.len() * 24);
+            for v in &self.values_ut {
+                for c in v {
+                    data.extend_from_slice(&c.to_le_bytes());
+                }
+            }
+            w.attach(&mcap::Attachment { log_time: 0, create_time: 0, name: GRID_ATTACHMENT.into(), media_type: "application/octet-stream".into(), data: data.into() }).map_err(map_err)?;
+            w.finish().map_err(map_err)?;
+            Ok(())
+        })();
+        match result {
+            Ok(()) => std::fs::rename(&tmp, path).map_err(io),
+            Err(e) => {
+                let _ = std::fs::remove_file(&tmp);
+                Err(e)
+            }
+        }
+    }
+
+    /// Load and validate a map file.
+    pub fn read(path: &Path) -> Result<Self> {
+        let bad = |what: String| Error::Map { path: path.into(), what };
+        let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.into(), source })?;
+        let summary = mcap::Summary::read(&bytes).map_err(|e| bad(e.to_string()))?.ok_or_else(|| bad("no summary section (truncated?)".into()))?;
+        let meta_index = summary.metadata_indexes.iter().find(|m| m.name == MAP_METADATA).ok_or_else(|| bad(format!("no '{MAP_METADATA}' metadata record")))?;
+        let meta = mcap::read::metadata(&bytes, meta_index).map_err(|e| bad(e.to_string()))?.metadata;
+        let get = |k: &str| meta.get(k).ok_or_else(|| bad(format!("metadata lacks '{k}'")));
+        if get("frame_id")? != "map" || get("units")? != "uT" {
+            return Err(bad(format!("map is in frame '{}' with units '{}'; expected 'map' and 'uT'", get("frame_id")?, get("units")?)));
+        }
+        let num = |k: &str| -> Result<f64> { get(k)?.parse::<f64>().map_err(|_| bad(format!("'{k}' is not a number"))) };
+        let origin: Vec<f64> = get("origin_m")?.split(',').map(|s| s.trim().parse::<f64>()).collect::<std::result::Result<_, _>>().map_err(|_| bad("bad origin_m".into()))?;
+        let heights_m: Vec<f64> = get("heights_m")?.split(',').map(|s| s.trim().parse::<f64>()).collect::<std::result::Result<_, _>>().map_err(|_| bad("bad heights_m".into()))?;
+        let (resolution_m, nx, ny) = (num("resolution_m")?, num("nx")? as usize, num("ny")? as usize);
+        if origin.len() != 2 || !origin.iter().all(|v| v.is_finite()) || !(resolution_m > 0.0 && resolution_m.is_finite()) || nx < 2 || ny < 2 {
+            return Err(bad("origin, resolution and size must be finite and positive, with at least 2 × 2 nodes".into()));
+        }
+        if heights_m.is_empty() || heights_m.windows(2).any(|w| !(w[1] > w[0])) || !heights_m.iter().all(|h| h.is_finite()) {
+            return Err(bad("heights must be finite and increasing".into()));
+        }
+        let att_index = summary.attachment_indexes.iter().find(|a| a.name == GRID_ATTACHMENT).ok_or_else(|| bad("no 'grid' attachment".into()))?;
+        let att = mcap::read::attachment(&bytes, att_index).map_err(|e| bad(e.to_string()))?;
+        let expected = nx * ny * heights_m.len() * 3 * 8;
+        if att.data.len() != expected {
+            return Err(bad(format!("grid holds {} bytes, {nx} × {ny} × {} nodes need {expected}", att.data.len(), heights_m.len())));
+        }
+        let values: Vec<f64> = att.data.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8]))).collect();
+        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+            return Err(bad(format!("grid value {i} is not finite")));
+        }
+        let values_ut = values.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+        Ok(Self { origin_m: [origin[0], origin[1]], resolution_m, nx, ny, heights_m, values_ut, source: meta.get("source").cloned().unwrap_or_default() })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A smooth analytic field to test interpolation against.
+    fn field(p: [f64; 3]) -> [f64; 3] {
+        [20.0 + 3.0 * (p[0] * 0.7).sin() + p[2], -5.0 + 2.0 * (p[1] * 0.9).cos() * p[0] * 0.1, -44.0 + 0.5 * p[0] * p[1] - 2.0 * p[2]]
+    }
+
+    #[test]
+    fn map_gradient_matches_finite_differences() {
+        let map = GridMap::sample([0.0, 0.0], 0.1, 60, 50, vec![0.1, 0.2, 0.3], "test", field);
+        let h = 1e-6;
+        // Points off the nodes: the bilinear gradient jumps across cell edges.
+        for p in [[1.234, 2.345, 0.17], [4.01, 0.33, 0.26], [2.53, 4.57, 0.12]] {
+            let s = map.sample_at(p);
+            for j in 0..3 {
+                let (mut pp, mut pm) = (p, p);
+                pp[j] += h;
+                pm[j] -= h;
+                let fd = (map.sample_at(pp).b_ut - map.sample_at(pm).b_ut) / (2.0 * h);
+                for a in 0..3 {
+                    assert!((s.grad[(a, j)] - fd[a]).abs() < 1e-5, "∂B{a}/∂p{j}: {} vs {}", s.grad[(a, j)], fd[a]);
+                }
+            }
+            // The interpolant reproduces a smooth field to second order in the spacing.
+            let b = field(p);
+            assert!((s.b_ut - Vector3::from(b)).norm() < 0.02);
+        }
+    }
+
+    #[test]
+    fn map_file_round_trips_and_is_validated() {
+        let dir = std::env::temp_dir().join(format!("magsim-map-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("m.mcap");
+        let map = GridMap::sample([1.0, 2.0], 0.5, 4, 3, vec![0.2], "truth", field);
+        map.write(&path, BTreeMap::new()).unwrap();
+        assert_eq!(GridMap::read(&path).unwrap(), map);
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+        assert!(GridMap::read(&path).unwrap_err().to_string().contains("m.mcap"));
+        std::fs::write(&path, b"not a map").unwrap();
+        assert!(GridMap::read(&path).is_err());
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}

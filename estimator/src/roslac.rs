@@ -1,0 +1,378 @@
+//! RoSLAC: robust simultaneous localization and calibration (paper Section IV).
+//!
+//! Each frame:
+//! 1. predict the pose with the odometry increment;
+//! 2. accumulate the sequence: the frames of the last `window_m` of odometry, each
+//!    placed relative to the current one by odometry (Eq. 12–14);
+//! 3. alternate (`alternations` times):
+//!    a. per-sensor calibration by mini-batch gradient descent with L2
+//!       regularisation on the window, given the pose (Eq. 15–17);
+//!    b. the pose by Gauss-Newton on the manifold, given the calibration
+//!       (Eq. 18–21);
+//! 4. the recursive least-squares post-filter of each sensor's θ over every frame
+//!    so far at its optimized pose (Eq. 22–25), in information form.
+//!
+//! Choices where the paper is silent, documented:
+//! - The state is planar (x, y, yaw): the robot drives on a flat floor; z, roll and
+//!   pitch stay at the start pose's values.
+//! - The Gauss-Newton cost adds a prior on the odometry prediction
+//!   (`prior_xy_m`, `prior_yaw_rad` per frame), so a flat field cannot pull the pose
+//!   far; where the field is informative the readings dominate.
+//! - The gradient step is preconditioned per parameter (the C entries multiply raw
+//!   fields of ~50 µT, the b entries 1), and the L2 term pulls C toward I rather than
+//!   toward 0, which would bias the scale.
+//! - Each frame's descent starts from the RLS estimate (all data so far) rather than
+//!   from the previous window's, and Gauss-Newton uses the descended θ.
+//! - The RLS prior is θ = (I, 0) with a weak information `rls_prior`.
+
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+
+use crate::localizer::{rot_z, Calibration, Estimate, Localizer, Planar};
+use crate::map::GridMap;
+
+/// RoSLAC settings.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RoslacConfig {
+    /// Sequence length l in odometry distance, m. Default 0.5 (the paper's).
+    pub window_m: f64,
+    /// Frames of the window used (evenly subsampled). Default 12.
+    pub window_samples: usize,
+    /// Frames kept at most in the window (a robot turning in place makes no
+    /// distance). Default 150.
+    pub max_window_frames: usize,
+    /// Outer alternations of calibration and pose. Default 2.
+    pub alternations: usize,
+    /// Gradient steps per alternation. Default 3.
+    pub sgd_iterations: usize,
+    /// Learning rate of the preconditioned descent (1 solves a well-conditioned
+    /// window in one step). Default 0.5.
+    pub learning_rate: f64,
+    /// L2 weight λ on C − I, relative to the window's data. Default 1e-3.
+    pub l2: f64,
+    /// Gauss-Newton iterations per alternation. Default 2.
+    pub gn_iterations: usize,
+    /// Reading residual σ for the pose cost (noise plus map error), µT. Default 0.5.
+    pub residual_sigma_ut: f64,
+    /// Prior σ on the odometry prediction per frame, m and rad. Defaults 0.01, 0.003.
+    pub prior_xy_m: f64,
+    pub prior_yaw_rad: f64,
+    /// Information of the RLS prior θ = (I, 0), per parameter. Default 1.
+    pub rls_prior: f64,
+}
+
+impl Default for RoslacConfig {
+    fn default() -> Self {
+        Self {
+            window_m: 0.5,
+            window_samples: 12,
+            max_window_frames: 150,
+            alternations: 2,
+            sgd_iterations: 3,
+            learning_rate: 0.5,
+            l2: 1e-3,
+            gn_iterations: 2,
+            residual_sigma_ut: 0.5,
+            prior_xy_m: 0.01,
+            prior_yaw_rad: 0.003,
+            rls_prior: 1.0,
+        }
+    }
+}
+
+type M12 = SMatrix<f64, 12, 12>;
+type V12 = SVector<f64, 12>;
+
+/// Gradient of ½ Σ ‖C B_raw + b − g‖² / n with respect to C and b (Eq. 17 without
+/// the regularisation).
+pub fn calibration_gradient(theta: &Calibration, raw_ut: &[Vector3<f64>], targets_ut: &[Vector3<f64>]) -> (Matrix3<f64>, Vector3<f64>) {
+    let n = raw_ut.len().max(1) as f64;
+    let (mut grad_c, mut grad_b) = (Matrix3::zeros(), Vector3::zeros());
+    for (b, g) in raw_ut.iter().zip(targets_ut) {
+        let r = theta.apply(b) - g;
+        grad_c += r * b.transpose();
+        grad_b += r;
+    }
+    (grad_c / n, grad_b / n)
+}
+
+/// A past frame kept for the sequence.
+#[derive(Clone)]
+struct Past {
+    odom: Planar,
+    readings: Vec<Option<Vector3<f64>>>,
+    travelled_m: f64,
+}
+
+/// One window sample for one sensor: sensor pose in the current base frame and the
+/// raw reading.
+#[derive(Clone, Copy)]
+struct Sample {
+    /// Rotation of the sensor in the current `base_link` (before the yaw of x).
+    r_in_base: Matrix3<f64>,
+    /// Position of the sensor in the current `base_link`.
+    p_in_base: Vector3<f64>,
+    raw_ut: Vector3<f64>,
+}
+
+/// The RoSLAC localizer.
+pub struct Roslac {
+    config: RoslacConfig,
+    map: GridMap,
+    /// Extrinsics: rotation and position of each sensor in `base_link`.
+    extrinsics: Vec<(Matrix3<f64>, Vector3<f64>)>,
+    z0: f64,
+    pose: Planar,
+    last_odom: Option<Planar>,
+    travelled_m: f64,
+    history: std::collections::VecDeque<Past>,
+    sgd: Vec<Calibration>,
+    /// RLS information matrix and vector per sensor.
+    rls_a: Vec<M12>,
+    rls_c: Vec<V12>,
+    rls: Vec<Calibration>,
+}
+
+impl Roslac {
+    /// `start` is the start pose in `map` (x, y, yaw) and `z0` the base's height.
+    pub fn new(config: RoslacConfig, map: GridMap, extrinsics: Vec<(Matrix3<f64>, Vector3<f64>)>, start: Planar, z0: f64) -> Self {
+        let n = extrinsics.len();
+        let prior = config.rls_prior;
+        let theta0 = V12::from_column_slice(&Calibration::identity().theta());
+        Self {
+            map,
+            extrinsics,
+            z0,
+            pose: start,
+            last_odom: None,
+            travelled_m: 0.0,
+            history: Default::default(),
+            sgd: vec![Calibration::identity(); n],
+            rls_a: vec![M12::identity() * prior; n],
+            rls_c: vec![theta0 * prior; n],
+            rls: vec![Calibration::identity(); n],
+            config,
+        }
+    }
+
+    /// Gather the window: frames within `window_m` of odometry, subsampled.
+    fn window(&self, odom: &Planar) -> Vec<Vec<Sample>> {
+        let n = self.extrinsics.len();
+        let mut per_sensor = vec![Vec::new(); n];
+        let frames: Vec<&Past> = self.history.iter().rev().take_while(|p| self.travelled_m - p.travelled_m <= self.config.window_m).collect();
+        let k = self.config.window_samples.max(1);
+        let step = (frames.len() as f64 / k as f64).max(1.0);
+        let mut f = 0.0;
+        while (f as usize) < frames.len() {
+            let past = frames[f as usize];
+            let rel = odom.between(&past.odom); // past frame in the current base frame
+            let (r_rel, t_rel) = (rot_z(rel.yaw), Vector3::new(rel.x, rel.y, 0.0));
+            for (i, (r_m, p_m)) in self.extrinsics.iter().enumerate() {
+                if let Some(raw) = past.readings[i] {
+                    per_sensor[i].push(Sample { r_in_base: r_rel * r_m, p_in_base: t_rel + r_rel * p_m, raw_ut: raw });
+                }
+            }
+            f += step;
+        }
+        per_sensor
+    }
+
+    /// Predicted field in the sensor frame for a window sample at pose `x`, and its
+    /// Jacobian with respect to (x, y, yaw).
+    fn predict(&self, x: &Planar, s: &Sample) -> (Vector3<f64>, SMatrix<f64, 3, 3>) {
+        let r_yaw = rot_z(x.yaw);
+        let p_rot = r_yaw * s.p_in_base;
+        let p = Vector3::new(x.x, x.y, self.z0) + p_rot;
+        let r_sensor = r_yaw * s.r_in_base;
+        let m = self.map.sample_at([p.x, p.y, p.z]);
+        let g = r_sensor.transpose() * m.b_ut;
+        let rt_grad = r_sensor.transpose() * m.grad;
+        let dpsi_p = Vector3::new(-p_rot.y, p_rot.x, 0.0); // e_z × R_z p
+        // d/dψ R_z(ψ)ᵀ v = −[e_z]× R_z(ψ)ᵀ v
+        let rt_b = r_yaw.transpose() * m.b_ut;
+        let d_rt = Vector3::new(rt_b.y, -rt_b.x, 0.0); // −e_z × v
+        let dg_dpsi = rt_grad * dpsi_p + s.r_in_base.transpose() * d_rt;
+        (g, SMatrix::<f64, 3, 3>::from_columns(&[rt_grad.column(0).into(), rt_grad.column(1).into(), dg_dpsi]))
+    }
+
+    /// Eq. 15–17: preconditioned mini-batch descent of one sensor's θ on the window.
+    fn descend(&self, theta: &mut Calibration, samples: &[Sample], pose: &Planar) {
+        if samples.is_empty() {
+            return;
+        }
+        let targets: Vec<Vector3<f64>> = samples.iter().map(|s| self.predict(pose, s).0).collect();
+        let n = samples.len() as f64;
+        let b2 = samples.iter().map(|s| s.raw_ut.norm_squared()).sum::<f64>() / n / 3.0;
+        let raw: Vec<Vector3<f64>> = samples.iter().map(|s| s.raw_ut).collect();
+        for _ in 0..self.config.sgd_iterations {
+            let (mut grad_c, grad_b) = calibration_gradient(theta, &raw, &targets);
+            grad_c += (theta.c - Matrix3::identity()) * (self.config.l2 * b2);
+            theta.c -= grad_c * (self.config.learning_rate / (b2 * 3.0).max(1e-9));
+            theta.b_ut -= grad_b * self.config.learning_rate;
+        }
+    }
+
+    /// Eq. 18–21: Gauss-Newton of the pose with the odometry prior.
+    fn gauss_newton(&self, pose: Planar, prediction: &Planar, window: &[Vec<Sample>], calib: &[Calibration]) -> (Planar, f64) {
+        let mut x = pose;
+        let w = 1.0 / self.config.residual_sigma_ut.powi(2);
+        let prior = SVector::<f64, 3>::new(self.config.prior_xy_m.powi(-2), self.config.prior_xy_m.powi(-2), self.config.prior_yaw_rad.powi(-2));
+        let mut mean_residual = 0.0;
+        for _ in 0..self.config.gn_iterations {
+            let mut h = SMatrix::<f64, 3, 3>::from_diagonal(&prior);
+            let dx_prior = SVector::<f64, 3>::new(x.x - prediction.x, x.y - prediction.y, crate::localizer::wrap(x.yaw - prediction.yaw));
+            let mut g = SVector::<f64, 3>::from_iterator(prior.iter().zip(dx_prior.iter()).map(|(p, d)| p * d));
+            let (mut sum_r, mut count) = (0.0, 0.0);
+            for (samples, theta) in window.iter().zip(calib) {
+                for s in samples {
+                    let (pred, dpred) = self.predict(&x, s);
+                    let r = theta.apply(&s.raw_ut) - pred;
+                    let j = -dpred; // ∂r/∂x
+                    h += j.transpose() * j * w;
+                    g += j.transpose() * r * w;
+                    sum_r += r.norm();
+                    count += 1.0;
+                }
+            }
+            mean_residual = if count > 0.0 { sum_r / count } else { 0.0 };
+            let Some(dx) = h.cholesky().map(|c| c.solve(&(-g))) else { break };
+            x = Planar::new(x.x + dx[0], x.y + dx[1], crate::localizer::wrap(x.yaw + dx[2]));
+            if dx.norm() < 1e-6 {
+                break;
+            }
+        }
+        (x, mean_residual)
+    }
+
+    /// Eq. 22–25: add the current frame to each sensor's least squares at the
+    /// optimized pose.
+    fn post_filter(&mut self, readings: &[Option<Vector3<f64>>]) {
+        let pose = self.pose;
+        for i in 0..self.extrinsics.len() {
+            let Some(raw) = readings[i] else { continue };
+            let (r_m, p_m) = self.extrinsics[i];
+            let s = Sample { r_in_base: r_m, p_in_base: p_m, raw_ut: raw };
+            let g = self.predict(&pose, &s).0;
+            // H = [Bᵀ 0 0 1 0 0; 0 Bᵀ 0 0 1 0; 0 0 Bᵀ 0 0 1] (Eq. 7)
+            let mut hm = SMatrix::<f64, 3, 12>::zeros();
+            for r in 0..3 {
+                for k in 0..3 {
+                    hm[(r, 3 * r + k)] = raw[k];
+                }
+                hm[(r, 9 + r)] = 1.0;
+            }
+            self.rls_a[i] += hm.transpose() * hm;
+            self.rls_c[i] += hm.transpose() * g;
+            if let Some(theta) = self.rls_a[i].cholesky().map(|c| c.solve(&self.rls_c[i])) {
+                let t: [f64; 12] = std::array::from_fn(|k| theta[k]);
+                self.rls[i] = Calibration::from_theta(&t);
+            }
+        }
+    }
+
+    /// The RLS information matrix of sensor `i` (for observability diagnostics).
+    pub fn calibration_information(&self, i: usize) -> &M12 {
+        &self.rls_a[i]
+    }
+}
+
+impl Localizer for Roslac {
+    fn name(&self) -> &'static str {
+        "roslac"
+    }
+
+    fn step(&mut self, odom: Planar, readings_ut: &[Option<Vector3<f64>>]) -> Estimate {
+        // 1. Predict with the odometry increment.
+        let increment = self.last_odom.map(|o| o.between(&odom)).unwrap_or_default();
+        self.travelled_m += (increment.x.powi(2) + increment.y.powi(2)).sqrt();
+        self.last_odom = Some(odom);
+        let prediction = self.pose.compose(&increment);
+        self.history.push_back(Past { odom, readings: readings_ut.to_vec(), travelled_m: self.travelled_m });
+        while self.history.len() > self.config.max_window_frames {
+            self.history.pop_front();
+        }
+        // 2. Sequence accumulation (Eq. 12–14).
+        let window = self.window(&odom);
+        // 3. Alternating optimization.
+        let mut pose = prediction;
+        let mut residual = 0.0;
+        let mut calib: Vec<Calibration> = self.rls.clone();
+        for _ in 0..self.config.alternations {
+            // a. calibration by gradient descent (Eq. 15–17), warm-started from the RLS θ
+            for (theta, samples) in calib.iter_mut().zip(&window) {
+                self.descend(theta, samples, &pose);
+            }
+            // b. pose by Gauss-Newton (Eq. 18–21)
+            let (x, r) = self.gauss_newton(pose, &prediction, &window, &calib);
+            pose = x;
+            residual = r;
+        }
+        self.pose = pose;
+        self.sgd = calib;
+        // 4. RLS post-filter (Eq. 22–25).
+        self.post_filter(readings_ut);
+        Estimate { pose: self.pose, calibration: self.rls.clone(), residual_ut: residual }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn test_map() -> GridMap {
+        GridMap::sample([0.0, 0.0], 0.1, 80, 80, vec![0.1, 0.2, 0.3], "test", |p| {
+            [20.0 + 4.0 * (p[0] * 1.3).sin() * (p[1] * 0.7).cos() + 3.0 * p[2], 2.0 + 5.0 * (p[1] * 1.1).sin(), -44.0 + 3.0 * (p[0] * 0.9 + p[1] * 0.4).cos() - 2.0 * p[2]]
+        })
+    }
+
+    #[test]
+    fn pose_jacobian_matches_finite_differences() {
+        let map = test_map();
+        let r_m = nalgebra::Rotation3::from_euler_angles(0.3, -0.2, 1.1).into_inner();
+        let roslac = Roslac::new(RoslacConfig::default(), map, vec![(r_m, Vector3::new(0.3, 0.1, 0.08))], Planar::default(), 0.12);
+        let s = Sample { r_in_base: rot_z(0.4) * r_m, p_in_base: Vector3::new(0.25, -0.3, 0.08), raw_ut: Vector3::zeros() };
+        let x = Planar::new(3.3, 4.1, 0.7);
+        let (_, j) = roslac.predict(&x, &s);
+        let h = 1e-6;
+        for k in 0..3 {
+            let mut xp = x;
+            let mut xm = x;
+            match k {
+                0 => {
+                    xp.x += h;
+                    xm.x -= h
+                }
+                1 => {
+                    xp.y += h;
+                    xm.y -= h
+                }
+                _ => {
+                    xp.yaw += h;
+                    xm.yaw -= h
+                }
+            }
+            let fd = (roslac.predict(&xp, &s).0 - roslac.predict(&xm, &s).0) / (2.0 * h);
+            for a in 0..3 {
+                assert!((j[(a, k)] - fd[a]).abs() < 1e-4 * (1.0 + fd[a].abs()), "∂g{a}/∂x{k}: {} vs {}", j[(a, k)], fd[a]);
+            }
+        }
+    }
+
+    #[test]
+    fn calibration_gradient_matches_finite_differences() {
+        let raw = [Vector3::new(20.0, -3.0, -40.0), Vector3::new(15.0, 6.0, -46.0), Vector3::new(25.0, 1.0, -38.0)];
+        let targets = [Vector3::new(22.0, -1.0, -41.0), Vector3::new(16.0, 8.0, -47.0), Vector3::new(27.0, 2.0, -40.0)];
+        let theta = Calibration { c: Matrix3::new(1.05, 0.02, 0.0, -0.01, 0.97, 0.03, 0.0, 0.01, 1.02), b_ut: Vector3::new(1.0, -2.0, 0.5) };
+        let cost = |t: &Calibration| raw.iter().zip(&targets).map(|(b, g)| (t.apply(b) - g).norm_squared()).sum::<f64>() / 2.0 / 3.0;
+        let (gc, gb) = calibration_gradient(&theta, &raw, &targets);
+        let grad: Vec<f64> = (0..9).map(|k| gc[(k / 3, k % 3)]).chain(gb.iter().copied()).collect();
+        for k in 0..12 {
+            let mut tp = theta.theta();
+            let mut tm = theta.theta();
+            tp[k] += 1e-6;
+            tm[k] -= 1e-6;
+            let fd = (cost(&Calibration::from_theta(&tp)) - cost(&Calibration::from_theta(&tm))) / 2e-6;
+            assert!((grad[k] - fd).abs() < 1e-5 * (1.0 + fd.abs()), "θ{k}: {} vs {fd}", grad[k]);
+        }
+    }
+}
