@@ -17,6 +17,69 @@ pub enum Command {
     Generate(GenerateArgs),
     /// Print the world's magnetic sources as JSON (Earth's field and every dipole).
     Sources(SourcesArgs),
+    /// Build a magnetic grid map from a survey log (GP regression) or the true field.
+    Map(MapArgs),
+    /// Estimate pose and calibration from a log and a map; write an estimate log.
+    Estimate(EstimateArgs),
+    /// Score an estimate against the ground truth in the log.
+    Score(ScoreArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct MapArgs {
+    /// Survey log to map from (GP regression over sliding windows).
+    #[arg(long, conflicts_with = "truth")]
+    pub survey: Option<PathBuf>,
+    /// Sample the true field of --world instead.
+    #[arg(long)]
+    pub truth: bool,
+    /// World file for --truth (default: the embedded warehouse).
+    #[arg(long)]
+    pub world: Option<PathBuf>,
+    /// Grid spacing, m.
+    #[arg(long, default_value_t = 0.1)]
+    pub resolution: f64,
+    /// Seed of the survey's pose noise (LiDAR-like, see `magsim map --help`).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output map (.mcap).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(Args, Debug)]
+pub struct EstimateArgs {
+    /// Run log (.mcap): raw readings, odometry, extrinsics.
+    #[arg(long)]
+    pub log: PathBuf,
+    /// Map (.mcap) from `magsim map`.
+    #[arg(long)]
+    pub map: PathBuf,
+    /// Method.
+    #[arg(long, default_value = "roslac", value_parser = ["roslac"])]
+    pub method: String,
+    /// Seed of the start-pose noise.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output estimate log (.mcap).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(Args, Debug)]
+pub struct ScoreArgs {
+    /// The run log with its ground truth.
+    #[arg(long)]
+    pub log: PathBuf,
+    /// The estimate log from `magsim estimate`.
+    #[arg(long)]
+    pub estimate: PathBuf,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Also write ground truth and estimate as TUM trajectories into this folder.
+    #[arg(long = "tum-dir")]
+    pub tum_dir: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]

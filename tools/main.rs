@@ -2,7 +2,10 @@
 //! estimators. One file per subcommand; `main` alone maps errors to exit codes.
 
 mod args;
+mod estimate;
 mod generate;
+mod map;
+mod score;
 mod progress;
 mod sources;
 
@@ -20,6 +23,9 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         args::Command::Generate(a) => generate::run(a),
         args::Command::Sources(a) => sources::run(a),
+        args::Command::Map(a) => map::run(a),
+        args::Command::Estimate(a) => estimate::run(a),
+        args::Command::Score(a) => score::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -11,6 +11,7 @@
 //! magnetometer readings, wheel odometry, the extrinsics, a map and a start pose.
 
 pub mod error;
+pub mod gp;
 pub mod localizer;
 pub mod log;
 pub mod map;

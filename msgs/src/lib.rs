@@ -29,6 +29,7 @@ pub mod topics {
     pub const TRUTH_CALIBRATION: &str = "/truth/calibration";
     pub const ESTIMATE_POSE: &str = "/estimate/pose";
     pub const ESTIMATE_CALIBRATION: &str = "/estimate/calibration";
+    pub const ESTIMATE_DIAGNOSTICS: &str = "/estimate/diagnostics";
     /// Name of the metadata record holding the run's settings.
     pub const METADATA_NAME: &str = "magsim";
 }
@@ -255,6 +256,19 @@ pub struct MagnetometerCalibration {
     pub b: FixedF64<3>,
 }
 
+/// `magsim_msgs/msg/EstimatorDiagnostics`: one estimator frame.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct EstimatorDiagnostics {
+    pub header: Header,
+    pub method: String,
+    /// Wall time of the frame's step, ms.
+    pub frame_ms: f64,
+    /// Mean calibrated residual against the map, µT.
+    pub residual_ut: f64,
+    /// Readings missing or not finite in this frame.
+    pub skipped_readings: u32,
+}
+
 /// A ROS 2 message type magsim logs: its full name and schema text.
 pub trait RosMessage: Serialize + for<'de> Deserialize<'de> {
     const SCHEMA: Schema;
@@ -273,6 +287,7 @@ ros_message! {
     TfMessage => TF_MESSAGE,
     PoseStamped => POSE_STAMPED,
     MagnetometerCalibration => MAGNETOMETER_CALIBRATION,
+    EstimatorDiagnostics => ESTIMATOR_DIAGNOSTICS,
 }
 
 /// A message that does not decode as its schema says.

@@ -105,3 +105,11 @@ pub const MAGNETOMETER_CALIBRATION: Schema = Schema {
     text: "string frame_id\nfloat64[9] c\nfloat64[3] b\n",
 };
 
+
+pub const ESTIMATOR_DIAGNOSTICS: Schema = Schema {
+    name: "magsim_msgs/msg/EstimatorDiagnostics",
+    text: concat!(
+        "std_msgs/Header header\nstring method\nfloat64 frame_ms\nfloat64 residual_ut\nuint32 skipped_readings\n",
+        header_deps!()
+    ),
+};

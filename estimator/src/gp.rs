@@ -1,0 +1,195 @@
+//! Magnetic mapping by Gaussian-process regression over sliding local windows
+//! (paper IV-A, its s-GPR idea): the floor is cut into blocks; each block's nodes are
+//! predicted from the survey samples within the block and a margin around it, with a
+//! squared-exponential kernel and the mean field of the survey as prior mean (the
+//! "local-scale Earth field"). Each field component is regressed independently with
+//! the same kernel, so one Cholesky factor serves all three.
+//!
+//! The survey's poses are LiDAR-like: its ground truth plus noise (σ = 2 cm per
+//! axis, 0.2° in yaw, seeded), as a LiDAR relocalization on a prebuilt point cloud
+//! gives (paper V-A). Its sensors are calibrated: the readings are corrected with the
+//! survey log's own calibration (the mapping robot is calibrated beforehand), and
+//! the same holds for a survey recorded with `--distortion identity`.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+
+use crate::error::{Error, Result};
+use crate::map::GridMap;
+
+/// GP mapping settings (fixed hyperparameters, chosen for the warehouse's field:
+/// anomalies of several µT varying over tens of centimetres).
+#[derive(Clone, Copy, Debug)]
+pub struct GpConfig {
+    /// Kernel length scale, m. Default 0.25.
+    pub length_m: f64,
+    /// Prior σ of the anomaly, µT. Default 6.
+    pub sigma_f_ut: f64,
+    /// Observation noise σ (sensor noise plus pose noise through the gradient), µT. Default 0.4.
+    pub sigma_n_ut: f64,
+    /// Block side, m. Default 1.5.
+    pub block_m: f64,
+    /// Margin of training data around a block, m. Default 0.6.
+    pub margin_m: f64,
+    /// One training sample per sensor every this distance of travel, m. Default 0.05.
+    pub sample_spacing_m: f64,
+    /// Most training points per block (the nearest are kept). Default 900.
+    pub max_points: usize,
+}
+
+impl Default for GpConfig {
+    fn default() -> Self {
+        Self { length_m: 0.25, sigma_f_ut: 6.0, sigma_n_ut: 0.4, block_m: 1.5, margin_m: 0.6, sample_spacing_m: 0.05, max_points: 900 }
+    }
+}
+
+/// LiDAR-like pose noise of the survey.
+pub const SURVEY_SIGMA_M: f64 = 0.02;
+pub const SURVEY_SIGMA_RAD: f64 = 0.0035;
+
+/// Training samples (position in map, field in map, µT) from a survey log.
+pub fn survey_samples(path: &Path, config: &GpConfig, seed: u64) -> Result<(Vec<Vector3<f64>>, Vec<Vector3<f64>>, String)> {
+    let input = crate::log::read_robot_input(path)?;
+    let truth = crate::log::read_truth(path)?;
+    let n = input.sensors.len();
+    let calibration: Vec<(Matrix3<f64>, Vector3<f64>)> = (0..n)
+        .map(|i| match truth.calibration.get(&i) {
+            Some((c, b)) => (Matrix3::from_row_slice(c), Vector3::from(*b)),
+            None => (Matrix3::identity(), Vector3::zeros()),
+        })
+        .collect();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let (nxy, nyaw) = (Normal::new(0.0, SURVEY_SIGMA_M).expect("σ > 0"), Normal::new(0.0, SURVEY_SIGMA_RAD).expect("σ > 0"));
+    let (mut positions, mut fields) = (Vec::new(), Vec::new());
+    let mut last: Option<Vector3<f64>> = None;
+    for frame in &input.frames {
+        let Some(pose) = truth.poses.get(&frame.t_ns) else { continue };
+        let p = pose.translation.vector;
+        if last.is_some_and(|l| (p - l).norm() < config.sample_spacing_m) {
+            continue;
+        }
+        last = Some(p);
+        let noise = nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::new(nxy.sample(&mut rng), nxy.sample(&mut rng), 0.0),
+            nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, nyaw.sample(&mut rng)),
+        );
+        let lidar_pose = noise * pose;
+        for (i, s) in input.sensors.iter().enumerate() {
+            let Some(raw) = frame.readings_ut[i] else { continue };
+            let (c, b) = calibration[i];
+            let map_from_sensor = lidar_pose * s.base_from_sensor;
+            positions.push(map_from_sensor.translation.vector);
+            fields.push(map_from_sensor.rotation * (c * raw + b));
+        }
+    }
+    if positions.is_empty() {
+        return Err(Error::Missing { path: path.into(), what: "no survey readings paired with poses".into() });
+    }
+    let report = format!("{} training samples from {} frames ({} damaged)", positions.len(), input.frames.len(), if input.report.damage.is_some() { "log" } else { "none" });
+    Ok((positions, fields, report))
+}
+
+/// Build a map over the survey's extent (plus 1 m) from its samples.
+pub fn map_from_survey(path: &Path, resolution_m: f64, heights_m: &[f64], seed: u64) -> Result<(GridMap, String)> {
+    let config = GpConfig::default();
+    let (positions, fields, report) = survey_samples(path, &config, seed)?;
+    let map = regress(&positions, &fields, resolution_m, heights_m, &config);
+    Ok((map, report))
+}
+
+/// The sliding-window regression itself.
+pub fn regress(positions: &[Vector3<f64>], fields: &[Vector3<f64>], resolution_m: f64, heights_m: &[f64], config: &GpConfig) -> GridMap {
+    use rayon::prelude::*;
+    let mean = fields.iter().sum::<Vector3<f64>>() / fields.len() as f64;
+    let (mut lo, mut hi) = (positions[0], positions[0]);
+    for p in positions {
+        lo = lo.inf(p);
+        hi = hi.sup(p);
+    }
+    let origin = [((lo.x - 1.0) / resolution_m).floor() * resolution_m, ((lo.y - 1.0) / resolution_m).floor() * resolution_m];
+    let nx = ((hi.x + 1.0 - origin[0]) / resolution_m).ceil() as usize + 1;
+    let ny = ((hi.y + 1.0 - origin[1]) / resolution_m).ceil() as usize + 1;
+    // Bucket samples by block for the window queries.
+    let bx = ((nx as f64 * resolution_m) / config.block_m).ceil() as usize;
+    let by = ((ny as f64 * resolution_m) / config.block_m).ceil() as usize;
+    let mut buckets: BTreeMap<(usize, usize), Vec<usize>> = BTreeMap::new();
+    for (k, p) in positions.iter().enumerate() {
+        let i = (((p.x - origin[0]) / config.block_m).floor().max(0.0) as usize).min(bx - 1);
+        let j = (((p.y - origin[1]) / config.block_m).floor().max(0.0) as usize).min(by - 1);
+        buckets.entry((i, j)).or_default().push(k);
+    }
+    let kernel = |a: &Vector3<f64>, b: &Vector3<f64>| config.sigma_f_ut.powi(2) * (-(a - b).norm_squared() / (2.0 * config.length_m.powi(2))).exp();
+    let blocks: Vec<(usize, usize)> = (0..by).flat_map(|j| (0..bx).map(move |i| (i, j))).collect();
+    let results: Vec<Vec<(usize, [f64; 3])>> = blocks
+        .par_iter()
+        .map(|&(i, j)| {
+            let (x0, y0) = (origin[0] + i as f64 * config.block_m, origin[1] + j as f64 * config.block_m);
+            let (x1, y1) = (x0 + config.block_m, y0 + config.block_m);
+            let reach = (config.margin_m / config.block_m).ceil() as usize;
+            let mut train: Vec<usize> = Vec::new();
+            for jj in j.saturating_sub(reach)..=(j + reach).min(by - 1) {
+                for ii in i.saturating_sub(reach)..=(i + reach).min(bx - 1) {
+                    if let Some(b) = buckets.get(&(ii, jj)) {
+                        train.extend(b.iter().copied().filter(|&k| {
+                            let p = positions[k];
+                            p.x >= x0 - config.margin_m && p.x <= x1 + config.margin_m && p.y >= y0 - config.margin_m && p.y <= y1 + config.margin_m
+                        }));
+                    }
+                }
+            }
+            let centre = Vector3::new((x0 + x1) / 2.0, (y0 + y1) / 2.0, 0.2);
+            if train.len() > config.max_points {
+                train.sort_by(|&a, &b| (positions[a] - centre).norm_squared().total_cmp(&(positions[b] - centre).norm_squared()));
+                train.truncate(config.max_points);
+            }
+            // Nodes of this block.
+            let ix0 = ((x0 - origin[0]) / resolution_m).ceil() as usize;
+            let iy0 = ((y0 - origin[1]) / resolution_m).ceil() as usize;
+            let mut nodes = Vec::new();
+            for (iz, &z) in heights_m.iter().enumerate() {
+                let mut iy = iy0;
+                while iy < ny && origin[1] + iy as f64 * resolution_m < y1 - 1e-9 {
+                    let mut ix = ix0;
+                    while ix < nx && origin[0] + ix as f64 * resolution_m < x1 - 1e-9 {
+                        nodes.push(((iz * ny + iy) * nx + ix, Vector3::new(origin[0] + ix as f64 * resolution_m, origin[1] + iy as f64 * resolution_m, z)));
+                        ix += 1;
+                    }
+                    iy += 1;
+                }
+            }
+            if train.is_empty() {
+                return nodes.into_iter().map(|(k, _)| (k, [mean.x, mean.y, mean.z])).collect();
+            }
+            let m = train.len();
+            let mut kmat = DMatrix::from_fn(m, m, |a, b| kernel(&positions[train[a]], &positions[train[b]]));
+            for d in 0..m {
+                kmat[(d, d)] += config.sigma_n_ut.powi(2);
+            }
+            let Some(chol) = kmat.cholesky() else {
+                return nodes.into_iter().map(|(k, _)| (k, [mean.x, mean.y, mean.z])).collect();
+            };
+            let alphas: Vec<DVector<f64>> = (0..3).map(|c| chol.solve(&DVector::from_iterator(m, train.iter().map(|&k| fields[k][c] - mean[c])))).collect();
+            nodes
+                .into_iter()
+                .map(|(k, p)| {
+                    let kstar = DVector::from_iterator(m, train.iter().map(|&t| kernel(&p, &positions[t])));
+                    (k, [mean.x + kstar.dot(&alphas[0]), mean.y + kstar.dot(&alphas[1]), mean.z + kstar.dot(&alphas[2])])
+                })
+                .collect()
+        })
+        .collect();
+    let mut values = vec![[mean.x, mean.y, mean.z]; nx * ny * heights_m.len()];
+    for block in results {
+        for (k, v) in block {
+            if let Some(slot) = values.get_mut(k) {
+                *slot = v;
+            }
+        }
+    }
+    GridMap { origin_m: origin, resolution_m, nx, ny, heights_m: heights_m.to_vec(), values_ut: values, source: "gp".into() }
+}
+

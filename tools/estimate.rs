@@ -1,0 +1,116 @@
+//! `magsim estimate`: run a localizer over a log and write the estimate log
+//! (`/estimate/pose` every frame, `/estimate/calibration` once a second and at the
+//! end, `/estimate/diagnostics` every frame).
+//!
+//! The estimator gets what a real robot has: raw readings, odometry, extrinsics,
+//! the map, and a start pose — the log's first ground-truth pose plus noise of
+//! σ = 5 cm per axis and 1° in yaw (seeded by --seed), as a robot placed by hand at
+//! a surveyed spot. Nothing else of the truth is read here.
+
+use std::collections::BTreeMap;
+
+use anyhow::{Context, Result};
+use magsim_msgs as msgs;
+use nalgebra::{Matrix3, Vector3};
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+
+use estimator::localizer::{drive, Localizer, Planar};
+
+use crate::args::EstimateArgs;
+
+/// Start-pose noise: position per axis (m) and yaw (rad).
+pub const START_SIGMA_M: f64 = 0.05;
+pub const START_SIGMA_RAD: f64 = 0.0175;
+
+pub fn run(args: EstimateArgs) -> Result<()> {
+    crate::generate::check_output(&args.out)?;
+    let input = estimator::log::read_robot_input(&args.log)?;
+    if let Some(damage) = &input.report.damage {
+        eprintln!("magsim: warning: {}: {damage}; using the {} messages before it", args.log.display(), input.report.messages);
+    }
+    if input.non_finite > 0 || input.report.undecodable > 0 {
+        eprintln!("magsim: warning: {}: skipped {} non-finite and {} undecodable messages", args.log.display(), input.non_finite, input.report.undecodable);
+    }
+    let map = estimator::map::GridMap::read(&args.map)?;
+    let (_, first) = estimator::log::read_first_pose(&args.log)?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
+    let n_xy = Normal::new(0.0, START_SIGMA_M).expect("σ > 0");
+    let n_yaw = Normal::new(0.0, START_SIGMA_RAD).expect("σ > 0");
+    let (_, _, yaw) = first.rotation.euler_angles();
+    let t = first.translation.vector;
+    let start = Planar::new(t.x + n_xy.sample(&mut rng), t.y + n_xy.sample(&mut rng), yaw + n_yaw.sample(&mut rng));
+
+    // The odometry path from the start pose must lie on the map.
+    let o0 = input.odometry[0];
+    let origin = Planar::new(o0.x, o0.y, o0.yaw);
+    let outside = input
+        .odometry
+        .iter()
+        .filter(|o| {
+            let p = start.compose(&origin.between(&Planar::new(o.x, o.y, o.yaw)));
+            !map.contains(p.x, p.y)
+        })
+        .count();
+    anyhow::ensure!(
+        map.contains(start.x, start.y) && outside * 10 < input.odometry.len(),
+        "{} does not cover the route of {}: the start pose or {outside} of {} odometry poses lie off its extent {:?}",
+        args.map.display(),
+        args.log.display(),
+        input.odometry.len(),
+        map.extent()
+    );
+
+    let extrinsics: Vec<(Matrix3<f64>, Vector3<f64>)> = input
+        .sensors
+        .iter()
+        .map(|s| (s.base_from_sensor.rotation.to_rotation_matrix().into_inner(), s.base_from_sensor.translation.vector))
+        .collect();
+    let mut localizer: Box<dyn Localizer> = match args.method.as_str() {
+        _ => Box::new(estimator::roslac::Roslac::new(Default::default(), map, extrinsics, start, t.z)),
+    };
+    let run = drive(localizer.as_mut(), &input);
+
+    let mut log = sim::log::LogWriter::create(&args.out)?;
+    let mut meta = BTreeMap::new();
+    meta.insert("method".into(), args.method.clone());
+    meta.insert("log".into(), args.log.display().to_string());
+    meta.insert("map".into(), args.map.display().to_string());
+    meta.insert("start_pose".into(), format!("{} {} {}", start.x, start.y, start.yaw));
+    meta.insert("start_pose_noise".into(), format!("sigma_xy_m={START_SIGMA_M} sigma_yaw_rad={START_SIGMA_RAD} seed={}", args.seed));
+    meta.insert("resets".into(), "0".into());
+    meta.insert("version".into(), env!("CARGO_PKG_VERSION").into());
+    log.metadata("magsim_estimate", meta)?;
+    let last = run.estimates.len().saturating_sub(1);
+    for (k, ((t_ns, e), ms)) in run.t_ns.iter().zip(&run.estimates).zip(&run.frame_ms).enumerate() {
+        let stamp = msgs::Time::from_nanos(*t_ns);
+        let pose = nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::new(e.pose.x, e.pose.y, t.z),
+            nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, e.pose.yaw),
+        );
+        log.write(msgs::topics::ESTIMATE_POSE, *t_ns, &msgs::PoseStamped { header: msgs::Header { stamp, frame_id: "map".into() }, pose: sim::run::pose_msg(&pose) })?;
+        let skipped = input.frames[k].readings_ut.iter().filter(|r| r.is_none()).count() as u32;
+        log.write(
+            msgs::topics::ESTIMATE_DIAGNOSTICS,
+            *t_ns,
+            &msgs::EstimatorDiagnostics { header: msgs::Header { stamp, frame_id: "map".into() }, method: args.method.clone(), frame_ms: *ms, residual_ut: e.residual_ut, skipped_readings: skipped },
+        )?;
+        if k % 100 == 0 || k == last {
+            for (i, c) in e.calibration.iter().enumerate() {
+                log.write(
+                    msgs::topics::ESTIMATE_CALIBRATION,
+                    *t_ns,
+                    &msgs::MagnetometerCalibration {
+                        frame_id: msgs::mag_frame(i),
+                        c: msgs::FixedF64(std::array::from_fn(|j| c.c[(j / 3, j % 3)])),
+                        b: msgs::FixedF64([c.b_ut.x * 1e-6, c.b_ut.y * 1e-6, c.b_ut.z * 1e-6]),
+                    },
+                )?;
+            }
+        }
+    }
+    log.finish().with_context(|| format!("writing {}", args.out.display()))?;
+    let (mean, p99) = estimator::score::mean_p99(&run.frame_ms);
+    eprintln!("wrote {}: {} frames by {}, {mean:.3} ms per frame (p99 {p99:.3}), {} skipped readings", args.out.display(), run.estimates.len(), localizer.name(), run.skipped_readings);
+    Ok(())
+}
