@@ -39,17 +39,18 @@ pub struct GpConfig {
     pub sample_spacing_m: f64,
     /// Most training points per block (the nearest are kept). Default 900.
     pub max_points: usize,
+    /// LiDAR-like noise added to the survey's true poses, m per axis and rad in yaw.
+    /// Defaults 0.02 and 0.0035 (0.2°).
+    pub pose_sigma_m: f64,
+    pub pose_sigma_rad: f64,
 }
 
 impl Default for GpConfig {
     fn default() -> Self {
-        Self { length_m: 0.25, sigma_f_ut: 6.0, sigma_n_ut: 0.4, block_m: 1.5, margin_m: 0.6, sample_spacing_m: 0.05, max_points: 900 }
+        Self { length_m: 0.25, sigma_f_ut: 6.0, sigma_n_ut: 0.4, block_m: 1.5, margin_m: 0.6, sample_spacing_m: 0.05, max_points: 900, pose_sigma_m: 0.02, pose_sigma_rad: 0.0035 }
     }
 }
 
-/// LiDAR-like pose noise of the survey.
-pub const SURVEY_SIGMA_M: f64 = 0.02;
-pub const SURVEY_SIGMA_RAD: f64 = 0.0035;
 
 /// Training samples (position in map, field in map, µT) from a survey log.
 pub fn survey_samples(path: &Path, config: &GpConfig, seed: u64) -> Result<(Vec<Vector3<f64>>, Vec<Vector3<f64>>, String)> {
@@ -63,7 +64,8 @@ pub fn survey_samples(path: &Path, config: &GpConfig, seed: u64) -> Result<(Vec<
         })
         .collect();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let (nxy, nyaw) = (Normal::new(0.0, SURVEY_SIGMA_M).expect("σ > 0"), Normal::new(0.0, SURVEY_SIGMA_RAD).expect("σ > 0"));
+    let normal = |s: f64| Normal::new(0.0, s.max(0.0)).unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("σ = 0 is valid"));
+    let (nxy, nyaw) = (normal(config.pose_sigma_m), normal(config.pose_sigma_rad));
     let (mut positions, mut fields) = (Vec::new(), Vec::new());
     let mut last: Option<Vector3<f64>> = None;
     for frame in &input.frames {
@@ -77,7 +79,8 @@ pub fn survey_samples(path: &Path, config: &GpConfig, seed: u64) -> Result<(Vec<
             nalgebra::Translation3::new(nxy.sample(&mut rng), nxy.sample(&mut rng), 0.0),
             nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, nyaw.sample(&mut rng)),
         );
-        let lidar_pose = noise * pose;
+        // Perturb in the robot's own frame: a yaw error turns the robot about itself.
+        let lidar_pose = pose * noise;
         for (i, s) in input.sensors.iter().enumerate() {
             let Some(raw) = frame.readings_ut[i] else { continue };
             let (c, b) = calibration[i];
@@ -124,7 +127,7 @@ pub fn regress(positions: &[Vector3<f64>], fields: &[Vector3<f64>], resolution_m
     }
     let kernel = |a: &Vector3<f64>, b: &Vector3<f64>| config.sigma_f_ut.powi(2) * (-(a - b).norm_squared() / (2.0 * config.length_m.powi(2))).exp();
     let blocks: Vec<(usize, usize)> = (0..by).flat_map(|j| (0..bx).map(move |i| (i, j))).collect();
-    let results: Vec<Vec<(usize, [f64; 3])>> = blocks
+    let results: Vec<Vec<(usize, [f64; 3], f64)>> = blocks
         .par_iter()
         .map(|&(i, j)| {
             let (x0, y0) = (origin[0] + i as f64 * config.block_m, origin[1] + j as f64 * config.block_m);
@@ -162,7 +165,7 @@ pub fn regress(positions: &[Vector3<f64>], fields: &[Vector3<f64>], resolution_m
                 }
             }
             if train.is_empty() {
-                return nodes.into_iter().map(|(k, _)| (k, [mean.x, mean.y, mean.z])).collect();
+                return nodes.into_iter().map(|(k, _)| (k, [mean.x, mean.y, mean.z], config.sigma_f_ut)).collect();
             }
             let m = train.len();
             let mut kmat = DMatrix::from_fn(m, m, |a, b| kernel(&positions[train[a]], &positions[train[b]]));
@@ -170,26 +173,35 @@ pub fn regress(positions: &[Vector3<f64>], fields: &[Vector3<f64>], resolution_m
                 kmat[(d, d)] += config.sigma_n_ut.powi(2);
             }
             let Some(chol) = kmat.cholesky() else {
-                return nodes.into_iter().map(|(k, _)| (k, [mean.x, mean.y, mean.z])).collect();
+                return nodes.into_iter().map(|(k, _)| (k, [mean.x, mean.y, mean.z], config.sigma_f_ut)).collect();
             };
             let alphas: Vec<DVector<f64>> = (0..3).map(|c| chol.solve(&DVector::from_iterator(m, train.iter().map(|&k| fields[k][c] - mean[c])))).collect();
             nodes
                 .into_iter()
                 .map(|(k, p)| {
                     let kstar = DVector::from_iterator(m, train.iter().map(|&t| kernel(&p, &positions[t])));
-                    (k, [mean.x + kstar.dot(&alphas[0]), mean.y + kstar.dot(&alphas[1]), mean.z + kstar.dot(&alphas[2])])
+                    // σ from the nearest sample: the posterior σ of a GP given one
+                    // observation at distance d, a cheap stand-in for the full
+                    // k** − k*ᵀ K⁻¹ k* where samples are dense along the path.
+                    let d2 = train.iter().map(|&t| (positions[t] - p).norm_squared()).fold(f64::INFINITY, f64::min);
+                    let rho = (-d2 / (2.0 * config.length_m.powi(2))).exp();
+                    let sf2 = config.sigma_f_ut.powi(2);
+                    let var = sf2 - sf2 * sf2 * rho * rho / (sf2 + config.sigma_n_ut.powi(2));
+                    (k, [mean.x + kstar.dot(&alphas[0]), mean.y + kstar.dot(&alphas[1]), mean.z + kstar.dot(&alphas[2])], var.max(0.0).sqrt())
                 })
                 .collect()
         })
         .collect();
     let mut values = vec![[mean.x, mean.y, mean.z]; nx * ny * heights_m.len()];
+    let mut sigma = vec![config.sigma_f_ut; nx * ny * heights_m.len()];
     for block in results {
-        for (k, v) in block {
-            if let Some(slot) = values.get_mut(k) {
+        for (k, v, s) in block {
+            if let (Some(slot), Some(sig)) = (values.get_mut(k), sigma.get_mut(k)) {
                 *slot = v;
+                *sig = s;
             }
         }
     }
-    GridMap { origin_m: origin, resolution_m, nx, ny, heights_m: heights_m.to_vec(), values_ut: values, source: "gp".into() }
+    GridMap { origin_m: origin, resolution_m, nx, ny, heights_m: heights_m.to_vec(), values_ut: values, source: "gp".into(), sigma_ut: Some(sigma) }
 }
 

@@ -17,6 +17,8 @@ use crate::error::{Error, Result};
 /// Name of the map's metadata record and attachment.
 pub const MAP_METADATA: &str = "magsim_map";
 const GRID_ATTACHMENT: &str = "grid";
+/// Optional: the per-node σ (µT), f64 little-endian, index (z * ny + y) * nx + x.
+const SIGMA_ATTACHMENT: &str = "sigma";
 
 /// A dense grid map.
 #[derive(Clone, Debug, PartialEq)]
@@ -33,6 +35,10 @@ pub struct GridMap {
     pub values_ut: Vec<[f64; 3]>,
     /// How the map was made (`truth`, `gp`), free text.
     pub source: String,
+    /// Standard deviation of each node's value, µT (same index as `values_ut`, one
+    /// per node for all three components), where the map knows it (a GP map);
+    /// `None` for an exact map.
+    pub sigma_ut: Option<Vec<f64>>,
 }
 
 /// B and its gradient at a point: `grad[(a, b)] = ∂B_a/∂p_b` (µT/m).
@@ -40,6 +46,8 @@ pub struct GridMap {
 pub struct MapSample {
     pub b_ut: Vector3<f64>,
     pub grad: Matrix3<f64>,
+    /// The map's own uncertainty there, µT (0 for an exact map).
+    pub sigma_ut: f64,
 }
 
 impl GridMap {
@@ -51,7 +59,7 @@ impl GridMap {
             .flat_map(|&z| (0..ny).flat_map(move |iy| (0..nx).map(move |ix| [origin_m[0] + ix as f64 * resolution_m, origin_m[1] + iy as f64 * resolution_m, z])))
             .collect();
         let values_ut = points.par_iter().with_min_len(64).map(|&p| field_ut(p)).collect();
-        Self { origin_m, resolution_m, nx, ny, heights_m, values_ut, source: source.into() }
+        Self { origin_m, resolution_m, nx, ny, heights_m, values_ut, source: source.into(), sigma_ut: None }
     }
 
     /// Extent [[x0, x1], [y0, y1]] covered by nodes, m.
@@ -99,7 +107,23 @@ impl GridMap {
             let (b1, dx1, dy1) = layer(iz + 1);
             (b0 * (1.0 - w) + b1 * w, dx0 * (1.0 - w) + dx1 * w, dy0 * (1.0 - w) + dy1 * w, (b1 - b0) / (z1 - z0))
         };
-        MapSample { b_ut: b, grad: Matrix3::from_columns(&[dx, dy, dz]) }
+        let sigma_ut = match &self.sigma_ut {
+            Some(sig) => {
+                let layer = |iz: usize| {
+                    let at = |x: usize, y: usize| sig.get((iz * self.ny + y) * self.nx + x).copied().unwrap_or(0.0);
+                    at(ix, iy) * (1.0 - u) * (1.0 - v) + at(ix + 1, iy) * u * (1.0 - v) + at(ix, iy + 1) * (1.0 - u) * v + at(ix + 1, iy + 1) * u * v
+                };
+                if nz == 1 {
+                    layer(0)
+                } else {
+                    let iz = self.heights_m.partition_point(|&h| h <= p[2]).clamp(1, nz - 1) - 1;
+                    let w = ((p[2] - self.heights_m[iz]) / (self.heights_m[iz + 1] - self.heights_m[iz])).clamp(0.0, 1.0);
+                    layer(iz) * (1.0 - w) + layer(iz + 1) * w
+                }
+            }
+            None => 0.0,
+        };
+        MapSample { b_ut: b, grad: Matrix3::from_columns(&[dx, dy, dz]), sigma_ut }
     }
 
     /// Write the map as an MCAP file (temporary name, then renamed).
@@ -129,6 +153,10 @@ impl GridMap {
                 }
             }
             w.attach(&mcap::Attachment { log_time: 0, create_time: 0, name: GRID_ATTACHMENT.into(), media_type: "application/octet-stream".into(), data: data.into() }).map_err(map_err)?;
+            if let Some(sigma) = &self.sigma_ut {
+                let data: Vec<u8> = sigma.iter().flat_map(|v| v.to_le_bytes()).collect();
+                w.attach(&mcap::Attachment { log_time: 0, create_time: 0, name: SIGMA_ATTACHMENT.into(), media_type: "application/octet-stream".into(), data: data.into() }).map_err(map_err)?;
+            }
             w.finish().map_err(map_err)?;
             Ok(())
         })();
@@ -173,7 +201,21 @@ impl GridMap {
             return Err(bad(format!("grid value {i} is not finite")));
         }
         let values_ut = values.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
-        Ok(Self { origin_m: [origin[0], origin[1]], resolution_m, nx, ny, heights_m, values_ut, source: meta.get("source").cloned().unwrap_or_default() })
+        let sigma_ut = match summary.attachment_indexes.iter().find(|a| a.name == SIGMA_ATTACHMENT) {
+            Some(index) => {
+                let att = mcap::read::attachment(&bytes, index).map_err(|e| bad(e.to_string()))?;
+                if att.data.len() != expected / 3 {
+                    return Err(bad(format!("sigma holds {} bytes, expected {}", att.data.len(), expected / 3)));
+                }
+                let sigma: Vec<f64> = att.data.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8]))).collect();
+                if sigma.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
+                    return Err(bad("sigma values must be finite and ≥ 0".into()));
+                }
+                Some(sigma)
+            }
+            None => None,
+        };
+        Ok(Self { origin_m: [origin[0], origin[1]], resolution_m, nx, ny, heights_m, values_ut, source: meta.get("source").cloned().unwrap_or_default(), sigma_ut })
     }
 }
 

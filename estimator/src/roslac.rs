@@ -59,6 +59,8 @@ pub struct RoslacConfig {
     pub prior_yaw_rad: f64,
     /// Information of the RLS prior θ = (I, 0), per parameter. Default 1.
     pub rls_prior: f64,
+    /// Huber threshold on the normalised residual. Default 2.
+    pub huber_k: f64,
 }
 
 impl Default for RoslacConfig {
@@ -76,6 +78,7 @@ impl Default for RoslacConfig {
             prior_xy_m: 0.01,
             prior_yaw_rad: 0.003,
             rls_prior: 1.0,
+            huber_k: 2.0,
         }
     }
 }
@@ -180,6 +183,12 @@ impl Roslac {
     /// Predicted field in the sensor frame for a window sample at pose `x`, and its
     /// Jacobian with respect to (x, y, yaw).
     fn predict(&self, x: &Planar, s: &Sample) -> (Vector3<f64>, SMatrix<f64, 3, 3>) {
+        let (g, j, _) = self.predict_with_sigma(x, s);
+        (g, j)
+    }
+
+    /// [`Roslac::predict`] plus the map's σ at the sensor (µT).
+    fn predict_with_sigma(&self, x: &Planar, s: &Sample) -> (Vector3<f64>, SMatrix<f64, 3, 3>, f64) {
         let r_yaw = rot_z(x.yaw);
         let p_rot = r_yaw * s.p_in_base;
         let p = Vector3::new(x.x, x.y, self.z0) + p_rot;
@@ -192,7 +201,7 @@ impl Roslac {
         let rt_b = r_yaw.transpose() * m.b_ut;
         let d_rt = Vector3::new(rt_b.y, -rt_b.x, 0.0); // −e_z × v
         let dg_dpsi = rt_grad * dpsi_p + s.r_in_base.transpose() * d_rt;
-        (g, SMatrix::<f64, 3, 3>::from_columns(&[rt_grad.column(0).into(), rt_grad.column(1).into(), dg_dpsi]))
+        (g, SMatrix::<f64, 3, 3>::from_columns(&[rt_grad.column(0).into(), rt_grad.column(1).into(), dg_dpsi]), m.sigma_ut)
     }
 
     /// Eq. 15–17: preconditioned mini-batch descent of one sensor's θ on the window.
@@ -215,7 +224,7 @@ impl Roslac {
     /// Eq. 18–21: Gauss-Newton of the pose with the odometry prior.
     fn gauss_newton(&self, pose: Planar, prediction: &Planar, window: &[Vec<Sample>], calib: &[Calibration]) -> (Planar, f64) {
         let mut x = pose;
-        let w = 1.0 / self.config.residual_sigma_ut.powi(2);
+        let s2 = self.config.residual_sigma_ut.powi(2);
         let prior = SVector::<f64, 3>::new(self.config.prior_xy_m.powi(-2), self.config.prior_xy_m.powi(-2), self.config.prior_yaw_rad.powi(-2));
         let mut mean_residual = 0.0;
         for _ in 0..self.config.gn_iterations {
@@ -225,9 +234,14 @@ impl Roslac {
             let (mut sum_r, mut count) = (0.0, 0.0);
             for (samples, theta) in window.iter().zip(calib) {
                 for s in samples {
-                    let (pred, dpred) = self.predict(&x, s);
+                    let (pred, dpred, map_sigma) = self.predict_with_sigma(&x, s);
                     let r = theta.apply(&s.raw_ut) - pred;
                     let j = -dpred; // ∂r/∂x
+                    // Weight by reading and map uncertainty, with a Huber loss so that
+                    // a map error of several σ cannot drag the pose.
+                    let var = s2 + map_sigma * map_sigma;
+                    let z = r.norm() / var.sqrt();
+                    let w = if z > self.config.huber_k { self.config.huber_k / z } else { 1.0 } / var;
                     h += j.transpose() * j * w;
                     g += j.transpose() * r * w;
                     sum_r += r.norm();
@@ -252,7 +266,10 @@ impl Roslac {
             let Some(raw) = readings[i] else { continue };
             let (r_m, p_m) = self.extrinsics[i];
             let s = Sample { r_in_base: r_m, p_in_base: p_m, raw_ut: raw };
-            let g = self.predict(&pose, &s).0;
+            let (g, _, map_sigma) = self.predict_with_sigma(&pose, &s);
+            // Samples where the map is unsure teach the calibration little.
+            let s2 = self.config.residual_sigma_ut.powi(2);
+            let weight = s2 / (s2 + map_sigma * map_sigma);
             // H = [Bᵀ 0 0 1 0 0; 0 Bᵀ 0 0 1 0; 0 0 Bᵀ 0 0 1] (Eq. 7)
             let mut hm = SMatrix::<f64, 3, 12>::zeros();
             for r in 0..3 {
@@ -261,8 +278,8 @@ impl Roslac {
                 }
                 hm[(r, 9 + r)] = 1.0;
             }
-            self.rls_a[i] += hm.transpose() * hm;
-            self.rls_c[i] += hm.transpose() * g;
+            self.rls_a[i] += hm.transpose() * hm * weight;
+            self.rls_c[i] += hm.transpose() * g * weight;
             if let Some(theta) = self.rls_a[i].cholesky().map(|c| c.solve(&self.rls_c[i])) {
                 let t: [f64; 12] = std::array::from_fn(|k| theta[k]);
                 self.rls[i] = Calibration::from_theta(&t);
