@@ -104,6 +104,28 @@ pub fn map_from_survey(path: &Path, resolution_m: f64, heights_m: &[f64], seed: 
     Ok((map, report))
 }
 
+/// Samples used for a node's posterior variance.
+const VARIANCE_NEIGHBOURS: usize = 24;
+
+fn local_posterior_variance(p: &Vector3<f64>, train: &[usize], positions: &[Vector3<f64>], kernel: &dyn Fn(&Vector3<f64>, &Vector3<f64>) -> f64, config: &GpConfig) -> f64 {
+    let mut near: Vec<(f64, usize)> = train.iter().map(|&t| ((positions[t] - p).norm_squared(), t)).collect();
+    let k = VARIANCE_NEIGHBOURS.min(near.len());
+    if k == 0 {
+        return config.sigma_f_ut.powi(2);
+    }
+    near.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0));
+    let idx: Vec<usize> = near[..k].iter().map(|&(_, t)| t).collect();
+    let mut kmat = DMatrix::from_fn(k, k, |a, b| kernel(&positions[idx[a]], &positions[idx[b]]));
+    for d in 0..k {
+        kmat[(d, d)] += config.sigma_n_ut.powi(2);
+    }
+    let kstar = DVector::from_iterator(k, idx.iter().map(|&t| kernel(p, &positions[t])));
+    match kmat.cholesky() {
+        Some(chol) => (kernel(p, p) - kstar.dot(&chol.solve(&kstar))).max(0.0),
+        None => config.sigma_f_ut.powi(2),
+    }
+}
+
 /// The sliding-window regression itself.
 pub fn regress(positions: &[Vector3<f64>], fields: &[Vector3<f64>], resolution_m: f64, heights_m: &[f64], config: &GpConfig) -> GridMap {
     use rayon::prelude::*;
@@ -180,13 +202,9 @@ pub fn regress(positions: &[Vector3<f64>], fields: &[Vector3<f64>], resolution_m
                 .into_iter()
                 .map(|(k, p)| {
                     let kstar = DVector::from_iterator(m, train.iter().map(|&t| kernel(&p, &positions[t])));
-                    // σ from the nearest sample: the posterior σ of a GP given one
-                    // observation at distance d, a cheap stand-in for the full
-                    // k** − k*ᵀ K⁻¹ k* where samples are dense along the path.
-                    let d2 = train.iter().map(|&t| (positions[t] - p).norm_squared()).fold(f64::INFINITY, f64::min);
-                    let rho = (-d2 / (2.0 * config.length_m.powi(2))).exp();
-                    let sf2 = config.sigma_f_ut.powi(2);
-                    let var = sf2 - sf2 * sf2 * rho * rho / (sf2 + config.sigma_n_ut.powi(2));
+                    // σ: the exact posterior of a GP on the nearest samples, which
+                    // carry nearly all of the information about a node.
+                    let var = local_posterior_variance(&p, &train, positions, &kernel, config);
                     (k, [mean.x + kstar.dot(&alphas[0]), mean.y + kstar.dot(&alphas[1]), mean.z + kstar.dot(&alphas[2])], var.max(0.0).sqrt())
                 })
                 .collect()
