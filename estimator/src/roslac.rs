@@ -23,7 +23,11 @@
 //!   toward 0, which would bias the scale.
 //! - Each frame's descent starts from the RLS estimate (all data so far) rather than
 //!   from the previous window's, and Gauss-Newton uses the descended θ.
-//! - The RLS prior is θ = (I, 0) with a weak information `rls_prior`.
+//! - The RLS prior is θ = (I, 0) with a weak information `rls_prior`, and the RLS
+//!   forgets slowly (`rls_forgetting`, memory ≈ 50 m) so that the first,
+//!   uncalibrated metres do not bias θ for ever.
+//! - Residuals are weighted by the map's own σ where it has one (a GP map), with a
+//!   Huber loss; the RLS down-weights samples where the map is unsure.
 
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
@@ -61,6 +65,12 @@ pub struct RoslacConfig {
     pub rls_prior: f64,
     /// Huber threshold on the normalised residual. Default 2.
     pub huber_k: f64,
+    /// RLS forgetting factor per frame. Default 0.9998: a memory of about 5000
+    /// frames (50 s, 50 m). The paper keeps every frame (λ = 1) since θ is constant,
+    /// but the first metres are estimated with an uncalibrated array and their
+    /// biased contributions would then stay for ever; on the warehouse forgetting
+    /// them halves e_θ (10-minute run, random distortions: 1.69 → 0.93 µT).
+    pub rls_forgetting: f64,
 }
 
 impl Default for RoslacConfig {
@@ -79,6 +89,7 @@ impl Default for RoslacConfig {
             prior_yaw_rad: 0.003,
             rls_prior: 1.0,
             huber_k: 2.0,
+            rls_forgetting: 0.9998,
         }
     }
 }
@@ -278,8 +289,9 @@ impl Roslac {
                 }
                 hm[(r, 9 + r)] = 1.0;
             }
-            self.rls_a[i] += hm.transpose() * hm * weight;
-            self.rls_c[i] += hm.transpose() * g * weight;
+            let f = self.config.rls_forgetting;
+            self.rls_a[i] = self.rls_a[i] * f + hm.transpose() * hm * weight;
+            self.rls_c[i] = self.rls_c[i] * f + hm.transpose() * g * weight;
             if let Some(theta) = self.rls_a[i].cholesky().map(|c| c.solve(&self.rls_c[i])) {
                 let t: [f64; 12] = std::array::from_fn(|k| theta[k]);
                 self.rls[i] = Calibration::from_theta(&t);

@@ -1,0 +1,248 @@
+//! Closed loop on the warehouse: survey → GP map → run with raw, distorted sensors
+//! → RoSLAC → score against the ground truth. Floors from the estimator issue: ATE
+//! ≤ 0.15 m and mean e_θ ≤ 2 µT (the goal is 0.05 m and 0.5 µT; the figures reached
+//! are printed). Also: magsim's ATE equals evo's from the TUM files, the GP map's
+//! error against the true field on a run's sensor positions, and bad input to the
+//! estimator (cut logs, corrupt chunks, NaN and missing readings, a map that does
+//! not cover the route).
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+
+use sim::run::RunConfig;
+
+/// The survey and its GP map, built once for all tests of this file.
+fn gp_map() -> &'static (tempfile::TempDir, PathBuf) {
+    static MAP: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
+    MAP.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let config = RunConfig { route: Some("survey".into()), seed: 11, distortion: sim::sensors::DistortionSpec::Identity, ..Default::default() };
+        let (survey, _) = common::generate(dir.path(), "survey.mcap", &config);
+        let map = dir.path().join("gp_map.mcap");
+        magsim(&["map", "--survey", survey.to_str().unwrap(), "--out", map.to_str().unwrap()]).expect("map builds");
+        (dir, map)
+    })
+}
+
+fn magsim(args: &[&str]) -> Result<String, String> {
+    let out = Command::new(env!("CARGO_BIN_EXE_magsim")).args(args).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(!stderr.contains("panicked"), "no panic: {stderr}");
+    if out.status.success() {
+        Ok(String::from_utf8_lossy(&out.stdout).to_string() + &stderr)
+    } else {
+        Err(stderr)
+    }
+}
+
+fn score(log: &Path, estimate: &Path, extra: &[&str]) -> serde_json::Value {
+    let mut args = vec!["score", "--log", log.to_str().unwrap(), "--estimate", estimate.to_str().unwrap(), "--json"];
+    args.extend_from_slice(extra);
+    let out = Command::new(env!("CARGO_BIN_EXE_magsim")).args(&args).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).expect("score JSON")
+}
+
+fn closed_loop(name: &str, config: RunConfig) -> (PathBuf, PathBuf, serde_json::Value) {
+    let (dir, map) = gp_map();
+    let (log, _) = common::generate(dir.path(), &format!("{name}.mcap"), &config);
+    let est = dir.path().join(format!("{name}.est.mcap"));
+    magsim(&["estimate", "--log", log.to_str().unwrap(), "--map", map.to_str().unwrap(), "--out", est.to_str().unwrap()]).expect("estimate runs");
+    let s = score(&log, &est, &[]);
+    eprintln!(
+        "{name}: ATE {:.4} m (aligned {:.4}), e_θ {:.3} µT, per sensor {}, {:.3} ms per frame (p99 {:.3}), {} frames",
+        s["ate_m"].as_f64().unwrap(),
+        s["ate_aligned_m"].as_f64().unwrap(),
+        s["calib_error_ut"].as_f64().unwrap(),
+        s["calib_error_ut_per_sensor"],
+        s["frame_ms_mean"].as_f64().unwrap(),
+        s["frame_ms_p99"].as_f64().unwrap(),
+        s["frames"]
+    );
+    (log, est, s)
+}
+
+#[test]
+fn roslac_localizes_and_calibrates_from_identity_on_the_default_distortions() {
+    let (_, _, s) = closed_loop("default", RunConfig { seed: 21, ..Default::default() });
+    assert!(s["ate_m"].as_f64().unwrap() <= 0.15);
+    assert!(s["calib_error_ut"].as_f64().unwrap() <= 2.0);
+    assert_eq!(s["resets"], 0);
+    assert_eq!(s["skipped"], 0);
+}
+
+#[test]
+fn roslac_converges_from_identity_on_random_distortions() {
+    let (_, _, s) = closed_loop("random", RunConfig { seed: 22, distortion: sim::sensors::DistortionSpec::Random, ..Default::default() });
+    assert!(s["ate_m"].as_f64().unwrap() <= 0.15);
+    assert!(s["calib_error_ut"].as_f64().unwrap() <= 2.0);
+}
+
+#[test]
+fn magsim_ate_equals_evo_ate() {
+    let have_evo = Command::new("evo_ape").arg("--help").output().is_ok_and(|o| o.status.success());
+    if std::env::var_os("MAGSIM_SKIP_PYTHON").is_some() {
+        eprintln!("MAGSIM_SKIP_PYTHON set: skipped");
+        return;
+    }
+    assert!(have_evo, "evo_ape is needed: pip install -r tests/python/requirements.txt (or set MAGSIM_SKIP_PYTHON=1)");
+    let (dir, map) = gp_map();
+    let (log, _) = common::generate(dir.path(), "evo.mcap", &RunConfig { seed: 23, duration_s: Some(60.0), ..Default::default() });
+    let est = dir.path().join("evo.est.mcap");
+    magsim(&["estimate", "--log", log.to_str().unwrap(), "--map", map.to_str().unwrap(), "--out", est.to_str().unwrap()]).unwrap();
+    let tum = dir.path().join("tum");
+    let s = score(&log, &est, &["--tum-dir", tum.to_str().unwrap()]);
+    let evo = |align: bool| -> f64 {
+        let mut args = vec!["tum".to_string(), tum.join("groundtruth.tum").display().to_string(), tum.join("estimate.tum").display().to_string(), "--no_warnings".into()];
+        if align {
+            args.push("--align".into());
+        }
+        let out = Command::new("evo_ape").args(&args).output().unwrap();
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
+        text.lines().find_map(|l| l.trim().strip_prefix("rmse").map(|v| v.trim().parse::<f64>().unwrap())).expect("evo prints an rmse")
+    };
+    let (ours, ours_aligned) = (s["ate_m"].as_f64().unwrap(), s["ate_aligned_m"].as_f64().unwrap());
+    let (theirs, theirs_aligned) = (evo(false), evo(true));
+    eprintln!("ATE magsim {ours:.6} / evo {theirs:.6}; aligned magsim {ours_aligned:.6} / evo {theirs_aligned:.6}");
+    // evo reads the TUM files (9 decimals) magsim wrote; agreement to 1e-5 relative
+    // is far below any difference between estimators.
+    assert!((ours - theirs).abs() <= 1e-5 * theirs.max(1e-3), "{ours} vs {theirs}");
+    assert!((ours_aligned - theirs_aligned).abs() <= 1e-4 * theirs_aligned.max(1e-3), "{ours_aligned} vs {theirs_aligned}");
+}
+
+#[test]
+fn gp_map_agrees_with_the_true_field_where_the_robot_drives() {
+    // Held-out points: the sensor positions of a localization run (not the survey).
+    let (dir, map_path) = gp_map();
+    let map = estimator::map::GridMap::read(map_path).unwrap();
+    let (log, _) = common::generate(dir.path(), "heldout.mcap", &RunConfig { seed: 24, duration_s: Some(120.0), ..Default::default() });
+    let log = common::read_log(&log);
+    let poses = common::decode_all::<magsim_msgs::PoseStamped>(&log, magsim_msgs::topics::GROUND_TRUTH_POSE);
+    let robot = sim::robot::Robot::scout_mini();
+    let (mut se, mut n, mut worst) = (0.0, 0.0, 0.0f64);
+    for i in 0..8 {
+        let truth = common::decode_all::<magsim_msgs::MagneticField>(&log, &magsim_msgs::truth_mag_topic(i));
+        for ((_, p), (_, b)) in poses.iter().zip(&truth).step_by(10) {
+            let map_from_sensor = estimator::log::pose_of(&p.pose) * robot.sensors[i].base_from_sensor;
+            let q = map_from_sensor.translation.vector;
+            let b_map = map_from_sensor.rotation * common::vec3(&b.magnetic_field) * 1e6;
+            let e = (map.sample_at([q.x, q.y, q.z]).b_ut - b_map).norm();
+            se += e * e;
+            n += 1.0;
+            worst = worst.max(e);
+        }
+    }
+    let rmse = (se / n).sqrt();
+    eprintln!("GP map against the true field at {n} held-out sensor positions: RMSE {rmse:.3} µT, worst {worst:.3} µT");
+    assert!(rmse < 0.4, "RMSE {rmse}");
+}
+
+#[test]
+fn estimator_survives_damaged_and_incomplete_input() {
+    let (dir, map) = gp_map();
+    let (log, _) = common::generate(dir.path(), "short.mcap", &RunConfig { seed: 25, duration_s: Some(10.0), ..Default::default() });
+    let bytes = std::fs::read(&log).unwrap();
+    let out = dir.path().join("damaged.est.mcap");
+    // Cut at many bytes: a clear error or an estimate up to the damage with a warning.
+    let cut = dir.path().join("cut.mcap");
+    let (mut estimated, mut refused) = (0, 0);
+    for k in 1..40 {
+        let at = bytes.len() * k / 40;
+        std::fs::write(&cut, &bytes[..at]).unwrap();
+        match magsim(&["estimate", "--log", cut.to_str().unwrap(), "--map", map.to_str().unwrap(), "--out", out.to_str().unwrap()]) {
+            Ok(text) => {
+                estimated += 1;
+                assert!(text.contains("warning") && text.contains("cut.mcap"), "{text}");
+            }
+            Err(e) => {
+                refused += 1;
+                assert!(e.contains("cut.mcap") && e.lines().count() == 1, "{e}");
+            }
+        }
+    }
+    eprintln!("cut logs: {estimated} estimated up to the damage, {refused} refused");
+    assert!(estimated > 20, "most cuts keep the data before them");
+    // A corrupt chunk in the middle.
+    let mut corrupt = bytes.clone();
+    let mid = corrupt.len() / 2;
+    for b in &mut corrupt[mid..mid + 64] {
+        *b ^= 0x5a;
+    }
+    let bad = dir.path().join("corrupt.mcap");
+    std::fs::write(&bad, &corrupt).unwrap();
+    let text = magsim(&["estimate", "--log", bad.to_str().unwrap(), "--map", map.to_str().unwrap(), "--out", out.to_str().unwrap()]).expect("estimates up to the corrupt chunk");
+    assert!(text.contains("warning"), "{text}");
+    // Not a log at all.
+    std::fs::write(&bad, b"hello").unwrap();
+    let e = magsim(&["estimate", "--log", bad.to_str().unwrap(), "--map", map.to_str().unwrap(), "--out", out.to_str().unwrap()]).unwrap_err();
+    assert!(e.contains("corrupt.mcap"), "{e}");
+    // A map that is not a map, and one that does not cover the route.
+    let e = magsim(&["estimate", "--log", log.to_str().unwrap(), "--map", log.to_str().unwrap(), "--out", out.to_str().unwrap()]).unwrap_err();
+    assert!(e.contains("not a valid magsim map"), "{e}");
+    let small = dir.path().join("small_map.mcap");
+    estimator::map::GridMap::sample([20.0, 20.0], 0.1, 20, 20, vec![0.2], "test", |_| [0.0, 20.0, -44.0]).write(&small, Default::default()).unwrap();
+    let e = magsim(&["estimate", "--log", log.to_str().unwrap(), "--map", small.to_str().unwrap(), "--out", out.to_str().unwrap()]).unwrap_err();
+    assert!(e.contains("does not cover"), "{e}");
+}
+
+#[test]
+fn nan_and_missing_readings_are_skipped_and_counted() {
+    use magsim_msgs as msgs;
+    let (dir, map) = gp_map();
+    let (log, _) = common::generate(dir.path(), "gaps.mcap", &RunConfig { seed: 26, duration_s: Some(20.0), ..Default::default() });
+    // Rewrite the log: NaN in every 50th reading of mag_2, mag_5 missing for 2 s.
+    let src = common::read_log(&log);
+    let gaps = dir.path().join("gaps_rewritten.mcap");
+    let mut w = sim::log::LogWriter::create(&gaps).unwrap();
+    let mut all: Vec<(u64, String, String, Vec<u8>)> = Vec::new();
+    for (topic, msgs_) in &src.topics {
+        for (t, schema, data) in msgs_ {
+            all.push((*t, topic.clone(), schema.clone(), data.clone()));
+        }
+    }
+    all.sort_by(|a, b| (a.0, &a.1).cmp(&(b.0, &b.1)));
+    let (mut nans, mut dropped, mut mag2) = (0u64, 0u64, 0u64);
+    for (t, topic, schema, data) in &all {
+        macro_rules! copy {
+            ($ty:ty) => {{
+                let m: $ty = msgs::decode(data).unwrap();
+                w.write(topic, *t, &m).unwrap();
+            }};
+        }
+        if topic == "/mag/5" && (5_000_000_000..7_000_000_000).contains(t) {
+            dropped += 1;
+            continue;
+        }
+        match schema.as_str() {
+            "sensor_msgs/msg/MagneticField" => {
+                let mut m: msgs::MagneticField = msgs::decode(data).unwrap();
+                if topic == "/mag/2" {
+                    mag2 += 1;
+                    if mag2 % 50 == 0 {
+                        m.magnetic_field.x = f64::NAN;
+                        nans += 1;
+                    }
+                }
+                w.write(topic, *t, &m).unwrap();
+            }
+            "nav_msgs/msg/Odometry" => copy!(msgs::Odometry),
+            "sensor_msgs/msg/JointState" => copy!(msgs::JointState),
+            "tf2_msgs/msg/TFMessage" => copy!(msgs::TfMessage),
+            "geometry_msgs/msg/PoseStamped" => copy!(msgs::PoseStamped),
+            "magsim_msgs/msg/MagnetometerCalibration" => copy!(msgs::MagnetometerCalibration),
+            other => panic!("unexpected schema {other}"),
+        }
+    }
+    w.finish().unwrap();
+    let est = dir.path().join("gaps.est.mcap");
+    let text = magsim(&["estimate", "--log", gaps.to_str().unwrap(), "--map", map.to_str().unwrap(), "--out", est.to_str().unwrap()]).unwrap();
+    assert!(text.contains("non-finite"), "{text}");
+    let s = score(&gaps, &est, &[]);
+    assert!(nans > 0 && dropped > 0);
+    assert_eq!(s["skipped"].as_u64().unwrap(), nans + dropped, "every gap counted");
+    assert!(s["ate_m"].as_f64().unwrap() < 0.15);
+}
