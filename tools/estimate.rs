@@ -66,9 +66,8 @@ pub fn run(args: EstimateArgs) -> Result<()> {
         .iter()
         .map(|s| (s.base_from_sensor.rotation.to_rotation_matrix().into_inner(), s.base_from_sensor.translation.vector))
         .collect();
-    let mut localizer: Box<dyn Localizer> = match args.method.as_str() {
-        _ => Box::new(estimator::roslac::Roslac::new(Default::default(), map, extrinsics, start, t.z)),
-    };
+    // clap admits only the implemented methods (`roslac` for now).
+    let mut localizer: Box<dyn Localizer> = Box::new(estimator::roslac::Roslac::new(Default::default(), map, extrinsics, start, t.z));
     let run = drive(localizer.as_mut(), &input);
 
     let mut log = sim::log::LogWriter::create(&args.out)?;

@@ -19,7 +19,7 @@ pub fn run(args: ScoreArgs) -> Result<()> {
     let truth = estimator::log::read_truth(&args.log)?;
     let mut poses: BTreeMap<u64, nalgebra::Isometry3<f64>> = BTreeMap::new();
     let mut calib: BTreeMap<usize, ([f64; 9], [f64; 3])> = BTreeMap::new();
-    let (mut frame_ms, mut skipped, mut resets) = (Vec::new(), 0u64, 0u64);
+    let (mut frame_ms, mut skipped) = (Vec::new(), 0u64);
     let mut method = String::new();
     let report = estimator::log::read_messages(&args.estimate, |topic, t, data| {
         if topic == msgs::topics::ESTIMATE_POSE {
@@ -43,7 +43,6 @@ pub fn run(args: ScoreArgs) -> Result<()> {
     if let Some(damage) = &report.damage {
         eprintln!("magsim: warning: {}: {damage}; scoring what came before it", args.estimate.display());
     }
-    let _ = &mut resets;
     anyhow::ensure!(!poses.is_empty(), "{}: no /estimate/pose messages", args.estimate.display());
     let pairs: Vec<(Vector3<f64>, Vector3<f64>)> =
         poses.iter().filter_map(|(t, e)| truth.poses.get(t).map(|g| (e.translation.vector, g.translation.vector))).collect();
@@ -63,7 +62,8 @@ pub fn run(args: ScoreArgs) -> Result<()> {
         frame_ms_p99: p99,
         frames: pairs.len(),
         skipped,
-        resets,
+        // magsim's estimators never reset to ground truth.
+        resets: 0,
         max_error_m: max,
     };
     if let Some(dir) = &args.tum_dir {

@@ -263,6 +263,17 @@ mod tests {
         assert!(GridMap::read(&path).unwrap_err().to_string().contains("m.mcap"));
         std::fs::write(&path, b"not a map").unwrap();
         assert!(GridMap::read(&path).is_err());
+        // A map in another frame is refused, naming the frame.
+        let mut w = mcap::WriteOptions::new().create(std::io::BufWriter::new(std::fs::File::create(&path).unwrap())).unwrap();
+        let mut meta = BTreeMap::new();
+        for (k, v) in [("frame_id", "odom"), ("units", "uT"), ("origin_m", "0,0"), ("resolution_m", "0.1"), ("nx", "2"), ("ny", "2"), ("heights_m", "0.2")] {
+            meta.insert(k.to_string(), v.to_string());
+        }
+        w.write_metadata(&mcap::records::Metadata { name: MAP_METADATA.into(), metadata: meta }).unwrap();
+        w.finish().unwrap();
+        drop(w);
+        let e = GridMap::read(&path).unwrap_err().to_string();
+        assert!(e.contains("'odom'") && e.contains("m.mcap"), "{e}");
         std::fs::remove_dir_all(&dir).ok();
     }
 }
