@@ -23,6 +23,48 @@ pub enum Command {
     Estimate(EstimateArgs),
     /// Score an estimate against the ground truth in the log.
     Score(ScoreArgs),
+    /// Offline pre-calibration by batch least squares on known (LiDAR-like) poses.
+    Calibrate(CalibrateArgs),
+    /// Every method on raw and pre-calibrated readings: the paper's Tables I and II.
+    Compare(CompareArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct CalibrateArgs {
+    /// A log with ground-truth poses (the calibration drive).
+    #[arg(long)]
+    pub log: PathBuf,
+    /// Map (.mcap).
+    #[arg(long)]
+    pub map: PathBuf,
+    /// Seed of the LiDAR-like pose noise.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output calibration (TOML, the `--distortion FILE` format).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(Args, Debug)]
+pub struct CompareArgs {
+    /// World file. Default: the embedded warehouse.
+    #[arg(long)]
+    pub world: Option<PathBuf>,
+    /// Number of seeds (runs 1 … N).
+    #[arg(long, default_value_t = 1)]
+    pub seeds: u64,
+    /// Simulated seconds per run. Default: the localization route once.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Write the rows as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Write the rows as CSV.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    /// Keep the logs and maps in this folder (default: a temporary one, removed).
+    #[arg(long = "work-dir")]
+    pub work_dir: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -55,9 +97,12 @@ pub struct EstimateArgs {
     /// Map (.mcap) from `magsim map`.
     #[arg(long)]
     pub map: PathBuf,
-    /// Method.
-    #[arg(long, default_value = "roslac", value_parser = ["roslac"])]
+    /// Method: roslac, pf (pure localization, n = 3000) or rbpf (joint calibration, n = 3000).
+    #[arg(long, default_value = "roslac", value_parser = ["roslac", "pf", "rbpf"])]
     pub method: String,
+    /// Pre-calibration (TOML from `magsim calibrate`), applied to the raw readings.
+    #[arg(long)]
+    pub precalibration: Option<PathBuf>,
     /// Seed of the start-pose noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,

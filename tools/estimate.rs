@@ -23,18 +23,39 @@ use crate::args::EstimateArgs;
 pub const START_SIGMA_M: f64 = 0.05;
 pub const START_SIGMA_RAD: f64 = 0.0175;
 
-pub fn run(args: EstimateArgs) -> Result<()> {
-    crate::generate::check_output(&args.out)?;
-    let input = estimator::log::read_robot_input(&args.log)?;
+/// An estimator run over a log: what `estimate` writes and `compare` scores.
+pub struct Outcome {
+    pub run: estimator::localizer::Run,
+    pub input: estimator::log::RobotInput,
+    pub start: Planar,
+    pub z0: f64,
+    pub name: &'static str,
+}
+
+/// Run `method` over `log` with `map`, optionally on pre-calibrated readings.
+pub fn estimate(log: &std::path::Path, map: &std::path::Path, method: &str, precalibration: Option<&std::path::Path>, seed: u64) -> Result<Outcome> {
+    let mut input = estimator::log::read_robot_input(log)?;
     if let Some(damage) = &input.report.damage {
-        eprintln!("magsim: warning: {}: {damage}; using the {} messages before it", args.log.display(), input.report.messages);
+        eprintln!("magsim: warning: {}: {damage}; using the {} messages before it", log.display(), input.report.messages);
     }
     if input.non_finite > 0 || input.report.undecodable > 0 {
-        eprintln!("magsim: warning: {}: skipped {} non-finite and {} undecodable messages", args.log.display(), input.non_finite, input.report.undecodable);
+        eprintln!("magsim: warning: {}: skipped {} non-finite and {} undecodable messages", log.display(), input.non_finite, input.report.undecodable);
     }
-    let map = estimator::map::GridMap::read(&args.map)?;
-    let (_, first) = estimator::log::read_first_pose(&args.log)?;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
+    let map_path = map;
+    let map = estimator::map::GridMap::read(map)?;
+    let precal = match precalibration {
+        Some(path) => Some(crate::calibrate::read(path, input.sensors.len())?),
+        None => None,
+    };
+    if let Some(p) = &precal {
+        for frame in &mut input.frames {
+            for (r, c) in frame.readings_ut.iter_mut().zip(p) {
+                *r = r.map(|b| c.apply(&b));
+            }
+        }
+    }
+    let (_, first) = estimator::log::read_first_pose(log)?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let n_xy = Normal::new(0.0, START_SIGMA_M).expect("σ > 0");
     let n_yaw = Normal::new(0.0, START_SIGMA_RAD).expect("σ > 0");
     let (_, _, yaw) = first.rotation.euler_angles();
@@ -55,8 +76,8 @@ pub fn run(args: EstimateArgs) -> Result<()> {
     anyhow::ensure!(
         map.contains(start.x, start.y) && outside * 10 < input.odometry.len(),
         "{} does not cover the route of {}: the start pose or {outside} of {} odometry poses lie off its extent {:?}",
-        args.map.display(),
-        args.log.display(),
+        map_path.display(),
+        log.display(),
         input.odometry.len(),
         map.extent()
     );
@@ -66,15 +87,40 @@ pub fn run(args: EstimateArgs) -> Result<()> {
         .iter()
         .map(|s| (s.base_from_sensor.rotation.to_rotation_matrix().into_inner(), s.base_from_sensor.translation.vector))
         .collect();
-    // clap admits only the implemented methods (`roslac` for now).
-    let mut localizer: Box<dyn Localizer> = Box::new(estimator::roslac::Roslac::new(Default::default(), map, extrinsics, start, t.z));
-    let run = drive(localizer.as_mut(), &input);
+    let mut localizer: Box<dyn Localizer> = match method {
+        "pf" | "rbpf" => Box::new(estimator::pf::ParticleFilter::new(
+            estimator::pf::PfConfig { seed, ..Default::default() },
+            map,
+            extrinsics,
+            start,
+            t.z,
+            method == "rbpf",
+        )),
+        _ => Box::new(estimator::roslac::Roslac::new(Default::default(), map, extrinsics, start, t.z)),
+    };
+    let mut run = drive(localizer.as_mut(), &input);
+    // On pre-calibrated readings the estimated θ acts after the pre-calibration:
+    // report the composite, C = C_e C_p, b = C_e b_p + b_e.
+    if let Some(p) = &precal {
+        for e in &mut run.estimates {
+            for (c, pc) in e.calibration.iter_mut().zip(p) {
+                *c = estimator::localizer::Calibration { c: c.c * pc.c, b_ut: c.c * pc.b_ut + c.b_ut };
+            }
+        }
+    }
+    Ok(Outcome { run, input, start, z0: t.z, name: localizer.name() })
+}
 
+pub fn run(args: EstimateArgs) -> Result<()> {
+    crate::generate::check_output(&args.out)?;
+    let Outcome { run, input, start, z0, name } = estimate(&args.log, &args.map, &args.method, args.precalibration.as_deref(), args.seed)?;
+    let t = nalgebra::Vector3::new(0.0, 0.0, z0);
     let mut log = sim::log::LogWriter::create(&args.out)?;
     let mut meta = BTreeMap::new();
     meta.insert("method".into(), args.method.clone());
     meta.insert("log".into(), args.log.display().to_string());
     meta.insert("map".into(), args.map.display().to_string());
+    meta.insert("precalibration".into(), args.precalibration.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "none".into()));
     meta.insert("start_pose".into(), format!("{} {} {}", start.x, start.y, start.yaw));
     meta.insert("start_pose_noise".into(), format!("sigma_xy_m={START_SIGMA_M} sigma_yaw_rad={START_SIGMA_RAD} seed={}", args.seed));
     meta.insert("resets".into(), "0".into());
@@ -110,6 +156,6 @@ pub fn run(args: EstimateArgs) -> Result<()> {
     }
     log.finish().with_context(|| format!("writing {}", args.out.display()))?;
     let (mean, p99) = estimator::score::mean_p99(&run.frame_ms);
-    eprintln!("wrote {}: {} frames by {}, {mean:.3} ms per frame (p99 {p99:.3}), {} skipped readings", args.out.display(), run.estimates.len(), localizer.name(), run.skipped_readings);
+    eprintln!("wrote {}: {} frames by {name}, {mean:.3} ms per frame (p99 {p99:.3}), {} skipped readings", args.out.display(), run.estimates.len(), run.skipped_readings);
     Ok(())
 }

@@ -2,6 +2,8 @@
 //! estimators. One file per subcommand; `main` alone maps errors to exit codes.
 
 mod args;
+mod calibrate;
+mod compare;
 mod estimate;
 mod generate;
 mod map;
@@ -26,6 +28,8 @@ fn main() -> std::process::ExitCode {
         args::Command::Map(a) => map::run(a),
         args::Command::Estimate(a) => estimate::run(a),
         args::Command::Score(a) => score::run(a),
+        args::Command::Calibrate(a) => calibrate::run(a),
+        args::Command::Compare(a) => compare::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

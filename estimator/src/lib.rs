@@ -10,11 +10,13 @@
 //! The estimator never depends on the simulator: it sees what a robot has — raw
 //! magnetometer readings, wheel odometry, the extrinsics, a map and a start pose.
 
+pub mod calib;
 pub mod error;
 pub mod gp;
 pub mod localizer;
 pub mod log;
 pub mod map;
+pub mod pf;
 pub mod roslac;
 pub mod score;
 
