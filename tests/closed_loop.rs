@@ -246,3 +246,75 @@ fn nan_and_missing_readings_are_skipped_and_counted() {
     assert_eq!(s["skipped"].as_u64().unwrap(), nans + dropped, "every gap counted");
     assert!(s["ate_m"].as_f64().unwrap() < 0.15);
 }
+
+/// Every localizer on the same scenario, raw and pre-calibrated (the harness of the
+/// baselines issue): RoSLAC's raw ATE well below PF's, pre-calibration helping PF,
+/// RBPF localizing and calibrating.
+#[test]
+fn every_method_on_the_same_scenario() {
+    let (dir, map) = gp_map();
+    let (calib_log, _) = common::generate(dir.path(), "harness_calib.mcap", &RunConfig { seed: 1031, duration_s: Some(120.0), ..Default::default() });
+    let pcal = dir.path().join("harness_pcal.toml");
+    magsim(&["calibrate", "--log", calib_log.to_str().unwrap(), "--map", map.to_str().unwrap(), "--out", pcal.to_str().unwrap()]).unwrap();
+    let (log, _) = common::generate(dir.path(), "harness.mcap", &RunConfig { seed: 31, duration_s: Some(150.0), ..Default::default() });
+    let mut ate = std::collections::BTreeMap::new();
+    for method in ["roslac", "pf", "rbpf"] {
+        for input in ["raw", "pcal"] {
+            let est = dir.path().join(format!("harness_{method}_{input}.mcap"));
+            let mut args = vec!["estimate", "--log", log.to_str().unwrap(), "--map", map.to_str().unwrap(), "--method", method, "--out", est.to_str().unwrap()];
+            if input == "pcal" {
+                args.extend(["--precalibration", pcal.to_str().unwrap()]);
+            }
+            magsim(&args).unwrap();
+            let s = score(&log, &est, &[]);
+            eprintln!("{method:6} {input:4}: ATE {:.3} m, e_θ {}, {:.3} ms per frame", s["ate_m"].as_f64().unwrap(), s["calib_error_ut"], s["frame_ms_mean"].as_f64().unwrap());
+            ate.insert((method, input), s["ate_m"].as_f64().unwrap());
+            if method == "rbpf" {
+                assert!(s["calib_error_ut"].as_f64().unwrap() <= 2.0);
+            }
+        }
+    }
+    assert!(ate[&("roslac", "raw")] * 3.0 < ate[&("pf", "raw")], "RoSLAC on raw readings well below PF");
+    assert!(ate[&("pf", "pcal")] < ate[&("pf", "raw")] / 3.0, "pre-calibration helps PF");
+    assert!(ate[&("rbpf", "raw")] <= 0.15 && ate[&("roslac", "raw")] <= 0.15 && ate[&("roslac", "pcal")] <= 0.15);
+}
+
+#[test]
+fn calibrate_and_compare_reject_bad_input() {
+    let (dir, map) = gp_map();
+    let out = dir.path().join("never.toml");
+    let e = magsim(&["calibrate", "--log", "/no/log.mcap", "--map", map.to_str().unwrap(), "--out", out.to_str().unwrap()]).unwrap_err();
+    assert!(e.contains("/no/log.mcap") && e.lines().count() == 1, "{e}");
+    let e = magsim(&["calibrate", "--log", map.to_str().unwrap(), "--map", map.to_str().unwrap(), "--out", out.to_str().unwrap()]).unwrap_err();
+    assert!(e.contains("map.mcap"), "{e}");
+    let e = magsim(&["compare", "--seeds", "0"]).unwrap_err();
+    assert!(e.contains("--seeds"), "{e}");
+    let e = magsim(&["compare", "--duration", "-3"]).unwrap_err();
+    assert!(e.contains("--duration"), "{e}");
+    let e = magsim(&["compare", "--world", "/no/world.toml"]).unwrap_err();
+    assert!(e.contains("/no/world.toml"), "{e}");
+    let e = magsim(&["compare", "--json", "/no/folder/rows.json"]).unwrap_err();
+    assert!(e.contains("/no/folder"), "{e}");
+    let bad = dir.path().join("bad_pcal.toml");
+    std::fs::write(&bad, "[[sensor]]\nframe_id = \"mag_0\"\nc = [0,0,0,0,0,0,0,0,0]\nb_ut = [0,0,0]\n").unwrap();
+    let (log, _) = common::generate(dir.path(), "pcal_bad.mcap", &RunConfig { seed: 32, duration_s: Some(2.0), ..Default::default() });
+    let e = magsim(&["estimate", "--log", log.to_str().unwrap(), "--map", map.to_str().unwrap(), "--precalibration", bad.to_str().unwrap(), "--out", out.to_str().unwrap()]).unwrap_err();
+    assert!(e.contains("bad_pcal.toml"), "{e}");
+}
+
+#[test]
+fn compare_writes_the_tables_and_rows() {
+    let dir = tempfile::tempdir().unwrap();
+    let (json, csv) = (dir.path().join("rows.json"), dir.path().join("rows.csv"));
+    let text = magsim(&["compare", "--seeds", "1", "--duration", "40", "--json", json.to_str().unwrap(), "--csv", csv.to_str().unwrap()]).unwrap();
+    assert!(text.contains("Table I") && text.contains("Table II") && text.contains("0.087"), "{text}");
+    let rows: Vec<serde_json::Value> = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(rows.len(), 6, "3 methods × raw/pcal × 1 seed");
+    for r in &rows {
+        for key in ["method", "input", "seed", "ate_m", "calib_error_ut", "frame_ms_mean"] {
+            assert!(r.get(key).is_some(), "{key} in {r}");
+        }
+        assert_eq!(r["calib_error_ut"].is_null(), r["method"] == "pf");
+    }
+    assert_eq!(std::fs::read_to_string(&csv).unwrap().lines().count(), 7);
+}

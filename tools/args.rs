@@ -54,7 +54,7 @@ pub struct CompareArgs {
     #[arg(long, default_value_t = 1)]
     pub seeds: u64,
     /// Simulated seconds per run. Default: the localization route once.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub duration: Option<f64>,
     /// Write the rows as JSON.
     #[arg(long)]
