@@ -3,7 +3,8 @@
 //! ```text
 //! survey.mcap ──> log::read_messages ──> map (GP over sliding windows) ─┐
 //! run.mcap ─────> log::read_robot_input (raw readings, odometry, tf) ───┴─> localizer::drive
-//!                                                                            (RoSLAC, …)
+//!                                                                   (RoSLAC, PF, RBPF)
+//! run.mcap + map ─> calib (offline p-cal by batch least squares on known poses)
 //! run.mcap ─────> log::read_truth (scoring only) ──────────────────────────> score
 //! ```
 //!
