@@ -168,7 +168,7 @@ impl Follower {
     }
 
     /// The path point at arc length `s` (wrapping on closed routes, clamped on open).
-    fn point_at(&self, s: f64) -> [f64; 2] {
+    pub fn point_at(&self, s: f64) -> [f64; 2] {
         let lap = self.lap_length_m();
         let s = if self.closed { s.rem_euclid(lap) } else { s.clamp(0.0, lap) };
         let i = self.cumulative.partition_point(|&c| c <= s).saturating_sub(1).min(self.points.len() - 2);

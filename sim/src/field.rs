@@ -236,6 +236,22 @@ impl TiledField {
         std::array::from_fn(|i| self.exact.earth[i] + near[i] + far[i])
     }
 
+    /// Build, in the given order, the tiles that hold `points` (a generator passes
+    /// its route so that tiles are ready before the robot gets there). Results do
+    /// not depend on who builds a tile or when.
+    pub fn prefetch(&self, points: &[[f64; 3]]) {
+        use rayon::prelude::*;
+        let mut seen = std::collections::BTreeSet::new();
+        let order: Vec<usize> = points.iter().filter_map(|&p| self.tile_of(p)).filter(|&i| seen.insert(i)).collect();
+        // The first few tiles at once (the run starts there), then in small batches
+        // along the route, each batch spread over rayon's threads.
+        for batch in order.chunks(4) {
+            batch.par_iter().for_each(|&i| {
+                self.tiles[i].get_or_init(|| self.build(i));
+            });
+        }
+    }
+
     fn tile_of(&self, p: [f64; 3]) -> Option<usize> {
         let [z0, z1] = self.config.z_range_m;
         if !(p[2] >= z0 && p[2] <= z1) {

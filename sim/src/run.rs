@@ -157,7 +157,22 @@ pub fn generate(
         map_from_odom: planar(physics.map_from_base()),
         wheel_joints: robot.wheels.iter().map(|w| w.joint.clone()).collect(),
     };
+    // The path the robot will sensor, every 0.5 m with the array's width and some
+    // slack either side, so the far-field tiles can be built ahead of it.
+    let ahead_m = (total_s.min(limit_s) * route.speed_mps).min(follower.lap_length_m() * 3.0);
+    let route_points: Vec<[f64; 3]> = (0..=(ahead_m / 0.5) as usize)
+        .flat_map(|k| {
+            let s = k as f64 * 0.5;
+            let (a, b) = (follower.point_at(s), follower.point_at(s + 0.5));
+            let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+            let len = (dx * dx + dy * dy).sqrt().max(1e-9);
+            let (nx, ny) = (-dy / len, dx / len);
+            [-0.8, 0.0, 0.8].map(|o| [a[0] + o * nx, a[1] + o * ny, robot.sensors[0].base_from_sensor.translation.z + robot.wheel_radius_m])
+        })
+        .collect();
     let outcome = std::thread::scope(|scope| {
+        let field_ref = &field;
+        scope.spawn(move || field_ref.prefetch(&route_points));
         let worker = scope.spawn(move || sensor_stage.run(rx, &mut log, &mut rng).map(|o| (o, log)));
         let start_z = physics.map_from_base().translation.z;
         let mut last_xy = None::<[f64; 2]>;
