@@ -13,6 +13,7 @@
 //!    so far at its optimized pose (Eq. 22–25), in information form.
 //!
 //! Choices where the paper is silent, documented:
+//! - The sequence is bounded by turning too (`window_rad`), not only by distance.
 //! - The state is planar (x, y, yaw): the robot drives on a flat floor; z, roll and
 //!   pitch stay at the start pose's values.
 //! - The Gauss-Newton cost adds a prior on the odometry prediction
@@ -40,6 +41,13 @@ use crate::map::GridMap;
 pub struct RoslacConfig {
     /// Sequence length l in odometry distance, m. Default 0.5 (the paper's).
     pub window_m: f64,
+    /// The sequence also stops where odometry has turned by more than this, rad.
+    /// Default 0.3. Skid-steer odometry misjudges yaw in turns by a few per cent,
+    /// which over a long turn in place rotates the window's older readings by
+    /// degrees, i.e. µT of error against a 48 µT field. (The paper bounds the window
+    /// by distance only; on the warehouse this bound takes the worst error in turns
+    /// from 0.47 to 0.17 m and the ATE from 0.038 to 0.029 m, e_θ 0.80 → 0.86 µT.)
+    pub window_rad: f64,
     /// Frames of the window used (evenly subsampled). Default 12.
     pub window_samples: usize,
     /// Frames kept at most in the window (a robot turning in place makes no
@@ -77,6 +85,7 @@ impl Default for RoslacConfig {
     fn default() -> Self {
         Self {
             window_m: 0.5,
+            window_rad: 0.3,
             window_samples: 12,
             max_window_frames: 150,
             alternations: 2,
@@ -173,7 +182,12 @@ impl Roslac {
     fn window(&self, odom: &Planar) -> Vec<Vec<Sample>> {
         let n = self.extrinsics.len();
         let mut per_sensor = vec![Vec::new(); n];
-        let frames: Vec<&Past> = self.history.iter().rev().take_while(|p| self.travelled_m - p.travelled_m <= self.config.window_m).collect();
+        let frames: Vec<&Past> = self
+            .history
+            .iter()
+            .rev()
+            .take_while(|p| self.travelled_m - p.travelled_m <= self.config.window_m && crate::localizer::wrap(odom.yaw - p.odom.yaw).abs() <= self.config.window_rad)
+            .collect();
         let k = self.config.window_samples.max(1);
         let step = (frames.len() as f64 / k as f64).max(1.0);
         let mut f = 0.0;
