@@ -8,8 +8,6 @@
 use std::path::Path;
 
 use nalgebra::{SMatrix, SVector, Vector3};
-use rand::SeedableRng;
-use rand_distr::{Distribution, Normal};
 
 use crate::error::{Error, Result};
 use crate::localizer::Calibration;
@@ -20,8 +18,7 @@ pub fn precalibrate(log: &Path, map: &GridMap, seed: u64) -> Result<(Vec<Calibra
     let input = crate::log::read_robot_input(log)?;
     let truth = crate::log::read_truth(log)?;
     let config = crate::gp::GpConfig::default();
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let (nxy, nyaw) = (Normal::new(0.0, config.pose_sigma_m).expect("σ ≥ 0"), Normal::new(0.0, config.pose_sigma_rad).expect("σ ≥ 0"));
+    let mut lidar_noise = crate::gp::LidarNoise::new(&config, seed);
     let n = input.sensors.len();
     let mut a = vec![SMatrix::<f64, 12, 12>::zeros(); n];
     let mut b = vec![SVector::<f64, 12>::zeros(); n];
@@ -32,11 +29,7 @@ pub fn precalibrate(log: &Path, map: &GridMap, seed: u64) -> Result<(Vec<Calibra
         if !map.contains(p.x, p.y) {
             continue;
         }
-        let noise = nalgebra::Isometry3::from_parts(
-            nalgebra::Translation3::new(nxy.sample(&mut rng), nxy.sample(&mut rng), 0.0),
-            nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, nyaw.sample(&mut rng)),
-        );
-        let lidar = pose * noise;
+        let lidar = lidar_noise.perturb(pose);
         for (i, s) in input.sensors.iter().enumerate() {
             let Some(raw) = frame.readings_ut[i] else { continue };
             let map_from_sensor = lidar * s.base_from_sensor;

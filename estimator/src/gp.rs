@@ -52,6 +52,29 @@ impl Default for GpConfig {
 }
 
 
+/// LiDAR-like pose noise: a true pose perturbed in the robot's own frame (a yaw
+/// error turns the robot about itself, not about the map's origin).
+pub struct LidarNoise {
+    rng: rand_chacha::ChaCha8Rng,
+    xy: Normal<f64>,
+    yaw: Normal<f64>,
+}
+
+impl LidarNoise {
+    pub fn new(config: &GpConfig, seed: u64) -> Self {
+        let normal = |s: f64| Normal::new(0.0, s.max(0.0)).unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("σ = 0 is valid"));
+        Self { rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed), xy: normal(config.pose_sigma_m), yaw: normal(config.pose_sigma_rad) }
+    }
+
+    pub fn perturb(&mut self, pose: &nalgebra::Isometry3<f64>) -> nalgebra::Isometry3<f64> {
+        let noise = nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::new(self.xy.sample(&mut self.rng), self.xy.sample(&mut self.rng), 0.0),
+            nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, self.yaw.sample(&mut self.rng)),
+        );
+        pose * noise
+    }
+}
+
 /// Training samples (position in map, field in map, µT) from a survey log.
 pub fn survey_samples(path: &Path, config: &GpConfig, seed: u64) -> Result<(Vec<Vector3<f64>>, Vec<Vector3<f64>>, String)> {
     let input = crate::log::read_robot_input(path)?;
@@ -63,9 +86,7 @@ pub fn survey_samples(path: &Path, config: &GpConfig, seed: u64) -> Result<(Vec<
             None => (Matrix3::identity(), Vector3::zeros()),
         })
         .collect();
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let normal = |s: f64| Normal::new(0.0, s.max(0.0)).unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("σ = 0 is valid"));
-    let (nxy, nyaw) = (normal(config.pose_sigma_m), normal(config.pose_sigma_rad));
+    let mut lidar = LidarNoise::new(config, seed);
     let (mut positions, mut fields) = (Vec::new(), Vec::new());
     let mut last: Option<Vector3<f64>> = None;
     for frame in &input.frames {
@@ -75,12 +96,7 @@ pub fn survey_samples(path: &Path, config: &GpConfig, seed: u64) -> Result<(Vec<
             continue;
         }
         last = Some(p);
-        let noise = nalgebra::Isometry3::from_parts(
-            nalgebra::Translation3::new(nxy.sample(&mut rng), nxy.sample(&mut rng), 0.0),
-            nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, nyaw.sample(&mut rng)),
-        );
-        // Perturb in the robot's own frame: a yaw error turns the robot about itself.
-        let lidar_pose = pose * noise;
+        let lidar_pose = lidar.perturb(pose);
         for (i, s) in input.sensors.iter().enumerate() {
             let Some(raw) = frame.readings_ut[i] else { continue };
             let (c, b) = calibration[i];

@@ -456,36 +456,24 @@ fn select_kernels() -> Kernels {
 mod x86 {
     use super::*;
 
-    // SAFETY of the wrappers: each is only selected after `is_x86_feature_detected!`
-    // confirmed its target feature.
-    pub fn field_avx512(s: &DipoleSet, p: [f64; 3]) -> [f64; 3] {
-        #[target_feature(enable = "avx512f")]
-        unsafe fn inner(s: &DipoleSet, p: [f64; 3]) -> [f64; 3] {
-            field_kernel(s, p)
-        }
-        unsafe { inner(s, p) }
+    /// A kernel compiled with a target feature. SAFETY: each wrapper is selected
+    /// only after `is_x86_feature_detected!` confirmed its feature.
+    macro_rules! with_feature {
+        ($name:ident, $feature:literal, $kernel:ident, $out:ty) => {
+            pub fn $name(s: &DipoleSet, p: [f64; 3]) -> $out {
+                #[target_feature(enable = $feature)]
+                unsafe fn inner(s: &DipoleSet, p: [f64; 3]) -> $out {
+                    $kernel(s, p)
+                }
+                unsafe { inner(s, p) }
+            }
+        };
     }
-    pub fn field_grad_avx512(s: &DipoleSet, p: [f64; 3]) -> FieldSample {
-        #[target_feature(enable = "avx512f")]
-        unsafe fn inner(s: &DipoleSet, p: [f64; 3]) -> FieldSample {
-            field_grad_kernel(s, p)
-        }
-        unsafe { inner(s, p) }
-    }
-    pub fn field_avx2(s: &DipoleSet, p: [f64; 3]) -> [f64; 3] {
-        #[target_feature(enable = "avx2")]
-        unsafe fn inner(s: &DipoleSet, p: [f64; 3]) -> [f64; 3] {
-            field_kernel(s, p)
-        }
-        unsafe { inner(s, p) }
-    }
-    pub fn field_grad_avx2(s: &DipoleSet, p: [f64; 3]) -> FieldSample {
-        #[target_feature(enable = "avx2")]
-        unsafe fn inner(s: &DipoleSet, p: [f64; 3]) -> FieldSample {
-            field_grad_kernel(s, p)
-        }
-        unsafe { inner(s, p) }
-    }
+
+    with_feature!(field_avx512, "avx512f", field_kernel, [f64; 3]);
+    with_feature!(field_grad_avx512, "avx512f", field_grad_kernel, FieldSample);
+    with_feature!(field_avx2, "avx2", field_kernel, [f64; 3]);
+    with_feature!(field_grad_avx2, "avx2", field_grad_kernel, FieldSample);
 }
 
 type Lanes = [f64; LANES];
