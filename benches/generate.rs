@@ -18,8 +18,19 @@ fn generate(c: &mut Criterion) {
         group.throughput(Throughput::Elements(duration as u64));
         group.bench_function(format!("{duration} s of the aisles route"), |b| {
             b.iter(|| {
-                let config = sim::run::RunConfig { duration_s: Some(duration), ..Default::default() };
-                sim::run::generate(&world, sim::world::WAREHOUSE_TOML, &robot, &config, &out, &mut |_, _| {}).unwrap()
+                let config = sim::run::RunConfig {
+                    duration_s: Some(duration),
+                    ..Default::default()
+                };
+                sim::run::generate(
+                    &world,
+                    sim::world::WAREHOUSE_TOML,
+                    &robot,
+                    &config,
+                    &out,
+                    &mut |_, _| {},
+                )
+                .unwrap()
             })
         });
     }

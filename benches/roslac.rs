@@ -13,33 +13,82 @@ fn roslac(c: &mut Criterion) {
     let world = sim::world::World::warehouse();
     let robot = sim::robot::Robot::scout_mini();
     let log = dir.path().join("run.mcap");
-    let config = sim::run::RunConfig { duration_s: Some(60.0), seed: 1, ..Default::default() };
-    sim::run::generate(&world, sim::world::WAREHOUSE_TOML, &robot, &config, &log, &mut |_, _| {}).unwrap();
+    let config = sim::run::RunConfig {
+        duration_s: Some(60.0),
+        seed: 1,
+        ..Default::default()
+    };
+    sim::run::generate(
+        &world,
+        sim::world::WAREHOUSE_TOML,
+        &robot,
+        &config,
+        &log,
+        &mut |_, _| {},
+    )
+    .unwrap();
     let field = sim::field::TiledField::new(
         sim::field::FieldModel::new(world.earth_field_t(), &sim::steel::world_dipoles(&world)),
         [[0.0, 45.0], [0.0, 40.0]],
         Default::default(),
     );
-    let map = estimator::map::GridMap::sample([0.0, 0.0], 0.1, 451, 401, vec![0.1, 0.2, 0.3], "truth", |p| field.field(p).map(|b| b * 1e6));
+    let map = estimator::map::GridMap::sample(
+        [0.0, 0.0],
+        0.1,
+        451,
+        401,
+        vec![0.1, 0.2, 0.3],
+        "truth",
+        |p| field.field(p).map(|b| b * 1e6),
+    );
     let input = estimator::log::read_robot_input(&log).unwrap();
     let (_, first) = estimator::log::read_first_pose(&log).unwrap();
-    let start = Planar::new(first.translation.x, first.translation.y, first.rotation.euler_angles().2);
-    let extrinsics: Vec<_> = input.sensors.iter().map(|s| (s.base_from_sensor.rotation.to_rotation_matrix().into_inner(), s.base_from_sensor.translation.vector)).collect();
-    let odom: Vec<Planar> = input.frames.iter().map(|f| odometry_at(&input.odometry, f.t_ns)).collect();
+    let start = Planar::new(
+        first.translation.x,
+        first.translation.y,
+        first.rotation.euler_angles().2,
+    );
+    let extrinsics: Vec<_> = input
+        .sensors
+        .iter()
+        .map(|s| {
+            (
+                s.base_from_sensor
+                    .rotation
+                    .to_rotation_matrix()
+                    .into_inner(),
+                s.base_from_sensor.translation.vector,
+            )
+        })
+        .collect();
+    let odom: Vec<Planar> = input
+        .frames
+        .iter()
+        .map(|f| odometry_at(&input.odometry, f.t_ns))
+        .collect();
 
     let mut group = c.benchmark_group("roslac");
     group.sample_size(10);
     group.throughput(Throughput::Elements(input.frames.len() as u64));
-    group.bench_function(format!("{} frames, 8 sensors, l = 0.5 m", input.frames.len()), |b| {
-        b.iter(|| {
-            let mut r = estimator::roslac::Roslac::new(Default::default(), map.clone(), extrinsics.clone(), start, first.translation.z);
-            let mut last = Planar::default();
-            for (frame, o) in input.frames.iter().zip(&odom) {
-                last = r.step(*o, &frame.readings_ut).pose;
-            }
-            last
-        })
-    });
+    group.bench_function(
+        format!("{} frames, 8 sensors, l = 0.5 m", input.frames.len()),
+        |b| {
+            b.iter(|| {
+                let mut r = estimator::roslac::Roslac::new(
+                    Default::default(),
+                    map.clone(),
+                    extrinsics.clone(),
+                    start,
+                    first.translation.z,
+                );
+                let mut last = Planar::default();
+                for (frame, o) in input.frames.iter().zip(&odom) {
+                    last = r.step(*o, &frame.readings_ut).pose;
+                }
+                last
+            })
+        },
+    );
     group.finish();
 }
 

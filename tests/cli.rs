@@ -5,8 +5,15 @@ use std::path::Path;
 use std::process::Command;
 
 fn magsim(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_magsim")).args(args).output().expect("magsim runs");
-    (out.status.success(), String::from_utf8_lossy(&out.stdout).into(), String::from_utf8_lossy(&out.stderr).into())
+    let out = Command::new(env!("CARGO_BIN_EXE_magsim"))
+        .args(args)
+        .output()
+        .expect("magsim runs");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
 }
 
 fn world_path() -> String {
@@ -26,8 +33,13 @@ fn fails(args: &[&str], needles: &[&str], out: &Path) {
         assert!(lines[0].contains(n), "'{n}' in: {stderr}");
     }
     assert!(!out.exists(), "no output file");
-    let Ok(entries) = std::fs::read_dir(out.parent().unwrap()) else { return };
-    let leftovers: Vec<_> = entries.filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().contains("partial")).collect();
+    let Ok(entries) = std::fs::read_dir(out.parent().unwrap()) else {
+        return;
+    };
+    let leftovers: Vec<_> = entries
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains("partial"))
+        .collect();
     assert!(leftovers.is_empty(), "no temporary file left");
 }
 
@@ -38,52 +50,196 @@ fn bad_inputs_fail_cleanly() {
     let out_s = out.to_str().unwrap();
     let world = world_path();
 
-    fails(&["generate", "--world", "/no/such/world.toml", "--out", out_s], &["/no/such/world.toml"], &out);
+    fails(
+        &["generate", "--world", "/no/such/world.toml", "--out", out_s],
+        &["/no/such/world.toml"],
+        &out,
+    );
 
     let malformed = dir.path().join("malformed.toml");
-    std::fs::write(&malformed, "name = \"x\"\nsize_m = [45.0, 40.0]\n[earth]\nfield_ut = [1.0, oops]\n").unwrap();
-    fails(&["generate", "--world", malformed.to_str().unwrap(), "--out", out_s], &["malformed.toml:4"], &out);
+    std::fs::write(
+        &malformed,
+        "name = \"x\"\nsize_m = [45.0, 40.0]\n[earth]\nfield_ut = [1.0, oops]\n",
+    )
+    .unwrap();
+    fails(
+        &[
+            "generate",
+            "--world",
+            malformed.to_str().unwrap(),
+            "--out",
+            out_s,
+        ],
+        &["malformed.toml:4"],
+        &out,
+    );
 
     let unknown_key = dir.path().join("unknown.toml");
-    std::fs::write(&unknown_key, sim::world::WAREHOUSE_TOML.replace("wall_height_m = 3.0", "wall_height_m = 3.0\nwal_colour = 2")).unwrap();
-    fails(&["generate", "--world", unknown_key.to_str().unwrap(), "--out", out_s], &["unknown.toml:", "wal_colour"], &out);
+    std::fs::write(
+        &unknown_key,
+        sim::world::WAREHOUSE_TOML
+            .replace("wall_height_m = 3.0", "wall_height_m = 3.0\nwal_colour = 2"),
+    )
+    .unwrap();
+    fails(
+        &[
+            "generate",
+            "--world",
+            unknown_key.to_str().unwrap(),
+            "--out",
+            out_s,
+        ],
+        &["unknown.toml:", "wal_colour"],
+        &out,
+    );
 
     let blocked = dir.path().join("blocked.toml");
     std::fs::write(&blocked, sim::world::WAREHOUSE_TOML.replace("[[routes]]\n# Through every aisle", "[[routes]]\nname = \"bad\"\nkind = \"localization\"\nwaypoints_m = [[4.0, 9.6], [4.0, 7.0], [20.0, 7.0]]\n\n[[routes]]\n# Through every aisle")).unwrap();
-    fails(&["generate", "--world", blocked.to_str().unwrap(), "--out", out_s], &["blocked.toml", "route 'bad'"], &out);
+    fails(
+        &[
+            "generate",
+            "--world",
+            blocked.to_str().unwrap(),
+            "--out",
+            out_s,
+        ],
+        &["blocked.toml", "route 'bad'"],
+        &out,
+    );
 
     let urdf = dir.path().join("robot.urdf");
     std::fs::write(&urdf, "<robot name='x'><link name='base_link'>").unwrap();
-    fails(&["generate", "--world", &world, "--robot", urdf.to_str().unwrap(), "--out", out_s], &["robot.urdf:1"], &out);
-    fails(&["generate", "--world", &world, "--robot", "/no/robot.urdf", "--out", out_s], &["/no/robot.urdf"], &out);
+    fails(
+        &[
+            "generate",
+            "--world",
+            &world,
+            "--robot",
+            urdf.to_str().unwrap(),
+            "--out",
+            out_s,
+        ],
+        &["robot.urdf:1"],
+        &out,
+    );
+    fails(
+        &[
+            "generate",
+            "--world",
+            &world,
+            "--robot",
+            "/no/robot.urdf",
+            "--out",
+            out_s,
+        ],
+        &["/no/robot.urdf"],
+        &out,
+    );
 
-    fails(&["generate", "--world", &world, "--route", "nowhere", "--out", out_s], &["unknown route 'nowhere'", "aisles", "survey"], &out);
-    fails(&["generate", "--world", &world, "--duration", "-5", "--out", out_s], &["--duration", "-5"], &out);
-    fails(&["generate", "--world", &world, "--noise-ut", "-0.1", "--out", out_s], &["--noise-ut"], &out);
-    fails(&["generate", "--world", &world, "--distortion", "/no/distortion.toml", "--duration", "1", "--out", out_s], &["/no/distortion.toml"], &out);
+    fails(
+        &[
+            "generate", "--world", &world, "--route", "nowhere", "--out", out_s,
+        ],
+        &["unknown route 'nowhere'", "aisles", "survey"],
+        &out,
+    );
+    fails(
+        &[
+            "generate",
+            "--world",
+            &world,
+            "--duration",
+            "-5",
+            "--out",
+            out_s,
+        ],
+        &["--duration", "-5"],
+        &out,
+    );
+    fails(
+        &[
+            "generate",
+            "--world",
+            &world,
+            "--noise-ut",
+            "-0.1",
+            "--out",
+            out_s,
+        ],
+        &["--noise-ut"],
+        &out,
+    );
+    fails(
+        &[
+            "generate",
+            "--world",
+            &world,
+            "--distortion",
+            "/no/distortion.toml",
+            "--duration",
+            "1",
+            "--out",
+            out_s,
+        ],
+        &["/no/distortion.toml"],
+        &out,
+    );
 
     let unwritable = dir.path().join("missing-folder").join("out.mcap");
-    fails(&["generate", "--world", &world, "--out", unwritable.to_str().unwrap()], &["missing-folder"], &unwritable);
+    fails(
+        &[
+            "generate",
+            "--world",
+            &world,
+            "--out",
+            unwritable.to_str().unwrap(),
+        ],
+        &["missing-folder"],
+        &unwritable,
+    );
 
-    fails(&["sources", "--world", malformed.to_str().unwrap()], &["malformed.toml:4"], &out);
+    fails(
+        &["sources", "--world", malformed.to_str().unwrap()],
+        &["malformed.toml:4"],
+        &out,
+    );
 }
 
 #[test]
 fn generate_writes_a_log_and_sources_prints_json() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run.mcap");
-    let (ok, _, stderr) = magsim(&["generate", "--world", &world_path(), "--duration", "2", "--seed", "3", "--out", out.to_str().unwrap()]);
+    let (ok, _, stderr) = magsim(&[
+        "generate",
+        "--world",
+        &world_path(),
+        "--duration",
+        "2",
+        "--seed",
+        "3",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(ok, "{stderr}");
-    assert!(stderr.contains("wrote") && stderr.contains("run.mcap"), "{stderr}");
+    assert!(
+        stderr.contains("wrote") && stderr.contains("run.mcap"),
+        "{stderr}"
+    );
     assert!(std::fs::metadata(&out).unwrap().len() > 10_000);
 
     let (ok, stdout, stderr) = magsim(&["sources", "--world", &world_path()]);
     assert!(ok, "{stderr}");
     let json: serde_json::Value = serde_json::from_str(&stdout).unwrap();
     let earth = json["earth_field"].as_array().unwrap();
-    assert!((earth[2].as_f64().unwrap() + 43.9e-6).abs() < 1e-12, "tesla");
+    assert!(
+        (earth[2].as_f64().unwrap() + 43.9e-6).abs() < 1e-12,
+        "tesla"
+    );
     let dipoles = json["dipoles"].as_array().unwrap();
-    assert_eq!(dipoles.len(), sim::steel::world_dipoles(&sim::world::World::warehouse()).len());
+    assert_eq!(
+        dipoles.len(),
+        sim::steel::world_dipoles(&sim::world::World::warehouse()).len()
+    );
     assert_eq!(dipoles[0]["position"].as_array().unwrap().len(), 3);
     assert_eq!(dipoles[0]["moment"].as_array().unwrap().len(), 3);
 }
@@ -93,7 +249,14 @@ fn an_interrupted_run_leaves_no_file() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("long.mcap");
     let mut child = Command::new(env!("CARGO_BIN_EXE_magsim"))
-        .args(["generate", "--duration", "100000", "--quiet", "--out", out.to_str().unwrap()])
+        .args([
+            "generate",
+            "--duration",
+            "100000",
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ])
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
@@ -103,9 +266,16 @@ fn an_interrupted_run_leaves_no_file() {
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
     std::thread::sleep(std::time::Duration::from_millis(300));
-    let status = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
     assert!(status.success());
     let exit = child.wait().unwrap();
     assert!(!exit.success());
-    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0, "no file, temporary or final");
+    assert_eq!(
+        std::fs::read_dir(dir.path()).unwrap().count(),
+        0,
+        "no file, temporary or final"
+    );
 }

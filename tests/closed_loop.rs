@@ -19,16 +19,31 @@ fn gp_map() -> &'static (tempfile::TempDir, PathBuf) {
     static MAP: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
     MAP.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap();
-        let config = RunConfig { route: Some("survey".into()), seed: 11, distortion: sim::sensors::DistortionSpec::Identity, ..Default::default() };
+        let config = RunConfig {
+            route: Some("survey".into()),
+            seed: 11,
+            distortion: sim::sensors::DistortionSpec::Identity,
+            ..Default::default()
+        };
         let (survey, _) = common::generate(dir.path(), "survey.mcap", &config);
         let map = dir.path().join("gp_map.mcap");
-        magsim(&["map", "--survey", survey.to_str().unwrap(), "--out", map.to_str().unwrap()]).expect("map builds");
+        magsim(&[
+            "map",
+            "--survey",
+            survey.to_str().unwrap(),
+            "--out",
+            map.to_str().unwrap(),
+        ])
+        .expect("map builds");
         (dir, map)
     })
 }
 
 fn magsim(args: &[&str]) -> Result<String, String> {
-    let out = Command::new(env!("CARGO_BIN_EXE_magsim")).args(args).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_magsim"))
+        .args(args)
+        .output()
+        .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr).to_string();
     assert!(!stderr.contains("panicked"), "no panic: {stderr}");
     if out.status.success() {
@@ -39,10 +54,24 @@ fn magsim(args: &[&str]) -> Result<String, String> {
 }
 
 fn score(log: &Path, estimate: &Path, extra: &[&str]) -> serde_json::Value {
-    let mut args = vec!["score", "--log", log.to_str().unwrap(), "--estimate", estimate.to_str().unwrap(), "--json"];
+    let mut args = vec![
+        "score",
+        "--log",
+        log.to_str().unwrap(),
+        "--estimate",
+        estimate.to_str().unwrap(),
+        "--json",
+    ];
     args.extend_from_slice(extra);
-    let out = Command::new(env!("CARGO_BIN_EXE_magsim")).args(&args).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = Command::new(env!("CARGO_BIN_EXE_magsim"))
+        .args(&args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     serde_json::from_slice(&out.stdout).expect("score JSON")
 }
 
@@ -50,7 +79,16 @@ fn closed_loop(name: &str, config: RunConfig) -> (PathBuf, PathBuf, serde_json::
     let (dir, map) = gp_map();
     let (log, _) = common::generate(dir.path(), &format!("{name}.mcap"), &config);
     let est = dir.path().join(format!("{name}.est.mcap"));
-    magsim(&["estimate", "--log", log.to_str().unwrap(), "--map", map.to_str().unwrap(), "--out", est.to_str().unwrap()]).expect("estimate runs");
+    magsim(&[
+        "estimate",
+        "--log",
+        log.to_str().unwrap(),
+        "--map",
+        map.to_str().unwrap(),
+        "--out",
+        est.to_str().unwrap(),
+    ])
+    .expect("estimate runs");
     let s = score(&log, &est, &[]);
     eprintln!(
         "{name}: ATE {:.4} m (aligned {:.4}), e_θ {:.3} µT, per sensor {}, {:.3} ms per frame (p99 {:.3}), {} frames",
@@ -67,7 +105,13 @@ fn closed_loop(name: &str, config: RunConfig) -> (PathBuf, PathBuf, serde_json::
 
 #[test]
 fn roslac_localizes_and_calibrates_from_identity_on_the_default_distortions() {
-    let (_, _, s) = closed_loop("default", RunConfig { seed: 21, ..Default::default() });
+    let (_, _, s) = closed_loop(
+        "default",
+        RunConfig {
+            seed: 21,
+            ..Default::default()
+        },
+    );
     assert!(s["ate_m"].as_f64().unwrap() <= 0.15);
     assert!(s["calib_error_ut"].as_f64().unwrap() <= 2.0);
     assert_eq!(s["resets"], 0);
@@ -76,42 +120,93 @@ fn roslac_localizes_and_calibrates_from_identity_on_the_default_distortions() {
 
 #[test]
 fn roslac_converges_from_identity_on_random_distortions() {
-    let (_, _, s) = closed_loop("random", RunConfig { seed: 22, distortion: sim::sensors::DistortionSpec::Random, ..Default::default() });
+    let (_, _, s) = closed_loop(
+        "random",
+        RunConfig {
+            seed: 22,
+            distortion: sim::sensors::DistortionSpec::Random,
+            ..Default::default()
+        },
+    );
     assert!(s["ate_m"].as_f64().unwrap() <= 0.15);
     assert!(s["calib_error_ut"].as_f64().unwrap() <= 2.0);
 }
 
 #[test]
 fn magsim_ate_equals_evo_ate() {
-    let have_evo = Command::new("evo_ape").arg("--help").output().is_ok_and(|o| o.status.success());
+    let have_evo = Command::new("evo_ape")
+        .arg("--help")
+        .output()
+        .is_ok_and(|o| o.status.success());
     if std::env::var_os("MAGSIM_SKIP_PYTHON").is_some() {
         eprintln!("MAGSIM_SKIP_PYTHON set: skipped");
         return;
     }
     assert!(have_evo, "evo_ape is needed: pip install -r tests/python/requirements.txt (or set MAGSIM_SKIP_PYTHON=1)");
     let (dir, map) = gp_map();
-    let (log, _) = common::generate(dir.path(), "evo.mcap", &RunConfig { seed: 23, duration_s: Some(60.0), ..Default::default() });
+    let (log, _) = common::generate(
+        dir.path(),
+        "evo.mcap",
+        &RunConfig {
+            seed: 23,
+            duration_s: Some(60.0),
+            ..Default::default()
+        },
+    );
     let est = dir.path().join("evo.est.mcap");
-    magsim(&["estimate", "--log", log.to_str().unwrap(), "--map", map.to_str().unwrap(), "--out", est.to_str().unwrap()]).unwrap();
+    magsim(&[
+        "estimate",
+        "--log",
+        log.to_str().unwrap(),
+        "--map",
+        map.to_str().unwrap(),
+        "--out",
+        est.to_str().unwrap(),
+    ])
+    .unwrap();
     let tum = dir.path().join("tum");
     let s = score(&log, &est, &["--tum-dir", tum.to_str().unwrap()]);
     let evo = |align: bool| -> f64 {
-        let mut args = vec!["tum".to_string(), tum.join("groundtruth.tum").display().to_string(), tum.join("estimate.tum").display().to_string(), "--no_warnings".into()];
+        let mut args = vec![
+            "tum".to_string(),
+            tum.join("groundtruth.tum").display().to_string(),
+            tum.join("estimate.tum").display().to_string(),
+            "--no_warnings".into(),
+        ];
         if align {
             args.push("--align".into());
         }
         let out = Command::new("evo_ape").args(&args).output().unwrap();
         let text = String::from_utf8_lossy(&out.stdout);
-        assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
-        text.lines().find_map(|l| l.trim().strip_prefix("rmse").map(|v| v.trim().parse::<f64>().unwrap())).expect("evo prints an rmse")
+        assert!(
+            out.status.success(),
+            "{text}{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        text.lines()
+            .find_map(|l| {
+                l.trim()
+                    .strip_prefix("rmse")
+                    .map(|v| v.trim().parse::<f64>().unwrap())
+            })
+            .expect("evo prints an rmse")
     };
-    let (ours, ours_aligned) = (s["ate_m"].as_f64().unwrap(), s["ate_aligned_m"].as_f64().unwrap());
+    let (ours, ours_aligned) = (
+        s["ate_m"].as_f64().unwrap(),
+        s["ate_aligned_m"].as_f64().unwrap(),
+    );
     let (theirs, theirs_aligned) = (evo(false), evo(true));
     eprintln!("ATE magsim {ours:.6} / evo {theirs:.6}; aligned magsim {ours_aligned:.6} / evo {theirs_aligned:.6}");
     // evo reads the TUM files (9 decimals) magsim wrote; agreement to 1e-5 relative
     // is far below any difference between estimators.
-    assert!((ours - theirs).abs() <= 1e-5 * theirs.max(1e-3), "{ours} vs {theirs}");
-    assert!((ours_aligned - theirs_aligned).abs() <= 1e-4 * theirs_aligned.max(1e-3), "{ours_aligned} vs {theirs_aligned}");
+    assert!(
+        (ours - theirs).abs() <= 1e-5 * theirs.max(1e-3),
+        "{ours} vs {theirs}"
+    );
+    assert!(
+        (ours_aligned - theirs_aligned).abs() <= 1e-4 * theirs_aligned.max(1e-3),
+        "{ours_aligned} vs {theirs_aligned}"
+    );
 }
 
 #[test]
@@ -119,15 +214,30 @@ fn gp_map_agrees_with_the_true_field_where_the_robot_drives() {
     // Held-out points: the sensor positions of a localization run (not the survey).
     let (dir, map_path) = gp_map();
     let map = estimator::map::GridMap::read(map_path).unwrap();
-    let (log, _) = common::generate(dir.path(), "heldout.mcap", &RunConfig { seed: 24, duration_s: Some(120.0), ..Default::default() });
+    let (log, _) = common::generate(
+        dir.path(),
+        "heldout.mcap",
+        &RunConfig {
+            seed: 24,
+            duration_s: Some(120.0),
+            ..Default::default()
+        },
+    );
     let log = common::read_log(&log);
-    let poses = common::decode_all::<magsim_msgs::PoseStamped>(&log, magsim_msgs::topics::GROUND_TRUTH_POSE);
+    let poses = common::decode_all::<magsim_msgs::PoseStamped>(
+        &log,
+        magsim_msgs::topics::GROUND_TRUTH_POSE,
+    );
     let robot = sim::robot::Robot::scout_mini();
     let (mut se, mut n, mut worst) = (0.0, 0.0, 0.0f64);
     for i in 0..8 {
-        let truth = common::decode_all::<magsim_msgs::MagneticField>(&log, &magsim_msgs::truth_mag_topic(i));
+        let truth = common::decode_all::<magsim_msgs::MagneticField>(
+            &log,
+            &magsim_msgs::truth_mag_topic(i),
+        );
         for ((_, p), (_, b)) in poses.iter().zip(&truth).step_by(10) {
-            let map_from_sensor = estimator::log::pose_of(&p.pose) * robot.sensors[i].base_from_sensor;
+            let map_from_sensor =
+                estimator::log::pose_of(&p.pose) * robot.sensors[i].base_from_sensor;
             let q = map_from_sensor.translation.vector;
             let b_map = map_from_sensor.rotation * common::vec3(&b.magnetic_field) * 1e6;
             let e = (map.sample_at([q.x, q.y, q.z]).b_ut - b_map).norm();
@@ -144,7 +254,15 @@ fn gp_map_agrees_with_the_true_field_where_the_robot_drives() {
 #[test]
 fn estimator_survives_damaged_and_incomplete_input() {
     let (dir, map) = gp_map();
-    let (log, _) = common::generate(dir.path(), "short.mcap", &RunConfig { seed: 25, duration_s: Some(10.0), ..Default::default() });
+    let (log, _) = common::generate(
+        dir.path(),
+        "short.mcap",
+        &RunConfig {
+            seed: 25,
+            duration_s: Some(10.0),
+            ..Default::default()
+        },
+    );
     let bytes = std::fs::read(&log).unwrap();
     let out = dir.path().join("damaged.est.mcap");
     // Cut at many bytes: a clear error or an estimate up to the damage with a warning.
@@ -153,10 +271,21 @@ fn estimator_survives_damaged_and_incomplete_input() {
     for k in 1..40 {
         let at = bytes.len() * k / 40;
         std::fs::write(&cut, &bytes[..at]).unwrap();
-        match magsim(&["estimate", "--log", cut.to_str().unwrap(), "--map", map.to_str().unwrap(), "--out", out.to_str().unwrap()]) {
+        match magsim(&[
+            "estimate",
+            "--log",
+            cut.to_str().unwrap(),
+            "--map",
+            map.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]) {
             Ok(text) => {
                 estimated += 1;
-                assert!(text.contains("warning") && text.contains("cut.mcap"), "{text}");
+                assert!(
+                    text.contains("warning") && text.contains("cut.mcap"),
+                    "{text}"
+                );
             }
             Err(e) => {
                 refused += 1;
@@ -174,18 +303,58 @@ fn estimator_survives_damaged_and_incomplete_input() {
     }
     let bad = dir.path().join("corrupt.mcap");
     std::fs::write(&bad, &corrupt).unwrap();
-    let text = magsim(&["estimate", "--log", bad.to_str().unwrap(), "--map", map.to_str().unwrap(), "--out", out.to_str().unwrap()]).expect("estimates up to the corrupt chunk");
+    let text = magsim(&[
+        "estimate",
+        "--log",
+        bad.to_str().unwrap(),
+        "--map",
+        map.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ])
+    .expect("estimates up to the corrupt chunk");
     assert!(text.contains("warning"), "{text}");
     // Not a log at all.
     std::fs::write(&bad, b"hello").unwrap();
-    let e = magsim(&["estimate", "--log", bad.to_str().unwrap(), "--map", map.to_str().unwrap(), "--out", out.to_str().unwrap()]).unwrap_err();
+    let e = magsim(&[
+        "estimate",
+        "--log",
+        bad.to_str().unwrap(),
+        "--map",
+        map.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ])
+    .unwrap_err();
     assert!(e.contains("corrupt.mcap"), "{e}");
     // A map that is not a map, and one that does not cover the route.
-    let e = magsim(&["estimate", "--log", log.to_str().unwrap(), "--map", log.to_str().unwrap(), "--out", out.to_str().unwrap()]).unwrap_err();
+    let e = magsim(&[
+        "estimate",
+        "--log",
+        log.to_str().unwrap(),
+        "--map",
+        log.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ])
+    .unwrap_err();
     assert!(e.contains("not a valid magsim map"), "{e}");
     let small = dir.path().join("small_map.mcap");
-    estimator::map::GridMap::sample([20.0, 20.0], 0.1, 20, 20, vec![0.2], "test", |_| [0.0, 20.0, -44.0]).write(&small, Default::default()).unwrap();
-    let e = magsim(&["estimate", "--log", log.to_str().unwrap(), "--map", small.to_str().unwrap(), "--out", out.to_str().unwrap()]).unwrap_err();
+    estimator::map::GridMap::sample([20.0, 20.0], 0.1, 20, 20, vec![0.2], "test", |_| {
+        [0.0, 20.0, -44.0]
+    })
+    .write(&small, Default::default())
+    .unwrap();
+    let e = magsim(&[
+        "estimate",
+        "--log",
+        log.to_str().unwrap(),
+        "--map",
+        small.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ])
+    .unwrap_err();
     assert!(e.contains("does not cover"), "{e}");
 }
 
@@ -193,7 +362,15 @@ fn estimator_survives_damaged_and_incomplete_input() {
 fn nan_and_missing_readings_are_skipped_and_counted() {
     use magsim_msgs as msgs;
     let (dir, map) = gp_map();
-    let (log, _) = common::generate(dir.path(), "gaps.mcap", &RunConfig { seed: 26, duration_s: Some(20.0), ..Default::default() });
+    let (log, _) = common::generate(
+        dir.path(),
+        "gaps.mcap",
+        &RunConfig {
+            seed: 26,
+            duration_s: Some(20.0),
+            ..Default::default()
+        },
+    );
     // Rewrite the log: NaN in every 50th reading of mag_2, mag_5 missing for 2 s.
     let src = common::read_log(&log);
     let gaps = dir.path().join("gaps_rewritten.mcap");
@@ -239,11 +416,24 @@ fn nan_and_missing_readings_are_skipped_and_counted() {
     }
     w.finish().unwrap();
     let est = dir.path().join("gaps.est.mcap");
-    let text = magsim(&["estimate", "--log", gaps.to_str().unwrap(), "--map", map.to_str().unwrap(), "--out", est.to_str().unwrap()]).unwrap();
+    let text = magsim(&[
+        "estimate",
+        "--log",
+        gaps.to_str().unwrap(),
+        "--map",
+        map.to_str().unwrap(),
+        "--out",
+        est.to_str().unwrap(),
+    ])
+    .unwrap();
     assert!(text.contains("non-finite"), "{text}");
     let s = score(&gaps, &est, &[]);
     assert!(nans > 0 && dropped > 0);
-    assert_eq!(s["skipped"].as_u64().unwrap(), nans + dropped, "every gap counted");
+    assert_eq!(
+        s["skipped"].as_u64().unwrap(),
+        nans + dropped,
+        "every gap counted"
+    );
     assert!(s["ate_m"].as_f64().unwrap() < 0.15);
 }
 
@@ -253,39 +443,107 @@ fn nan_and_missing_readings_are_skipped_and_counted() {
 #[test]
 fn every_method_on_the_same_scenario() {
     let (dir, map) = gp_map();
-    let (calib_log, _) = common::generate(dir.path(), "harness_calib.mcap", &RunConfig { seed: 1031, duration_s: Some(120.0), ..Default::default() });
+    let (calib_log, _) = common::generate(
+        dir.path(),
+        "harness_calib.mcap",
+        &RunConfig {
+            seed: 1031,
+            duration_s: Some(120.0),
+            ..Default::default()
+        },
+    );
     let pcal = dir.path().join("harness_pcal.toml");
-    magsim(&["calibrate", "--log", calib_log.to_str().unwrap(), "--map", map.to_str().unwrap(), "--out", pcal.to_str().unwrap()]).unwrap();
-    let (log, _) = common::generate(dir.path(), "harness.mcap", &RunConfig { seed: 31, duration_s: Some(150.0), ..Default::default() });
+    magsim(&[
+        "calibrate",
+        "--log",
+        calib_log.to_str().unwrap(),
+        "--map",
+        map.to_str().unwrap(),
+        "--out",
+        pcal.to_str().unwrap(),
+    ])
+    .unwrap();
+    let (log, _) = common::generate(
+        dir.path(),
+        "harness.mcap",
+        &RunConfig {
+            seed: 31,
+            duration_s: Some(150.0),
+            ..Default::default()
+        },
+    );
     let mut ate = std::collections::BTreeMap::new();
     for method in ["roslac", "pf", "rbpf"] {
         for input in ["raw", "pcal"] {
             let est = dir.path().join(format!("harness_{method}_{input}.mcap"));
-            let mut args = vec!["estimate", "--log", log.to_str().unwrap(), "--map", map.to_str().unwrap(), "--method", method, "--out", est.to_str().unwrap()];
+            let mut args = vec![
+                "estimate",
+                "--log",
+                log.to_str().unwrap(),
+                "--map",
+                map.to_str().unwrap(),
+                "--method",
+                method,
+                "--out",
+                est.to_str().unwrap(),
+            ];
             if input == "pcal" {
                 args.extend(["--precalibration", pcal.to_str().unwrap()]);
             }
             magsim(&args).unwrap();
             let s = score(&log, &est, &[]);
-            eprintln!("{method:6} {input:4}: ATE {:.3} m, e_θ {}, {:.3} ms per frame", s["ate_m"].as_f64().unwrap(), s["calib_error_ut"], s["frame_ms_mean"].as_f64().unwrap());
+            eprintln!(
+                "{method:6} {input:4}: ATE {:.3} m, e_θ {}, {:.3} ms per frame",
+                s["ate_m"].as_f64().unwrap(),
+                s["calib_error_ut"],
+                s["frame_ms_mean"].as_f64().unwrap()
+            );
             ate.insert((method, input), s["ate_m"].as_f64().unwrap());
             if method == "rbpf" {
                 assert!(s["calib_error_ut"].as_f64().unwrap() <= 2.0);
             }
         }
     }
-    assert!(ate[&("roslac", "raw")] * 3.0 < ate[&("pf", "raw")], "RoSLAC on raw readings well below PF");
-    assert!(ate[&("pf", "pcal")] < ate[&("pf", "raw")] / 3.0, "pre-calibration helps PF");
-    assert!(ate[&("rbpf", "raw")] <= 0.15 && ate[&("roslac", "raw")] <= 0.15 && ate[&("roslac", "pcal")] <= 0.15);
+    assert!(
+        ate[&("roslac", "raw")] * 3.0 < ate[&("pf", "raw")],
+        "RoSLAC on raw readings well below PF"
+    );
+    assert!(
+        ate[&("pf", "pcal")] < ate[&("pf", "raw")] / 3.0,
+        "pre-calibration helps PF"
+    );
+    assert!(
+        ate[&("rbpf", "raw")] <= 0.15
+            && ate[&("roslac", "raw")] <= 0.15
+            && ate[&("roslac", "pcal")] <= 0.15
+    );
 }
 
 #[test]
 fn calibrate_and_compare_reject_bad_input() {
     let (dir, map) = gp_map();
     let out = dir.path().join("never.toml");
-    let e = magsim(&["calibrate", "--log", "/no/log.mcap", "--map", map.to_str().unwrap(), "--out", out.to_str().unwrap()]).unwrap_err();
+    let e = magsim(&[
+        "calibrate",
+        "--log",
+        "/no/log.mcap",
+        "--map",
+        map.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ])
+    .unwrap_err();
     assert!(e.contains("/no/log.mcap") && e.lines().count() == 1, "{e}");
-    let e = magsim(&["calibrate", "--log", map.to_str().unwrap(), "--map", map.to_str().unwrap(), "--out", out.to_str().unwrap()]).unwrap_err();
+    let e = magsim(&[
+        "calibrate",
+        "--log",
+        map.to_str().unwrap(),
+        "--map",
+        map.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ])
+    .unwrap_err();
     assert!(e.contains("map.mcap"), "{e}");
     let e = magsim(&["compare", "--seeds", "0"]).unwrap_err();
     assert!(e.contains("--seeds"), "{e}");
@@ -296,9 +554,32 @@ fn calibrate_and_compare_reject_bad_input() {
     let e = magsim(&["compare", "--json", "/no/folder/rows.json"]).unwrap_err();
     assert!(e.contains("/no/folder"), "{e}");
     let bad = dir.path().join("bad_pcal.toml");
-    std::fs::write(&bad, "[[sensor]]\nframe_id = \"mag_0\"\nc = [0,0,0,0,0,0,0,0,0]\nb_ut = [0,0,0]\n").unwrap();
-    let (log, _) = common::generate(dir.path(), "pcal_bad.mcap", &RunConfig { seed: 32, duration_s: Some(2.0), ..Default::default() });
-    let e = magsim(&["estimate", "--log", log.to_str().unwrap(), "--map", map.to_str().unwrap(), "--precalibration", bad.to_str().unwrap(), "--out", out.to_str().unwrap()]).unwrap_err();
+    std::fs::write(
+        &bad,
+        "[[sensor]]\nframe_id = \"mag_0\"\nc = [0,0,0,0,0,0,0,0,0]\nb_ut = [0,0,0]\n",
+    )
+    .unwrap();
+    let (log, _) = common::generate(
+        dir.path(),
+        "pcal_bad.mcap",
+        &RunConfig {
+            seed: 32,
+            duration_s: Some(2.0),
+            ..Default::default()
+        },
+    );
+    let e = magsim(&[
+        "estimate",
+        "--log",
+        log.to_str().unwrap(),
+        "--map",
+        map.to_str().unwrap(),
+        "--precalibration",
+        bad.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ])
+    .unwrap_err();
     assert!(e.contains("bad_pcal.toml"), "{e}");
 }
 
@@ -306,12 +587,34 @@ fn calibrate_and_compare_reject_bad_input() {
 fn compare_writes_the_tables_and_rows() {
     let dir = tempfile::tempdir().unwrap();
     let (json, csv) = (dir.path().join("rows.json"), dir.path().join("rows.csv"));
-    let text = magsim(&["compare", "--seeds", "1", "--duration", "40", "--json", json.to_str().unwrap(), "--csv", csv.to_str().unwrap()]).unwrap();
-    assert!(text.contains("Table I") && text.contains("Table II") && text.contains("0.087"), "{text}");
-    let rows: Vec<serde_json::Value> = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let text = magsim(&[
+        "compare",
+        "--seeds",
+        "1",
+        "--duration",
+        "40",
+        "--json",
+        json.to_str().unwrap(),
+        "--csv",
+        csv.to_str().unwrap(),
+    ])
+    .unwrap();
+    assert!(
+        text.contains("Table I") && text.contains("Table II") && text.contains("0.087"),
+        "{text}"
+    );
+    let rows: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(rows.len(), 6, "3 methods × raw/pcal × 1 seed");
     for r in &rows {
-        for key in ["method", "input", "seed", "ate_m", "calib_error_ut", "frame_ms_mean"] {
+        for key in [
+            "method",
+            "input",
+            "seed",
+            "ate_m",
+            "calib_error_ut",
+            "frame_ms_mean",
+        ] {
             assert!(r.get(key).is_some(), "{key} in {r}");
         }
         assert_eq!(r["calib_error_ut"].is_null(), r["method"] == "pf");

@@ -11,7 +11,11 @@ use nalgebra::{Matrix3, Vector3};
 use sim::run::RunConfig;
 
 fn short(seed: u64, duration_s: f64) -> RunConfig {
-    RunConfig { seed, duration_s: Some(duration_s), ..Default::default() }
+    RunConfig {
+        seed,
+        duration_s: Some(duration_s),
+        ..Default::default()
+    }
 }
 
 #[test]
@@ -20,9 +24,18 @@ fn every_message_of_every_topic_decodes() {
     let (path, summary) = common::generate(dir.path(), "run.mcap", &short(1, 5.0));
     let log = common::read_log(&path);
     let n = 8;
-    let mut expected: Vec<String> = (0..n).flat_map(|i| [msgs::mag_topic(i), msgs::truth_mag_topic(i)]).collect();
+    let mut expected: Vec<String> = (0..n)
+        .flat_map(|i| [msgs::mag_topic(i), msgs::truth_mag_topic(i)])
+        .collect();
     expected.extend(
-        [topics::ODOM, topics::JOINT_STATES, topics::TF_STATIC, topics::GROUND_TRUTH_POSE, topics::TRUTH_CALIBRATION].map(String::from),
+        [
+            topics::ODOM,
+            topics::JOINT_STATES,
+            topics::TF_STATIC,
+            topics::GROUND_TRUTH_POSE,
+            topics::TRUTH_CALIBRATION,
+        ]
+        .map(String::from),
     );
     expected.sort();
     assert_eq!(log.topics.keys().cloned().collect::<Vec<_>>(), expected);
@@ -46,39 +59,86 @@ fn every_message_of_every_topic_decodes() {
     assert_eq!(poses.len(), frames);
     assert!(poses.iter().all(|(_, p)| p.header.frame_id == "map"));
     let raw0 = common::decode_all::<msgs::MagneticField>(&log, &msgs::mag_topic(0));
-    assert!(poses.iter().zip(&raw0).all(|((tp, _), (tm, _))| tp == tm), "ground truth sampled at the readings' instants");
+    assert!(
+        poses.iter().zip(&raw0).all(|((tp, _), (tm, _))| tp == tm),
+        "ground truth sampled at the readings' instants"
+    );
     let odom = common::decode_all::<msgs::Odometry>(&log, topics::ODOM);
     assert_eq!(odom.len(), 251, "50 Hz");
-    assert!(odom.iter().all(|(_, o)| o.header.frame_id == "odom" && o.child_frame_id == "base_link"));
+    assert!(odom
+        .iter()
+        .all(|(_, o)| o.header.frame_id == "odom" && o.child_frame_id == "base_link"));
     let joints = common::decode_all::<msgs::JointState>(&log, topics::JOINT_STATES);
     assert_eq!(joints.len(), 251);
-    assert!(joints.iter().all(|(_, j)| j.name.len() == 4 && j.position.len() == 4 && j.velocity.len() == 4));
+    assert!(joints
+        .iter()
+        .all(|(_, j)| j.name.len() == 4 && j.position.len() == 4 && j.velocity.len() == 4));
     let tf = common::decode_all::<msgs::TfMessage>(&log, topics::TF_STATIC);
     assert_eq!(tf.len(), 1);
-    let frames_in_tf: Vec<_> = tf[0].1.transforms.iter().map(|t| (t.header.frame_id.as_str(), t.child_frame_id.clone())).collect();
-    assert_eq!(frames_in_tf, (0..n).map(|i| ("base_link", msgs::mag_frame(i))).collect::<Vec<_>>());
-    let calib = common::decode_all::<msgs::MagnetometerCalibration>(&log, topics::TRUTH_CALIBRATION);
+    let frames_in_tf: Vec<_> = tf[0]
+        .1
+        .transforms
+        .iter()
+        .map(|t| (t.header.frame_id.as_str(), t.child_frame_id.clone()))
+        .collect();
+    assert_eq!(
+        frames_in_tf,
+        (0..n)
+            .map(|i| ("base_link", msgs::mag_frame(i)))
+            .collect::<Vec<_>>()
+    );
+    let calib =
+        common::decode_all::<msgs::MagnetometerCalibration>(&log, topics::TRUTH_CALIBRATION);
     assert_eq!(calib.len(), n);
     decoded += poses.len() + odom.len() + joints.len() + tf.len() + calib.len();
-    assert_eq!(decoded as u64, summary.messages + 1 + n as u64, "every message counted (tf and calibration are extra)");
+    assert_eq!(
+        decoded as u64,
+        summary.messages + 1 + n as u64,
+        "every message counted (tf and calibration are extra)"
+    );
 
     let meta = &log.metadata[topics::METADATA_NAME];
-    for key in ["world", "robot", "seed", "route", "mag_rate_hz", "noise_ut", "distortion", "version"] {
+    for key in [
+        "world",
+        "robot",
+        "seed",
+        "route",
+        "mag_rate_hz",
+        "noise_ut",
+        "distortion",
+        "version",
+    ] {
         assert!(meta.contains_key(key), "metadata has {key}");
     }
     assert_eq!(meta["seed"], "1");
-    assert_eq!(log.attachments["world.toml"], sim::world::WAREHOUSE_TOML.as_bytes());
-    assert_eq!(log.attachments["robot.urdf"], sim::robot::SCOUT_MINI_URDF.as_bytes());
+    assert_eq!(
+        log.attachments["world.toml"],
+        sim::world::WAREHOUSE_TOML.as_bytes()
+    );
+    assert_eq!(
+        log.attachments["robot.urdf"],
+        sim::robot::SCOUT_MINI_URDF.as_bytes()
+    );
 }
 
 #[test]
 fn noise_residual_has_the_configured_sigma() {
     let dir = tempfile::tempdir().unwrap();
-    for (distortion, sigma) in [(sim::sensors::DistortionSpec::Default, 0.2), (sim::sensors::DistortionSpec::Random, 0.5)] {
-        let config = RunConfig { seed: 7, duration_s: Some(60.0), distortion, noise_ut: sigma, ..Default::default() };
+    for (distortion, sigma) in [
+        (sim::sensors::DistortionSpec::Default, 0.2),
+        (sim::sensors::DistortionSpec::Random, 0.5),
+    ] {
+        let config = RunConfig {
+            seed: 7,
+            duration_s: Some(60.0),
+            distortion,
+            noise_ut: sigma,
+            ..Default::default()
+        };
         let (path, _) = common::generate(dir.path(), "noise.mcap", &config);
         let log = common::read_log(&path);
-        let calib = common::decode_all::<msgs::MagnetometerCalibration>(&log, topics::TRUTH_CALIBRATION);
+        let calib =
+            common::decode_all::<msgs::MagnetometerCalibration>(&log, topics::TRUTH_CALIBRATION);
         let (mut sum, mut sum2, mut count) = (Vector3::zeros(), Vector3::zeros(), 0.0);
         for (i, (_, c)) in calib.iter().enumerate() {
             let cm = Matrix3::from_row_slice(&c.c.0);
@@ -100,7 +160,11 @@ fn noise_residual_has_the_configured_sigma() {
             eprintln!("σ = {sigma}: axis {axis}: residual mean {:+.4} µT, std {std:.4} µT over {count} readings", mean[axis]);
             assert!((std / sigma - 1.0).abs() < 0.05, "std {std} vs σ {sigma}");
             // The mean of n samples has a standard error σ/√n; allow four of them.
-            assert!(mean[axis].abs() < 4.0 * sigma / count.sqrt(), "mean {}", mean[axis]);
+            assert!(
+                mean[axis].abs() < 4.0 * sigma / count.sqrt(),
+                "mean {}",
+                mean[axis]
+            );
         }
     }
 }
@@ -108,11 +172,25 @@ fn noise_residual_has_the_configured_sigma() {
 #[test]
 fn same_seed_same_bytes_other_seed_other_bytes() {
     let dir = tempfile::tempdir().unwrap();
-    let config = RunConfig { distortion: sim::sensors::DistortionSpec::Random, ..short(42, 3.0) };
+    let config = RunConfig {
+        distortion: sim::sensors::DistortionSpec::Random,
+        ..short(42, 3.0)
+    };
     let (a, _) = common::generate(dir.path(), "a.mcap", &config);
     let (b, _) = common::generate(dir.path(), "b.mcap", &config);
-    let (c, _) = common::generate(dir.path(), "c.mcap", &RunConfig { seed: 43, ..config.clone() });
-    let (a, b, c) = (std::fs::read(a).unwrap(), std::fs::read(b).unwrap(), std::fs::read(c).unwrap());
+    let (c, _) = common::generate(
+        dir.path(),
+        "c.mcap",
+        &RunConfig {
+            seed: 43,
+            ..config.clone()
+        },
+    );
+    let (a, b, c) = (
+        std::fs::read(a).unwrap(),
+        std::fs::read(b).unwrap(),
+        std::fs::read(c).unwrap(),
+    );
     assert!(a == b, "same seed, same bytes");
     assert!(a != c, "another seed, other bytes");
 }
@@ -121,9 +199,15 @@ fn same_seed_same_bytes_other_seed_other_bytes() {
 fn robot_drives_its_routes_on_the_floor_without_touching_anything() {
     let dir = tempfile::tempdir().unwrap();
     for route in ["aisles", "survey"] {
-        let config = RunConfig { route: Some(route.into()), ..Default::default() };
+        let config = RunConfig {
+            route: Some(route.into()),
+            ..Default::default()
+        };
         let (path, summary) = common::generate(dir.path(), "route.mcap", &config);
-        let route_length = sim::world::World::warehouse().route(route).unwrap().length_m();
+        let route_length = sim::world::World::warehouse()
+            .route(route)
+            .unwrap()
+            .length_m();
         eprintln!(
             "{route}: {:.1} m in {:.1} s (route {route_length:.1} m), height error {:.4} m, contact steps {}, odometry {:.2} m per 100 m, final yaw error {:.1}°",
             summary.distance_m,
@@ -134,18 +218,31 @@ fn robot_drives_its_routes_on_the_floor_without_touching_anything() {
             summary.odom_final_yaw_error_rad.to_degrees()
         );
         assert!(summary.route_finished, "{route} finished");
-        assert_eq!(summary.contact_steps, 0, "{route}: never touched a rack, pillar, conveyor or wall");
+        assert_eq!(
+            summary.contact_steps, 0,
+            "{route}: never touched a rack, pillar, conveyor or wall"
+        );
         assert!(summary.max_height_error_m < 0.02, "stayed on the floor");
-        assert!((summary.distance_m / route_length - 1.0).abs() < 0.03, "drove the route's length");
+        assert!(
+            (summary.distance_m / route_length - 1.0).abs() < 0.03,
+            "drove the route's length"
+        );
         // The truth must end near the route's end.
         let log = common::read_log(&path);
         let poses = common::decode_all::<msgs::PoseStamped>(&log, topics::GROUND_TRUTH_POSE);
         let last = poses.last().unwrap().1.pose.position;
         let world = sim::world::World::warehouse();
         let r = world.route(route).unwrap();
-        let end = if r.closed { r.waypoints_m[0] } else { *r.waypoints_m.last().unwrap() };
+        let end = if r.closed {
+            r.waypoints_m[0]
+        } else {
+            *r.waypoints_m.last().unwrap()
+        };
         assert!(((last.x - end[0]).powi(2) + (last.y - end[1]).powi(2)).sqrt() < 0.2);
-        assert!(poses.iter().all(|(_, p)| p.pose.position.x > 0.5 && p.pose.position.x < 44.5 && p.pose.position.y > 0.5 && p.pose.position.y < 39.5));
+        assert!(poses.iter().all(|(_, p)| p.pose.position.x > 0.5
+            && p.pose.position.x < 44.5
+            && p.pose.position.y > 0.5
+            && p.pose.position.y < 39.5));
     }
 }
 
@@ -162,8 +259,14 @@ fn odometry_drifts_plausibly() {
         summary.odom_error_per_100m,
         summary.odom_final_yaw_error_rad.to_degrees()
     );
-    assert!(summary.odom_error_per_100m > 0.2, "odometry is not ground truth");
-    assert!(summary.odom_error_per_100m < 10.0, "but it is odometry, not noise");
+    assert!(
+        summary.odom_error_per_100m > 0.2,
+        "odometry is not ground truth"
+    );
+    assert!(
+        summary.odom_error_per_100m < 10.0,
+        "but it is odometry, not noise"
+    );
     assert!(summary.odom_final_yaw_error_rad.to_degrees() < 45.0);
 }
 
@@ -176,18 +279,27 @@ fn skid_steer_track_scale_is_calibrated() {
     let log = common::read_log(&path);
     let robot = sim::robot::Robot::scout_mini();
     let joints = common::decode_all::<msgs::JointState>(&log, topics::JOINT_STATES);
-    let poses: std::collections::BTreeMap<u64, f64> = common::decode_all::<msgs::PoseStamped>(&log, topics::GROUND_TRUTH_POSE)
-        .into_iter()
-        .map(|(t, p)| (t, 2.0 * p.pose.orientation.z.atan2(p.pose.orientation.w)))
-        .collect();
+    let poses: std::collections::BTreeMap<u64, f64> =
+        common::decode_all::<msgs::PoseStamped>(&log, topics::GROUND_TRUTH_POSE)
+            .into_iter()
+            .map(|(t, p)| (t, 2.0 * p.pose.orientation.z.atan2(p.pose.orientation.w)))
+            .collect();
     let side = |j: &msgs::JointState, left: bool| {
-        let v: Vec<f64> = robot.wheels.iter().zip(&j.position).filter(|(w, _)| w.left == left).map(|(_, p)| *p).collect();
+        let v: Vec<f64> = robot
+            .wheels
+            .iter()
+            .zip(&j.position)
+            .filter(|(w, _)| w.left == left)
+            .map(|(_, p)| *p)
+            .collect();
         v.iter().sum::<f64>() / v.len() as f64
     };
     let (mut implied, mut truth) = (0.0, 0.0);
     for w in joints.windows(2) {
         let ((t0, j0), (t1, j1)) = (&w[0], &w[1]);
-        let d_geom = robot.wheel_radius_m * ((side(j1, false) - side(j0, false)) - (side(j1, true) - side(j0, true))) / robot.track_m;
+        let d_geom = robot.wheel_radius_m
+            * ((side(j1, false) - side(j0, false)) - (side(j1, true) - side(j0, true)))
+            / robot.track_m;
         let d_true = sim::drive::wrap(poses[t1] - poses[t0]);
         if d_geom.abs() > 1e-3 {
             implied += d_geom.abs();
@@ -195,7 +307,10 @@ fn skid_steer_track_scale_is_calibrated() {
         }
     }
     let scale = implied / truth;
-    eprintln!("skid-steer track scale measured {scale:.3}, configured {}", sim::run::SKID_TRACK_SCALE);
+    eprintln!(
+        "skid-steer track scale measured {scale:.3}, configured {}",
+        sim::run::SKID_TRACK_SCALE
+    );
     assert!(truth > 3.0, "the run turns");
     assert!((scale / sim::run::SKID_TRACK_SCALE - 1.0).abs() < 0.05);
 }

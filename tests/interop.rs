@@ -11,7 +11,9 @@ fn python_tools_decode_the_log_and_magpylib_agrees_with_the_truth_field() {
         eprintln!("MAGSIM_SKIP_PYTHON set: skipped");
         return;
     }
-    let have = Command::new("python3").args(["-c", "import mcap, mcap_ros2, magpylib, numpy"]).status();
+    let have = Command::new("python3")
+        .args(["-c", "import mcap, mcap_ros2, magpylib, numpy"])
+        .status();
     assert!(
         have.is_ok_and(|s| s.success()),
         "python3 with mcap, mcap-ros2-support, magpylib and numpy is needed: pip install -r tests/python/requirements.txt (or set MAGSIM_SKIP_PYTHON=1)"
@@ -22,12 +24,43 @@ fn python_tools_decode_the_log_and_magpylib_agrees_with_the_truth_field() {
     let bin = env!("CARGO_BIN_EXE_magsim");
     let run = |args: &[&str]| {
         let out = Command::new(bin).args(args).output().unwrap();
-        assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
     };
-    run(&["generate", "--world", world, "--duration", "20", "--distortion", "random", "--seed", "5", "--out", log.to_str().unwrap()]);
-    run(&["sources", "--world", world, "--out", sources.to_str().unwrap()]);
+    run(&[
+        "generate",
+        "--world",
+        world,
+        "--duration",
+        "20",
+        "--distortion",
+        "random",
+        "--seed",
+        "5",
+        "--out",
+        log.to_str().unwrap(),
+    ]);
+    run(&[
+        "sources",
+        "--world",
+        world,
+        "--out",
+        sources.to_str().unwrap(),
+    ]);
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/check_log.py");
-    let out = Command::new("python3").args([script, log.to_str().unwrap(), sources.to_str().unwrap(), "--every", "100"]).output().unwrap();
+    let out = Command::new("python3")
+        .args([
+            script,
+            log.to_str().unwrap(),
+            sources.to_str().unwrap(),
+            "--every",
+            "100",
+        ])
+        .output()
+        .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     eprintln!("{stdout}{}", String::from_utf8_lossy(&out.stderr));
     assert!(out.status.success(), "check_log.py failed");

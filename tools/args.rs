@@ -5,7 +5,11 @@ use std::path::PathBuf;
 use clap::{Args, Parser, Subcommand};
 
 #[derive(Parser, Debug)]
-#[command(name = "magsim", version, about = "Magnetometer-array datasets and closed-loop tests for magnetic localization and calibration")]
+#[command(
+    name = "magsim",
+    version,
+    about = "Magnetometer-array datasets and closed-loop tests for magnetic localization and calibration"
+)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
@@ -148,7 +152,11 @@ pub struct GenerateArgs {
     #[arg(long, default_value = "default")]
     pub distortion: String,
     /// Reading noise σ per axis, µT.
-    #[arg(long = "noise-ut", default_value_t = 0.2, allow_negative_numbers = true)]
+    #[arg(
+        long = "noise-ut",
+        default_value_t = 0.2,
+        allow_negative_numbers = true
+    )]
     pub noise_ut: f64,
     /// Output log (.mcap); written under a temporary name and renamed when complete.
     #[arg(long)]

@@ -33,13 +33,28 @@ pub struct Outcome {
 }
 
 /// Run `method` over `log` with `map`, optionally on pre-calibrated readings.
-pub fn estimate(log: &std::path::Path, map: &std::path::Path, method: &str, precalibration: Option<&std::path::Path>, seed: u64) -> Result<Outcome> {
+pub fn estimate(
+    log: &std::path::Path,
+    map: &std::path::Path,
+    method: &str,
+    precalibration: Option<&std::path::Path>,
+    seed: u64,
+) -> Result<Outcome> {
     let mut input = estimator::log::read_robot_input(log)?;
     if let Some(damage) = &input.report.damage {
-        eprintln!("magsim: warning: {}: {damage}; using the {} messages before it", log.display(), input.report.messages);
+        eprintln!(
+            "magsim: warning: {}: {damage}; using the {} messages before it",
+            log.display(),
+            input.report.messages
+        );
     }
     if input.non_finite > 0 || input.report.undecodable > 0 {
-        eprintln!("magsim: warning: {}: skipped {} non-finite and {} undecodable messages", log.display(), input.non_finite, input.report.undecodable);
+        eprintln!(
+            "magsim: warning: {}: skipped {} non-finite and {} undecodable messages",
+            log.display(),
+            input.non_finite,
+            input.report.undecodable
+        );
     }
     let map_path = map;
     let map = estimator::map::GridMap::read(map)?;
@@ -60,7 +75,11 @@ pub fn estimate(log: &std::path::Path, map: &std::path::Path, method: &str, prec
     let n_yaw = Normal::new(0.0, START_SIGMA_RAD).expect("σ > 0");
     let (_, _, yaw) = first.rotation.euler_angles();
     let t = first.translation.vector;
-    let start = Planar::new(t.x + n_xy.sample(&mut rng), t.y + n_xy.sample(&mut rng), yaw + n_yaw.sample(&mut rng));
+    let start = Planar::new(
+        t.x + n_xy.sample(&mut rng),
+        t.y + n_xy.sample(&mut rng),
+        yaw + n_yaw.sample(&mut rng),
+    );
 
     // The odometry path from the start pose must lie on the map.
     let o0 = input.odometry[0];
@@ -85,18 +104,35 @@ pub fn estimate(log: &std::path::Path, map: &std::path::Path, method: &str, prec
     let extrinsics: Vec<(Matrix3<f64>, Vector3<f64>)> = input
         .sensors
         .iter()
-        .map(|s| (s.base_from_sensor.rotation.to_rotation_matrix().into_inner(), s.base_from_sensor.translation.vector))
+        .map(|s| {
+            (
+                s.base_from_sensor
+                    .rotation
+                    .to_rotation_matrix()
+                    .into_inner(),
+                s.base_from_sensor.translation.vector,
+            )
+        })
         .collect();
     let mut localizer: Box<dyn Localizer> = match method {
         "pf" | "rbpf" => Box::new(estimator::pf::ParticleFilter::new(
-            estimator::pf::PfConfig { seed, ..Default::default() },
+            estimator::pf::PfConfig {
+                seed,
+                ..Default::default()
+            },
             map,
             extrinsics,
             start,
             t.z,
             method == "rbpf",
         )),
-        _ => Box::new(estimator::roslac::Roslac::new(Default::default(), map, extrinsics, start, t.z)),
+        _ => Box::new(estimator::roslac::Roslac::new(
+            Default::default(),
+            map,
+            extrinsics,
+            start,
+            t.z,
+        )),
     };
     let mut run = drive(localizer.as_mut(), &input);
     // On pre-calibrated readings the estimated θ acts after the pre-calibration:
@@ -104,41 +140,106 @@ pub fn estimate(log: &std::path::Path, map: &std::path::Path, method: &str, prec
     if let Some(p) = &precal {
         for e in &mut run.estimates {
             for (c, pc) in e.calibration.iter_mut().zip(p) {
-                *c = estimator::localizer::Calibration { c: c.c * pc.c, b_ut: c.c * pc.b_ut + c.b_ut };
+                *c = estimator::localizer::Calibration {
+                    c: c.c * pc.c,
+                    b_ut: c.c * pc.b_ut + c.b_ut,
+                };
             }
         }
     }
-    Ok(Outcome { run, input, start, z0: t.z, name: localizer.name() })
+    Ok(Outcome {
+        run,
+        input,
+        start,
+        z0: t.z,
+        name: localizer.name(),
+    })
 }
 
 pub fn run(args: EstimateArgs) -> Result<()> {
     crate::generate::check_output(&args.out)?;
-    let Outcome { run, input, start, z0, name } = estimate(&args.log, &args.map, &args.method, args.precalibration.as_deref(), args.seed)?;
+    let Outcome {
+        run,
+        input,
+        start,
+        z0,
+        name,
+    } = estimate(
+        &args.log,
+        &args.map,
+        &args.method,
+        args.precalibration.as_deref(),
+        args.seed,
+    )?;
     let t = nalgebra::Vector3::new(0.0, 0.0, z0);
     let mut log = sim::log::LogWriter::create(&args.out)?;
     let mut meta = BTreeMap::new();
     meta.insert("method".into(), args.method.clone());
     meta.insert("log".into(), args.log.display().to_string());
     meta.insert("map".into(), args.map.display().to_string());
-    meta.insert("precalibration".into(), args.precalibration.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "none".into()));
-    meta.insert("start_pose".into(), format!("{} {} {}", start.x, start.y, start.yaw));
-    meta.insert("start_pose_noise".into(), format!("sigma_xy_m={START_SIGMA_M} sigma_yaw_rad={START_SIGMA_RAD} seed={}", args.seed));
+    meta.insert(
+        "precalibration".into(),
+        args.precalibration
+            .as_ref()
+            .map(|p| p.display().to_string())
+            .unwrap_or_else(|| "none".into()),
+    );
+    meta.insert(
+        "start_pose".into(),
+        format!("{} {} {}", start.x, start.y, start.yaw),
+    );
+    meta.insert(
+        "start_pose_noise".into(),
+        format!(
+            "sigma_xy_m={START_SIGMA_M} sigma_yaw_rad={START_SIGMA_RAD} seed={}",
+            args.seed
+        ),
+    );
     meta.insert("resets".into(), "0".into());
     meta.insert("version".into(), env!("CARGO_PKG_VERSION").into());
     log.metadata("magsim_estimate", meta)?;
     let last = run.estimates.len().saturating_sub(1);
-    for (k, ((t_ns, e), ms)) in run.t_ns.iter().zip(&run.estimates).zip(&run.frame_ms).enumerate() {
+    for (k, ((t_ns, e), ms)) in run
+        .t_ns
+        .iter()
+        .zip(&run.estimates)
+        .zip(&run.frame_ms)
+        .enumerate()
+    {
         let stamp = msgs::Time::from_nanos(*t_ns);
         let pose = nalgebra::Isometry3::from_parts(
             nalgebra::Translation3::new(e.pose.x, e.pose.y, t.z),
             nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, e.pose.yaw),
         );
-        log.write(msgs::topics::ESTIMATE_POSE, *t_ns, &msgs::PoseStamped { header: msgs::Header { stamp, frame_id: "map".into() }, pose: sim::run::pose_msg(&pose) })?;
-        let skipped = input.frames[k].readings_ut.iter().filter(|r| r.is_none()).count() as u32;
+        log.write(
+            msgs::topics::ESTIMATE_POSE,
+            *t_ns,
+            &msgs::PoseStamped {
+                header: msgs::Header {
+                    stamp,
+                    frame_id: "map".into(),
+                },
+                pose: sim::run::pose_msg(&pose),
+            },
+        )?;
+        let skipped = input.frames[k]
+            .readings_ut
+            .iter()
+            .filter(|r| r.is_none())
+            .count() as u32;
         log.write(
             msgs::topics::ESTIMATE_DIAGNOSTICS,
             *t_ns,
-            &msgs::EstimatorDiagnostics { header: msgs::Header { stamp, frame_id: "map".into() }, method: args.method.clone(), frame_ms: *ms, residual_ut: e.residual_ut, skipped_readings: skipped },
+            &msgs::EstimatorDiagnostics {
+                header: msgs::Header {
+                    stamp,
+                    frame_id: "map".into(),
+                },
+                method: args.method.clone(),
+                frame_ms: *ms,
+                residual_ut: e.residual_ut,
+                skipped_readings: skipped,
+            },
         )?;
         if k % 100 == 0 || k == last {
             for (i, c) in e.calibration.iter().enumerate() {
@@ -154,8 +255,14 @@ pub fn run(args: EstimateArgs) -> Result<()> {
             }
         }
     }
-    log.finish().with_context(|| format!("writing {}", args.out.display()))?;
+    log.finish()
+        .with_context(|| format!("writing {}", args.out.display()))?;
     let (mean, p99) = estimator::score::mean_p99(&run.frame_ms);
-    eprintln!("wrote {}: {} frames by {name}, {mean:.3} ms per frame (p99 {p99:.3}), {} skipped readings", args.out.display(), run.estimates.len(), run.skipped_readings);
+    eprintln!(
+        "wrote {}: {} frames by {name}, {mean:.3} ms per frame (p99 {p99:.3}), {} skipped readings",
+        args.out.display(),
+        run.estimates.len(),
+        run.skipped_readings
+    );
     Ok(())
 }

@@ -7,8 +7,8 @@ mod compare;
 mod estimate;
 mod generate;
 mod map;
-mod score;
 mod progress;
+mod score;
 mod sources;
 
 use clap::Parser;

@@ -41,20 +41,45 @@ pub fn run(args: ScoreArgs) -> Result<()> {
         }
     })?;
     if let Some(damage) = &report.damage {
-        eprintln!("magsim: warning: {}: {damage}; scoring what came before it", args.estimate.display());
+        eprintln!(
+            "magsim: warning: {}: {damage}; scoring what came before it",
+            args.estimate.display()
+        );
     }
-    anyhow::ensure!(!poses.is_empty(), "{}: no /estimate/pose messages", args.estimate.display());
-    let pairs: Vec<(Vector3<f64>, Vector3<f64>)> =
-        poses.iter().filter_map(|(t, e)| truth.poses.get(t).map(|g| (e.translation.vector, g.translation.vector))).collect();
-    anyhow::ensure!(!pairs.is_empty(), "{} and {} share no stamps: is the estimate of this log?", args.estimate.display(), args.log.display());
+    anyhow::ensure!(
+        !poses.is_empty(),
+        "{}: no /estimate/pose messages",
+        args.estimate.display()
+    );
+    let pairs: Vec<(Vector3<f64>, Vector3<f64>)> = poses
+        .iter()
+        .filter_map(|(t, e)| {
+            truth
+                .poses
+                .get(t)
+                .map(|g| (e.translation.vector, g.translation.vector))
+        })
+        .collect();
+    anyhow::ensure!(
+        !pairs.is_empty(),
+        "{} and {} share no stamps: is the estimate of this log?",
+        args.estimate.display(),
+        args.log.display()
+    );
     let (ate, aligned, max) = estimator::score::ate(&pairs);
     let estimated: Vec<([f64; 9], [f64; 3])> = calib.values().cloned().collect();
-    let errors = if estimated.is_empty() { None } else { estimator::score::calibration_errors(&estimated, &truth.calibration) };
+    let errors = if estimated.is_empty() {
+        None
+    } else {
+        estimator::score::calibration_errors(&estimated, &truth.calibration)
+    };
     let (mean, p99) = estimator::score::mean_p99(&frame_ms);
     let score = estimator::score::Score {
         ate_m: ate,
         ate_aligned_m: aligned,
-        calib_error_ut: errors.as_ref().map(|(t, _, _)| t.iter().sum::<f64>() / t.len() as f64),
+        calib_error_ut: errors
+            .as_ref()
+            .map(|(t, _, _)| t.iter().sum::<f64>() / t.len() as f64),
         calib_error_ut_per_sensor: errors.as_ref().map(|e| e.0.clone()),
         calib_error_c_per_sensor: errors.as_ref().map(|e| e.1.clone()),
         calib_error_b_ut_per_sensor: errors.as_ref().map(|e| e.2.clone()),
@@ -68,29 +93,61 @@ pub fn run(args: ScoreArgs) -> Result<()> {
     };
     if let Some(dir) = &args.tum_dir {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        write_tum(&dir.join("groundtruth.tum"), truth.poses.iter().filter(|(t, _)| poses.contains_key(t)))?;
+        write_tum(
+            &dir.join("groundtruth.tum"),
+            truth.poses.iter().filter(|(t, _)| poses.contains_key(t)),
+        )?;
         write_tum(&dir.join("estimate.tum"), poses.iter())?;
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&score)?);
     } else {
         println!("method {method}: {} frames", score.frames);
-        println!("  ATE {:.4} m (aligned {:.4} m, max {:.3} m)", score.ate_m, score.ate_aligned_m, score.max_error_m);
+        println!(
+            "  ATE {:.4} m (aligned {:.4} m, max {:.3} m)",
+            score.ate_m, score.ate_aligned_m, score.max_error_m
+        );
         if let Some(e) = &score.calib_error_ut_per_sensor {
-            println!("  calibration error e_θ {:.3} µT mean; per sensor {}", score.calib_error_ut.unwrap_or(f64::NAN), e.iter().map(|v| format!("{v:.3}")).collect::<Vec<_>>().join(" "));
+            println!(
+                "  calibration error e_θ {:.3} µT mean; per sensor {}",
+                score.calib_error_ut.unwrap_or(f64::NAN),
+                e.iter()
+                    .map(|v| format!("{v:.3}"))
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            );
         }
-        println!("  {:.3} ms per frame (p99 {:.3}), {} skipped readings, {} resets", score.frame_ms_mean, score.frame_ms_p99, score.skipped, score.resets);
+        println!(
+            "  {:.3} ms per frame (p99 {:.3}), {} skipped readings, {} resets",
+            score.frame_ms_mean, score.frame_ms_p99, score.skipped, score.resets
+        );
     }
     Ok(())
 }
 
 /// TUM trajectory: `timestamp x y z qx qy qz qw`, seconds.
-fn write_tum<'a>(path: &std::path::Path, poses: impl Iterator<Item = (&'a u64, &'a nalgebra::Isometry3<f64>)>) -> Result<()> {
-    let mut out = std::io::BufWriter::new(std::fs::File::create(path).with_context(|| format!("cannot write {}", path.display()))?);
+fn write_tum<'a>(
+    path: &std::path::Path,
+    poses: impl Iterator<Item = (&'a u64, &'a nalgebra::Isometry3<f64>)>,
+) -> Result<()> {
+    let mut out = std::io::BufWriter::new(
+        std::fs::File::create(path).with_context(|| format!("cannot write {}", path.display()))?,
+    );
     for (t, p) in poses {
         let q = p.rotation.into_inner().coords;
         let v = p.translation.vector;
-        writeln!(out, "{:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}", *t as f64 * 1e-9, v.x, v.y, v.z, q[0], q[1], q[2], q[3])?;
+        writeln!(
+            out,
+            "{:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}",
+            *t as f64 * 1e-9,
+            v.x,
+            v.y,
+            v.z,
+            q[0],
+            q[1],
+            q[2],
+            q[3]
+        )?;
     }
     Ok(())
 }

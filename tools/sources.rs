@@ -15,14 +15,20 @@ struct Sources<'a> {
 
 pub fn run(args: SourcesArgs) -> Result<()> {
     let (world, _) = crate::generate::load_world(args.world.as_deref())?;
-    let sources = Sources { world: &world.name, earth_field: world.earth_field_t(), dipoles: sim::steel::world_dipoles(&world) };
+    let sources = Sources {
+        world: &world.name,
+        earth_field: world.earth_field_t(),
+        dipoles: sim::steel::world_dipoles(&world),
+    };
     let json = serde_json::to_string(&sources)?;
     match &args.out {
         Some(path) => {
             crate::generate::check_output(path)?;
             let tmp = sim::log::temporary_path(path);
-            std::fs::write(&tmp, json).with_context(|| format!("cannot write {}", path.display()))?;
-            std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
+            std::fs::write(&tmp, json)
+                .with_context(|| format!("cannot write {}", path.display()))?;
+            std::fs::rename(&tmp, path)
+                .with_context(|| format!("cannot write {}", path.display()))?;
         }
         None => println!("{json}"),
     }

@@ -24,14 +24,18 @@ pub fn precalibrate(log: &Path, map: &GridMap, seed: u64) -> Result<(Vec<Calibra
     let mut b = vec![SVector::<f64, 12>::zeros(); n];
     let mut used = 0;
     for frame in input.frames.iter().step_by(5) {
-        let Some(pose) = truth.poses.get(&frame.t_ns) else { continue };
+        let Some(pose) = truth.poses.get(&frame.t_ns) else {
+            continue;
+        };
         let p = pose.translation.vector;
         if !map.contains(p.x, p.y) {
             continue;
         }
         let lidar = lidar_noise.perturb(pose);
         for (i, s) in input.sensors.iter().enumerate() {
-            let Some(raw) = frame.readings_ut[i] else { continue };
+            let Some(raw) = frame.readings_ut[i] else {
+                continue;
+            };
             let map_from_sensor = lidar * s.base_from_sensor;
             let q = map_from_sensor.translation.vector;
             let m = map.sample_at([q.x, q.y, q.z]);
@@ -44,7 +48,10 @@ pub fn precalibrate(log: &Path, map: &GridMap, seed: u64) -> Result<(Vec<Calibra
         used += 1;
     }
     if used < 100 {
-        return Err(Error::Missing { path: log.into(), what: format!("only {used} frames with poses on the map: too few to calibrate") });
+        return Err(Error::Missing {
+            path: log.into(),
+            what: format!("only {used} frames with poses on the map: too few to calibrate"),
+        });
     }
     let theta0 = SVector::<f64, 12>::from_column_slice(&Calibration::identity().theta());
     let calib = (0..n)

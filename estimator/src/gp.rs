@@ -47,10 +47,19 @@ pub struct GpConfig {
 
 impl Default for GpConfig {
     fn default() -> Self {
-        Self { length_m: 0.25, sigma_f_ut: 6.0, sigma_n_ut: 0.4, block_m: 1.5, margin_m: 0.6, sample_spacing_m: 0.05, max_points: 900, pose_sigma_m: 0.02, pose_sigma_rad: 0.0035 }
+        Self {
+            length_m: 0.25,
+            sigma_f_ut: 6.0,
+            sigma_n_ut: 0.4,
+            block_m: 1.5,
+            margin_m: 0.6,
+            sample_spacing_m: 0.05,
+            max_points: 900,
+            pose_sigma_m: 0.02,
+            pose_sigma_rad: 0.0035,
+        }
     }
 }
-
 
 /// LiDAR-like pose noise: a true pose perturbed in the robot's own frame (a yaw
 /// error turns the robot about itself, not about the map's origin).
@@ -62,13 +71,24 @@ pub struct LidarNoise {
 
 impl LidarNoise {
     pub fn new(config: &GpConfig, seed: u64) -> Self {
-        let normal = |s: f64| Normal::new(0.0, s.max(0.0)).unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("σ = 0 is valid"));
-        Self { rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed), xy: normal(config.pose_sigma_m), yaw: normal(config.pose_sigma_rad) }
+        let normal = |s: f64| {
+            Normal::new(0.0, s.max(0.0))
+                .unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("σ = 0 is valid"))
+        };
+        Self {
+            rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed),
+            xy: normal(config.pose_sigma_m),
+            yaw: normal(config.pose_sigma_rad),
+        }
     }
 
     pub fn perturb(&mut self, pose: &nalgebra::Isometry3<f64>) -> nalgebra::Isometry3<f64> {
         let noise = nalgebra::Isometry3::from_parts(
-            nalgebra::Translation3::new(self.xy.sample(&mut self.rng), self.xy.sample(&mut self.rng), 0.0),
+            nalgebra::Translation3::new(
+                self.xy.sample(&mut self.rng),
+                self.xy.sample(&mut self.rng),
+                0.0,
+            ),
             nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, self.yaw.sample(&mut self.rng)),
         );
         pose * noise
@@ -76,7 +96,11 @@ impl LidarNoise {
 }
 
 /// Training samples (position in map, field in map, µT) from a survey log.
-pub fn survey_samples(path: &Path, config: &GpConfig, seed: u64) -> Result<(Vec<Vector3<f64>>, Vec<Vector3<f64>>, String)> {
+pub fn survey_samples(
+    path: &Path,
+    config: &GpConfig,
+    seed: u64,
+) -> Result<(Vec<Vector3<f64>>, Vec<Vector3<f64>>, String)> {
     let input = crate::log::read_robot_input(path)?;
     let truth = crate::log::read_truth(path)?;
     let n = input.sensors.len();
@@ -90,7 +114,9 @@ pub fn survey_samples(path: &Path, config: &GpConfig, seed: u64) -> Result<(Vec<
     let (mut positions, mut fields) = (Vec::new(), Vec::new());
     let mut last: Option<Vector3<f64>> = None;
     for frame in &input.frames {
-        let Some(pose) = truth.poses.get(&frame.t_ns) else { continue };
+        let Some(pose) = truth.poses.get(&frame.t_ns) else {
+            continue;
+        };
         let p = pose.translation.vector;
         if last.is_some_and(|l| (p - l).norm() < config.sample_spacing_m) {
             continue;
@@ -98,7 +124,9 @@ pub fn survey_samples(path: &Path, config: &GpConfig, seed: u64) -> Result<(Vec<
         last = Some(p);
         let lidar_pose = lidar.perturb(pose);
         for (i, s) in input.sensors.iter().enumerate() {
-            let Some(raw) = frame.readings_ut[i] else { continue };
+            let Some(raw) = frame.readings_ut[i] else {
+                continue;
+            };
             let (c, b) = calibration[i];
             let map_from_sensor = lidar_pose * s.base_from_sensor;
             positions.push(map_from_sensor.translation.vector);
@@ -106,14 +134,31 @@ pub fn survey_samples(path: &Path, config: &GpConfig, seed: u64) -> Result<(Vec<
         }
     }
     if positions.is_empty() {
-        return Err(Error::Missing { path: path.into(), what: "no survey readings paired with poses".into() });
+        return Err(Error::Missing {
+            path: path.into(),
+            what: "no survey readings paired with poses".into(),
+        });
     }
-    let report = format!("{} training samples from {} frames ({} damaged)", positions.len(), input.frames.len(), if input.report.damage.is_some() { "log" } else { "none" });
+    let report = format!(
+        "{} training samples from {} frames ({} damaged)",
+        positions.len(),
+        input.frames.len(),
+        if input.report.damage.is_some() {
+            "log"
+        } else {
+            "none"
+        }
+    );
     Ok((positions, fields, report))
 }
 
 /// Build a map over the survey's extent (plus 1 m) from its samples.
-pub fn map_from_survey(path: &Path, resolution_m: f64, heights_m: &[f64], seed: u64) -> Result<(GridMap, String)> {
+pub fn map_from_survey(
+    path: &Path,
+    resolution_m: f64,
+    heights_m: &[f64],
+    seed: u64,
+) -> Result<(GridMap, String)> {
     let config = GpConfig::default();
     let (positions, fields, report) = survey_samples(path, &config, seed)?;
     let map = regress(&positions, &fields, resolution_m, heights_m, &config);
@@ -123,8 +168,17 @@ pub fn map_from_survey(path: &Path, resolution_m: f64, heights_m: &[f64], seed: 
 /// Samples used for a node's posterior variance.
 const VARIANCE_NEIGHBOURS: usize = 24;
 
-fn local_posterior_variance(p: &Vector3<f64>, train: &[usize], positions: &[Vector3<f64>], kernel: &dyn Fn(&Vector3<f64>, &Vector3<f64>) -> f64, config: &GpConfig) -> f64 {
-    let mut near: Vec<(f64, usize)> = train.iter().map(|&t| ((positions[t] - p).norm_squared(), t)).collect();
+fn local_posterior_variance(
+    p: &Vector3<f64>,
+    train: &[usize],
+    positions: &[Vector3<f64>],
+    kernel: &dyn Fn(&Vector3<f64>, &Vector3<f64>) -> f64,
+    config: &GpConfig,
+) -> f64 {
+    let mut near: Vec<(f64, usize)> = train
+        .iter()
+        .map(|&t| ((positions[t] - p).norm_squared(), t))
+        .collect();
     let k = VARIANCE_NEIGHBOURS.min(near.len());
     if k == 0 {
         return config.sigma_f_ut.powi(2);
@@ -143,7 +197,13 @@ fn local_posterior_variance(p: &Vector3<f64>, train: &[usize], positions: &[Vect
 }
 
 /// The sliding-window regression itself.
-pub fn regress(positions: &[Vector3<f64>], fields: &[Vector3<f64>], resolution_m: f64, heights_m: &[f64], config: &GpConfig) -> GridMap {
+pub fn regress(
+    positions: &[Vector3<f64>],
+    fields: &[Vector3<f64>],
+    resolution_m: f64,
+    heights_m: &[f64],
+    config: &GpConfig,
+) -> GridMap {
     use rayon::prelude::*;
     let mean = fields.iter().sum::<Vector3<f64>>() / fields.len() as f64;
     let (mut lo, mut hi) = (positions[0], positions[0]);
@@ -151,7 +211,10 @@ pub fn regress(positions: &[Vector3<f64>], fields: &[Vector3<f64>], resolution_m
         lo = lo.inf(p);
         hi = hi.sup(p);
     }
-    let origin = [((lo.x - 1.0) / resolution_m).floor() * resolution_m, ((lo.y - 1.0) / resolution_m).floor() * resolution_m];
+    let origin = [
+        ((lo.x - 1.0) / resolution_m).floor() * resolution_m,
+        ((lo.y - 1.0) / resolution_m).floor() * resolution_m,
+    ];
     let nx = ((hi.x + 1.0 - origin[0]) / resolution_m).ceil() as usize + 1;
     let ny = ((hi.y + 1.0 - origin[1]) / resolution_m).ceil() as usize + 1;
     // Bucket samples by block for the window queries.
@@ -163,12 +226,18 @@ pub fn regress(positions: &[Vector3<f64>], fields: &[Vector3<f64>], resolution_m
         let j = (((p.y - origin[1]) / config.block_m).floor().max(0.0) as usize).min(by - 1);
         buckets.entry((i, j)).or_default().push(k);
     }
-    let kernel = |a: &Vector3<f64>, b: &Vector3<f64>| config.sigma_f_ut.powi(2) * (-(a - b).norm_squared() / (2.0 * config.length_m.powi(2))).exp();
+    let kernel = |a: &Vector3<f64>, b: &Vector3<f64>| {
+        config.sigma_f_ut.powi(2)
+            * (-(a - b).norm_squared() / (2.0 * config.length_m.powi(2))).exp()
+    };
     let blocks: Vec<(usize, usize)> = (0..by).flat_map(|j| (0..bx).map(move |i| (i, j))).collect();
     let results: Vec<Vec<(usize, [f64; 3], f64)>> = blocks
         .par_iter()
         .map(|&(i, j)| {
-            let (x0, y0) = (origin[0] + i as f64 * config.block_m, origin[1] + j as f64 * config.block_m);
+            let (x0, y0) = (
+                origin[0] + i as f64 * config.block_m,
+                origin[1] + j as f64 * config.block_m,
+            );
             let (x1, y1) = (x0 + config.block_m, y0 + config.block_m);
             let reach = (config.margin_m / config.block_m).ceil() as usize;
             let mut train: Vec<usize> = Vec::new();
@@ -177,14 +246,21 @@ pub fn regress(positions: &[Vector3<f64>], fields: &[Vector3<f64>], resolution_m
                     if let Some(b) = buckets.get(&(ii, jj)) {
                         train.extend(b.iter().copied().filter(|&k| {
                             let p = positions[k];
-                            p.x >= x0 - config.margin_m && p.x <= x1 + config.margin_m && p.y >= y0 - config.margin_m && p.y <= y1 + config.margin_m
+                            p.x >= x0 - config.margin_m
+                                && p.x <= x1 + config.margin_m
+                                && p.y >= y0 - config.margin_m
+                                && p.y <= y1 + config.margin_m
                         }));
                     }
                 }
             }
             let centre = Vector3::new((x0 + x1) / 2.0, (y0 + y1) / 2.0, 0.2);
             if train.len() > config.max_points {
-                train.sort_by(|&a, &b| (positions[a] - centre).norm_squared().total_cmp(&(positions[b] - centre).norm_squared()));
+                train.sort_by(|&a, &b| {
+                    (positions[a] - centre)
+                        .norm_squared()
+                        .total_cmp(&(positions[b] - centre).norm_squared())
+                });
                 train.truncate(config.max_points);
             }
             // Nodes of this block.
@@ -196,32 +272,63 @@ pub fn regress(positions: &[Vector3<f64>], fields: &[Vector3<f64>], resolution_m
                 while iy < ny && origin[1] + iy as f64 * resolution_m < y1 - 1e-9 {
                     let mut ix = ix0;
                     while ix < nx && origin[0] + ix as f64 * resolution_m < x1 - 1e-9 {
-                        nodes.push(((iz * ny + iy) * nx + ix, Vector3::new(origin[0] + ix as f64 * resolution_m, origin[1] + iy as f64 * resolution_m, z)));
+                        nodes.push((
+                            (iz * ny + iy) * nx + ix,
+                            Vector3::new(
+                                origin[0] + ix as f64 * resolution_m,
+                                origin[1] + iy as f64 * resolution_m,
+                                z,
+                            ),
+                        ));
                         ix += 1;
                     }
                     iy += 1;
                 }
             }
             if train.is_empty() {
-                return nodes.into_iter().map(|(k, _)| (k, [mean.x, mean.y, mean.z], config.sigma_f_ut)).collect();
+                return nodes
+                    .into_iter()
+                    .map(|(k, _)| (k, [mean.x, mean.y, mean.z], config.sigma_f_ut))
+                    .collect();
             }
             let m = train.len();
-            let mut kmat = DMatrix::from_fn(m, m, |a, b| kernel(&positions[train[a]], &positions[train[b]]));
+            let mut kmat = DMatrix::from_fn(m, m, |a, b| {
+                kernel(&positions[train[a]], &positions[train[b]])
+            });
             for d in 0..m {
                 kmat[(d, d)] += config.sigma_n_ut.powi(2);
             }
             let Some(chol) = kmat.cholesky() else {
-                return nodes.into_iter().map(|(k, _)| (k, [mean.x, mean.y, mean.z], config.sigma_f_ut)).collect();
+                return nodes
+                    .into_iter()
+                    .map(|(k, _)| (k, [mean.x, mean.y, mean.z], config.sigma_f_ut))
+                    .collect();
             };
-            let alphas: Vec<DVector<f64>> = (0..3).map(|c| chol.solve(&DVector::from_iterator(m, train.iter().map(|&k| fields[k][c] - mean[c])))).collect();
+            let alphas: Vec<DVector<f64>> = (0..3)
+                .map(|c| {
+                    chol.solve(&DVector::from_iterator(
+                        m,
+                        train.iter().map(|&k| fields[k][c] - mean[c]),
+                    ))
+                })
+                .collect();
             nodes
                 .into_iter()
                 .map(|(k, p)| {
-                    let kstar = DVector::from_iterator(m, train.iter().map(|&t| kernel(&p, &positions[t])));
+                    let kstar =
+                        DVector::from_iterator(m, train.iter().map(|&t| kernel(&p, &positions[t])));
                     // σ: the exact posterior of a GP on the nearest samples, which
                     // carry nearly all of the information about a node.
                     let var = local_posterior_variance(&p, &train, positions, &kernel, config);
-                    (k, [mean.x + kstar.dot(&alphas[0]), mean.y + kstar.dot(&alphas[1]), mean.z + kstar.dot(&alphas[2])], var.max(0.0).sqrt())
+                    (
+                        k,
+                        [
+                            mean.x + kstar.dot(&alphas[0]),
+                            mean.y + kstar.dot(&alphas[1]),
+                            mean.z + kstar.dot(&alphas[2]),
+                        ],
+                        var.max(0.0).sqrt(),
+                    )
                 })
                 .collect()
         })
@@ -236,6 +343,14 @@ pub fn regress(positions: &[Vector3<f64>], fields: &[Vector3<f64>], resolution_m
             }
         }
     }
-    GridMap { origin_m: origin, resolution_m, nx, ny, heights_m: heights_m.to_vec(), values_ut: values, source: "gp".into(), sigma_ut: Some(sigma) }
+    GridMap {
+        origin_m: origin,
+        resolution_m,
+        nx,
+        ny,
+        heights_m: heights_m.to_vec(),
+        values_ut: values,
+        source: "gp".into(),
+        sigma_ut: Some(sigma),
+    }
 }
-

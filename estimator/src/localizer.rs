@@ -26,12 +26,20 @@ impl Planar {
     /// self ∘ other.
     pub fn compose(&self, other: &Planar) -> Planar {
         let (s, c) = self.yaw.sin_cos();
-        Planar { x: self.x + c * other.x - s * other.y, y: self.y + s * other.x + c * other.y, yaw: wrap(self.yaw + other.yaw) }
+        Planar {
+            x: self.x + c * other.x - s * other.y,
+            y: self.y + s * other.x + c * other.y,
+            yaw: wrap(self.yaw + other.yaw),
+        }
     }
 
     pub fn inverse(&self) -> Planar {
         let (s, c) = self.yaw.sin_cos();
-        Planar { x: -(c * self.x + s * self.y), y: s * self.x - c * self.y, yaw: wrap(-self.yaw) }
+        Planar {
+            x: -(c * self.x + s * self.y),
+            y: s * self.x - c * self.y,
+            yaw: wrap(-self.yaw),
+        }
     }
 
     /// `self⁻¹ ∘ other`: other expressed in self's frame.
@@ -66,7 +74,10 @@ pub struct Calibration {
 
 impl Calibration {
     pub fn identity() -> Self {
-        Self { c: Matrix3::identity(), b_ut: Vector3::zeros() }
+        Self {
+            c: Matrix3::identity(),
+            b_ut: Vector3::zeros(),
+        }
     }
 
     /// θ as the paper's twelve-vector (rows of C, then b).
@@ -82,7 +93,10 @@ impl Calibration {
     }
 
     pub fn from_theta(t: &[f64; 12]) -> Self {
-        Self { c: Matrix3::from_row_slice(&t[..9]), b_ut: Vector3::new(t[9], t[10], t[11]) }
+        Self {
+            c: Matrix3::from_row_slice(&t[..9]),
+            b_ut: Vector3::new(t[9], t[10], t[11]),
+        }
     }
 
     pub fn apply(&self, raw_ut: &Vector3<f64>) -> Vector3<f64> {
@@ -124,8 +138,16 @@ pub fn odometry_at(odometry: &[OdomSample], t: u64) -> Planar {
         i if i >= odometry.len() => (odometry[odometry.len() - 1], odometry[odometry.len() - 1]),
         i => (odometry[i - 1], odometry[i]),
     };
-    let w = if b.t_ns > a.t_ns { (t.saturating_sub(a.t_ns)) as f64 / (b.t_ns - a.t_ns) as f64 } else { 0.0 };
-    Planar { x: a.x + w * (b.x - a.x), y: a.y + w * (b.y - a.y), yaw: wrap(a.yaw + w * wrap(b.yaw - a.yaw)) }
+    let w = if b.t_ns > a.t_ns {
+        (t.saturating_sub(a.t_ns)) as f64 / (b.t_ns - a.t_ns) as f64
+    } else {
+        0.0
+    };
+    Planar {
+        x: a.x + w * (b.x - a.x),
+        y: a.y + w * (b.y - a.y),
+        yaw: wrap(a.yaw + w * wrap(b.yaw - a.yaw)),
+    }
 }
 
 /// The driver loop: every frame through the localizer, timed.
@@ -153,7 +175,11 @@ mod tests {
         let b = Planar::new(-0.3, 0.4, -2.0);
         let ab = a.compose(&b);
         let back = a.between(&ab);
-        assert!((back.x - b.x).abs() < 1e-12 && (back.y - b.y).abs() < 1e-12 && (back.yaw - b.yaw).abs() < 1e-12);
+        assert!(
+            (back.x - b.x).abs() < 1e-12
+                && (back.y - b.y).abs() < 1e-12
+                && (back.yaw - b.yaw).abs() < 1e-12
+        );
         let id = a.compose(&a.inverse());
         assert!(id.x.abs() < 1e-12 && id.y.abs() < 1e-12 && id.yaw.abs() < 1e-12);
     }

@@ -31,9 +31,14 @@ pub struct ReadReport {
 
 /// Call `visit(topic, log_time_ns, payload)` for every message, in file order.
 pub fn read_messages(path: &Path, mut visit: impl FnMut(&str, u64, &[u8])) -> Result<ReadReport> {
-    let mut file = std::fs::File::open(path).map_err(|source| Error::Io { path: path.into(), source })?;
+    let mut file = std::fs::File::open(path).map_err(|source| Error::Io {
+        path: path.into(),
+        source,
+    })?;
     let mut reader = LinearReader::new_with_options(
-        LinearReaderOptions::default().with_validate_chunk_crcs(true).with_record_length_limit(1 << 30),
+        LinearReaderOptions::default()
+            .with_validate_chunk_crcs(true)
+            .with_record_length_limit(1 << 30),
     );
     let mut channels: BTreeMap<u16, String> = BTreeMap::new();
     let mut report = ReadReport::default();
@@ -43,7 +48,10 @@ pub fn read_messages(path: &Path, mut visit: impl FnMut(&str, u64, &[u8])) -> Re
             Ok(e) => e,
             Err(e) => {
                 if !seen_any_record {
-                    return Err(Error::Log { path: path.into(), message: e.to_string() });
+                    return Err(Error::Log {
+                        path: path.into(),
+                        message: e.to_string(),
+                    });
                 }
                 report.damage = Some(e.to_string());
                 break;
@@ -51,7 +59,10 @@ pub fn read_messages(path: &Path, mut visit: impl FnMut(&str, u64, &[u8])) -> Re
         };
         match event {
             LinearReadEvent::ReadRequest(need) => {
-                let n = file.read(reader.insert(need)).map_err(|source| Error::Io { path: path.into(), source })?;
+                let n = file.read(reader.insert(need)).map_err(|source| Error::Io {
+                    path: path.into(),
+                    source,
+                })?;
                 reader.notify_read(n);
                 if n == 0 {
                     // End of file before the reader was done: the log is cut short.
@@ -83,7 +94,10 @@ pub fn read_messages(path: &Path, mut visit: impl FnMut(&str, u64, &[u8])) -> Re
         }
     }
     if !seen_any_record {
-        return Err(Error::Log { path: path.into(), message: "empty file".into() });
+        return Err(Error::Log {
+            path: path.into(),
+            message: "empty file".into(),
+        });
     }
     Ok(report)
 }
@@ -126,7 +140,12 @@ pub struct RobotInput {
 pub fn pose_of(p: &msgs::Pose) -> Isometry3<f64> {
     Isometry3::from_parts(
         Translation3::new(p.position.x, p.position.y, p.position.z),
-        UnitQuaternion::from_quaternion(Quaternion::new(p.orientation.w, p.orientation.x, p.orientation.y, p.orientation.z)),
+        UnitQuaternion::from_quaternion(Quaternion::new(
+            p.orientation.w,
+            p.orientation.x,
+            p.orientation.y,
+            p.orientation.z,
+        )),
     )
 }
 
@@ -137,15 +156,23 @@ pub fn read_robot_input(path: &Path) -> Result<RobotInput> {
     let mut odometry = Vec::new();
     let (mut undecodable, mut non_finite) = (0, 0);
     let mut report = read_messages(path, |topic, t, data| {
-        if let Some(index) = topic.strip_prefix(msgs::topics::MAG_PREFIX).and_then(|s| s.parse::<usize>().ok()) {
+        if let Some(index) = topic
+            .strip_prefix(msgs::topics::MAG_PREFIX)
+            .and_then(|s| s.parse::<usize>().ok())
+        {
             match msgs::decode::<msgs::MagneticField>(data) {
                 Ok(m) => {
-                    let b = Vector3::new(m.magnetic_field.x, m.magnetic_field.y, m.magnetic_field.z) * 1e6;
+                    let b =
+                        Vector3::new(m.magnetic_field.x, m.magnetic_field.y, m.magnetic_field.z)
+                            * 1e6;
                     let finite = b.iter().all(|v| v.is_finite());
                     if !finite {
                         non_finite += 1;
                     }
-                    by_time.entry(t).or_default().insert(index, finite.then_some(b));
+                    by_time
+                        .entry(t)
+                        .or_default()
+                        .insert(index, finite.then_some(b));
                 }
                 Err(_) => undecodable += 1,
             }
@@ -153,7 +180,8 @@ pub fn read_robot_input(path: &Path) -> Result<RobotInput> {
             match msgs::decode::<msgs::Odometry>(data) {
                 Ok(o) => {
                     let q = o.pose.pose.orientation;
-                    let yaw = (2.0 * (q.w * q.z + q.x * q.y)).atan2(1.0 - 2.0 * (q.y * q.y + q.z * q.z));
+                    let yaw =
+                        (2.0 * (q.w * q.z + q.x * q.y)).atan2(1.0 - 2.0 * (q.y * q.y + q.z * q.z));
                     let (x, y) = (o.pose.pose.position.x, o.pose.pose.position.y);
                     if x.is_finite() && y.is_finite() && yaw.is_finite() {
                         odometry.push(OdomSample { t_ns: t, x, y, yaw });
@@ -167,9 +195,18 @@ pub fn read_robot_input(path: &Path) -> Result<RobotInput> {
             match msgs::decode::<msgs::TfMessage>(data) {
                 Ok(tf) => {
                     for t in tf.transforms {
-                        if msgs::parse_mag_index(&t.child_frame_id).is_some() && t.child_frame_id.starts_with("mag_") && t.header.frame_id == "base_link" {
-                            let pose = msgs::Pose { position: t.transform.translation, orientation: t.transform.rotation };
-                            sensors.push(Extrinsic { frame_id: t.child_frame_id.clone(), base_from_sensor: pose_of(&pose) });
+                        if msgs::parse_mag_index(&t.child_frame_id).is_some()
+                            && t.child_frame_id.starts_with("mag_")
+                            && t.header.frame_id == "base_link"
+                        {
+                            let pose = msgs::Pose {
+                                position: t.transform.translation,
+                                orientation: t.transform.rotation,
+                            };
+                            sensors.push(Extrinsic {
+                                frame_id: t.child_frame_id.clone(),
+                                base_from_sensor: pose_of(&pose),
+                            });
                         }
                     }
                 }
@@ -181,24 +218,51 @@ pub fn read_robot_input(path: &Path) -> Result<RobotInput> {
     sensors.sort_by_key(|s| msgs::parse_mag_index(&s.frame_id));
     sensors.dedup_by(|a, b| a.frame_id == b.frame_id);
     if sensors.is_empty() {
-        return Err(Error::Missing { path: path.into(), what: "no magnetometer extrinsics (base_link → mag_<i> on /tf_static)".into() });
+        return Err(Error::Missing {
+            path: path.into(),
+            what: "no magnetometer extrinsics (base_link → mag_<i> on /tf_static)".into(),
+        });
     }
-    if sensors.iter().enumerate().any(|(i, s)| msgs::parse_mag_index(&s.frame_id) != Some(i)) {
-        return Err(Error::Missing { path: path.into(), what: "the extrinsics on /tf_static must name mag_0 … mag_<n-1>".into() });
+    if sensors
+        .iter()
+        .enumerate()
+        .any(|(i, s)| msgs::parse_mag_index(&s.frame_id) != Some(i))
+    {
+        return Err(Error::Missing {
+            path: path.into(),
+            what: "the extrinsics on /tf_static must name mag_0 … mag_<n-1>".into(),
+        });
     }
     if odometry.len() < 2 {
-        return Err(Error::Missing { path: path.into(), what: "no wheel odometry on /odom".into() });
+        return Err(Error::Missing {
+            path: path.into(),
+            what: "no wheel odometry on /odom".into(),
+        });
     }
     let n = sensors.len();
     let frames: Vec<Frame> = by_time
         .into_iter()
-        .map(|(t_ns, readings)| Frame { t_ns, readings_ut: (0..n).map(|i| readings.get(&i).copied().flatten()).collect() })
+        .map(|(t_ns, readings)| Frame {
+            t_ns,
+            readings_ut: (0..n)
+                .map(|i| readings.get(&i).copied().flatten())
+                .collect(),
+        })
         .collect();
     if frames.is_empty() {
-        return Err(Error::Missing { path: path.into(), what: "no magnetometer readings on /mag/<i>".into() });
+        return Err(Error::Missing {
+            path: path.into(),
+            what: "no magnetometer readings on /mag/<i>".into(),
+        });
     }
     odometry.sort_by_key(|o| o.t_ns);
-    Ok(RobotInput { sensors, frames, odometry, report, non_finite })
+    Ok(RobotInput {
+        sensors,
+        frames,
+        odometry,
+        report,
+        non_finite,
+    })
 }
 
 /// The first ground-truth pose: a start pose, the one piece of truth an estimate
@@ -212,7 +276,10 @@ pub fn read_first_pose(path: &Path) -> Result<(u64, Isometry3<f64>)> {
             }
         }
     })?;
-    first.ok_or_else(|| Error::Missing { path: path.into(), what: "no /ground_truth/pose to take a start pose from".into() })
+    first.ok_or_else(|| Error::Missing {
+        path: path.into(),
+        what: "no /ground_truth/pose to take a start pose from".into(),
+    })
 }
 
 /// Ground truth, for scoring only.
@@ -242,7 +309,10 @@ pub fn read_truth(path: &Path) -> Result<Truth> {
         }
     })?;
     if poses.is_empty() {
-        return Err(Error::Missing { path: path.into(), what: "no /ground_truth/pose (scoring needs a simulated log)".into() });
+        return Err(Error::Missing {
+            path: path.into(),
+            what: "no /ground_truth/pose (scoring needs a simulated log)".into(),
+        });
     }
     truth.poses = poses;
     truth.calibration = calibration;

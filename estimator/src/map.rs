@@ -52,21 +52,58 @@ pub struct MapSample {
 
 impl GridMap {
     /// Sample `field_ut(p)` at every node.
-    pub fn sample(origin_m: [f64; 2], resolution_m: f64, nx: usize, ny: usize, heights_m: Vec<f64>, source: &str, field_ut: impl Fn([f64; 3]) -> [f64; 3] + Sync) -> Self {
+    pub fn sample(
+        origin_m: [f64; 2],
+        resolution_m: f64,
+        nx: usize,
+        ny: usize,
+        heights_m: Vec<f64>,
+        source: &str,
+        field_ut: impl Fn([f64; 3]) -> [f64; 3] + Sync,
+    ) -> Self {
         use rayon::prelude::*;
         let points: Vec<[f64; 3]> = heights_m
             .iter()
-            .flat_map(|&z| (0..ny).flat_map(move |iy| (0..nx).map(move |ix| [origin_m[0] + ix as f64 * resolution_m, origin_m[1] + iy as f64 * resolution_m, z])))
+            .flat_map(|&z| {
+                (0..ny).flat_map(move |iy| {
+                    (0..nx).map(move |ix| {
+                        [
+                            origin_m[0] + ix as f64 * resolution_m,
+                            origin_m[1] + iy as f64 * resolution_m,
+                            z,
+                        ]
+                    })
+                })
+            })
             .collect();
-        let values_ut = points.par_iter().with_min_len(64).map(|&p| field_ut(p)).collect();
-        Self { origin_m, resolution_m, nx, ny, heights_m, values_ut, source: source.into(), sigma_ut: None }
+        let values_ut = points
+            .par_iter()
+            .with_min_len(64)
+            .map(|&p| field_ut(p))
+            .collect();
+        Self {
+            origin_m,
+            resolution_m,
+            nx,
+            ny,
+            heights_m,
+            values_ut,
+            source: source.into(),
+            sigma_ut: None,
+        }
     }
 
     /// Extent [[x0, x1], [y0, y1]] covered by nodes, m.
     pub fn extent(&self) -> [[f64; 2]; 2] {
         [
-            [self.origin_m[0], self.origin_m[0] + (self.nx - 1) as f64 * self.resolution_m],
-            [self.origin_m[1], self.origin_m[1] + (self.ny - 1) as f64 * self.resolution_m],
+            [
+                self.origin_m[0],
+                self.origin_m[0] + (self.nx - 1) as f64 * self.resolution_m,
+            ],
+            [
+                self.origin_m[1],
+                self.origin_m[1] + (self.ny - 1) as f64 * self.resolution_m,
+            ],
         ]
     }
 
@@ -89,8 +126,16 @@ impl GridMap {
         let iy = (fy.floor() as usize).min(self.ny.saturating_sub(2));
         let (u, v) = (fx - ix as f64, fy - iy as f64);
         let layer = |iz: usize| {
-            let (b00, b10, b01, b11) = (self.node(ix, iy, iz), self.node(ix + 1, iy, iz), self.node(ix, iy + 1, iz), self.node(ix + 1, iy + 1, iz));
-            let b = b00 * ((1.0 - u) * (1.0 - v)) + b10 * (u * (1.0 - v)) + b01 * ((1.0 - u) * v) + b11 * (u * v);
+            let (b00, b10, b01, b11) = (
+                self.node(ix, iy, iz),
+                self.node(ix + 1, iy, iz),
+                self.node(ix, iy + 1, iz),
+                self.node(ix + 1, iy + 1, iz),
+            );
+            let b = b00 * ((1.0 - u) * (1.0 - v))
+                + b10 * (u * (1.0 - v))
+                + b01 * ((1.0 - u) * v)
+                + b11 * (u * v);
             let dx = ((b10 - b00) * (1.0 - v) + (b11 - b01) * v) / r;
             let dy = ((b01 - b00) * (1.0 - u) + (b11 - b10) * u) / r;
             (b, dx, dy)
@@ -100,62 +145,135 @@ impl GridMap {
             let (b, dx, dy) = layer(0);
             (b, dx, dy, Vector3::zeros())
         } else {
-            let iz = self.heights_m.partition_point(|&h| h <= p[2]).clamp(1, nz - 1) - 1;
+            let iz = self
+                .heights_m
+                .partition_point(|&h| h <= p[2])
+                .clamp(1, nz - 1)
+                - 1;
             let (z0, z1) = (self.heights_m[iz], self.heights_m[iz + 1]);
             let w = ((p[2] - z0) / (z1 - z0)).clamp(0.0, 1.0);
             let (b0, dx0, dy0) = layer(iz);
             let (b1, dx1, dy1) = layer(iz + 1);
-            (b0 * (1.0 - w) + b1 * w, dx0 * (1.0 - w) + dx1 * w, dy0 * (1.0 - w) + dy1 * w, (b1 - b0) / (z1 - z0))
+            (
+                b0 * (1.0 - w) + b1 * w,
+                dx0 * (1.0 - w) + dx1 * w,
+                dy0 * (1.0 - w) + dy1 * w,
+                (b1 - b0) / (z1 - z0),
+            )
         };
         let sigma_ut = match &self.sigma_ut {
             Some(sig) => {
                 let layer = |iz: usize| {
-                    let at = |x: usize, y: usize| sig.get((iz * self.ny + y) * self.nx + x).copied().unwrap_or(0.0);
-                    at(ix, iy) * (1.0 - u) * (1.0 - v) + at(ix + 1, iy) * u * (1.0 - v) + at(ix, iy + 1) * (1.0 - u) * v + at(ix + 1, iy + 1) * u * v
+                    let at = |x: usize, y: usize| {
+                        sig.get((iz * self.ny + y) * self.nx + x)
+                            .copied()
+                            .unwrap_or(0.0)
+                    };
+                    at(ix, iy) * (1.0 - u) * (1.0 - v)
+                        + at(ix + 1, iy) * u * (1.0 - v)
+                        + at(ix, iy + 1) * (1.0 - u) * v
+                        + at(ix + 1, iy + 1) * u * v
                 };
                 if nz == 1 {
                     layer(0)
                 } else {
-                    let iz = self.heights_m.partition_point(|&h| h <= p[2]).clamp(1, nz - 1) - 1;
-                    let w = ((p[2] - self.heights_m[iz]) / (self.heights_m[iz + 1] - self.heights_m[iz])).clamp(0.0, 1.0);
+                    let iz = self
+                        .heights_m
+                        .partition_point(|&h| h <= p[2])
+                        .clamp(1, nz - 1)
+                        - 1;
+                    let w = ((p[2] - self.heights_m[iz])
+                        / (self.heights_m[iz + 1] - self.heights_m[iz]))
+                        .clamp(0.0, 1.0);
                     layer(iz) * (1.0 - w) + layer(iz + 1) * w
                 }
             }
             None => 0.0,
         };
-        MapSample { b_ut: b, grad: Matrix3::from_columns(&[dx, dy, dz]), sigma_ut }
+        MapSample {
+            b_ut: b,
+            grad: Matrix3::from_columns(&[dx, dy, dz]),
+            sigma_ut,
+        }
     }
 
     /// Write the map as an MCAP file (temporary name, then renamed).
     pub fn write(&self, path: &Path, extra: BTreeMap<String, String>) -> Result<()> {
-        let io = |source: std::io::Error| Error::Io { path: path.into(), source };
-        let tmp = path.with_file_name(format!(".{}.partial-{}", path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(), std::process::id()));
+        let io = |source: std::io::Error| Error::Io {
+            path: path.into(),
+            source,
+        };
+        let tmp = path.with_file_name(format!(
+            ".{}.partial-{}",
+            path.file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+            std::process::id()
+        ));
         let result = (|| -> Result<()> {
             let file = std::fs::File::create(&tmp).map_err(io)?;
-            let map_err = |e: mcap::McapError| Error::Log { path: path.into(), message: e.to_string() };
-            let mut w = mcap::WriteOptions::new().compression(Some(mcap::Compression::Zstd)).compression_threads(0).create(std::io::BufWriter::new(file)).map_err(map_err)?;
+            let map_err = |e: mcap::McapError| Error::Log {
+                path: path.into(),
+                message: e.to_string(),
+            };
+            let mut w = mcap::WriteOptions::new()
+                .compression(Some(mcap::Compression::Zstd))
+                .compression_threads(0)
+                .create(std::io::BufWriter::new(file))
+                .map_err(map_err)?;
             let mut meta = extra;
             meta.insert("format".into(), "magsim grid map 1".into());
             meta.insert("frame_id".into(), "map".into());
             meta.insert("units".into(), "uT".into());
-            meta.insert("origin_m".into(), format!("{},{}", self.origin_m[0], self.origin_m[1]));
+            meta.insert(
+                "origin_m".into(),
+                format!("{},{}", self.origin_m[0], self.origin_m[1]),
+            );
             meta.insert("resolution_m".into(), self.resolution_m.to_string());
             meta.insert("nx".into(), self.nx.to_string());
             meta.insert("ny".into(), self.ny.to_string());
-            meta.insert("heights_m".into(), self.heights_m.iter().map(|h| h.to_string()).collect::<Vec<_>>().join(","));
-            meta.insert("layout".into(), "f64 little-endian, index ((z * ny + y) * nx + x) * 3 + component".into());
+            meta.insert(
+                "heights_m".into(),
+                self.heights_m
+                    .iter()
+                    .map(|h| h.to_string())
+                    .collect::<Vec<_>>()
+                    .join(","),
+            );
+            meta.insert(
+                "layout".into(),
+                "f64 little-endian, index ((z * ny + y) * nx + x) * 3 + component".into(),
+            );
             meta.insert("source".into(), self.source.clone());
-            w.write_metadata(&mcap::records::Metadata { name: MAP_METADATA.into(), metadata: meta }).map_err(map_err)?;
+            w.write_metadata(&mcap::records::Metadata {
+                name: MAP_METADATA.into(),
+                metadata: meta,
+            })
+            .map_err(map_err)?;
             let mut data = Vec::with_capacity(self.values_ut.len() * 24);
             for v in &self.values_ut {
                 for c in v {
                     data.extend_from_slice(&c.to_le_bytes());
                 }
             }
-            w.attach(&mcap::Attachment { log_time: 0, create_time: 0, name: GRID_ATTACHMENT.into(), media_type: "application/octet-stream".into(), data: data.into() }).map_err(map_err)?;
+            w.attach(&mcap::Attachment {
+                log_time: 0,
+                create_time: 0,
+                name: GRID_ATTACHMENT.into(),
+                media_type: "application/octet-stream".into(),
+                data: data.into(),
+            })
+            .map_err(map_err)?;
             if let Some(sigma) = &self.sigma_ut {
                 let data: Vec<u8> = sigma.iter().flat_map(|v| v.to_le_bytes()).collect();
-                w.attach(&mcap::Attachment { log_time: 0, create_time: 0, name: SIGMA_ATTACHMENT.into(), media_type: "application/octet-stream".into(), data: data.into() }).map_err(map_err)?;
+                w.attach(&mcap::Attachment {
+                    log_time: 0,
+                    create_time: 0,
+                    name: SIGMA_ATTACHMENT.into(),
+                    media_type: "application/octet-stream".into(),
+                    data: data.into(),
+                })
+                .map_err(map_err)?;
             }
             w.finish().map_err(map_err)?;
             Ok(())
@@ -171,43 +289,112 @@ impl GridMap {
 
     /// Load and validate a map file.
     pub fn read(path: &Path) -> Result<Self> {
-        let bad = |what: String| Error::Map { path: path.into(), what };
-        let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.into(), source })?;
-        let summary = mcap::Summary::read(&bytes).map_err(|e| bad(e.to_string()))?.ok_or_else(|| bad("no summary section (truncated?)".into()))?;
-        let meta_index = summary.metadata_indexes.iter().find(|m| m.name == MAP_METADATA).ok_or_else(|| bad(format!("no '{MAP_METADATA}' metadata record")))?;
-        let meta = mcap::read::metadata(&bytes, meta_index).map_err(|e| bad(e.to_string()))?.metadata;
-        let get = |k: &str| meta.get(k).ok_or_else(|| bad(format!("metadata lacks '{k}'")));
+        let bad = |what: String| Error::Map {
+            path: path.into(),
+            what,
+        };
+        let bytes = std::fs::read(path).map_err(|source| Error::Io {
+            path: path.into(),
+            source,
+        })?;
+        let summary = mcap::Summary::read(&bytes)
+            .map_err(|e| bad(e.to_string()))?
+            .ok_or_else(|| bad("no summary section (truncated?)".into()))?;
+        let meta_index = summary
+            .metadata_indexes
+            .iter()
+            .find(|m| m.name == MAP_METADATA)
+            .ok_or_else(|| bad(format!("no '{MAP_METADATA}' metadata record")))?;
+        let meta = mcap::read::metadata(&bytes, meta_index)
+            .map_err(|e| bad(e.to_string()))?
+            .metadata;
+        let get = |k: &str| {
+            meta.get(k)
+                .ok_or_else(|| bad(format!("metadata lacks '{k}'")))
+        };
         if get("frame_id")? != "map" || get("units")? != "uT" {
-            return Err(bad(format!("map is in frame '{}' with units '{}'; expected 'map' and 'uT'", get("frame_id")?, get("units")?)));
+            return Err(bad(format!(
+                "map is in frame '{}' with units '{}'; expected 'map' and 'uT'",
+                get("frame_id")?,
+                get("units")?
+            )));
         }
-        let num = |k: &str| -> Result<f64> { get(k)?.parse::<f64>().map_err(|_| bad(format!("'{k}' is not a number"))) };
-        let origin: Vec<f64> = get("origin_m")?.split(',').map(|s| s.trim().parse::<f64>()).collect::<std::result::Result<_, _>>().map_err(|_| bad("bad origin_m".into()))?;
-        let heights_m: Vec<f64> = get("heights_m")?.split(',').map(|s| s.trim().parse::<f64>()).collect::<std::result::Result<_, _>>().map_err(|_| bad("bad heights_m".into()))?;
-        let (resolution_m, nx, ny) = (num("resolution_m")?, num("nx")? as usize, num("ny")? as usize);
-        if origin.len() != 2 || !origin.iter().all(|v| v.is_finite()) || !(resolution_m > 0.0 && resolution_m.is_finite()) || nx < 2 || ny < 2 {
+        let num = |k: &str| -> Result<f64> {
+            get(k)?
+                .parse::<f64>()
+                .map_err(|_| bad(format!("'{k}' is not a number")))
+        };
+        let origin: Vec<f64> = get("origin_m")?
+            .split(',')
+            .map(|s| s.trim().parse::<f64>())
+            .collect::<std::result::Result<_, _>>()
+            .map_err(|_| bad("bad origin_m".into()))?;
+        let heights_m: Vec<f64> = get("heights_m")?
+            .split(',')
+            .map(|s| s.trim().parse::<f64>())
+            .collect::<std::result::Result<_, _>>()
+            .map_err(|_| bad("bad heights_m".into()))?;
+        let (resolution_m, nx, ny) = (
+            num("resolution_m")?,
+            num("nx")? as usize,
+            num("ny")? as usize,
+        );
+        if origin.len() != 2
+            || !origin.iter().all(|v| v.is_finite())
+            || !(resolution_m > 0.0 && resolution_m.is_finite())
+            || nx < 2
+            || ny < 2
+        {
             return Err(bad("origin, resolution and size must be finite and positive, with at least 2 × 2 nodes".into()));
         }
-        if heights_m.is_empty() || heights_m.windows(2).any(|w| !(w[1] > w[0])) || !heights_m.iter().all(|h| h.is_finite()) {
+        if heights_m.is_empty()
+            || heights_m.windows(2).any(|w| !(w[1] > w[0]))
+            || !heights_m.iter().all(|h| h.is_finite())
+        {
             return Err(bad("heights must be finite and increasing".into()));
         }
-        let att_index = summary.attachment_indexes.iter().find(|a| a.name == GRID_ATTACHMENT).ok_or_else(|| bad("no 'grid' attachment".into()))?;
+        let att_index = summary
+            .attachment_indexes
+            .iter()
+            .find(|a| a.name == GRID_ATTACHMENT)
+            .ok_or_else(|| bad("no 'grid' attachment".into()))?;
         let att = mcap::read::attachment(&bytes, att_index).map_err(|e| bad(e.to_string()))?;
         let expected = nx * ny * heights_m.len() * 3 * 8;
         if att.data.len() != expected {
-            return Err(bad(format!("grid holds {} bytes, {nx} × {ny} × {} nodes need {expected}", att.data.len(), heights_m.len())));
+            return Err(bad(format!(
+                "grid holds {} bytes, {nx} × {ny} × {} nodes need {expected}",
+                att.data.len(),
+                heights_m.len()
+            )));
         }
-        let values: Vec<f64> = att.data.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8]))).collect();
+        let values: Vec<f64> = att
+            .data
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
+            .collect();
         if let Some(i) = values.iter().position(|v| !v.is_finite()) {
             return Err(bad(format!("grid value {i} is not finite")));
         }
         let values_ut = values.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
-        let sigma_ut = match summary.attachment_indexes.iter().find(|a| a.name == SIGMA_ATTACHMENT) {
+        let sigma_ut = match summary
+            .attachment_indexes
+            .iter()
+            .find(|a| a.name == SIGMA_ATTACHMENT)
+        {
             Some(index) => {
                 let att = mcap::read::attachment(&bytes, index).map_err(|e| bad(e.to_string()))?;
                 if att.data.len() != expected / 3 {
-                    return Err(bad(format!("sigma holds {} bytes, expected {}", att.data.len(), expected / 3)));
+                    return Err(bad(format!(
+                        "sigma holds {} bytes, expected {}",
+                        att.data.len(),
+                        expected / 3
+                    )));
                 }
-                let sigma: Vec<f64> = att.data.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8]))).collect();
+                let sigma: Vec<f64> = att
+                    .data
+                    .chunks_exact(8)
+                    .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
+                    .collect();
                 if sigma.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
                     return Err(bad("sigma values must be finite and ≥ 0".into()));
                 }
@@ -215,7 +402,16 @@ impl GridMap {
             }
             None => None,
         };
-        Ok(Self { origin_m: [origin[0], origin[1]], resolution_m, nx, ny, heights_m, values_ut, source: meta.get("source").cloned().unwrap_or_default(), sigma_ut })
+        Ok(Self {
+            origin_m: [origin[0], origin[1]],
+            resolution_m,
+            nx,
+            ny,
+            heights_m,
+            values_ut,
+            source: meta.get("source").cloned().unwrap_or_default(),
+            sigma_ut,
+        })
     }
 }
 
@@ -225,7 +421,11 @@ mod tests {
 
     /// A smooth analytic field to test interpolation against.
     fn field(p: [f64; 3]) -> [f64; 3] {
-        [20.0 + 3.0 * (p[0] * 0.7).sin() + p[2], -5.0 + 2.0 * (p[1] * 0.9).cos() * p[0] * 0.1, -44.0 + 0.5 * p[0] * p[1] - 2.0 * p[2]]
+        [
+            20.0 + 3.0 * (p[0] * 0.7).sin() + p[2],
+            -5.0 + 2.0 * (p[1] * 0.9).cos() * p[0] * 0.1,
+            -44.0 + 0.5 * p[0] * p[1] - 2.0 * p[2],
+        ]
     }
 
     #[test]
@@ -241,7 +441,12 @@ mod tests {
                 pm[j] -= h;
                 let fd = (map.sample_at(pp).b_ut - map.sample_at(pm).b_ut) / (2.0 * h);
                 for a in 0..3 {
-                    assert!((s.grad[(a, j)] - fd[a]).abs() < 1e-5, "∂B{a}/∂p{j}: {} vs {}", s.grad[(a, j)], fd[a]);
+                    assert!(
+                        (s.grad[(a, j)] - fd[a]).abs() < 1e-5,
+                        "∂B{a}/∂p{j}: {} vs {}",
+                        s.grad[(a, j)],
+                        fd[a]
+                    );
                 }
             }
             // The interpolant reproduces a smooth field to second order in the spacing.
@@ -260,16 +465,35 @@ mod tests {
         assert_eq!(GridMap::read(&path).unwrap(), map);
         let bytes = std::fs::read(&path).unwrap();
         std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
-        assert!(GridMap::read(&path).unwrap_err().to_string().contains("m.mcap"));
+        assert!(GridMap::read(&path)
+            .unwrap_err()
+            .to_string()
+            .contains("m.mcap"));
         std::fs::write(&path, b"not a map").unwrap();
         assert!(GridMap::read(&path).is_err());
         // A map in another frame is refused, naming the frame.
-        let mut w = mcap::WriteOptions::new().create(std::io::BufWriter::new(std::fs::File::create(&path).unwrap())).unwrap();
+        let mut w = mcap::WriteOptions::new()
+            .create(std::io::BufWriter::new(
+                std::fs::File::create(&path).unwrap(),
+            ))
+            .unwrap();
         let mut meta = BTreeMap::new();
-        for (k, v) in [("frame_id", "odom"), ("units", "uT"), ("origin_m", "0,0"), ("resolution_m", "0.1"), ("nx", "2"), ("ny", "2"), ("heights_m", "0.2")] {
+        for (k, v) in [
+            ("frame_id", "odom"),
+            ("units", "uT"),
+            ("origin_m", "0,0"),
+            ("resolution_m", "0.1"),
+            ("nx", "2"),
+            ("ny", "2"),
+            ("heights_m", "0.2"),
+        ] {
             meta.insert(k.to_string(), v.to_string());
         }
-        w.write_metadata(&mcap::records::Metadata { name: MAP_METADATA.into(), metadata: meta }).unwrap();
+        w.write_metadata(&mcap::records::Metadata {
+            name: MAP_METADATA.into(),
+            metadata: meta,
+        })
+        .unwrap();
         w.finish().unwrap();
         drop(w);
         let e = GridMap::read(&path).unwrap_err().to_string();

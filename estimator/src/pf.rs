@@ -104,16 +104,37 @@ pub struct ParticleFilter {
 }
 
 impl ParticleFilter {
-    pub fn new(config: PfConfig, map: GridMap, extrinsics: Vec<(Matrix3<f64>, Vector3<f64>)>, start: Planar, z0: f64, rbpf: bool) -> Self {
+    pub fn new(
+        config: PfConfig,
+        map: GridMap,
+        extrinsics: Vec<(Matrix3<f64>, Vector3<f64>)>,
+        start: Planar,
+        z0: f64,
+        rbpf: bool,
+    ) -> Self {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(config.seed);
-        let (nxy, nyaw) = (Normal::new(0.0, config.init_xy).expect("σ > 0"), Normal::new(0.0, config.init_yaw).expect("σ > 0"));
-        let poses: Vec<Planar> =
-            (0..config.particles).map(|_| Planar::new(start.x + nxy.sample(&mut rng), start.y + nxy.sample(&mut rng), wrap(start.yaw + nyaw.sample(&mut rng)))).collect();
+        let (nxy, nyaw) = (
+            Normal::new(0.0, config.init_xy).expect("σ > 0"),
+            Normal::new(0.0, config.init_yaw).expect("σ > 0"),
+        );
+        let poses: Vec<Planar> = (0..config.particles)
+            .map(|_| {
+                Planar::new(
+                    start.x + nxy.sample(&mut rng),
+                    start.y + nxy.sample(&mut rng),
+                    wrap(start.yaw + nyaw.sample(&mut rng)),
+                )
+            })
+            .collect();
         let n = extrinsics.len();
         let theta0 = V12::from_column_slice(&Calibration::identity().theta());
         let mut p0 = M12::zeros();
         for k in 0..12 {
-            p0[(k, k)] = if k < 9 { config.prior_c.powi(2) } else { config.prior_b_ut.powi(2) };
+            p0[(k, k)] = if k < 9 {
+                config.prior_c.powi(2)
+            } else {
+                config.prior_b_ut.powi(2)
+            };
         }
         Self {
             map,
@@ -121,7 +142,11 @@ impl ParticleFilter {
             z0,
             log_weights: vec![0.0; config.particles],
             calibration: vec![Calibration::identity(); n],
-            means: if rbpf { vec![vec![theta0; n]; config.particles] } else { Vec::new() },
+            means: if rbpf {
+                vec![vec![theta0; n]; config.particles]
+            } else {
+                Vec::new()
+            },
             covariances: vec![p0; n],
             rbpf,
             last_odom: None,
@@ -142,10 +167,18 @@ impl ParticleFilter {
     fn predict(&mut self, increment: &Planar) {
         let dist = (increment.x.powi(2) + increment.y.powi(2)).sqrt();
         let sxy = self.config.floor_xy + self.config.motion_xy * dist;
-        let syaw = self.config.floor_yaw + self.config.motion_yaw * increment.yaw.abs() + 0.01 * dist;
-        let (nxy, nyaw) = (Normal::new(0.0, sxy).expect("σ > 0"), Normal::new(0.0, syaw).expect("σ > 0"));
+        let syaw =
+            self.config.floor_yaw + self.config.motion_yaw * increment.yaw.abs() + 0.01 * dist;
+        let (nxy, nyaw) = (
+            Normal::new(0.0, sxy).expect("σ > 0"),
+            Normal::new(0.0, syaw).expect("σ > 0"),
+        );
         for p in &mut self.poses {
-            let noisy = Planar::new(increment.x + nxy.sample(&mut self.rng), increment.y + nxy.sample(&mut self.rng), increment.yaw + nyaw.sample(&mut self.rng));
+            let noisy = Planar::new(
+                increment.x + nxy.sample(&mut self.rng),
+                increment.y + nxy.sample(&mut self.rng),
+                increment.yaw + nyaw.sample(&mut self.rng),
+            );
             *p = p.compose(&noisy);
         }
     }
@@ -163,7 +196,8 @@ impl ParticleFilter {
         let s2 = self.config.reading_sigma_ut.powi(2);
         if self.rbpf {
             // Shared gain per sensor (H depends only on the raw reading).
-            let gains: Vec<Option<(SMatrix<f64, 3, 12>, SMatrix<f64, 12, 3>, Matrix3<f64>)>> = (0..self.extrinsics.len())
+            let gains: Vec<Option<(SMatrix<f64, 3, 12>, SMatrix<f64, 12, 3>, Matrix3<f64>)>> = (0
+                ..self.extrinsics.len())
                 .map(|i| {
                     let raw = readings[i]?;
                     let h = regressor(&raw);
@@ -220,7 +254,11 @@ impl ParticleFilter {
                 *w += l;
             }
         }
-        let max = self.log_weights.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let max = self
+            .log_weights
+            .iter()
+            .copied()
+            .fold(f64::NEG_INFINITY, f64::max);
         for w in &mut self.log_weights {
             *w -= max;
         }
@@ -255,7 +293,11 @@ impl ParticleFilter {
     }
 
     fn mean_pose(&self) -> Planar {
-        let max = self.log_weights.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let max = self
+            .log_weights
+            .iter()
+            .copied()
+            .fold(f64::NEG_INFINITY, f64::max);
         let (mut x, mut y, mut s, mut c, mut total) = (0.0, 0.0, 0.0, 0.0, 0.0);
         for (p, lw) in self.poses.iter().zip(&self.log_weights) {
             let w = (lw - max).exp();
@@ -272,12 +314,21 @@ impl ParticleFilter {
         if !self.rbpf {
             return self.calibration.clone();
         }
-        let max = self.log_weights.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let max = self
+            .log_weights
+            .iter()
+            .copied()
+            .fold(f64::NEG_INFINITY, f64::max);
         let ws: Vec<f64> = self.log_weights.iter().map(|lw| (lw - max).exp()).collect();
         let total: f64 = ws.iter().sum();
         (0..self.extrinsics.len())
             .map(|i| {
-                let mean = self.means.iter().zip(&ws).fold(V12::zeros(), |acc, (m, w)| acc + m[i] * *w) / total;
+                let mean = self
+                    .means
+                    .iter()
+                    .zip(&ws)
+                    .fold(V12::zeros(), |acc, (m, w)| acc + m[i] * *w)
+                    / total;
                 Calibration::from_theta(&std::array::from_fn(|k| mean[k]))
             })
             .collect()
@@ -299,7 +350,10 @@ impl Localizer for ParticleFilter {
         // Accumulate the motion since the last update; predict and update together.
         let (d, a, acc) = self.since_update;
         let acc = acc.compose(&increment);
-        let (d, a) = (d + (increment.x.powi(2) + increment.y.powi(2)).sqrt(), a + increment.yaw.abs());
+        let (d, a) = (
+            d + (increment.x.powi(2) + increment.y.powi(2)).sqrt(),
+            a + increment.yaw.abs(),
+        );
         if d >= self.config.update_m || a >= self.config.update_rad {
             self.predict(&acc);
             self.update(readings_ut);
@@ -310,6 +364,10 @@ impl Localizer for ParticleFilter {
             // Between updates the estimate follows odometry.
             self.estimate = self.estimate.compose(&increment);
         }
-        Estimate { pose: self.estimate, calibration: self.mean_calibration(), residual_ut: 0.0 }
+        Estimate {
+            pose: self.estimate,
+            calibration: self.mean_calibration(),
+            residual_ut: 0.0,
+        }
     }
 }

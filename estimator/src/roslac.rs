@@ -108,7 +108,11 @@ type V12 = SVector<f64, 12>;
 
 /// Gradient of ½ Σ ‖C B_raw + b − g‖² / n with respect to C and b (Eq. 17 without
 /// the regularisation).
-pub fn calibration_gradient(theta: &Calibration, raw_ut: &[Vector3<f64>], targets_ut: &[Vector3<f64>]) -> (Matrix3<f64>, Vector3<f64>) {
+pub fn calibration_gradient(
+    theta: &Calibration,
+    raw_ut: &[Vector3<f64>],
+    targets_ut: &[Vector3<f64>],
+) -> (Matrix3<f64>, Vector3<f64>) {
     let n = raw_ut.len().max(1) as f64;
     let (mut grad_c, mut grad_b) = (Matrix3::zeros(), Vector3::zeros());
     for (b, g) in raw_ut.iter().zip(targets_ut) {
@@ -158,7 +162,13 @@ pub struct Roslac {
 
 impl Roslac {
     /// `start` is the start pose in `map` (x, y, yaw) and `z0` the base's height.
-    pub fn new(config: RoslacConfig, map: GridMap, extrinsics: Vec<(Matrix3<f64>, Vector3<f64>)>, start: Planar, z0: f64) -> Self {
+    pub fn new(
+        config: RoslacConfig,
+        map: GridMap,
+        extrinsics: Vec<(Matrix3<f64>, Vector3<f64>)>,
+        start: Planar,
+        z0: f64,
+    ) -> Self {
         let n = extrinsics.len();
         let prior = config.rls_prior;
         let theta0 = V12::from_column_slice(&Calibration::identity().theta());
@@ -186,7 +196,10 @@ impl Roslac {
             .history
             .iter()
             .rev()
-            .take_while(|p| self.travelled_m - p.travelled_m <= self.config.window_m && crate::localizer::wrap(odom.yaw - p.odom.yaw).abs() <= self.config.window_rad)
+            .take_while(|p| {
+                self.travelled_m - p.travelled_m <= self.config.window_m
+                    && crate::localizer::wrap(odom.yaw - p.odom.yaw).abs() <= self.config.window_rad
+            })
             .collect();
         let k = self.config.window_samples.max(1);
         let step = (frames.len() as f64 / k as f64).max(1.0);
@@ -197,7 +210,11 @@ impl Roslac {
             let (r_rel, t_rel) = (rot_z(rel.yaw), Vector3::new(rel.x, rel.y, 0.0));
             for (i, (r_m, p_m)) in self.extrinsics.iter().enumerate() {
                 if let Some(raw) = past.readings[i] {
-                    per_sensor[i].push(Sample { r_in_base: r_rel * r_m, p_in_base: t_rel + r_rel * p_m, raw_ut: raw });
+                    per_sensor[i].push(Sample {
+                        r_in_base: r_rel * r_m,
+                        p_in_base: t_rel + r_rel * p_m,
+                        raw_ut: raw,
+                    });
                 }
             }
             f += step;
@@ -213,7 +230,11 @@ impl Roslac {
     }
 
     /// [`Roslac::predict`] plus the map's σ at the sensor (µT).
-    fn predict_with_sigma(&self, x: &Planar, s: &Sample) -> (Vector3<f64>, SMatrix<f64, 3, 3>, f64) {
+    fn predict_with_sigma(
+        &self,
+        x: &Planar,
+        s: &Sample,
+    ) -> (Vector3<f64>, SMatrix<f64, 3, 3>, f64) {
         let r_yaw = rot_z(x.yaw);
         let p_rot = r_yaw * s.p_in_base;
         let p = Vector3::new(x.x, x.y, self.z0) + p_rot;
@@ -222,11 +243,19 @@ impl Roslac {
         let g = r_sensor.transpose() * m.b_ut;
         let rt_grad = r_sensor.transpose() * m.grad;
         let dpsi_p = Vector3::new(-p_rot.y, p_rot.x, 0.0); // e_z × R_z p
-        // d/dψ R_z(ψ)ᵀ v = −[e_z]× R_z(ψ)ᵀ v
+                                                           // d/dψ R_z(ψ)ᵀ v = −[e_z]× R_z(ψ)ᵀ v
         let rt_b = r_yaw.transpose() * m.b_ut;
         let d_rt = Vector3::new(rt_b.y, -rt_b.x, 0.0); // −e_z × v
         let dg_dpsi = rt_grad * dpsi_p + s.r_in_base.transpose() * d_rt;
-        (g, SMatrix::<f64, 3, 3>::from_columns(&[rt_grad.column(0).into(), rt_grad.column(1).into(), dg_dpsi]), m.sigma_ut)
+        (
+            g,
+            SMatrix::<f64, 3, 3>::from_columns(&[
+                rt_grad.column(0).into(),
+                rt_grad.column(1).into(),
+                dg_dpsi,
+            ]),
+            m.sigma_ut,
+        )
     }
 
     /// Eq. 15–17: preconditioned mini-batch descent of one sensor's θ on the window.
@@ -247,26 +276,46 @@ impl Roslac {
     }
 
     /// Eq. 18–21: Gauss-Newton of the pose with the odometry prior.
-    fn gauss_newton(&self, pose: Planar, prediction: &Planar, window: &[Vec<Sample>], calib: &[Calibration]) -> (Planar, f64) {
+    fn gauss_newton(
+        &self,
+        pose: Planar,
+        prediction: &Planar,
+        window: &[Vec<Sample>],
+        calib: &[Calibration],
+    ) -> (Planar, f64) {
         let mut x = pose;
         let s2 = self.config.residual_sigma_ut.powi(2);
-        let prior = SVector::<f64, 3>::new(self.config.prior_xy_m.powi(-2), self.config.prior_xy_m.powi(-2), self.config.prior_yaw_rad.powi(-2));
+        let prior = SVector::<f64, 3>::new(
+            self.config.prior_xy_m.powi(-2),
+            self.config.prior_xy_m.powi(-2),
+            self.config.prior_yaw_rad.powi(-2),
+        );
         let mut mean_residual = 0.0;
         for _ in 0..self.config.gn_iterations {
             let mut h = SMatrix::<f64, 3, 3>::from_diagonal(&prior);
-            let dx_prior = SVector::<f64, 3>::new(x.x - prediction.x, x.y - prediction.y, crate::localizer::wrap(x.yaw - prediction.yaw));
-            let mut g = SVector::<f64, 3>::from_iterator(prior.iter().zip(dx_prior.iter()).map(|(p, d)| p * d));
+            let dx_prior = SVector::<f64, 3>::new(
+                x.x - prediction.x,
+                x.y - prediction.y,
+                crate::localizer::wrap(x.yaw - prediction.yaw),
+            );
+            let mut g = SVector::<f64, 3>::from_iterator(
+                prior.iter().zip(dx_prior.iter()).map(|(p, d)| p * d),
+            );
             let (mut sum_r, mut count) = (0.0, 0.0);
             for (samples, theta) in window.iter().zip(calib) {
                 for s in samples {
                     let (pred, dpred, map_sigma) = self.predict_with_sigma(&x, s);
                     let r = theta.apply(&s.raw_ut) - pred;
                     let j = -dpred; // ∂r/∂x
-                    // Weight by reading and map uncertainty, with a Huber loss so that
-                    // a map error of several σ cannot drag the pose.
+                                    // Weight by reading and map uncertainty, with a Huber loss so that
+                                    // a map error of several σ cannot drag the pose.
                     let var = s2 + map_sigma * map_sigma;
                     let z = r.norm() / var.sqrt();
-                    let w = if z > self.config.huber_k { self.config.huber_k / z } else { 1.0 } / var;
+                    let w = if z > self.config.huber_k {
+                        self.config.huber_k / z
+                    } else {
+                        1.0
+                    } / var;
                     h += j.transpose() * j * w;
                     g += j.transpose() * r * w;
                     sum_r += r.norm();
@@ -274,8 +323,14 @@ impl Roslac {
                 }
             }
             mean_residual = if count > 0.0 { sum_r / count } else { 0.0 };
-            let Some(dx) = h.cholesky().map(|c| c.solve(&(-g))) else { break };
-            x = Planar::new(x.x + dx[0], x.y + dx[1], crate::localizer::wrap(x.yaw + dx[2]));
+            let Some(dx) = h.cholesky().map(|c| c.solve(&(-g))) else {
+                break;
+            };
+            x = Planar::new(
+                x.x + dx[0],
+                x.y + dx[1],
+                crate::localizer::wrap(x.yaw + dx[2]),
+            );
             if dx.norm() < 1e-6 {
                 break;
             }
@@ -290,7 +345,11 @@ impl Roslac {
         for i in 0..self.extrinsics.len() {
             let Some(raw) = readings[i] else { continue };
             let (r_m, p_m) = self.extrinsics[i];
-            let s = Sample { r_in_base: r_m, p_in_base: p_m, raw_ut: raw };
+            let s = Sample {
+                r_in_base: r_m,
+                p_in_base: p_m,
+                raw_ut: raw,
+            };
             let (g, _, map_sigma) = self.predict_with_sigma(&pose, &s);
             // Samples where the map is unsure teach the calibration little.
             let s2 = self.config.residual_sigma_ut.powi(2);
@@ -330,7 +389,11 @@ impl Localizer for Roslac {
         self.travelled_m += (increment.x.powi(2) + increment.y.powi(2)).sqrt();
         self.last_odom = Some(odom);
         let prediction = self.pose.compose(&increment);
-        self.history.push_back(Past { odom, readings: readings_ut.to_vec(), travelled_m: self.travelled_m });
+        self.history.push_back(Past {
+            odom,
+            readings: readings_ut.to_vec(),
+            travelled_m: self.travelled_m,
+        });
         while self.history.len() > self.config.max_window_frames {
             self.history.pop_front();
         }
@@ -354,7 +417,11 @@ impl Localizer for Roslac {
         self.sgd = calib;
         // 4. RLS post-filter (Eq. 22–25).
         self.post_filter(readings_ut);
-        Estimate { pose: self.pose, calibration: self.rls.clone(), residual_ut: residual }
+        Estimate {
+            pose: self.pose,
+            calibration: self.rls.clone(),
+            residual_ut: residual,
+        }
     }
 }
 
@@ -364,7 +431,11 @@ mod tests {
 
     fn test_map() -> GridMap {
         GridMap::sample([0.0, 0.0], 0.1, 80, 80, vec![0.1, 0.2, 0.3], "test", |p| {
-            [20.0 + 4.0 * (p[0] * 1.3).sin() * (p[1] * 0.7).cos() + 3.0 * p[2], 2.0 + 5.0 * (p[1] * 1.1).sin(), -44.0 + 3.0 * (p[0] * 0.9 + p[1] * 0.4).cos() - 2.0 * p[2]]
+            [
+                20.0 + 4.0 * (p[0] * 1.3).sin() * (p[1] * 0.7).cos() + 3.0 * p[2],
+                2.0 + 5.0 * (p[1] * 1.1).sin(),
+                -44.0 + 3.0 * (p[0] * 0.9 + p[1] * 0.4).cos() - 2.0 * p[2],
+            ]
         })
     }
 
@@ -372,8 +443,18 @@ mod tests {
     fn pose_jacobian_matches_finite_differences() {
         let map = test_map();
         let r_m = nalgebra::Rotation3::from_euler_angles(0.3, -0.2, 1.1).into_inner();
-        let roslac = Roslac::new(RoslacConfig::default(), map, vec![(r_m, Vector3::new(0.3, 0.1, 0.08))], Planar::default(), 0.12);
-        let s = Sample { r_in_base: rot_z(0.4) * r_m, p_in_base: Vector3::new(0.25, -0.3, 0.08), raw_ut: Vector3::zeros() };
+        let roslac = Roslac::new(
+            RoslacConfig::default(),
+            map,
+            vec![(r_m, Vector3::new(0.3, 0.1, 0.08))],
+            Planar::default(),
+            0.12,
+        );
+        let s = Sample {
+            r_in_base: rot_z(0.4) * r_m,
+            p_in_base: Vector3::new(0.25, -0.3, 0.08),
+            raw_ut: Vector3::zeros(),
+        };
         let x = Planar::new(3.3, 4.1, 0.7);
         let (_, j) = roslac.predict(&x, &s);
         let h = 1e-6;
@@ -396,26 +477,57 @@ mod tests {
             }
             let fd = (roslac.predict(&xp, &s).0 - roslac.predict(&xm, &s).0) / (2.0 * h);
             for a in 0..3 {
-                assert!((j[(a, k)] - fd[a]).abs() < 1e-4 * (1.0 + fd[a].abs()), "∂g{a}/∂x{k}: {} vs {}", j[(a, k)], fd[a]);
+                assert!(
+                    (j[(a, k)] - fd[a]).abs() < 1e-4 * (1.0 + fd[a].abs()),
+                    "∂g{a}/∂x{k}: {} vs {}",
+                    j[(a, k)],
+                    fd[a]
+                );
             }
         }
     }
 
     #[test]
     fn calibration_gradient_matches_finite_differences() {
-        let raw = [Vector3::new(20.0, -3.0, -40.0), Vector3::new(15.0, 6.0, -46.0), Vector3::new(25.0, 1.0, -38.0)];
-        let targets = [Vector3::new(22.0, -1.0, -41.0), Vector3::new(16.0, 8.0, -47.0), Vector3::new(27.0, 2.0, -40.0)];
-        let theta = Calibration { c: Matrix3::new(1.05, 0.02, 0.0, -0.01, 0.97, 0.03, 0.0, 0.01, 1.02), b_ut: Vector3::new(1.0, -2.0, 0.5) };
-        let cost = |t: &Calibration| raw.iter().zip(&targets).map(|(b, g)| (t.apply(b) - g).norm_squared()).sum::<f64>() / 2.0 / 3.0;
+        let raw = [
+            Vector3::new(20.0, -3.0, -40.0),
+            Vector3::new(15.0, 6.0, -46.0),
+            Vector3::new(25.0, 1.0, -38.0),
+        ];
+        let targets = [
+            Vector3::new(22.0, -1.0, -41.0),
+            Vector3::new(16.0, 8.0, -47.0),
+            Vector3::new(27.0, 2.0, -40.0),
+        ];
+        let theta = Calibration {
+            c: Matrix3::new(1.05, 0.02, 0.0, -0.01, 0.97, 0.03, 0.0, 0.01, 1.02),
+            b_ut: Vector3::new(1.0, -2.0, 0.5),
+        };
+        let cost = |t: &Calibration| {
+            raw.iter()
+                .zip(&targets)
+                .map(|(b, g)| (t.apply(b) - g).norm_squared())
+                .sum::<f64>()
+                / 2.0
+                / 3.0
+        };
         let (gc, gb) = calibration_gradient(&theta, &raw, &targets);
-        let grad: Vec<f64> = (0..9).map(|k| gc[(k / 3, k % 3)]).chain(gb.iter().copied()).collect();
+        let grad: Vec<f64> = (0..9)
+            .map(|k| gc[(k / 3, k % 3)])
+            .chain(gb.iter().copied())
+            .collect();
         for k in 0..12 {
             let mut tp = theta.theta();
             let mut tm = theta.theta();
             tp[k] += 1e-6;
             tm[k] -= 1e-6;
-            let fd = (cost(&Calibration::from_theta(&tp)) - cost(&Calibration::from_theta(&tm))) / 2e-6;
-            assert!((grad[k] - fd).abs() < 1e-5 * (1.0 + fd.abs()), "θ{k}: {} vs {fd}", grad[k]);
+            let fd =
+                (cost(&Calibration::from_theta(&tp)) - cost(&Calibration::from_theta(&tm))) / 2e-6;
+            assert!(
+                (grad[k] - fd).abs() < 1e-5 * (1.0 + fd.abs()),
+                "θ{k}: {} vs {fd}",
+                grad[k]
+            );
         }
     }
 }

@@ -45,9 +45,19 @@ pub fn ate(pairs: &[(Vector3<f64>, Vector3<f64>)]) -> (f64, f64, f64) {
         return (f64::NAN, f64::NAN, f64::NAN);
     }
     let n = pairs.len() as f64;
-    let rmse = |f: &dyn Fn(&Vector3<f64>) -> Vector3<f64>| (pairs.iter().map(|(e, g)| (f(e) - g).norm_squared()).sum::<f64>() / n).sqrt();
+    let rmse = |f: &dyn Fn(&Vector3<f64>) -> Vector3<f64>| {
+        (pairs
+            .iter()
+            .map(|(e, g)| (f(e) - g).norm_squared())
+            .sum::<f64>()
+            / n)
+            .sqrt()
+    };
     let raw = rmse(&|e| *e);
-    let max = pairs.iter().map(|(e, g)| (e - g).norm()).fold(0.0, f64::max);
+    let max = pairs
+        .iter()
+        .map(|(e, g)| (e - g).norm())
+        .fold(0.0, f64::max);
     let (r, t) = rigid_alignment(pairs);
     let aligned = rmse(&|e| r * e + t);
     (raw, aligned, max)
@@ -58,9 +68,15 @@ pub fn rigid_alignment(pairs: &[(Vector3<f64>, Vector3<f64>)]) -> (Matrix3<f64>,
     let n = pairs.len() as f64;
     let me = pairs.iter().map(|(e, _)| e).sum::<Vector3<f64>>() / n;
     let mg = pairs.iter().map(|(_, g)| g).sum::<Vector3<f64>>() / n;
-    let cov = pairs.iter().map(|(e, g)| (g - mg) * (e - me).transpose()).sum::<Matrix3<f64>>() / n;
+    let cov = pairs
+        .iter()
+        .map(|(e, g)| (g - mg) * (e - me).transpose())
+        .sum::<Matrix3<f64>>()
+        / n;
     let svd = cov.svd(true, true);
-    let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else { return (Matrix3::identity(), mg - me) };
+    let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
+        return (Matrix3::identity(), mg - me);
+    };
     let mut s = Matrix3::identity();
     if (u * v_t).determinant() < 0.0 {
         s[(2, 2)] = -1.0;
@@ -70,7 +86,10 @@ pub fn rigid_alignment(pairs: &[(Vector3<f64>, Vector3<f64>)]) -> (Matrix3<f64>,
 }
 
 /// e_θ, its C and b parts, per sensor.
-pub fn calibration_errors(estimated: &[([f64; 9], [f64; 3])], truth: &BTreeMap<usize, ([f64; 9], [f64; 3])>) -> Option<(Vec<f64>, Vec<f64>, Vec<f64>)> {
+pub fn calibration_errors(
+    estimated: &[([f64; 9], [f64; 3])],
+    truth: &BTreeMap<usize, ([f64; 9], [f64; 3])>,
+) -> Option<(Vec<f64>, Vec<f64>, Vec<f64>)> {
     let mut total = Vec::new();
     let mut c_part = Vec::new();
     let mut b_part = Vec::new();
@@ -105,10 +124,12 @@ mod tests {
     fn alignment_recovers_a_rigid_motion() {
         let r = nalgebra::Rotation3::from_euler_angles(0.0, 0.0, 0.3).into_inner();
         let t = Vector3::new(1.0, -2.0, 0.0);
-        let pairs: Vec<_> = (0..50).map(|k| {
-            let g = Vector3::new(k as f64 * 0.3, (k as f64 * 0.2).sin() * 4.0, 0.1);
-            (r.transpose() * (g - t), g)
-        }).collect();
+        let pairs: Vec<_> = (0..50)
+            .map(|k| {
+                let g = Vector3::new(k as f64 * 0.3, (k as f64 * 0.2).sin() * 4.0, 0.1);
+                (r.transpose() * (g - t), g)
+            })
+            .collect();
         let (raw, aligned, _) = ate(&pairs);
         assert!(raw > 0.5 && aligned < 1e-9, "{raw} {aligned}");
     }

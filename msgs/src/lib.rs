@@ -64,7 +64,10 @@ pub struct Time {
 impl Time {
     /// From nanoseconds since the run's epoch (magsim stamps start at zero).
     pub fn from_nanos(ns: u64) -> Self {
-        Self { sec: (ns / 1_000_000_000) as i32, nanosec: (ns % 1_000_000_000) as u32 }
+        Self {
+            sec: (ns / 1_000_000_000) as i32,
+            nanosec: (ns % 1_000_000_000) as u32,
+        }
     }
     pub fn to_nanos(self) -> u64 {
         self.sec.max(0) as u64 * 1_000_000_000 + u64::from(self.nanosec)
@@ -115,7 +118,12 @@ pub struct Quaternion {
 
 impl Default for Quaternion {
     fn default() -> Self {
-        Self { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }
+        Self {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            w: 1.0,
+        }
     }
 }
 
@@ -165,7 +173,9 @@ impl<'de, const N: usize> Deserialize<'de> for FixedF64<N> {
             fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
                 let mut out = [0.0; N];
                 for (i, slot) in out.iter_mut().enumerate() {
-                    *slot = seq.next_element()?.ok_or_else(|| de::Error::invalid_length(i, &self))?;
+                    *slot = seq
+                        .next_element()?
+                        .ok_or_else(|| de::Error::invalid_length(i, &self))?;
                 }
                 Ok(FixedF64(out))
             }
@@ -316,7 +326,10 @@ pub fn encode_into<M: RosMessage>(msg: &M, out: &mut Vec<u8>) {
 
 /// Decode a CDR message (either endianness, as the encapsulation header says).
 pub fn decode<M: RosMessage>(bytes: &[u8]) -> Result<M, DecodeError> {
-    cdr::deserialize(bytes).map_err(|source| DecodeError { type_name: M::SCHEMA.name, source })
+    cdr::deserialize(bytes).map_err(|source| DecodeError {
+        type_name: M::SCHEMA.name,
+        source,
+    })
 }
 
 #[cfg(test)]
@@ -326,8 +339,15 @@ mod tests {
     #[test]
     fn magnetic_field_has_ros_layout() {
         let msg = MagneticField {
-            header: Header { stamp: Time { sec: 1, nanosec: 2 }, frame_id: "mag_0".into() },
-            magnetic_field: Vector3 { x: 1.0, y: 2.0, z: 3.0 },
+            header: Header {
+                stamp: Time { sec: 1, nanosec: 2 },
+                frame_id: "mag_0".into(),
+            },
+            magnetic_field: Vector3 {
+                x: 1.0,
+                y: 2.0,
+                z: 3.0,
+            },
             magnetic_field_covariance: FixedF64([0.5; 9]),
         };
         let bytes = encode(&msg);
@@ -340,7 +360,10 @@ mod tests {
 
     #[test]
     fn odometry_round_trips() {
-        let mut msg = Odometry { child_frame_id: "base_link".into(), ..Default::default() };
+        let mut msg = Odometry {
+            child_frame_id: "base_link".into(),
+            ..Default::default()
+        };
         msg.pose.covariance.0[35] = 0.25;
         msg.twist.twist.angular.z = -0.5;
         assert_eq!(decode::<Odometry>(&encode(&msg)).unwrap(), msg);
@@ -355,7 +378,13 @@ mod tests {
     #[test]
     fn time_round_trips_nanos() {
         let t = Time::from_nanos(12_345_678_901);
-        assert_eq!(t, Time { sec: 12, nanosec: 345_678_901 });
+        assert_eq!(
+            t,
+            Time {
+                sec: 12,
+                nanosec: 345_678_901
+            }
+        );
         assert_eq!(t.to_nanos(), 12_345_678_901);
     }
 }

@@ -105,7 +105,6 @@ pub const MAGNETOMETER_CALIBRATION: Schema = Schema {
     text: "string frame_id\nfloat64[9] c\nfloat64[3] b\n",
 };
 
-
 pub const ESTIMATOR_DIAGNOSTICS: Schema = Schema {
     name: "magsim_msgs/msg/EstimatorDiagnostics",
     text: concat!(

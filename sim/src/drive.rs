@@ -22,7 +22,12 @@ pub struct FollowerConfig {
 
 impl Default for FollowerConfig {
     fn default() -> Self {
-        Self { lookahead_m: 0.6, turn_in_place_rad: 0.6, turn_rate_rad_s: 1.0, accel_mps2: 0.8 }
+        Self {
+            lookahead_m: 0.6,
+            turn_in_place_rad: 0.6,
+            turn_rate_rad_s: 1.0,
+            accel_mps2: 0.8,
+        }
     }
 }
 
@@ -62,7 +67,16 @@ impl Follower {
             let last = *cumulative.last().unwrap_or(&0.0);
             cumulative.push(last + dist(w[0], w[1]));
         }
-        Self { points, cumulative, closed: route.closed, keep_lapping, speed: route.speed_mps, config, progress_m: 0.0, v_cmd: 0.0 }
+        Self {
+            points,
+            cumulative,
+            closed: route.closed,
+            keep_lapping,
+            speed: route.speed_mps,
+            config,
+            progress_m: 0.0,
+            v_cmd: 0.0,
+        }
     }
 
     /// The start pose (x, y, yaw): the first waypoint, facing the second.
@@ -95,14 +109,21 @@ impl Follower {
         let target = self.point_at(self.progress_m + self.config.lookahead_m);
         let (dx, dy) = (target[0] - x, target[1] - y);
         let alpha = wrap(dy.atan2(dx) - yaw);
-        let remaining = if self.closed && self.keep_lapping { f64::INFINITY } else { self.lap_length_m() - self.progress_m };
+        let remaining = if self.closed && self.keep_lapping {
+            f64::INFINITY
+        } else {
+            self.lap_length_m() - self.progress_m
+        };
         // Slow for the end of the route and before sharp corners.
         let corner = self.distance_to_sharp_corner();
         let v_target = if alpha.abs() > self.config.turn_in_place_rad {
             0.0
         } else {
             let brake = |d: f64| (2.0 * self.config.accel_mps2 * d.max(0.0)).sqrt();
-            (self.speed * alpha.cos()).min(brake(remaining)).min(brake(corner) + 0.15).max(0.0)
+            (self.speed * alpha.cos())
+                .min(brake(remaining))
+                .min(brake(corner) + 0.15)
+                .max(0.0)
         };
         let dv = self.config.accel_mps2 * dt;
         self.v_cmd = v_target.clamp(self.v_cmd - dv, self.v_cmd + dv);
@@ -112,13 +133,20 @@ impl Follower {
             // Pure pursuit: curvature 2 sin α / L.
             2.0 * self.v_cmd * alpha.sin() / self.config.lookahead_m
         };
-        Command { v: self.v_cmd, omega }
+        Command {
+            v: self.v_cmd,
+            omega,
+        }
     }
 
     /// Arc length to the next vertex where the path turns by more than 30°.
     fn distance_to_sharp_corner(&self) -> f64 {
         let lap = self.lap_length_m();
-        let s = if self.closed { self.progress_m % lap } else { self.progress_m };
+        let s = if self.closed {
+            self.progress_m % lap
+        } else {
+            self.progress_m
+        };
         let n = self.points.len();
         for k in 1..n.saturating_sub(1) + usize::from(self.closed) {
             let i = k % (n - 1);
@@ -128,7 +156,10 @@ impl Follower {
             }
             let prev = self.points[(i + n - 2) % (n - 1)];
             let (here, next) = (self.points[i], self.points[i + 1]);
-            let turn = wrap((next[1] - here[1]).atan2(next[0] - here[0]) - (here[1] - prev[1]).atan2(here[0] - prev[0]));
+            let turn = wrap(
+                (next[1] - here[1]).atan2(next[0] - here[0])
+                    - (here[1] - prev[1]).atan2(here[0] - prev[0]),
+            );
             if turn.abs() > 0.5 {
                 return at - s;
             }
@@ -142,7 +173,11 @@ impl Follower {
         let lap = self.lap_length_m();
         let (lo, hi) = (self.progress_m - 0.5, self.progress_m + 1.5);
         let mut best = (f64::INFINITY, self.progress_m);
-        let laps = if self.closed { (self.progress_m / lap).floor() } else { 0.0 };
+        let laps = if self.closed {
+            (self.progress_m / lap).floor()
+        } else {
+            0.0
+        };
         for lap_index in [laps, laps + 1.0] {
             let offset = lap_index * lap;
             for i in 0..self.points.len() - 1 {
@@ -152,7 +187,12 @@ impl Follower {
                 }
                 let (a, b) = (self.points[i], self.points[i + 1]);
                 let len = s1 - s0;
-                let t = if len > 0.0 { (((p[0] - a[0]) * (b[0] - a[0]) + (p[1] - a[1]) * (b[1] - a[1])) / (len * len)).clamp(0.0, 1.0) } else { 0.0 };
+                let t = if len > 0.0 {
+                    (((p[0] - a[0]) * (b[0] - a[0]) + (p[1] - a[1]) * (b[1] - a[1])) / (len * len))
+                        .clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
                 let s = (s0 + t * len).clamp(lo, hi);
                 let q = self.point_at(s);
                 let d = dist(p, q);
@@ -164,23 +204,46 @@ impl Follower {
                 break;
             }
         }
-        best.1.max(self.progress_m).min(if self.closed && self.keep_lapping { f64::INFINITY } else { lap })
+        best.1
+            .max(self.progress_m)
+            .min(if self.closed && self.keep_lapping {
+                f64::INFINITY
+            } else {
+                lap
+            })
     }
 
     /// The path point at arc length `s` (wrapping on closed routes, clamped on open).
     pub fn point_at(&self, s: f64) -> [f64; 2] {
         let lap = self.lap_length_m();
-        let s = if self.closed { s.rem_euclid(lap) } else { s.clamp(0.0, lap) };
-        let i = self.cumulative.partition_point(|&c| c <= s).saturating_sub(1).min(self.points.len() - 2);
+        let s = if self.closed {
+            s.rem_euclid(lap)
+        } else {
+            s.clamp(0.0, lap)
+        };
+        let i = self
+            .cumulative
+            .partition_point(|&c| c <= s)
+            .saturating_sub(1)
+            .min(self.points.len() - 2);
         let (a, b) = (self.points[i], self.points[i + 1]);
         let len = self.cumulative[i + 1] - self.cumulative[i];
-        let t = if len > 0.0 { (s - self.cumulative[i]) / len } else { 0.0 };
+        let t = if len > 0.0 {
+            (s - self.cumulative[i]) / len
+        } else {
+            0.0
+        };
         [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]
     }
 }
 
 /// Skid-steer mixing: wheel speeds (rad/s) for (v, ω), with an effective track.
-pub fn wheel_speeds(cmd: Command, wheel_radius_m: f64, effective_track_m: f64, max_rad_s: f64) -> (f64, f64) {
+pub fn wheel_speeds(
+    cmd: Command,
+    wheel_radius_m: f64,
+    effective_track_m: f64,
+    max_rad_s: f64,
+) -> (f64, f64) {
     let left = (cmd.v - cmd.omega * effective_track_m / 2.0) / wheel_radius_m;
     let right = (cmd.v + cmd.omega * effective_track_m / 2.0) / wheel_radius_m;
     let scale = (left.abs().max(right.abs()) / max_rad_s).max(1.0);
@@ -205,7 +268,13 @@ mod tests {
     use crate::world::RouteKind;
 
     fn square(closed: bool) -> Route {
-        Route { name: "sq".into(), kind: RouteKind::Localization, speed_mps: 1.0, closed, waypoints_m: vec![[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0]] }
+        Route {
+            name: "sq".into(),
+            kind: RouteKind::Localization,
+            speed_mps: 1.0,
+            closed,
+            waypoints_m: vec![[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0]],
+        }
     }
 
     #[test]
@@ -220,11 +289,15 @@ mod tests {
             y += c.v * yaw.sin() * dt;
             yaw += c.omega * dt;
             // Distance to the polyline (three sides).
-            let d = [(y.abs(), (0.0..=4.0).contains(&x)), ((x - 4.0).abs(), (0.0..=4.0).contains(&y)), ((y - 4.0).abs(), (0.0..=4.0).contains(&x))]
-                .iter()
-                .filter(|(_, inside)| *inside)
-                .map(|(d, _)| *d)
-                .fold(f64::INFINITY, f64::min);
+            let d = [
+                (y.abs(), (0.0..=4.0).contains(&x)),
+                ((x - 4.0).abs(), (0.0..=4.0).contains(&y)),
+                ((y - 4.0).abs(), (0.0..=4.0).contains(&x)),
+            ]
+            .iter()
+            .filter(|(_, inside)| *inside)
+            .map(|(d, _)| *d)
+            .fold(f64::INFINITY, f64::min);
             if d.is_finite() {
                 worst = worst.max(d);
             }
@@ -233,7 +306,10 @@ mod tests {
             }
         }
         assert!(f.finished(), "reached the end");
-        assert!(((x - 0.0).powi(2) + (y - 4.0).powi(2)).sqrt() < 0.1, "ended at the last waypoint: {x} {y}");
+        assert!(
+            ((x - 0.0).powi(2) + (y - 4.0).powi(2)).sqrt() < 0.1,
+            "ended at the last waypoint: {x} {y}"
+        );
         assert!(worst < 0.2, "stayed within 0.2 m of the path: {worst}");
     }
 
@@ -247,7 +323,11 @@ mod tests {
             y += c.v * yaw.sin() * 0.01;
             yaw += c.omega * 0.01;
         }
-        assert!(f.progress_m() > f.lap_length_m(), "more than a lap: {}", f.progress_m());
+        assert!(
+            f.progress_m() > f.lap_length_m(),
+            "more than a lap: {}",
+            f.progress_m()
+        );
         assert!(!f.finished());
     }
 

@@ -6,10 +6,17 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     #[error("{}: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
 
     #[error("{}{}: {message}", path.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "<input>".into()), line.map(|l| format!(":{l}")).unwrap_or_default())]
-    Parse { path: Option<PathBuf>, line: Option<usize>, message: String },
+    Parse {
+        path: Option<PathBuf>,
+        line: Option<usize>,
+        message: String,
+    },
 
     #[error("{}{what}", path.as_ref().map(|p| format!("{}: ", p.display())).unwrap_or_default())]
     InvalidIn { path: Option<PathBuf>, what: String },
@@ -18,7 +25,10 @@ pub enum Error {
     Invalid { what: String },
 
     #[error("unknown route '{name}' (this world has: {})", available.join(", "))]
-    UnknownRoute { name: String, available: Vec<String> },
+    UnknownRoute {
+        name: String,
+        available: Vec<String>,
+    },
 
     #[error("writing the log {}: {message}", path.display())]
     Log { path: PathBuf, message: String },
@@ -31,8 +41,19 @@ impl Error {
     /// Attach the file an error came from, where it does not say so yet.
     pub fn in_file(self, file: &std::path::Path) -> Self {
         match self {
-            Error::Parse { path: None, line, message } => Error::Parse { path: Some(file.into()), line, message },
-            Error::Invalid { what } => Error::InvalidIn { path: Some(file.into()), what },
+            Error::Parse {
+                path: None,
+                line,
+                message,
+            } => Error::Parse {
+                path: Some(file.into()),
+                line,
+                message,
+            },
+            Error::Invalid { what } => Error::InvalidIn {
+                path: Some(file.into()),
+                what,
+            },
             other => other,
         }
     }

@@ -62,8 +62,18 @@ pub struct DipoleSet {
 impl DipoleSet {
     pub fn new(dipoles: &[Dipole]) -> Self {
         let padded = dipoles.len().div_ceil(LANES) * LANES;
-        let mut set = Self { len: dipoles.len(), ..Default::default() };
-        for v in [&mut set.x, &mut set.y, &mut set.z, &mut set.mx, &mut set.my, &mut set.mz] {
+        let mut set = Self {
+            len: dipoles.len(),
+            ..Default::default()
+        };
+        for v in [
+            &mut set.x,
+            &mut set.y,
+            &mut set.z,
+            &mut set.mx,
+            &mut set.my,
+            &mut set.mz,
+        ] {
             v.reserve_exact(padded);
         }
         for d in dipoles {
@@ -118,7 +128,11 @@ impl DipoleSet {
     /// The flux density at many points, spread over rayon's threads.
     pub fn field_many(&self, points: &[[f64; 3]]) -> Vec<[f64; 3]> {
         use rayon::prelude::*;
-        points.par_iter().with_min_len(16).map(|&p| self.field(p)).collect()
+        points
+            .par_iter()
+            .with_min_len(16)
+            .map(|&p| self.field(p))
+            .collect()
     }
 }
 
@@ -132,13 +146,20 @@ pub struct FieldModel {
 
 impl FieldModel {
     pub fn new(earth: [f64; 3], dipoles: &[Dipole]) -> Self {
-        Self { earth, dipoles: DipoleSet::new(dipoles) }
+        Self {
+            earth,
+            dipoles: DipoleSet::new(dipoles),
+        }
     }
 
     /// Flux density at `p_in_map` (T, map frame).
     pub fn field(&self, p_in_map: [f64; 3]) -> [f64; 3] {
         let b = self.dipoles.field(p_in_map);
-        [b[0] + self.earth[0], b[1] + self.earth[1], b[2] + self.earth[2]]
+        [
+            b[0] + self.earth[0],
+            b[1] + self.earth[1],
+            b[2] + self.earth[2],
+        ]
     }
 
     /// Flux density (T) and gradient (T/m) at `p_in_map`.
@@ -167,7 +188,12 @@ pub struct TileConfig {
 
 impl Default for TileConfig {
     fn default() -> Self {
-        Self { tile_m: 2.5, near_m: 2.5, z_range_m: [0.0, 0.6], nodes: [7, 7, 4] }
+        Self {
+            tile_m: 2.5,
+            near_m: 2.5,
+            z_range_m: [0.0, 0.6],
+            nodes: [7, 7, 4],
+        }
     }
 }
 
@@ -204,23 +230,55 @@ struct Tile {
 impl TiledField {
     /// Cover the rectangle [x0, x1] × [y0, y1] (m) with tiles.
     pub fn new(exact: FieldModel, extent: [[f64; 2]; 2], config: TileConfig) -> Self {
-        Self::with_levels(exact, extent, &[config, TileConfig { tile_m: config.tile_m * 4.0, near_m: config.near_m * 3.0, nodes: [8, 8, 4], ..config }])
+        Self::with_levels(
+            exact,
+            extent,
+            &[
+                config,
+                TileConfig {
+                    tile_m: config.tile_m * 4.0,
+                    near_m: config.near_m * 3.0,
+                    nodes: [8, 8, 4],
+                    ..config
+                },
+            ],
+        )
     }
 
     /// A hierarchy, finest level first; each level's tile side must divide the next's.
     pub fn with_levels(exact: FieldModel, extent: [[f64; 2]; 2], levels: &[TileConfig]) -> Self {
         let mut coarse = None;
         for config in levels.iter().rev() {
-            coarse = Some(Box::new(Self::level(exact.clone(), extent, *config, coarse)));
+            coarse = Some(Box::new(Self::level(
+                exact.clone(),
+                extent,
+                *config,
+                coarse,
+            )));
         }
         *coarse.expect("at least one level")
     }
 
-    fn level(exact: FieldModel, extent: [[f64; 2]; 2], config: TileConfig, coarse: Option<Box<TiledField>>) -> Self {
+    fn level(
+        exact: FieldModel,
+        extent: [[f64; 2]; 2],
+        config: TileConfig,
+        coarse: Option<Box<TiledField>>,
+    ) -> Self {
         let origin = [extent[0][0], extent[1][0]];
-        let counts = [0, 1].map(|a| (((extent[a][1] - extent[a][0]) / config.tile_m).ceil() as usize).max(1));
-        let tiles = (0..counts[0] * counts[1]).map(|_| std::sync::OnceLock::new()).collect();
-        Self { exact, config, origin, counts, tiles, coarse }
+        let counts = [0, 1]
+            .map(|a| (((extent[a][1] - extent[a][0]) / config.tile_m).ceil() as usize).max(1));
+        let tiles = (0..counts[0] * counts[1])
+            .map(|_| std::sync::OnceLock::new())
+            .collect();
+        Self {
+            exact,
+            config,
+            origin,
+            counts,
+            tiles,
+            coarse,
+        }
     }
 
     pub fn exact(&self) -> &FieldModel {
@@ -229,7 +287,9 @@ impl TiledField {
 
     /// Flux density at `p_in_map`, T.
     pub fn field(&self, p: [f64; 3]) -> [f64; 3] {
-        let Some(tile) = self.tile_of(p) else { return self.exact.field(p) };
+        let Some(tile) = self.tile_of(p) else {
+            return self.exact.field(p);
+        };
         let tile = self.tiles[tile].get_or_init(|| self.build(tile));
         let near = tile.near.field(p);
         let far = tile.far_field(p, self.config.nodes);
@@ -242,7 +302,11 @@ impl TiledField {
     pub fn prefetch(&self, points: &[[f64; 3]]) {
         use rayon::prelude::*;
         let mut seen = std::collections::BTreeSet::new();
-        let order: Vec<usize> = points.iter().filter_map(|&p| self.tile_of(p)).filter(|&i| seen.insert(i)).collect();
+        let order: Vec<usize> = points
+            .iter()
+            .filter_map(|&p| self.tile_of(p))
+            .filter(|&i| seen.insert(i))
+            .collect();
         // The first few tiles at once (the run starts there), then in small batches
         // along the route, each batch spread over rayon's threads.
         for batch in order.chunks(4) {
@@ -259,7 +323,11 @@ impl TiledField {
         }
         let ix = ((p[0] - self.origin[0]) / self.config.tile_m).floor();
         let iy = ((p[1] - self.origin[1]) / self.config.tile_m).floor();
-        if !(ix >= 0.0 && iy >= 0.0 && (ix as usize) < self.counts[0] && (iy as usize) < self.counts[1]) {
+        if !(ix >= 0.0
+            && iy >= 0.0
+            && (ix as usize) < self.counts[0]
+            && (iy as usize) < self.counts[1])
+        {
             return None;
         }
         Some(iy as usize * self.counts[0] + ix as usize)
@@ -268,12 +336,23 @@ impl TiledField {
     fn build(&self, index: usize) -> Tile {
         let (ix, iy) = (index % self.counts[0], index / self.counts[0]);
         let t = self.config.tile_m;
-        let lo = [self.origin[0] + ix as f64 * t, self.origin[1] + iy as f64 * t, self.config.z_range_m[0]];
+        let lo = [
+            self.origin[0] + ix as f64 * t,
+            self.origin[1] + iy as f64 * t,
+            self.config.z_range_m[0],
+        ];
         let hi = [lo[0] + t, lo[1] + t, self.config.z_range_m[1]];
         // The sources to sum at the nodes: all of them, or on a fine level only those in
         // the coarse tile's near zone (the coarse interpolant covers the rest).
-        let centre = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0, (lo[2] + hi[2]) / 2.0];
-        let coarse_tile = self.coarse.as_ref().and_then(|c| c.tile_of(centre).map(|i| (c, c.tiles[i].get_or_init(|| c.build(i)))));
+        let centre = [
+            (lo[0] + hi[0]) / 2.0,
+            (lo[1] + hi[1]) / 2.0,
+            (lo[2] + hi[2]) / 2.0,
+        ];
+        let coarse_tile = self.coarse.as_ref().and_then(|c| {
+            c.tile_of(centre)
+                .map(|i| (c, c.tiles[i].get_or_init(|| c.build(i))))
+        });
         let sources: Box<dyn Iterator<Item = Dipole>> = match coarse_tile {
             Some((_, tile)) => Box::new(tile.near.iter()),
             None => Box::new(self.exact.dipoles.iter()),
@@ -297,7 +376,8 @@ impl TiledField {
             for j in 0..ny {
                 for k in 0..nz {
                     let u = [node(nx, i), node(ny, j), node(nz, k)];
-                    let p: [f64; 3] = std::array::from_fn(|a| lo[a] + (u[a] + 1.0) / 2.0 * (hi[a] - lo[a]));
+                    let p: [f64; 3] =
+                        std::array::from_fn(|a| lo[a] + (u[a] + 1.0) / 2.0 * (hi[a] - lo[a]));
                     let mut b = far.field(p);
                     if let Some((coarse, tile)) = coarse_tile {
                         let f = tile.far_field(p, coarse.config.nodes);
@@ -312,14 +392,24 @@ impl TiledField {
             }
         }
         let coefficients = chebyshev_transform(&values, [nx, ny, nz]);
-        Tile { near: DipoleSet::new(&near), coefficients, lo, hi }
+        Tile {
+            near: DipoleSet::new(&near),
+            coefficients,
+            lo,
+            hi,
+        }
     }
 }
 
 impl Tile {
     fn far_field(&self, p: [f64; 3], [nx, ny, nz]: [usize; 3]) -> [f64; 3] {
-        let u: [f64; 3] = std::array::from_fn(|a| 2.0 * (p[a] - self.lo[a]) / (self.hi[a] - self.lo[a]) - 1.0);
-        let (tx, ty, tz) = (chebyshev_values(u[0], nx), chebyshev_values(u[1], ny), chebyshev_values(u[2], nz));
+        let u: [f64; 3] =
+            std::array::from_fn(|a| 2.0 * (p[a] - self.lo[a]) / (self.hi[a] - self.lo[a]) - 1.0);
+        let (tx, ty, tz) = (
+            chebyshev_values(u[0], nx),
+            chebyshev_values(u[1], ny),
+            chebyshev_values(u[2], nz),
+        );
         let mut b = [0.0; 3];
         for (c, bc) in b.iter_mut().enumerate() {
             let mut acc = 0.0;
@@ -374,12 +464,17 @@ fn chebyshev_transform(values: &[f64], n: [usize; 3]) -> Vec<f64> {
                         let mut at = idx;
                         at[axis] = m;
                         let v = block[at[0] * strides[0] + at[1] * strides[1] + at[2]];
-                        s += v * (std::f64::consts::PI * k as f64 * (m as f64 + 0.5) / len as f64).cos();
+                        s += v
+                            * (std::f64::consts::PI * k as f64 * (m as f64 + 0.5) / len as f64)
+                                .cos();
                     }
                     let scale = if k == 0 { 1.0 } else { 2.0 } / len as f64;
                     let mut at = idx;
                     at[axis] = k;
-                    next[c * n[0] * n[1] * n[2] + at[0] * strides[0] + at[1] * strides[1] + at[2]] = s * scale;
+                    next[c * n[0] * n[1] * n[2]
+                        + at[0] * strides[0]
+                        + at[1] * strides[1]
+                        + at[2]] = s * scale;
                 }
             }
         }
@@ -391,7 +486,11 @@ fn chebyshev_transform(values: &[f64], n: [usize; 3]) -> Vec<f64> {
 /// The field of one dipole, written the plain way; the reference the kernels are
 /// tested against.
 pub fn dipole_field(d: &Dipole, p: [f64; 3]) -> [f64; 3] {
-    let r = [p[0] - d.position[0], p[1] - d.position[1], p[2] - d.position[2]];
+    let r = [
+        p[0] - d.position[0],
+        p[1] - d.position[1],
+        p[2] - d.position[2],
+    ];
     let r2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
     let rn = r2.sqrt();
     let m_dot_r = d.moment[0] * r[0] + d.moment[1] * r[1] + d.moment[2] * r[2];
@@ -443,13 +542,22 @@ fn select_kernels() -> Kernels {
     #[cfg(target_arch = "x86_64")]
     {
         if kernel_cap() >= 2 && std::is_x86_feature_detected!("avx512f") {
-            return Kernels { field: x86::field_avx512, field_grad: x86::field_grad_avx512 };
+            return Kernels {
+                field: x86::field_avx512,
+                field_grad: x86::field_grad_avx512,
+            };
         }
         if kernel_cap() >= 1 && std::is_x86_feature_detected!("avx2") {
-            return Kernels { field: x86::field_avx2, field_grad: x86::field_grad_avx2 };
+            return Kernels {
+                field: x86::field_avx2,
+                field_grad: x86::field_grad_avx2,
+            };
         }
     }
-    Kernels { field: field_kernel, field_grad: field_grad_kernel }
+    Kernels {
+        field: field_kernel,
+        field_grad: field_grad_kernel,
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -480,7 +588,8 @@ type Lanes = [f64; LANES];
 
 #[inline(always)]
 fn lanes(v: &[f64]) -> impl Iterator<Item = &Lanes> {
-    v.chunks_exact(LANES).map(|c| <&Lanes>::try_from(c).unwrap_or(&[0.0; LANES]))
+    v.chunks_exact(LANES)
+        .map(|c| <&Lanes>::try_from(c).unwrap_or(&[0.0; LANES]))
 }
 
 #[inline(always)]
@@ -501,7 +610,11 @@ fn field_kernel(s: &DipoleSet, p: [f64; 3]) -> [f64; 3] {
         for l in 0..LANES {
             let (rx, ry, rz) = (p[0] - x[l], p[1] - y[l], p[2] - z[l]);
             let r2 = rx * rx + ry * ry + rz * rz;
-            let inv_r = if r2 > MIN_DISTANCE_M * MIN_DISTANCE_M { 1.0 / r2.sqrt() } else { 0.0 };
+            let inv_r = if r2 > MIN_DISTANCE_M * MIN_DISTANCE_M {
+                1.0 / r2.sqrt()
+            } else {
+                0.0
+            };
             let inv_r2 = inv_r * inv_r;
             let inv_r3 = inv_r2 * inv_r;
             let k = 3.0 * (mx[l] * rx + my[l] * ry + mz[l] * rz) * inv_r2;
@@ -510,7 +623,11 @@ fn field_kernel(s: &DipoleSet, p: [f64; 3]) -> [f64; 3] {
             bz[l] += (k * rz - mz[l]) * inv_r3;
         }
     }
-    [reduce(&bx) * MU0_OVER_4PI, reduce(&by) * MU0_OVER_4PI, reduce(&bz) * MU0_OVER_4PI]
+    [
+        reduce(&bx) * MU0_OVER_4PI,
+        reduce(&by) * MU0_OVER_4PI,
+        reduce(&bz) * MU0_OVER_4PI,
+    ]
 }
 
 #[inline(always)]
@@ -521,7 +638,11 @@ fn field_grad_kernel(s: &DipoleSet, p: [f64; 3]) -> FieldSample {
         for l in 0..LANES {
             let (rx, ry, rz) = (p[0] - x[l], p[1] - y[l], p[2] - z[l]);
             let r2 = rx * rx + ry * ry + rz * rz;
-            let inv_r = if r2 > MIN_DISTANCE_M * MIN_DISTANCE_M { 1.0 / r2.sqrt() } else { 0.0 };
+            let inv_r = if r2 > MIN_DISTANCE_M * MIN_DISTANCE_M {
+                1.0 / r2.sqrt()
+            } else {
+                0.0
+            };
             let inv_r2 = inv_r * inv_r;
             let inv_r3 = inv_r2 * inv_r;
             let inv_r5 = inv_r3 * inv_r2;
@@ -573,7 +694,10 @@ mod tests {
     #[test]
     fn single_dipole_matches_closed_form_on_axis_and_equator() {
         // On the axis: B = μ0/4π · 2m / r³; on the equator: −μ0/4π · m / r³.
-        let d = Dipole { position: [1.0, 2.0, 0.5], moment: [0.0, 0.0, 3.0] };
+        let d = Dipole {
+            position: [1.0, 2.0, 0.5],
+            moment: [0.0, 0.0, 3.0],
+        };
         let set = DipoleSet::new(&[d]);
         let r = 0.7;
         let axial = set.field([1.0, 2.0, 0.5 + r]);
@@ -600,7 +724,10 @@ mod tests {
             }
             let scale = want.iter().map(|v| v.abs()).fold(0.0, f64::max);
             for i in 0..3 {
-                assert!((got[i] - want[i]).abs() <= 1e-12 * scale, "{got:?} vs {want:?}");
+                assert!(
+                    (got[i] - want[i]).abs() <= 1e-12 * scale,
+                    "{got:?} vs {want:?}"
+                );
             }
             let with_grad = set.field_and_gradient(p);
             assert_eq!(with_grad.b, got, "both kernels sum b the same way");
@@ -622,11 +749,18 @@ mod tests {
                 for i in 0..3 {
                     let fd = (bp[i] - bm[i]) / (2.0 * h);
                     let scale = s.grad.iter().flatten().map(|v| v.abs()).fold(0.0, f64::max);
-                    assert!((s.grad[i][j] - fd).abs() < 1e-6 * scale, "∂B{i}/∂p{j}: {} vs {fd}", s.grad[i][j]);
+                    assert!(
+                        (s.grad[i][j] - fd).abs() < 1e-6 * scale,
+                        "∂B{i}/∂p{j}: {} vs {fd}",
+                        s.grad[i][j]
+                    );
                 }
             }
             let trace = s.grad[0][0] + s.grad[1][1] + s.grad[2][2];
-            assert!(trace.abs() < 1e-12 * s.grad[0][0].abs().max(1e-12), "divergence-free");
+            assert!(
+                trace.abs() < 1e-12 * s.grad[0][0].abs().max(1e-12),
+                "divergence-free"
+            );
         }
     }
 
@@ -636,7 +770,12 @@ mod tests {
         let set = DipoleSet::new(&dipoles);
         let p = [0.25, 0.5, 3.3];
         let reference = field_kernel(&set, p);
-        assert_eq!(set.field(p), reference, "dispatched kernel ({})", kernel_name());
+        assert_eq!(
+            set.field(p),
+            reference,
+            "dispatched kernel ({})",
+            kernel_name()
+        );
         assert_eq!(set.field_and_gradient(p), field_grad_kernel(&set, p));
     }
 
@@ -651,18 +790,30 @@ mod tests {
     fn tiled_field_matches_the_exact_sum() {
         let world = crate::world::World::warehouse();
         let exact = FieldModel::new(world.earth_field_t(), &crate::steel::world_dipoles(&world));
-        let tiled = TiledField::new(exact.clone(), [[0.0, 45.0], [0.0, 40.0]], TileConfig::default());
+        let tiled = TiledField::new(
+            exact.clone(),
+            [[0.0, 45.0], [0.0, 40.0]],
+            TileConfig::default(),
+        );
         let mut rng = rand::rngs::StdRng::seed_from_u64(9);
         let (mut worst_abs, mut worst_rel): (f64, f64) = (0.0, 0.0);
         for _ in 0..400 {
-            let p = [rng.random_range(0.5..44.5), rng.random_range(0.5..39.5), rng.random_range(0.0..0.6)];
+            let p = [
+                rng.random_range(0.5..44.5),
+                rng.random_range(0.5..39.5),
+                rng.random_range(0.0..0.6),
+            ];
             let (a, b) = (tiled.field(p), exact.field(p));
-            let err = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+            let err =
+                ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
             let norm = (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt();
             worst_abs = worst_abs.max(err);
             worst_rel = worst_rel.max(err / norm);
         }
         eprintln!("tiled field: worst error {worst_abs:.3e} T, {worst_rel:.3e} relative");
-        assert!(worst_abs < 1e-10 && worst_rel < 2e-6, "{worst_abs:e} T, {worst_rel:e}");
+        assert!(
+            worst_abs < 1e-10 && worst_rel < 2e-6,
+            "{worst_abs:e} T, {worst_rel:e}"
+        );
     }
 }

@@ -47,7 +47,10 @@ impl LogWriter {
     /// Start a log that will be `path` once finished.
     pub fn create(path: &Path) -> Result<Self> {
         let tmp_path = temporary_path(path);
-        let file = File::create(&tmp_path).map_err(|source| Error::Io { path: path.into(), source })?;
+        let file = File::create(&tmp_path).map_err(|source| Error::Io {
+            path: path.into(),
+            source,
+        })?;
         if let Ok(mut partial) = PARTIAL.lock() {
             partial.push(tmp_path.clone());
         }
@@ -78,20 +81,30 @@ impl LogWriter {
     pub fn channel<M: RosMessage>(&mut self, topic: &str) -> Result<u16> {
         if let Some(&(id, ty, _)) = self.channels.get(topic) {
             if ty != M::SCHEMA.name {
-                return Err(Error::Log { path: self.path.clone(), message: format!("topic {topic} registered twice with different types") });
+                return Err(Error::Log {
+                    path: self.path.clone(),
+                    message: format!("topic {topic} registered twice with different types"),
+                });
             }
             return Ok(id);
         }
         let schema_id = match self.schemas.get(M::SCHEMA.name) {
             Some(&id) => id,
             None => {
-                let id = self.writer().add_schema(M::SCHEMA.name, "ros2msg", M::SCHEMA.text.as_bytes()).map_err(|e| log_error(&self.path, e))?;
+                let id = self
+                    .writer()
+                    .add_schema(M::SCHEMA.name, "ros2msg", M::SCHEMA.text.as_bytes())
+                    .map_err(|e| log_error(&self.path, e))?;
                 self.schemas.insert(M::SCHEMA.name, id);
                 id
             }
         };
-        let id = self.writer().add_channel(schema_id, topic, "cdr", &BTreeMap::new()).map_err(|e| log_error(&self.path, e))?;
-        self.channels.insert(topic.to_string(), (id, M::SCHEMA.name, 0));
+        let id = self
+            .writer()
+            .add_channel(schema_id, topic, "cdr", &BTreeMap::new())
+            .map_err(|e| log_error(&self.path, e))?;
+        self.channels
+            .insert(topic.to_string(), (id, M::SCHEMA.name, 0));
         Ok(id)
     }
 
@@ -103,8 +116,16 @@ impl LogWriter {
         entry.2 += 1;
         let mut buf = std::mem::take(&mut self.buf);
         magsim_msgs::encode_into(msg, &mut buf);
-        let header = mcap::records::MessageHeader { channel_id: id, sequence, log_time: t_ns, publish_time: t_ns };
-        let result = self.writer().write_to_known_channel(&header, &buf).map_err(|e| log_error(&self.path, e));
+        let header = mcap::records::MessageHeader {
+            channel_id: id,
+            sequence,
+            log_time: t_ns,
+            publish_time: t_ns,
+        };
+        let result = self
+            .writer()
+            .write_to_known_channel(&header, &buf)
+            .map_err(|e| log_error(&self.path, e));
         self.buf = buf;
         result
     }
@@ -117,12 +138,19 @@ impl LogWriter {
             media_type: media_type.into(),
             data: std::borrow::Cow::Borrowed(data),
         };
-        self.writer().attach(&attachment).map_err(|e| log_error(&self.path, e))
+        self.writer()
+            .attach(&attachment)
+            .map_err(|e| log_error(&self.path, e))
     }
 
     pub fn metadata(&mut self, name: &str, entries: BTreeMap<String, String>) -> Result<()> {
-        let record = mcap::records::Metadata { name: name.into(), metadata: entries };
-        self.writer().write_metadata(&record).map_err(|e| log_error(&self.path, e))
+        let record = mcap::records::Metadata {
+            name: name.into(),
+            metadata: entries,
+        };
+        self.writer()
+            .write_metadata(&record)
+            .map_err(|e| log_error(&self.path, e))
     }
 
     /// Write the summary, flush, and move the file to its requested name.
@@ -130,10 +158,19 @@ impl LogWriter {
         let mut writer = self.writer.take().expect("finish is called once");
         writer.finish().map_err(|e| log_error(&self.path, e))?;
         let buffered = writer.into_inner();
-        let file = buffered.into_inner().map_err(|e| Error::Io { path: self.path.clone(), source: e.into_error() })?;
-        file.sync_all().map_err(|source| Error::Io { path: self.path.clone(), source })?;
+        let file = buffered.into_inner().map_err(|e| Error::Io {
+            path: self.path.clone(),
+            source: e.into_error(),
+        })?;
+        file.sync_all().map_err(|source| Error::Io {
+            path: self.path.clone(),
+            source,
+        })?;
         drop(file);
-        std::fs::rename(&self.tmp_path, &self.path).map_err(|source| Error::Io { path: self.path.clone(), source })?;
+        std::fs::rename(&self.tmp_path, &self.path).map_err(|source| Error::Io {
+            path: self.path.clone(),
+            source,
+        })?;
         unregister(&self.tmp_path);
         Ok(self.path.clone())
     }
@@ -152,13 +189,22 @@ impl Drop for LogWriter {
 
 /// `dir/.name.partial-<pid>`: beside the target so the rename stays on one file system.
 pub fn temporary_path(path: &Path) -> PathBuf {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "log".into());
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "log".into());
     path.with_file_name(format!(".{name}.partial-{}", std::process::id()))
 }
 
 fn log_error(path: &Path, e: mcap::McapError) -> Error {
     match e {
-        mcap::McapError::Io(source) => Error::Io { path: path.into(), source },
-        other => Error::Log { path: path.into(), message: other.to_string() },
+        mcap::McapError::Io(source) => Error::Io {
+            path: path.into(),
+            source,
+        },
+        other => Error::Log {
+            path: path.into(),
+            message: other.to_string(),
+        },
     }
 }

@@ -33,7 +33,12 @@ pub struct PhysicsConfig {
 
 impl Default for PhysicsConfig {
     fn default() -> Self {
-        Self { dt: 0.01, wheel_friction: 0.8, motor_damping: 20.0, motor_max_torque: 15.0 }
+        Self {
+            dt: 0.01,
+            wheel_friction: 0.8,
+            motor_damping: 20.0,
+            motor_max_torque: 15.0,
+        }
     }
 }
 
@@ -68,7 +73,12 @@ pub struct Physics {
 impl Physics {
     /// Build the world and place the robot's `base_link` at (x, y) with heading `yaw`,
     /// wheels just above the floor.
-    pub fn new(world: &World, robot: &Robot, start: [f64; 3], config: PhysicsConfig) -> Result<Self> {
+    pub fn new(
+        world: &World,
+        robot: &Robot,
+        start: [f64; 3],
+        config: PhysicsConfig,
+    ) -> Result<Self> {
         let mut params = IntegrationParameters::default();
         params.dt = config.dt as f32;
         let mut bodies = RigidBodySet::new();
@@ -89,7 +99,9 @@ impl Physics {
             let [cx, cy, cz] = o.center_m.map(|v| v as f32);
             let [hx, hy, hz] = o.half_extents_m.map(|v| v as f32);
             let h = colliders.insert_with_parent(
-                ColliderBuilder::cuboid(hx, hy, hz).translation(Vector::new(cx, cy, cz)).friction(0.5),
+                ColliderBuilder::cuboid(hx, hy, hz)
+                    .translation(Vector::new(cx, cy, cz))
+                    .friction(0.5),
                 ground,
                 &mut bodies,
             );
@@ -103,8 +115,13 @@ impl Physics {
             apply_imported_mass_props: true,
             enable_joint_collisions: false,
             make_roots_fixed: false,
-            shift: Pose::from_parts(Vector::new(x, y, robot.wheel_radius_m as f32 + 0.002), Rotation::from_rotation_z(yaw)),
-            collider_blueprint: ColliderBuilder::default().density(0.0).friction(config.wheel_friction as f32),
+            shift: Pose::from_parts(
+                Vector::new(x, y, robot.wheel_radius_m as f32 + 0.002),
+                Rotation::from_rotation_z(yaw),
+            ),
+            collider_blueprint: ColliderBuilder::default()
+                .density(0.0)
+                .friction(config.wheel_friction as f32),
             rigid_body_blueprint: RigidBodyBuilder::dynamic().can_sleep(false),
             ..Default::default()
         };
@@ -112,33 +129,59 @@ impl Physics {
         let urdf_robot = UrdfRobot::from_robot(&physics_urdf, options, Path::new("."));
         // Handles come back in the loader's order; names only through the URDF indices,
         // so collect them before the insert consumes the robot.
-        let link_names: Vec<String> =
-            urdf_robot.links.iter().map(|l| physics_urdf.links[l.urdf_link_index].name.clone()).collect();
-        let joint_names: Vec<String> =
-            urdf_robot.joints.iter().map(|j| physics_urdf.joints[j.urdf_joint_index].name.clone()).collect();
+        let link_names: Vec<String> = urdf_robot
+            .links
+            .iter()
+            .map(|l| physics_urdf.links[l.urdf_link_index].name.clone())
+            .collect();
+        let joint_names: Vec<String> = urdf_robot
+            .joints
+            .iter()
+            .map(|j| physics_urdf.joints[j.urdf_joint_index].name.clone())
+            .collect();
         let mut impulse_joints = ImpulseJointSet::new();
-        let handles = urdf_robot.insert_using_impulse_joints(&mut bodies, &mut colliders, &mut impulse_joints);
+        let handles = urdf_robot.insert_using_impulse_joints(
+            &mut bodies,
+            &mut colliders,
+            &mut impulse_joints,
+        );
         let base = link_names
             .iter()
             .position(|n| n == "base_link")
             .ok_or_else(|| Error::Physics("the URDF's base_link made no rigid body".into()))?;
         let chassis = handles.links[base].body;
-        let robot_colliders = handles.links.iter().flat_map(|l| l.colliders.iter().map(|c| c.handle)).collect();
+        let robot_colliders = handles
+            .links
+            .iter()
+            .flat_map(|l| l.colliders.iter().map(|c| c.handle))
+            .collect();
         let mut wheels = Vec::new();
         for wheel in &robot.wheels {
             let index = joint_names
                 .iter()
                 .position(|n| *n == wheel.joint)
-                .ok_or_else(|| Error::Physics(format!("wheel joint '{}' made no rapier joint", wheel.joint)))?;
+                .ok_or_else(|| {
+                    Error::Physics(format!(
+                        "wheel joint '{}' made no rapier joint",
+                        wheel.joint
+                    ))
+                })?;
             let handle = handles.joints[index].joint;
-            let joint = impulse_joints.get_mut(handle, true).ok_or_else(|| Error::Physics("lost a wheel joint".into()))?;
+            let joint = impulse_joints
+                .get_mut(handle, true)
+                .ok_or_else(|| Error::Physics("lost a wheel joint".into()))?;
             // The loader aligns the joint's local x with the URDF axis, so the wheel turns about AngX.
             joint
                 .data
                 .set_motor_model(JointAxis::AngX, MotorModel::ForceBased)
                 .set_motor_velocity(JointAxis::AngX, 0.0, config.motor_damping as f32)
                 .set_motor_max_force(JointAxis::AngX, config.motor_max_torque as f32);
-            wheels.push(WheelJoint { handle, left: wheel.left, last_wrapped: 0.0, angle: 0.0 });
+            wheels.push(WheelJoint {
+                handle,
+                left: wheel.left,
+                last_wrapped: 0.0,
+                angle: 0.0,
+            });
         }
         let mut physics = Self {
             gravity: Vector::new(0.0, 0.0, -9.81),
@@ -171,7 +214,9 @@ impl Physics {
         for w in &self.wheels {
             let target = if w.left { left } else { right } as f32;
             if let Some(joint) = self.impulse_joints.get_mut(w.handle, true) {
-                joint.data.set_motor_velocity(JointAxis::AngX, target, damping);
+                joint
+                    .data
+                    .set_motor_velocity(JointAxis::AngX, target, damping);
             }
         }
     }
@@ -212,7 +257,10 @@ impl Physics {
     pub fn base_velocity(&self) -> ([f64; 3], [f64; 3]) {
         let body = &self.bodies[self.chassis];
         let (v, w) = (body.linvel(), body.angvel());
-        ([v.x, v.y, v.z].map(f64::from), [w.x, w.y, w.z].map(f64::from))
+        (
+            [v.x, v.y, v.z].map(f64::from),
+            [w.x, w.y, w.z].map(f64::from),
+        )
     }
 
     /// Encoder angles of the wheels (rad, unwrapped since the start), in the URDF's
@@ -226,7 +274,9 @@ impl Physics {
         self.wheels
             .iter()
             .map(|w| {
-                let Some(joint) = self.impulse_joints.get(w.handle) else { return 0.0 };
+                let Some(joint) = self.impulse_joints.get(w.handle) else {
+                    return 0.0;
+                };
                 let (b1, b2) = (&self.bodies[joint.body1()], &self.bodies[joint.body2()]);
                 let axis = *b1.rotation() * (joint.data.local_frame1.rotation * Vector::X);
                 f64::from((b2.angvel() - b1.angvel()).dot(axis))
@@ -239,16 +289,25 @@ impl Physics {
     pub fn touching_obstacle(&self) -> bool {
         self.robot_colliders.iter().any(|&c| {
             self.narrow_phase.contact_pairs_with(c).any(|pair| {
-                let other = if pair.collider1 == c { pair.collider2 } else { pair.collider1 };
+                let other = if pair.collider1 == c {
+                    pair.collider2
+                } else {
+                    pair.collider1
+                };
                 self.obstacle_colliders.contains(&other)
-                    && pair.manifolds().iter().any(|m| m.points.iter().any(|p| p.dist <= 0.0))
+                    && pair
+                        .manifolds()
+                        .iter()
+                        .any(|m| m.points.iter().any(|p| p.dist <= 0.0))
             })
         })
     }
 
     /// Twist of a wheel about its axis relative to the chassis, wrapped to (−π, π].
     fn wrapped_angle(&self, w: usize) -> f32 {
-        let Some(joint) = self.impulse_joints.get(self.wheels[w].handle) else { return 0.0 };
+        let Some(joint) = self.impulse_joints.get(self.wheels[w].handle) else {
+            return 0.0;
+        };
         let (b1, b2) = (&self.bodies[joint.body1()], &self.bodies[joint.body2()]);
         let f1 = *b1.rotation() * joint.data.local_frame1.rotation;
         let f2 = *b2.rotation() * joint.data.local_frame2.rotation;

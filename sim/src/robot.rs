@@ -53,7 +53,10 @@ pub const SCOUT_MINI_URDF: &str = include_str!("../../robots/scout_mini.urdf");
 
 impl Robot {
     pub fn from_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.into(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+            path: path.into(),
+            source,
+        })?;
         Self::from_str(&text).map_err(|e| e.in_file(path))
     }
 
@@ -62,7 +65,11 @@ impl Robot {
         // urdf-rs reports XML errors without a position; a well-formedness pass first
         // gives the line.
         if let Err(e) = roxmltree::Document::parse(text) {
-            return Err(Error::Parse { path: None, line: Some(e.pos().row as usize), message: format!("not well-formed XML: {e}") });
+            return Err(Error::Parse {
+                path: None,
+                line: Some(e.pos().row as usize),
+                message: format!("not well-formed XML: {e}"),
+            });
         }
         let urdf = urdf_rs::read_from_string(text).map_err(|e| Error::Parse {
             path: None,
@@ -84,35 +91,64 @@ impl Robot {
         }
         let mut sensors = Vec::new();
         for link in &urdf.links {
-            let Some(index) = link.name.strip_prefix("mag_").and_then(|s| s.parse::<usize>().ok()) else {
+            let Some(index) = link
+                .name
+                .strip_prefix("mag_")
+                .and_then(|s| s.parse::<usize>().ok())
+            else {
                 continue;
             };
             let base_from_sensor = base_from_link(&urdf, &link.name)?;
-            sensors.push(Magnetometer { frame_id: link.name.clone(), index, base_from_sensor });
+            sensors.push(Magnetometer {
+                frame_id: link.name.clone(),
+                index,
+                base_from_sensor,
+            });
         }
         sensors.sort_by_key(|s| s.index);
         if sensors.is_empty() {
-            return Err(invalid("the URDF has no magnetometer links (mag_0, mag_1, …)".into()));
+            return Err(invalid(
+                "the URDF has no magnetometer links (mag_0, mag_1, …)".into(),
+            ));
         }
         if sensors.iter().enumerate().any(|(i, s)| s.index != i) {
-            return Err(invalid("magnetometer links must be numbered mag_0 … mag_<n-1> without gaps".into()));
+            return Err(invalid(
+                "magnetometer links must be numbered mag_0 … mag_<n-1> without gaps".into(),
+            ));
         }
         let mut wheels = Vec::new();
-        for joint in urdf.joints.iter().filter(|j| j.joint_type == urdf_rs::JointType::Continuous) {
-            let link = urdf.links.iter().find(|l| l.name == joint.child.link).ok_or_else(|| {
-                invalid(format!("joint '{}' names a child link '{}' that does not exist", joint.name, joint.child.link))
-            })?;
+        for joint in urdf
+            .joints
+            .iter()
+            .filter(|j| j.joint_type == urdf_rs::JointType::Continuous)
+        {
+            let link = urdf
+                .links
+                .iter()
+                .find(|l| l.name == joint.child.link)
+                .ok_or_else(|| {
+                    invalid(format!(
+                        "joint '{}' names a child link '{}' that does not exist",
+                        joint.name, joint.child.link
+                    ))
+                })?;
             let radius = link.collision.iter().find_map(|c| match c.geometry {
                 urdf_rs::Geometry::Cylinder { radius, .. } => Some(radius),
                 _ => None,
             });
             let Some(radius_m) = radius else { continue };
             if joint.parent.link != "base_link" {
-                return Err(invalid(format!("wheel joint '{}' must hang from base_link", joint.name)));
+                return Err(invalid(format!(
+                    "wheel joint '{}' must hang from base_link",
+                    joint.name
+                )));
             }
             let axis = Vector3::from(joint.axis.xyz.0);
             if (axis.normalize() - Vector3::y()).norm() > 1e-6 || !(radius_m > 0.0) {
-                return Err(invalid(format!("wheel joint '{}' must turn about +y with a positive radius", joint.name)));
+                return Err(invalid(format!(
+                    "wheel joint '{}' must turn about +y with a positive radius",
+                    joint.name
+                )));
             }
             let position_in_base = Vector3::from(joint.origin.xyz.0);
             wheels.push(Wheel {
@@ -123,7 +159,10 @@ impl Robot {
                 left: position_in_base.y > 0.0,
             });
         }
-        let (left, right) = (wheels.iter().filter(|w| w.left).count(), wheels.iter().filter(|w| !w.left).count());
+        let (left, right) = (
+            wheels.iter().filter(|w| w.left).count(),
+            wheels.iter().filter(|w| !w.left).count(),
+        );
         if left == 0 || right == 0 {
             return Err(invalid("the URDF needs wheels (continuous joints about y with cylinder links) on both sides".into()));
         }
@@ -133,7 +172,15 @@ impl Robot {
             ws.iter().map(|w| w.position_in_base.y).sum::<f64>() / ws.len() as f64
         };
         let track_m = mean_y(true) - mean_y(false);
-        Ok(Self { name: urdf.name.clone(), sensors, wheels, wheel_radius_m, track_m, urdf, urdf_text })
+        Ok(Self {
+            name: urdf.name.clone(),
+            sensors,
+            wheels,
+            wheel_radius_m,
+            track_m,
+            urdf,
+            urdf_text,
+        })
     }
 
     /// The URDF without the magnetometer links, for physics: they are massless and
@@ -151,7 +198,10 @@ impl Robot {
 pub fn isometry_of(pose: &urdf_rs::Pose) -> Isometry3<f64> {
     let [x, y, z] = pose.xyz.0;
     let [r, p, yaw] = pose.rpy.0;
-    Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(r, p, yaw))
+    Isometry3::from_parts(
+        Translation3::new(x, y, z),
+        UnitQuaternion::from_euler_angles(r, p, yaw),
+    )
 }
 
 /// Chain fixed joints from `base_link` to `link`.
@@ -162,16 +212,27 @@ fn base_from_link(urdf: &urdf_rs::Robot, link: &str) -> Result<Isometry3<f64>> {
         if current == "base_link" {
             return Ok(pose);
         }
-        let joint = urdf.joints.iter().find(|j| j.child.link == current).ok_or_else(|| Error::Invalid {
-            what: format!("link '{link}' is not connected to base_link"),
-        })?;
+        let joint = urdf
+            .joints
+            .iter()
+            .find(|j| j.child.link == current)
+            .ok_or_else(|| Error::Invalid {
+                what: format!("link '{link}' is not connected to base_link"),
+            })?;
         if joint.joint_type != urdf_rs::JointType::Fixed {
-            return Err(Error::Invalid { what: format!("sensor link '{link}' must be fixed to base_link (joint '{}' is not fixed)", joint.name) });
+            return Err(Error::Invalid {
+                what: format!(
+                    "sensor link '{link}' must be fixed to base_link (joint '{}' is not fixed)",
+                    joint.name
+                ),
+            });
         }
         pose = isometry_of(&joint.origin) * pose;
         current = joint.parent.link.clone();
     }
-    Err(Error::Invalid { what: format!("the joints above link '{link}' form a cycle") })
+    Err(Error::Invalid {
+        what: format!("the joints above link '{link}' form a cycle"),
+    })
 }
 
 #[cfg(test)]
@@ -185,7 +246,11 @@ mod tests {
         assert_eq!(robot.wheels.len(), 4);
         assert!((robot.track_m - 0.417).abs() < 1e-9);
         assert!((robot.wheel_radius_m - 0.12).abs() < 1e-9);
-        let front = robot.sensors.iter().filter(|s| s.base_from_sensor.translation.x > 0.0).count();
+        let front = robot
+            .sensors
+            .iter()
+            .filter(|s| s.base_from_sensor.translation.x > 0.0)
+            .count();
         assert_eq!(front, 4);
         // mag_2 is mounted upside down: its z axis points down in base_link.
         let z = robot.sensors[2].base_from_sensor.rotation * Vector3::z();
@@ -198,6 +263,9 @@ mod tests {
     fn malformed_urdf_is_an_error() {
         assert!(Robot::from_str("<robot name='x'><link name='base_link'>").is_err());
         let no_sensors = "<robot name='x'><link name='base_link'/></robot>";
-        assert!(Robot::from_str(no_sensors).unwrap_err().to_string().contains("magnetometer"));
+        assert!(Robot::from_str(no_sensors)
+            .unwrap_err()
+            .to_string()
+            .contains("magnetometer"));
     }
 }

@@ -103,11 +103,15 @@ pub fn generate(
 ) -> Result<RunSummary> {
     if let Some(d) = config.duration_s {
         if !(d.is_finite() && d > 0.0) {
-            return Err(Error::Invalid { what: format!("duration must be a positive number of seconds, got {d}") });
+            return Err(Error::Invalid {
+                what: format!("duration must be a positive number of seconds, got {d}"),
+            });
         }
     }
     if !(config.odom_every >= 1 && config.track_scale > 0.0) {
-        return Err(Error::Invalid { what: "odometry divider and track scale must be positive".into() });
+        return Err(Error::Invalid {
+            what: "odometry divider and track scale must be positive".into(),
+        });
     }
     let route = match &config.route {
         Some(name) => world.route(name)?,
@@ -123,7 +127,11 @@ pub fn generate(
         [[0.0, world.size_m[0]], [0.0, world.size_m[1]]],
         TileConfig::default(),
     );
-    let mut follower = Follower::new(route, FollowerConfig::default(), config.duration_s.is_some());
+    let mut follower = Follower::new(
+        route,
+        FollowerConfig::default(),
+        config.duration_s.is_some(),
+    );
     let start = follower.start_pose();
     let mut physics = Physics::new(world, robot, start, PhysicsConfig::default())?;
     let effective_track = robot.track_m * config.track_scale;
@@ -140,8 +148,21 @@ pub fn generate(
     let limit_s = config.duration_s.unwrap_or(lap_s * 3.0 + 60.0);
 
     let mut log = LogWriter::create(out)?;
-    write_header(&mut log, world, world_text, robot, config, route, &distortions, dipoles.len())?;
-    let mut summary = RunSummary { route: route.name.clone(), dipoles: dipoles.len(), ..Default::default() };
+    write_header(
+        &mut log,
+        world,
+        world_text,
+        robot,
+        config,
+        route,
+        &distortions,
+        dipoles.len(),
+    )?;
+    let mut summary = RunSummary {
+        route: route.name.clone(),
+        dipoles: dipoles.len(),
+        ..Default::default()
+    };
 
     // Two stages on two threads: physics produces the true state of every step, the
     // sensor stage turns it into readings and log records, in step order.
@@ -167,13 +188,20 @@ pub fn generate(
             let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
             let len = (dx * dx + dy * dy).sqrt().max(1e-9);
             let (nx, ny) = (-dy / len, dx / len);
-            [-0.8, 0.0, 0.8].map(|o| [a[0] + o * nx, a[1] + o * ny, robot.sensors[0].base_from_sensor.translation.z + robot.wheel_radius_m])
+            [-0.8, 0.0, 0.8].map(|o| {
+                [
+                    a[0] + o * nx,
+                    a[1] + o * ny,
+                    robot.sensors[0].base_from_sensor.translation.z + robot.wheel_radius_m,
+                ]
+            })
         })
         .collect();
     let outcome = std::thread::scope(|scope| {
         let field_ref = &field;
         scope.spawn(move || field_ref.prefetch(&route_points));
-        let worker = scope.spawn(move || sensor_stage.run(rx, &mut log, &mut rng).map(|o| (o, log)));
+        let worker =
+            scope.spawn(move || sensor_stage.run(rx, &mut log, &mut rng).map(|o| (o, log)));
         let start_z = physics.map_from_base().translation.z;
         let mut last_xy = None::<[f64; 2]>;
         let mut step: u64 = 0;
@@ -185,7 +213,11 @@ pub fn generate(
                 step,
                 map_from_base,
                 wheels: if odometry_step {
-                    Some((side_angles(&physics), physics.wheel_angles().map(|(_, a)| a).collect(), physics.wheel_rates()))
+                    Some((
+                        side_angles(&physics),
+                        physics.wheel_angles().map(|(_, a)| a).collect(),
+                        physics.wheel_rates(),
+                    ))
                 } else {
                     None
                 },
@@ -208,14 +240,16 @@ pub fn generate(
                 None => follower.finished(),
             };
             if done || t_s > limit_s {
-                summary.route_finished = follower.finished() || config.duration_s.is_some_and(|d| t_s + STEP_S > d + 1e-9);
+                summary.route_finished = follower.finished()
+                    || config.duration_s.is_some_and(|d| t_s + STEP_S > d + 1e-9);
                 summary.duration_s = t_s;
                 break;
             }
             // Drive to the next instant.
             let (_, _, yaw) = map_from_base.rotation.euler_angles();
             let cmd = follower.command(p.x, p.y, yaw, STEP_S);
-            let (left, right) = wheel_speeds(cmd, robot.wheel_radius_m, effective_track, max_wheel_rate);
+            let (left, right) =
+                wheel_speeds(cmd, robot.wheel_radius_m, effective_track, max_wheel_rate);
             physics.set_wheel_speeds(left, right);
             physics.step();
             if physics.touching_obstacle() {
@@ -224,7 +258,9 @@ pub fn generate(
             step += 1;
         }
         drop(tx);
-        worker.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic))
+        worker
+            .join()
+            .unwrap_or_else(|panic| std::panic::resume_unwind(panic))
     });
     let (outcome, log) = outcome?;
     summary.messages = outcome.messages;
@@ -232,7 +268,8 @@ pub fn generate(
     summary.odom_final_error_m = (e.x * e.x + e.y * e.y).sqrt();
     summary.odom_error_per_100m = summary.odom_final_error_m / summary.distance_m.max(1e-9) * 100.0;
     let yaw_truth = outcome.last_map_from_base.rotation.euler_angles().2;
-    summary.odom_final_yaw_error_rad = crate::drive::wrap(outcome.odom_in_map.rotation.euler_angles().2 - yaw_truth).abs();
+    summary.odom_final_yaw_error_rad =
+        crate::drive::wrap(outcome.odom_in_map.rotation.euler_angles().2 - yaw_truth).abs();
     progress(summary.duration_s, summary.duration_s);
     log.finish()?;
     Ok(summary)
@@ -266,11 +303,20 @@ struct SensorOutcome {
 }
 
 impl SensorStage<'_> {
-    fn run(mut self, rx: std::sync::mpsc::Receiver<Frame>, log: &mut LogWriter, rng: &mut impl rand::Rng) -> Result<SensorOutcome> {
+    fn run(
+        mut self,
+        rx: std::sync::mpsc::Receiver<Frame>,
+        log: &mut LogWriter,
+        rng: &mut impl rand::Rng,
+    ) -> Result<SensorOutcome> {
         let mut messages = 0;
         let mut last = Isometry3::identity();
-        let topics: Vec<(String, String)> =
-            self.robot.sensors.iter().map(|s| (msgs::mag_topic(s.index), msgs::truth_mag_topic(s.index))).collect();
+        let topics: Vec<(String, String)> = self
+            .robot
+            .sensors
+            .iter()
+            .map(|s| (msgs::mag_topic(s.index), msgs::truth_mag_topic(s.index)))
+            .collect();
         // Frames arrive in batches; the batch's fields are computed in parallel (the
         // physics thread leaves a core partly idle), then written in step order with
         // the noise drawn sequentially, so the bytes do not depend on the threads.
@@ -282,37 +328,76 @@ impl SensorStage<'_> {
             batch.extend(frames.by_ref().take(BATCH));
             let points: Vec<[f64; 3]> = batch
                 .iter()
-                .flat_map(|f| self.robot.sensors.iter().map(move |s| (f.map_from_base * s.base_from_sensor).translation.vector))
+                .flat_map(|f| {
+                    self.robot
+                        .sensors
+                        .iter()
+                        .map(move |s| (f.map_from_base * s.base_from_sensor).translation.vector)
+                })
                 .map(|p| [p.x, p.y, p.z])
                 .collect();
             {
                 use rayon::prelude::*;
                 fields.clear();
-                points.par_iter().with_min_len(8).map(|&p| self.field.field(p)).collect_into_vec(&mut fields);
+                points
+                    .par_iter()
+                    .with_min_len(8)
+                    .map(|&p| self.field.field(p))
+                    .collect_into_vec(&mut fields);
             }
             for (k, frame) in batch.drain(..).enumerate() {
                 let t_ns = frame.step * STEP_NS;
                 let stamp = msgs::Time::from_nanos(t_ns);
                 let map_from_base = frame.map_from_base;
                 let n = self.robot.sensors.len();
-                for (j, ((sensor, distortion), (raw_topic, truth_topic))) in self.robot.sensors.iter().zip(self.distortions).zip(&topics).enumerate() {
+                for (j, ((sensor, distortion), (raw_topic, truth_topic))) in self
+                    .robot
+                    .sensors
+                    .iter()
+                    .zip(self.distortions)
+                    .zip(&topics)
+                    .enumerate()
+                {
                     let map_from_sensor = map_from_base * sensor.base_from_sensor;
                     let b_map = fields[k * n + j];
-                    let b_sensor_ut = map_from_sensor.rotation.inverse() * Vector3::from(b_map) * 1e6;
+                    let b_sensor_ut =
+                        map_from_sensor.rotation.inverse() * Vector3::from(b_map) * 1e6;
                     let raw_ut = distortion.distort(&b_sensor_ut) + self.noise.sample(rng);
-                    let header = msgs::Header { stamp, frame_id: sensor.frame_id.clone() };
-                    log.write(raw_topic, t_ns, &magnetic_field(header.clone(), raw_ut, self.noise_ut))?;
+                    let header = msgs::Header {
+                        stamp,
+                        frame_id: sensor.frame_id.clone(),
+                    };
+                    log.write(
+                        raw_topic,
+                        t_ns,
+                        &magnetic_field(header.clone(), raw_ut, self.noise_ut),
+                    )?;
                     log.write(truth_topic, t_ns, &magnetic_field(header, b_sensor_ut, 0.0))?;
                 }
                 log.write(
                     topics::GROUND_TRUTH_POSE,
                     t_ns,
-                    &msgs::PoseStamped { header: msgs::Header { stamp, frame_id: "map".into() }, pose: pose_msg(&map_from_base) },
+                    &msgs::PoseStamped {
+                        header: msgs::Header {
+                            stamp,
+                            frame_id: "map".into(),
+                        },
+                        pose: pose_msg(&map_from_base),
+                    },
                 )?;
                 messages += 2 * n as u64 + 1;
                 if let Some(((left, right), angles, rates)) = frame.wheels {
-                    self.odometry.update(left, right, STEP_S * f64::from(self.odom_every));
-                    write_odometry(log, &self.wheel_joints, angles, rates, &self.odometry, stamp, t_ns)?;
+                    self.odometry
+                        .update(left, right, STEP_S * f64::from(self.odom_every));
+                    write_odometry(
+                        log,
+                        &self.wheel_joints,
+                        angles,
+                        rates,
+                        &self.odometry,
+                        stamp,
+                        t_ns,
+                    )?;
                     messages += 2;
                 }
                 last = map_from_base;
@@ -323,7 +408,11 @@ impl SensorStage<'_> {
                 nalgebra::Translation3::new(self.odometry.x, self.odometry.y, 0.0),
                 nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, self.odometry.yaw),
             );
-        Ok(SensorOutcome { messages, odom_in_map, last_map_from_base: last })
+        Ok(SensorOutcome {
+            messages,
+            odom_in_map,
+            last_map_from_base: last,
+        })
     }
 }
 
@@ -331,7 +420,11 @@ fn magnetic_field(header: msgs::Header, b_ut: Vector3<f64>, sigma_ut: f64) -> ms
     let var = (sigma_ut * 1e-6).powi(2);
     msgs::MagneticField {
         header,
-        magnetic_field: msgs::Vector3 { x: b_ut.x * 1e-6, y: b_ut.y * 1e-6, z: b_ut.z * 1e-6 },
+        magnetic_field: msgs::Vector3 {
+            x: b_ut.x * 1e-6,
+            y: b_ut.y * 1e-6,
+            z: b_ut.z * 1e-6,
+        },
         magnetic_field_covariance: msgs::FixedF64([var, 0.0, 0.0, 0.0, var, 0.0, 0.0, 0.0, var]),
     }
 }
@@ -340,8 +433,17 @@ pub fn pose_msg(iso: &Isometry3<f64>) -> msgs::Pose {
     let t = iso.translation.vector;
     let q = iso.rotation.into_inner().coords; // (i, j, k, w)
     msgs::Pose {
-        position: msgs::Vector3 { x: t.x, y: t.y, z: t.z },
-        orientation: msgs::Quaternion { x: q[0], y: q[1], z: q[2], w: q[3] },
+        position: msgs::Vector3 {
+            x: t.x,
+            y: t.y,
+            z: t.z,
+        },
+        orientation: msgs::Quaternion {
+            x: q[0],
+            y: q[1],
+            z: q[2],
+            w: q[3],
+        },
     }
 }
 
@@ -349,7 +451,10 @@ pub fn pose_msg(iso: &Isometry3<f64>) -> msgs::Pose {
 fn planar(iso: Isometry3<f64>) -> Isometry3<f64> {
     let (_, _, yaw) = iso.rotation.euler_angles();
     let t = iso.translation.vector;
-    Isometry3::from_parts(nalgebra::Translation3::new(t.x, t.y, 0.0), nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, yaw))
+    Isometry3::from_parts(
+        nalgebra::Translation3::new(t.x, t.y, 0.0),
+        nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+    )
 }
 
 /// Mean encoder angle of each side.
@@ -380,7 +485,10 @@ fn write_odometry(
         topics::JOINT_STATES,
         t_ns,
         &msgs::JointState {
-            header: msgs::Header { stamp, frame_id: String::new() },
+            header: msgs::Header {
+                stamp,
+                frame_id: String::new(),
+            },
             name: joints.to_vec(),
             position: angles,
             velocity: rates,
@@ -400,11 +508,28 @@ fn write_odometry(
         topics::ODOM,
         t_ns,
         &msgs::Odometry {
-            header: msgs::Header { stamp, frame_id: "odom".into() },
+            header: msgs::Header {
+                stamp,
+                frame_id: "odom".into(),
+            },
             child_frame_id: "base_link".into(),
-            pose: msgs::PoseWithCovariance { pose: pose_msg(&pose), covariance: msgs::FixedF64([0.0; 36]) },
+            pose: msgs::PoseWithCovariance {
+                pose: pose_msg(&pose),
+                covariance: msgs::FixedF64([0.0; 36]),
+            },
             twist: msgs::TwistWithCovariance {
-                twist: msgs::Twist { linear: msgs::Vector3 { x: odo.v, y: 0.0, z: 0.0 }, angular: msgs::Vector3 { x: 0.0, y: 0.0, z: odo.omega } },
+                twist: msgs::Twist {
+                    linear: msgs::Vector3 {
+                        x: odo.v,
+                        y: 0.0,
+                        z: 0.0,
+                    },
+                    angular: msgs::Vector3 {
+                        x: 0.0,
+                        y: 0.0,
+                        z: odo.omega,
+                    },
+                },
                 covariance: msgs::FixedF64(twist_cov),
             },
         },
@@ -432,7 +557,13 @@ fn write_header(
     set("route", route.name.clone());
     set("route_kind", format!("{:?}", route.kind).to_lowercase());
     set("seed", config.seed.to_string());
-    set("duration_s", config.duration_s.map(|d| d.to_string()).unwrap_or_else(|| "route".into()));
+    set(
+        "duration_s",
+        config
+            .duration_s
+            .map(|d| d.to_string())
+            .unwrap_or_else(|| "route".into()),
+    );
     set("distortion", config.distortion.to_string());
     set("noise_ut", config.noise_ut.to_string());
     set("mag_rate_hz", "100".into());
@@ -442,7 +573,10 @@ fn write_header(
     set("dipoles", dipoles.to_string());
     set("magnetics_seed", world.magnetics.seed.to_string());
     set("wheel_radius_m", robot.wheel_radius_m.to_string());
-    set("odometry_effective_track_m", (robot.track_m * config.track_scale).to_string());
+    set(
+        "odometry_effective_track_m",
+        (robot.track_m * config.track_scale).to_string(),
+    );
     set("units", "SI: tesla, metres, radians, seconds".into());
     log.metadata(topics::METADATA_NAME, settings)?;
     log.attach("world.toml", "application/toml", world_text.as_bytes())?;
@@ -455,9 +589,15 @@ fn write_header(
         .map(|s| {
             let pose = pose_msg(&s.base_from_sensor);
             msgs::TransformStamped {
-                header: msgs::Header { stamp, frame_id: "base_link".into() },
+                header: msgs::Header {
+                    stamp,
+                    frame_id: "base_link".into(),
+                },
                 child_frame_id: s.frame_id.clone(),
-                transform: msgs::Transform { translation: pose.position, rotation: pose.orientation },
+                transform: msgs::Transform {
+                    translation: pose.position,
+                    rotation: pose.orientation,
+                },
             }
         })
         .collect();

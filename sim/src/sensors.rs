@@ -28,9 +28,13 @@ impl Distortion {
         let svd = c.svd(false, false);
         let (max, min) = (svd.singular_values.max(), svd.singular_values.min());
         if !(min > 0.0 && max / min < 1e3) || !b_ut.iter().all(|v| v.is_finite()) {
-            return Err(Error::Invalid { what: format!("calibration matrix C is singular or ill-conditioned: {c}") });
+            return Err(Error::Invalid {
+                what: format!("calibration matrix C is singular or ill-conditioned: {c}"),
+            });
         }
-        let c_inv = c.try_inverse().ok_or_else(|| Error::Invalid { what: "calibration matrix C is singular".into() })?;
+        let c_inv = c.try_inverse().ok_or_else(|| Error::Invalid {
+            what: "calibration matrix C is singular".into(),
+        })?;
         Ok(Self { c, b_ut, c_inv })
     }
 
@@ -125,7 +129,13 @@ impl DistortionSpec {
 /// One random distortion in the documented ranges.
 pub fn random_distortion(rng: &mut impl Rng) -> Distortion {
     loop {
-        let c = Matrix3::from_fn(|i, j| if i == j { rng.random_range(0.85..1.15) } else { rng.random_range(-0.1..0.1) });
+        let c = Matrix3::from_fn(|i, j| {
+            if i == j {
+                rng.random_range(0.85..1.15)
+            } else {
+                rng.random_range(-0.1..0.1)
+            }
+        });
         let b = Vector3::from_fn(|_, _| rng.random_range(-30.0..30.0));
         // With these ranges C is diagonally dominant, so this never loops.
         if let Ok(d) = Distortion::new(c, b) {
@@ -139,26 +149,54 @@ pub fn random_distortion(rng: &mut impl Rng) -> Distortion {
 /// 4–25 µT, as a steel chassis and motors give.
 pub fn default_distortions(n: usize) -> Vec<Distortion> {
     const SET: [([f64; 9], [f64; 3]); 8] = [
-        ([1.06, 0.03, -0.02, 0.01, 0.95, 0.04, -0.03, 0.02, 1.03], [6.0, -4.0, 9.0]),
-        ([0.93, -0.05, 0.02, 0.04, 1.08, -0.01, 0.02, 0.06, 0.97], [-12.0, 3.5, -5.0]),
-        ([1.10, 0.02, 0.05, -0.03, 0.98, 0.02, 0.01, -0.04, 0.91], [2.5, 14.0, -8.0]),
-        ([0.97, 0.08, -0.01, 0.02, 1.04, 0.03, -0.05, 0.01, 1.07], [-7.0, -9.5, 3.0]),
-        ([1.02, -0.04, 0.03, 0.06, 0.92, -0.02, 0.03, 0.05, 1.12], [18.0, -2.0, -11.0]),
-        ([0.95, 0.01, -0.06, -0.02, 1.05, 0.07, 0.04, -0.03, 0.99], [-4.0, 21.0, 6.5]),
-        ([1.08, -0.02, 0.01, 0.03, 1.01, -0.05, -0.02, 0.04, 0.94], [9.0, 5.0, -24.0]),
-        ([0.99, 0.05, 0.04, -0.06, 0.96, 0.01, 0.05, -0.02, 1.05], [-15.0, -6.0, 12.0]),
+        (
+            [1.06, 0.03, -0.02, 0.01, 0.95, 0.04, -0.03, 0.02, 1.03],
+            [6.0, -4.0, 9.0],
+        ),
+        (
+            [0.93, -0.05, 0.02, 0.04, 1.08, -0.01, 0.02, 0.06, 0.97],
+            [-12.0, 3.5, -5.0],
+        ),
+        (
+            [1.10, 0.02, 0.05, -0.03, 0.98, 0.02, 0.01, -0.04, 0.91],
+            [2.5, 14.0, -8.0],
+        ),
+        (
+            [0.97, 0.08, -0.01, 0.02, 1.04, 0.03, -0.05, 0.01, 1.07],
+            [-7.0, -9.5, 3.0],
+        ),
+        (
+            [1.02, -0.04, 0.03, 0.06, 0.92, -0.02, 0.03, 0.05, 1.12],
+            [18.0, -2.0, -11.0],
+        ),
+        (
+            [0.95, 0.01, -0.06, -0.02, 1.05, 0.07, 0.04, -0.03, 0.99],
+            [-4.0, 21.0, 6.5],
+        ),
+        (
+            [1.08, -0.02, 0.01, 0.03, 1.01, -0.05, -0.02, 0.04, 0.94],
+            [9.0, 5.0, -24.0],
+        ),
+        (
+            [0.99, 0.05, 0.04, -0.06, 0.96, 0.01, 0.05, -0.02, 1.05],
+            [-15.0, -6.0, 12.0],
+        ),
     ];
     (0..n)
         .map(|i| {
             let (c, b) = SET[i % SET.len()];
-            Distortion::new(Matrix3::from_row_slice(&c), Vector3::from(b)).expect("the default set is well-conditioned")
+            Distortion::new(Matrix3::from_row_slice(&c), Vector3::from(b))
+                .expect("the default set is well-conditioned")
         })
         .collect()
 }
 
 /// Read a [`DistortionFile`] for `n` sensors.
 pub fn read_distortion_file(path: &Path, n: usize) -> Result<Vec<Distortion>> {
-    let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.into(), source })?;
+    let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+        path: path.into(),
+        source,
+    })?;
     let file: DistortionFile = toml::from_str(&text).map_err(|e| Error::Parse {
         path: Some(path.into()),
         line: e.span().map(|s| crate::world::line_of(&text, s.start)),
@@ -168,15 +206,31 @@ pub fn read_distortion_file(path: &Path, n: usize) -> Result<Vec<Distortion>> {
     for s in &file.sensor {
         let index = magsim_msgs::parse_mag_index(&s.frame_id)
             .filter(|&i| i < n)
-            .ok_or_else(|| Error::InvalidIn { path: Some(path.into()), what: format!("unknown sensor frame '{}' (the robot has mag_0 … mag_{})", s.frame_id, n - 1) })?;
-        let d = Distortion::new(Matrix3::from_row_slice(&s.c), Vector3::from(s.b_ut)).map_err(|e| e.in_file(path))?;
+            .ok_or_else(|| Error::InvalidIn {
+                path: Some(path.into()),
+                what: format!(
+                    "unknown sensor frame '{}' (the robot has mag_0 … mag_{})",
+                    s.frame_id,
+                    n - 1
+                ),
+            })?;
+        let d = Distortion::new(Matrix3::from_row_slice(&s.c), Vector3::from(s.b_ut))
+            .map_err(|e| e.in_file(path))?;
         if out[index].replace(d).is_some() {
-            return Err(Error::InvalidIn { path: Some(path.into()), what: format!("sensor '{}' appears twice", s.frame_id) });
+            return Err(Error::InvalidIn {
+                path: Some(path.into()),
+                what: format!("sensor '{}' appears twice", s.frame_id),
+            });
         }
     }
     out.into_iter()
         .enumerate()
-        .map(|(i, d)| d.ok_or_else(|| Error::InvalidIn { path: Some(path.into()), what: format!("no distortion for sensor mag_{i}") }))
+        .map(|(i, d)| {
+            d.ok_or_else(|| Error::InvalidIn {
+                path: Some(path.into()),
+                what: format!("no distortion for sensor mag_{i}"),
+            })
+        })
         .collect()
 }
 
@@ -205,9 +259,13 @@ pub struct Noise {
 impl Noise {
     pub fn new(sigma_ut: f64) -> Result<Self> {
         if !(sigma_ut >= 0.0 && sigma_ut.is_finite()) {
-            return Err(Error::Invalid { what: format!("noise σ must be a finite number ≥ 0 µT, got {sigma_ut}") });
+            return Err(Error::Invalid {
+                what: format!("noise σ must be a finite number ≥ 0 µT, got {sigma_ut}"),
+            });
         }
-        Ok(Self { normal: (sigma_ut > 0.0).then(|| Normal::new(0.0, sigma_ut).expect("σ > 0")) })
+        Ok(Self {
+            normal: (sigma_ut > 0.0).then(|| Normal::new(0.0, sigma_ut).expect("σ > 0")),
+        })
     }
 
     pub fn sample(&self, rng: &mut impl Rng) -> Vector3<f64> {
@@ -241,7 +299,17 @@ pub struct WheelOdometry {
 
 impl WheelOdometry {
     pub fn new(wheel_radius_m: f64, effective_track_m: f64) -> Self {
-        Self { wheel_radius_m, effective_track_m, x: 0.0, y: 0.0, yaw: 0.0, last_left: None, last_right: None, v: 0.0, omega: 0.0 }
+        Self {
+            wheel_radius_m,
+            effective_track_m,
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+            last_left: None,
+            last_right: None,
+            v: 0.0,
+            omega: 0.0,
+        }
     }
 
     /// Update from the mean left and right wheel angles (rad, unwrapped) after `dt` s.
@@ -279,7 +347,11 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         for _ in 0..100 {
             let d = random_distortion(&mut rng);
-            let b = Vector3::new(rng.random_range(-60.0..60.0), rng.random_range(-60.0..60.0), rng.random_range(-60.0..60.0));
+            let b = Vector3::new(
+                rng.random_range(-60.0..60.0),
+                rng.random_range(-60.0..60.0),
+                rng.random_range(-60.0..60.0),
+            );
             assert!((d.correct(&d.distort(&b)) - b).norm() < 1e-12);
             for i in 0..3 {
                 assert!((0.85..1.15).contains(&d.c[(i, i)]));
@@ -307,8 +379,15 @@ mod tests {
         for (a, b) in set.iter().zip(&back) {
             assert!((a.c - b.c).norm() < 1e-12 && (a.b_ut - b.b_ut).norm() < 1e-12);
         }
-        std::fs::write(&path, "[[sensor]]\nframe_id = \"mag_9\"\nc = [1,0,0,0,1,0,0,0,1]\nb_ut = [0,0,0]\n").unwrap();
-        assert!(read_distortion_file(&path, 8).unwrap_err().to_string().contains("mag_9"));
+        std::fs::write(
+            &path,
+            "[[sensor]]\nframe_id = \"mag_9\"\nc = [1,0,0,0,1,0,0,0,1]\nb_ut = [0,0,0]\n",
+        )
+        .unwrap();
+        assert!(read_distortion_file(&path, 8)
+            .unwrap_err()
+            .to_string()
+            .contains("mag_9"));
         std::fs::write(&path, "[[sensor]]\nframe_id = 3\n").unwrap();
         let e = read_distortion_file(&path, 8).unwrap_err().to_string();
         assert!(e.contains("d.toml:2"), "{e}");

@@ -48,7 +48,10 @@ pub fn world_dipoles(world: &World) -> Vec<Dipole> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(world.magnetics.seed);
     let h_earth = world.earth_field_t().map(|b| b / MU0);
     let mut out = Vec::new();
-    let expand = |members: &[Member], material: &Material, rng: &mut rand_chacha::ChaCha8Rng, out: &mut Vec<Dipole>| {
+    let expand = |members: &[Member],
+                  material: &Material,
+                  rng: &mut rand_chacha::ChaCha8Rng,
+                  out: &mut Vec<Dipole>| {
         for m in members {
             expand_member(m, material, h_earth, &world.magnetics, rng, out);
         }
@@ -70,7 +73,11 @@ pub fn world_dipoles(world: &World) -> Vec<Dipole> {
         for motor in &conveyor.motors {
             let dir: [f64; 3] = UnitSphere.sample(&mut rng);
             out.push(Dipole {
-                position: [s[0] + motor.at * (e[0] - s[0]), s[1] + motor.at * (e[1] - s[1]), motor.z_m],
+                position: [
+                    s[0] + motor.at * (e[0] - s[0]),
+                    s[1] + motor.at * (e[1] - s[1]),
+                    motor.z_m,
+                ],
                 moment: dir.map(|d| d * motor.moment_am2),
             });
         }
@@ -85,9 +92,18 @@ pub fn world_dipoles(world: &World) -> Vec<Dipole> {
 /// One dipole per cell of a floor mesh: induced along the bars (half the steel runs
 /// along x, half along y; across a bar the demagnetizing factor is 1/2) plus a
 /// remanence interpolated bilinearly between random vectors on a lattice.
-pub fn floor_mesh_dipoles(mesh: &crate::world::FloorMesh, material: &Material, h_earth: [f64; 3], rng: &mut impl Rng, out: &mut Vec<Dipole>) {
+pub fn floor_mesh_dipoles(
+    mesh: &crate::world::FloorMesh,
+    material: &Material,
+    h_earth: [f64; 3],
+    rng: &mut impl Rng,
+    out: &mut Vec<Dipole>,
+) {
     let [[x0, x1], [y0, y1]] = mesh.region_m;
-    let (nx, ny) = (((x1 - x0) / mesh.cell_m).round().max(1.0) as usize, ((y1 - y0) / mesh.cell_m).round().max(1.0) as usize);
+    let (nx, ny) = (
+        ((x1 - x0) / mesh.cell_m).round().max(1.0) as usize,
+        ((y1 - y0) / mesh.cell_m).round().max(1.0) as usize,
+    );
     let bar_area = std::f64::consts::PI * (mesh.bar_diameter_mm * 1e-3 / 2.0).powi(2);
     // Steel volume per floor area, both layers.
     let steel_per_m2 = 2.0 * bar_area / mesh.bar_pitch_m;
@@ -103,25 +119,44 @@ pub fn floor_mesh_dipoles(mesh: &crate::world::FloorMesh, material: &Material, h
         chi_t * h_earth[2],
     ];
     let lattice = material.remanence_patch_m;
-    let (lx, ly) = (((x1 - x0) / lattice).ceil() as usize + 1, ((y1 - y0) / lattice).ceil() as usize + 1);
-    let lognormal = LogNormal::new(material.remanence_a_per_m.max(1e-30).ln(), material.remanence_log_sigma)
-        .unwrap_or_else(|_| LogNormal::new(0.0, 0.0).expect("valid parameters"));
+    let (lx, ly) = (
+        ((x1 - x0) / lattice).ceil() as usize + 1,
+        ((y1 - y0) / lattice).ceil() as usize + 1,
+    );
+    let lognormal = LogNormal::new(
+        material.remanence_a_per_m.max(1e-30).ln(),
+        material.remanence_log_sigma,
+    )
+    .unwrap_or_else(|_| LogNormal::new(0.0, 0.0).expect("valid parameters"));
     let knots: Vec<[f64; 3]> = (0..lx * ly)
         .map(|_| {
             let dir: [f64; 3] = UnitSphere.sample(rng);
-            let mag = if material.remanence_a_per_m > 0.0 { lognormal.sample(rng) } else { 0.0 };
+            let mag = if material.remanence_a_per_m > 0.0 {
+                lognormal.sample(rng)
+            } else {
+                0.0
+            };
             dir.map(|d| d * mag)
         })
         .collect();
     for j in 0..ny {
         for i in 0..nx {
-            let (x, y) = (x0 + (i as f64 + 0.5) * mesh.cell_m, y0 + (j as f64 + 0.5) * mesh.cell_m);
+            let (x, y) = (
+                x0 + (i as f64 + 0.5) * mesh.cell_m,
+                y0 + (j as f64 + 0.5) * mesh.cell_m,
+            );
             let (u, v) = ((x - x0) / lattice, (y - y0) / lattice);
-            let (iu, iv) = ((u.floor() as usize).min(lx - 2), (v.floor() as usize).min(ly - 2));
+            let (iu, iv) = (
+                (u.floor() as usize).min(lx - 2),
+                (v.floor() as usize).min(ly - 2),
+            );
             let (fu, fv) = (u - iu as f64, v - iv as f64);
             let k = |a: usize, b: usize| knots[b * lx + a];
             let rem: [f64; 3] = std::array::from_fn(|c| {
-                (1.0 - fu) * (1.0 - fv) * k(iu, iv)[c] + fu * (1.0 - fv) * k(iu + 1, iv)[c] + (1.0 - fu) * fv * k(iu, iv + 1)[c] + fu * fv * k(iu + 1, iv + 1)[c]
+                (1.0 - fu) * (1.0 - fv) * k(iu, iv)[c]
+                    + fu * (1.0 - fv) * k(iu + 1, iv)[c]
+                    + (1.0 - fu) * fv * k(iu, iv + 1)[c]
+                    + fu * fv * k(iu + 1, iv + 1)[c]
             });
             out.push(Dipole {
                 position: [x, y, -mesh.depth_m],
@@ -143,7 +178,12 @@ pub fn rack_members(block: &crate::world::RackBlock) -> Vec<Member> {
         for frame in 0..=block.bays {
             let x = block.origin_m[0] + frame as f64 * block.bay_length_m;
             for &fy in &faces {
-                out.push(Member { a: [x, y0 + fy, 0.0], b: [x, y0 + fy, block.height_m], section_m2: up_a, width_m: block.upright_width_m });
+                out.push(Member {
+                    a: [x, y0 + fy, 0.0],
+                    b: [x, y0 + fy, block.height_m],
+                    section_m2: up_a,
+                    width_m: block.upright_width_m,
+                });
             }
         }
         for bay in 0..block.bays {
@@ -172,7 +212,10 @@ pub fn pillar_members(p: &crate::world::Pillars, center: [f64; 2]) -> Vec<Member
     (0..p.bars)
         .map(|k| {
             let s = k as f64 / p.bars as f64 * 8.0 * half;
-            let (side, t) = ((s / (2.0 * half)).floor() as usize % 4, s % (2.0 * half) - half);
+            let (side, t) = (
+                (s / (2.0 * half)).floor() as usize % 4,
+                s % (2.0 * half) - half,
+            );
             let (dx, dy) = match side {
                 0 => (-half + (t + half), -half),
                 1 => (half, -half + (t + half)),
@@ -208,7 +251,12 @@ pub fn conveyor_members(c: &crate::world::Conveyor) -> Vec<Member> {
         for k in 0..=legs {
             let t = (k as f64 * c.leg_spacing_m).min(len);
             let (x, y) = (s[0] + ux * t + ox, s[1] + uy * t + oy);
-            out.push(Member { a: [x, y, 0.0], b: [x, y, c.height_m], section_m2: c.leg_section_cm2 * 1e-4, width_m: c.leg_width_m });
+            out.push(Member {
+                a: [x, y, 0.0],
+                b: [x, y, c.height_m],
+                section_m2: c.leg_section_cm2 * 1e-4,
+                width_m: c.leg_width_m,
+            });
         }
     }
     out
@@ -219,7 +267,11 @@ pub fn demagnetizing_factors(length: f64, width: f64) -> (f64, f64) {
     let k = (length / width).max(1.0);
     // The prolate-spheroid expression, exact for k → ∞ and 1/3 at k = 1 only
     // approximately; clamp into its physical range.
-    let along = if k > 1.5 { ((2.0 * k).ln() - 1.0) / (k * k) } else { 1.0 / 3.0 };
+    let along = if k > 1.5 {
+        ((2.0 * k).ln() - 1.0) / (k * k)
+    } else {
+        1.0 / 3.0
+    };
     let along = along.clamp(0.0, 1.0 / 3.0);
     (along, (1.0 - along) / 2.0)
 }
@@ -241,14 +293,23 @@ fn expand_member(
     let chi = material.susceptibility;
     let (chi_a, chi_t) = (chi / (1.0 + n_along * chi), chi / (1.0 + n_across * chi));
     let h_along = dot(h_earth, axis);
-    let induced: [f64; 3] = std::array::from_fn(|i| chi_a * h_along * axis[i] + chi_t * (h_earth[i] - h_along * axis[i]));
-    let lognormal = LogNormal::new(material.remanence_a_per_m.max(1e-30).ln(), material.remanence_log_sigma)
-        .unwrap_or_else(|_| LogNormal::new(0.0, 0.0).expect("valid parameters"));
+    let induced: [f64; 3] = std::array::from_fn(|i| {
+        chi_a * h_along * axis[i] + chi_t * (h_earth[i] - h_along * axis[i])
+    });
+    let lognormal = LogNormal::new(
+        material.remanence_a_per_m.max(1e-30).ln(),
+        material.remanence_log_sigma,
+    )
+    .unwrap_or_else(|_| LogNormal::new(0.0, 0.0).expect("valid parameters"));
     let patches = (length / material.remanence_patch_m).ceil().max(1.0) as usize;
     let remanence: Vec<[f64; 3]> = (0..patches)
         .map(|_| {
             let dir: [f64; 3] = UnitSphere.sample(rng);
-            let mag = if material.remanence_a_per_m > 0.0 { lognormal.sample(rng) } else { 0.0 };
+            let mag = if material.remanence_a_per_m > 0.0 {
+                lognormal.sample(rng)
+            } else {
+                0.0
+            };
             dir.map(|d| d * mag)
         })
         .collect();
@@ -258,8 +319,9 @@ fn expand_member(
     let mut t = 0.0;
     while t < length - 1e-9 {
         let z = m.a[2] + axis[2] * t;
-        let spacing = (magnetics.spacing_m + magnetics.spacing_growth * (z - magnetics.sensor_height_m).abs())
-            .max(magnetics.spacing_m);
+        let spacing = (magnetics.spacing_m
+            + magnetics.spacing_growth * (z - magnetics.sensor_height_m).abs())
+        .max(magnetics.spacing_m);
         let patch = ((t / patch_len + 1e-9).floor() as usize).min(patches - 1);
         let patch_end = ((patch + 1) as f64 * patch_len).min(length);
         let step = spacing.min(patch_end - t);
@@ -273,7 +335,6 @@ fn expand_member(
         t += step;
     }
 }
-
 
 fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
@@ -303,15 +364,33 @@ mod tests {
     fn a_dipole_chain_acts_like_poles_at_its_ends() {
         // A vertical bar magnetized along its axis: outside, B ≈ μ0/4π · q (r̂₊/r₊² − r̂₋/r₋²),
         // q = M A. Check the chain against the two-pole field beside the foot.
-        let m = Member { a: [0.0, 0.0, 0.0], b: [0.0, 0.0, 5.0], section_m2: 5e-4, width_m: 0.09 };
-        let material = Material { susceptibility: 0.0, remanence_a_per_m: 1000.0, remanence_log_sigma: 0.0, remanence_patch_m: 100.0 };
-        let magnetics = Magnetics { seed: 0, spacing_m: 0.02, spacing_growth: 0.0, sensor_height_m: 0.2 };
+        let m = Member {
+            a: [0.0, 0.0, 0.0],
+            b: [0.0, 0.0, 5.0],
+            section_m2: 5e-4,
+            width_m: 0.09,
+        };
+        let material = Material {
+            susceptibility: 0.0,
+            remanence_a_per_m: 1000.0,
+            remanence_log_sigma: 0.0,
+            remanence_patch_m: 100.0,
+        };
+        let magnetics = Magnetics {
+            seed: 0,
+            spacing_m: 0.02,
+            spacing_growth: 0.0,
+            sensor_height_m: 0.2,
+        };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let mut dipoles = Vec::new();
         expand_member(&m, &material, [0.0; 3], &magnetics, &mut rng, &mut dipoles);
         let total: [f64; 3] = std::array::from_fn(|i| dipoles.iter().map(|d| d.moment[i]).sum());
         let m_vec = total.map(|v| v / (5e-4 * 5.0));
-        assert!((norm(m_vec) - 1000.0).abs() < 1e-9, "one patch: |M| is the median");
+        assert!(
+            (norm(m_vec) - 1000.0).abs() < 1e-9,
+            "one patch: |M| is the median"
+        );
         let model = FieldModel::new([0.0; 3], &dipoles);
         let p = [0.5, 0.0, 0.2];
         let q_along = dot(m_vec, [0.0, 0.0, 1.0]) * 5e-4;
@@ -320,7 +399,10 @@ mod tests {
             let n = norm(r);
             r.map(|v| 1e-7 * q * v / n.powi(3))
         };
-        let (top, foot) = (pole([0.0, 0.0, 5.0], q_along), pole([0.0, 0.0, 0.0], -q_along));
+        let (top, foot) = (
+            pole([0.0, 0.0, 5.0], q_along),
+            pole([0.0, 0.0, 0.0], -q_along),
+        );
         let b = model.field(p);
         // Only the axial part of M makes poles at the ends; the transverse part makes
         // a line of dipoles, so compare with a bar magnetized purely along its axis.
@@ -335,12 +417,29 @@ mod tests {
     #[test]
     fn rack_upright_foot_gives_about_a_microtesla_at_half_a_metre() {
         // DESIGN.md's rough figure for the induced part of a 5 cm² upright.
-        let m = Member { a: [0.0, 0.0, 0.0], b: [0.0, 0.0, 5.0], section_m2: 5e-4, width_m: 0.09 };
-        let material = Material { susceptibility: 200.0, remanence_a_per_m: 0.0, remanence_log_sigma: 0.0, remanence_patch_m: 1.0 };
+        let m = Member {
+            a: [0.0, 0.0, 0.0],
+            b: [0.0, 0.0, 5.0],
+            section_m2: 5e-4,
+            width_m: 0.09,
+        };
+        let material = Material {
+            susceptibility: 200.0,
+            remanence_a_per_m: 0.0,
+            remanence_log_sigma: 0.0,
+            remanence_patch_m: 1.0,
+        };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let mut dipoles = Vec::new();
         let h = [0.0, 20e-6 / MU0, -44e-6 / MU0];
-        expand_member(&m, &material, h, &Magnetics::default(), &mut rng, &mut dipoles);
+        expand_member(
+            &m,
+            &material,
+            h,
+            &Magnetics::default(),
+            &mut rng,
+            &mut dipoles,
+        );
         let b = FieldModel::new([0.0; 3], &dipoles).field([0.5, 0.0, 0.0]);
         let ut = norm(b) * 1e6;
         assert!((0.5..2.0).contains(&ut), "{ut} µT");

@@ -71,7 +71,12 @@ pub struct Magnetics {
 
 impl Default for Magnetics {
     fn default() -> Self {
-        Self { seed: 1, spacing_m: 0.1, spacing_growth: 0.3, sensor_height_m: 0.2 }
+        Self {
+            seed: 1,
+            spacing_m: 0.1,
+            spacing_growth: 0.3,
+            sensor_height_m: 0.2,
+        }
     }
 }
 
@@ -252,7 +257,9 @@ impl Route {
         if self.closed {
             pts.extend(self.waypoints_m.first().copied());
         }
-        pts.windows(2).map(|w| ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt()).sum()
+        pts.windows(2)
+            .map(|w| ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt())
+            .sum()
     }
 }
 
@@ -263,7 +270,10 @@ pub const ROUTE_CLEARANCE_M: f64 = 0.6;
 impl World {
     /// Load and validate a world file.
     pub fn from_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.into(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+            path: path.into(),
+            source,
+        })?;
         Self::from_str(&text).map_err(|e| e.in_file(path))
     }
 
@@ -290,17 +300,23 @@ impl World {
     }
 
     pub fn route(&self, name: &str) -> Result<&Route> {
-        self.routes.iter().find(|r| r.name == name).ok_or_else(|| Error::UnknownRoute {
-            name: name.into(),
-            available: self.routes.iter().map(|r| r.name.clone()).collect(),
-        })
+        self.routes
+            .iter()
+            .find(|r| r.name == name)
+            .ok_or_else(|| Error::UnknownRoute {
+                name: name.into(),
+                available: self.routes.iter().map(|r| r.name.clone()).collect(),
+            })
     }
 
     /// The route a run drives when none is named: the first localization route.
     pub fn default_route(&self) -> Result<&Route> {
-        self.routes.iter().find(|r| r.kind == RouteKind::Localization).ok_or_else(|| Error::Invalid {
-            what: format!("world '{}' has no localization route", self.name),
-        })
+        self.routes
+            .iter()
+            .find(|r| r.kind == RouteKind::Localization)
+            .ok_or_else(|| Error::Invalid {
+                what: format!("world '{}' has no localization route", self.name),
+            })
     }
 
     /// Earth's field, T.
@@ -316,7 +332,11 @@ impl World {
             for row in 0..block.rows {
                 let y0 = block.origin_m[1] + row as f64 * block.row_pitch_m;
                 out.push(Obstacle {
-                    center_m: [block.origin_m[0] + length / 2.0, y0 + block.depth_m / 2.0, block.height_m / 2.0],
+                    center_m: [
+                        block.origin_m[0] + length / 2.0,
+                        y0 + block.depth_m / 2.0,
+                        block.height_m / 2.0,
+                    ],
                     half_extents_m: [length / 2.0, block.depth_m / 2.0, block.height_m / 2.0],
                     kind: ObstacleKind::Rack,
                 });
@@ -326,7 +346,11 @@ impl World {
             for p in &pillars.positions_m {
                 out.push(Obstacle {
                     center_m: [p[0], p[1], pillars.height_m / 2.0],
-                    half_extents_m: [pillars.size_m / 2.0, pillars.size_m / 2.0, pillars.height_m / 2.0],
+                    half_extents_m: [
+                        pillars.size_m / 2.0,
+                        pillars.size_m / 2.0,
+                        pillars.height_m / 2.0,
+                    ],
                     kind: ObstacleKind::Pillar,
                 });
             }
@@ -334,9 +358,17 @@ impl World {
         for c in &self.conveyors {
             let (dx, dy) = (c.end_m[0] - c.start_m[0], c.end_m[1] - c.start_m[1]);
             // Conveyors run along x or y (validated), so their box is axis-aligned.
-            let (hx, hy) = if dx.abs() > dy.abs() { (dx.abs() / 2.0, c.width_m / 2.0) } else { (c.width_m / 2.0, dy.abs() / 2.0) };
+            let (hx, hy) = if dx.abs() > dy.abs() {
+                (dx.abs() / 2.0, c.width_m / 2.0)
+            } else {
+                (c.width_m / 2.0, dy.abs() / 2.0)
+            };
             out.push(Obstacle {
-                center_m: [(c.start_m[0] + c.end_m[0]) / 2.0, (c.start_m[1] + c.end_m[1]) / 2.0, c.height_m / 2.0],
+                center_m: [
+                    (c.start_m[0] + c.end_m[0]) / 2.0,
+                    (c.start_m[1] + c.end_m[1]) / 2.0,
+                    c.height_m / 2.0,
+                ],
                 half_extents_m: [hx, hy, c.height_m / 2.0],
                 kind: ObstacleKind::Conveyor,
             });
@@ -350,7 +382,11 @@ impl World {
                 ([-t, sy / 2.0, h], [t, sy / 2.0, h]),
                 ([sx + t, sy / 2.0, h], [t, sy / 2.0, h]),
             ] {
-                out.push(Obstacle { center_m: c, half_extents_m: e, kind: ObstacleKind::Wall });
+                out.push(Obstacle {
+                    center_m: c,
+                    half_extents_m: e,
+                    kind: ObstacleKind::Wall,
+                });
             }
         }
         out
@@ -362,7 +398,9 @@ impl World {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(Error::Invalid { what: format!("{name} must be a positive number, got {v}") })
+                Err(Error::Invalid {
+                    what: format!("{name} must be a positive number, got {v}"),
+                })
             }
         };
         positive("size_m[0]", self.size_m[0])?;
@@ -375,16 +413,26 @@ impl World {
             return invalid("magnetics.spacing_growth must be ≥ 0".into());
         }
         for (name, m) in &self.materials {
-            if !(m.susceptibility >= 0.0 && m.remanence_a_per_m >= 0.0 && m.remanence_log_sigma >= 0.0) {
-                return invalid(format!("material '{name}': susceptibility and remanence must be ≥ 0"));
+            if !(m.susceptibility >= 0.0
+                && m.remanence_a_per_m >= 0.0
+                && m.remanence_log_sigma >= 0.0)
+            {
+                return invalid(format!(
+                    "material '{name}': susceptibility and remanence must be ≥ 0"
+                ));
             }
-            positive(&format!("material '{name}' remanence_patch_m"), m.remanence_patch_m)?;
+            positive(
+                &format!("material '{name}' remanence_patch_m"),
+                m.remanence_patch_m,
+            )?;
         }
         let material = |owner: &str, name: &str| -> Result<()> {
             if self.materials.contains_key(name) {
                 Ok(())
             } else {
-                Err(Error::Invalid { what: format!("{owner} uses unknown material '{name}'") })
+                Err(Error::Invalid {
+                    what: format!("{owner} uses unknown material '{name}'"),
+                })
             }
         };
         for r in &self.racks {
@@ -402,16 +450,26 @@ impl World {
                 positive(&format!("racks '{}' {k}", r.name), v)?;
             }
             if r.rows == 0 || r.bays == 0 {
-                return invalid(format!("racks '{}' needs at least one row and one bay", r.name));
+                return invalid(format!(
+                    "racks '{}' needs at least one row and one bay",
+                    r.name
+                ));
             }
         }
         for p in &self.pillars {
             material(&format!("pillars '{}'", p.name), &p.material)?;
-            for (k, v) in [("size_m", p.size_m), ("height_m", p.height_m), ("bar_diameter_mm", p.bar_diameter_mm)] {
+            for (k, v) in [
+                ("size_m", p.size_m),
+                ("height_m", p.height_m),
+                ("bar_diameter_mm", p.bar_diameter_mm),
+            ] {
                 positive(&format!("pillars '{}' {k}", p.name), v)?;
             }
             if p.bars < 4 || 2.0 * p.cover_m >= p.size_m || p.rebar_base_z_m >= p.height_m {
-                return invalid(format!("pillars '{}': need ≥ 4 bars, cover < size/2, rebar base below the top", p.name));
+                return invalid(format!(
+                    "pillars '{}': need ≥ 4 bars, cover < size/2, rebar base below the top",
+                    p.name
+                ));
             }
         }
         for c in &self.conveyors {
@@ -431,18 +489,32 @@ impl World {
             if (dx != 0.0) == (dy != 0.0) {
                 return invalid(format!("conveyor '{}' must run along x or along y", c.name));
             }
-            if c.motors.iter().any(|m| !(0.0..=1.0).contains(&m.at) || !m.moment_am2.is_finite()) {
-                return invalid(format!("conveyor '{}': motor 'at' must be in [0, 1]", c.name));
+            if c.motors
+                .iter()
+                .any(|m| !(0.0..=1.0).contains(&m.at) || !m.moment_am2.is_finite())
+            {
+                return invalid(format!(
+                    "conveyor '{}': motor 'at' must be in [0, 1]",
+                    c.name
+                ));
             }
         }
         for f in &self.floor_mesh {
             material(&format!("floor_mesh '{}'", f.name), &f.material)?;
-            for (k, v) in [("depth_m", f.depth_m), ("cell_m", f.cell_m), ("bar_diameter_mm", f.bar_diameter_mm), ("bar_pitch_m", f.bar_pitch_m)] {
+            for (k, v) in [
+                ("depth_m", f.depth_m),
+                ("cell_m", f.cell_m),
+                ("bar_diameter_mm", f.bar_diameter_mm),
+                ("bar_pitch_m", f.bar_pitch_m),
+            ] {
                 positive(&format!("floor_mesh '{}' {k}", f.name), v)?;
             }
             let [[x0, x1], [y0, y1]] = f.region_m;
             if !(x1 > x0 && y1 > y0) || ((x1 - x0) / f.cell_m) * ((y1 - y0) / f.cell_m) > 4e6 {
-                return invalid(format!("floor_mesh '{}': region must be non-empty and hold at most 4 million cells", f.name));
+                return invalid(format!(
+                    "floor_mesh '{}': region must be non-empty and hold at most 4 million cells",
+                    f.name
+                ));
             }
         }
         let mut names = std::collections::BTreeSet::new();
@@ -452,10 +524,16 @@ impl World {
                 return invalid(format!("route '{}' is defined twice", route.name));
             }
             if !(route.speed_mps > 0.0 && route.speed_mps <= 3.0) {
-                return invalid(format!("route '{}': speed_mps must be in (0, 3] (the Scout Mini's top speed)", route.name));
+                return invalid(format!(
+                    "route '{}': speed_mps must be in (0, 3] (the Scout Mini's top speed)",
+                    route.name
+                ));
             }
             if route.waypoints_m.len() < 2 {
-                return invalid(format!("route '{}' needs at least two waypoints", route.name));
+                return invalid(format!(
+                    "route '{}' needs at least two waypoints",
+                    route.name
+                ));
             }
             let mut pts = route.waypoints_m.clone();
             if route.closed {
@@ -473,8 +551,15 @@ impl World {
                 }
                 for p in [w[0], w[1]] {
                     let margin = ROUTE_CLEARANCE_M;
-                    if p[0] < margin || p[1] < margin || p[0] > self.size_m[0] - margin || p[1] > self.size_m[1] - margin {
-                        return invalid(format!("route '{}' waypoint {p:?} is within {margin} m of the walls", route.name));
+                    if p[0] < margin
+                        || p[1] < margin
+                        || p[0] > self.size_m[0] - margin
+                        || p[1] > self.size_m[1] - margin
+                    {
+                        return invalid(format!(
+                            "route '{}' waypoint {p:?} is within {margin} m of the walls",
+                            route.name
+                        ));
                     }
                 }
             }
@@ -506,7 +591,12 @@ fn segment_box_distance(a: [f64; 2], b: [f64; 2], o: &Obstacle) -> f64 {
 
 /// 1-based line of a byte offset.
 pub(crate) fn line_of(text: &str, offset: usize) -> usize {
-    text.as_bytes().iter().take(offset).filter(|&&c| c == b'\n').count() + 1
+    text.as_bytes()
+        .iter()
+        .take(offset)
+        .filter(|&&c| c == b'\n')
+        .count()
+        + 1
 }
 
 /// The warehouse world, embedded so `magsim demo` needs no files.

@@ -10,7 +10,10 @@ use magsim_msgs as msgs;
 use sim::run::{RunConfig, RunSummary};
 
 pub fn warehouse() -> (sim::world::World, String) {
-    (sim::world::World::warehouse(), sim::world::WAREHOUSE_TOML.to_string())
+    (
+        sim::world::World::warehouse(),
+        sim::world::WAREHOUSE_TOML.to_string(),
+    )
 }
 
 /// Generate a warehouse run into `dir/name`.
@@ -18,7 +21,8 @@ pub fn generate(dir: &Path, name: &str, config: &RunConfig) -> (PathBuf, RunSumm
     let (world, text) = warehouse();
     let robot = sim::robot::Robot::scout_mini();
     let out = dir.join(name);
-    let summary = sim::run::generate(&world, &text, &robot, config, &out, &mut |_, _| {}).expect("generation succeeds");
+    let summary = sim::run::generate(&world, &text, &robot, config, &out, &mut |_, _| {})
+        .expect("generation succeeds");
     (out, summary)
 }
 
@@ -34,11 +38,21 @@ pub fn read_log(path: &Path) -> Log {
     let mut topics: BTreeMap<String, Vec<(u64, String, Vec<u8>)>> = BTreeMap::new();
     for message in mcap::MessageStream::new(&bytes).expect("valid MCAP") {
         let message = message.expect("message decodes");
-        let schema = message.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default();
+        let schema = message
+            .channel
+            .schema
+            .as_ref()
+            .map(|s| s.name.clone())
+            .unwrap_or_default();
         assert_eq!(message.channel.message_encoding, "cdr");
-        topics.entry(message.channel.topic.clone()).or_default().push((message.log_time, schema, message.data.into_owned()));
+        topics
+            .entry(message.channel.topic.clone())
+            .or_default()
+            .push((message.log_time, schema, message.data.into_owned()));
     }
-    let summary = mcap::Summary::read(&bytes).expect("summary").expect("has a summary");
+    let summary = mcap::Summary::read(&bytes)
+        .expect("summary")
+        .expect("has a summary");
     let mut metadata = BTreeMap::new();
     for index in &summary.metadata_indexes {
         let m = mcap::read::metadata(&bytes, index).expect("metadata");
@@ -49,7 +63,11 @@ pub fn read_log(path: &Path) -> Log {
         let a = mcap::read::attachment(&bytes, index).expect("attachment");
         attachments.insert(a.name.clone(), a.data.into_owned());
     }
-    Log { topics, metadata, attachments }
+    Log {
+        topics,
+        metadata,
+        attachments,
+    }
 }
 
 pub fn decode_all<M: msgs::RosMessage>(log: &Log, topic: &str) -> Vec<(u64, M)> {
@@ -58,8 +76,16 @@ pub fn decode_all<M: msgs::RosMessage>(log: &Log, topic: &str) -> Vec<(u64, M)> 
         .unwrap_or_else(|| panic!("topic {topic} present"))
         .iter()
         .map(|(t, schema, data)| {
-            assert_eq!(schema, M::SCHEMA.name, "{topic} has type {}", M::SCHEMA.name);
-            (*t, msgs::decode::<M>(data).unwrap_or_else(|e| panic!("{topic}: {e}")))
+            assert_eq!(
+                schema,
+                M::SCHEMA.name,
+                "{topic} has type {}",
+                M::SCHEMA.name
+            );
+            (
+                *t,
+                msgs::decode::<M>(data).unwrap_or_else(|e| panic!("{topic}: {e}")),
+            )
         })
         .collect()
 }
