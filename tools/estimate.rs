@@ -171,7 +171,6 @@ pub fn run(args: EstimateArgs) -> Result<()> {
         args.precalibration.as_deref(),
         args.seed,
     )?;
-    let t = nalgebra::Vector3::new(0.0, 0.0, z0);
     let mut log = sim::log::LogWriter::create(&args.out)?;
     let mut meta = BTreeMap::new();
     meta.insert("method".into(), args.method.clone());
@@ -208,7 +207,7 @@ pub fn run(args: EstimateArgs) -> Result<()> {
     {
         let stamp = msgs::Time::from_nanos(*t_ns);
         let pose = nalgebra::Isometry3::from_parts(
-            nalgebra::Translation3::new(e.pose.x, e.pose.y, t.z),
+            nalgebra::Translation3::new(e.pose.x, e.pose.y, z0),
             nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, e.pose.yaw),
         );
         log.write(

@@ -41,7 +41,7 @@ pub fn precalibrate(log: &Path, map: &GridMap, seed: u64) -> Result<(Vec<Calibra
             let m = map.sample_at([q.x, q.y, q.z]);
             let g: Vector3<f64> = map_from_sensor.rotation.inverse() * m.b_ut;
             let w = 1.0 / (0.04 + m.sigma_ut.powi(2));
-            let h = crate::pf::regressor(&raw);
+            let h = crate::localizer::regressor(&raw);
             a[i] += h.transpose() * h * w;
             b[i] += h.transpose() * g * w;
         }
@@ -53,14 +53,13 @@ pub fn precalibrate(log: &Path, map: &GridMap, seed: u64) -> Result<(Vec<Calibra
             what: format!("only {used} frames with poses on the map: too few to calibrate"),
         });
     }
-    let theta0 = SVector::<f64, 12>::from_column_slice(&Calibration::identity().theta());
+    let theta0 = Calibration::identity().vector();
     let calib = (0..n)
         .map(|i| {
             // A whisper of prior toward (I, 0) keeps unobservable directions finite.
             let ai = a[i] + SMatrix::<f64, 12, 12>::identity() * 1e-6;
             let bi = b[i] + theta0 * 1e-6;
-            let t = ai.cholesky().map(|c| c.solve(&bi)).unwrap_or(theta0);
-            Calibration::from_theta(&std::array::from_fn(|k| t[k]))
+            Calibration::from_vector(&ai.cholesky().map(|c| c.solve(&bi)).unwrap_or(theta0))
         })
         .collect();
     Ok((calib, used))

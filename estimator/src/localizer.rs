@@ -5,7 +5,7 @@
 //! with its pose and calibration estimate. The driver interpolates odometry to the
 //! frames, times each step, and collects the results.
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
 use crate::log::{OdomSample, RobotInput};
 
@@ -65,6 +65,22 @@ pub fn wrap(a: f64) -> f64 {
     a
 }
 
+/// 12 × 12 and 12-vectors over θ.
+pub type M12 = SMatrix<f64, 12, 12>;
+pub type V12 = SVector<f64, 12>;
+
+/// The 3 × 12 regressor H(B_raw) of Eq. 7: `C · B_raw + b = H θ`.
+pub fn regressor(raw: &Vector3<f64>) -> SMatrix<f64, 3, 12> {
+    let mut h = SMatrix::<f64, 3, 12>::zeros();
+    for r in 0..3 {
+        for k in 0..3 {
+            h[(r, 3 * r + k)] = raw[k];
+        }
+        h[(r, 9 + r)] = 1.0;
+    }
+    h
+}
+
 /// One sensor's calibration θ: `B_env_in_sensor = C · B_raw + b`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Calibration {
@@ -90,6 +106,15 @@ impl Calibration {
             t[9 + r] = self.b_ut[r];
         }
         t
+    }
+
+    /// θ as a vector, for the least-squares and Kalman filters.
+    pub fn vector(&self) -> V12 {
+        V12::from_column_slice(&self.theta())
+    }
+
+    pub fn from_vector(v: &V12) -> Self {
+        Self::from_theta(&std::array::from_fn(|k| v[k]))
     }
 
     pub fn from_theta(t: &[f64; 12]) -> Self {
@@ -168,6 +193,17 @@ pub fn drive(localizer: &mut dyn Localizer, input: &RobotInput) -> Run {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn regressor_reproduces_the_affine_model() {
+        let c = Calibration {
+            c: Matrix3::new(1.1, 0.02, -0.03, 0.01, 0.9, 0.05, -0.02, 0.04, 1.05),
+            b_ut: Vector3::new(3.0, -7.0, 12.0),
+        };
+        let raw = Vector3::new(21.0, -4.0, -43.0);
+        assert!((regressor(&raw) * c.vector() - c.apply(&raw)).norm() < 1e-12);
+        assert_eq!(Calibration::from_vector(&c.vector()), c);
+    }
 
     #[test]
     fn planar_algebra() {

@@ -14,12 +14,14 @@
 //!   constant noise every particle's Kalman covariance and gain evolve identically;
 //!   one covariance per sensor is kept and only the means are per particle.
 
-use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+use nalgebra::{Matrix3, SMatrix, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 
-use crate::localizer::{rot_z, wrap, Calibration, Estimate, Localizer, Planar};
+use crate::localizer::{
+    regressor, rot_z, wrap, Calibration, Estimate, Localizer, Planar, M12, V12,
+};
 use crate::map::GridMap;
 
 /// Particle filter settings.
@@ -68,21 +70,6 @@ impl Default for PfConfig {
     }
 }
 
-type M12 = SMatrix<f64, 12, 12>;
-type V12 = SVector<f64, 12>;
-
-/// The 3 × 12 regressor of Eq. 7.
-pub fn regressor(raw: &Vector3<f64>) -> SMatrix<f64, 3, 12> {
-    let mut h = SMatrix::<f64, 3, 12>::zeros();
-    for r in 0..3 {
-        for k in 0..3 {
-            h[(r, 3 * r + k)] = raw[k];
-        }
-        h[(r, 9 + r)] = 1.0;
-    }
-    h
-}
-
 /// PF (`rbpf = false`) or RBPF (`rbpf = true`).
 pub struct ParticleFilter {
     config: PfConfig,
@@ -101,6 +88,8 @@ pub struct ParticleFilter {
     since_update: (f64, f64, Planar),
     rng: rand_chacha::ChaCha8Rng,
     estimate: Planar,
+    /// The calibration estimate, recomputed only when the particles change.
+    calibration_estimate: Vec<Calibration>,
 }
 
 impl ParticleFilter {
@@ -127,7 +116,7 @@ impl ParticleFilter {
             })
             .collect();
         let n = extrinsics.len();
-        let theta0 = V12::from_column_slice(&Calibration::identity().theta());
+        let theta0 = Calibration::identity().vector();
         let mut p0 = M12::zeros();
         for k in 0..12 {
             p0[(k, k)] = if k < 9 {
@@ -153,6 +142,7 @@ impl ParticleFilter {
             since_update: (0.0, 0.0, Planar::default()),
             rng,
             estimate: start,
+            calibration_estimate: vec![Calibration::identity(); n],
             poses,
             config,
         }
@@ -160,6 +150,7 @@ impl ParticleFilter {
 
     /// A fixed calibration for PF (identity unless set, e.g. from a pre-calibration).
     pub fn with_calibration(mut self, calibration: Vec<Calibration>) -> Self {
+        self.calibration_estimate = calibration.clone();
         self.calibration = calibration;
         self
     }
@@ -359,6 +350,7 @@ impl Localizer for ParticleFilter {
             self.update(readings_ut);
             self.since_update = (0.0, 0.0, Planar::default());
             self.estimate = self.mean_pose();
+            self.calibration_estimate = self.mean_calibration();
         } else {
             self.since_update = (d, a, acc);
             // Between updates the estimate follows odometry.
@@ -366,7 +358,7 @@ impl Localizer for ParticleFilter {
         }
         Estimate {
             pose: self.estimate,
-            calibration: self.mean_calibration(),
+            calibration: self.calibration_estimate.clone(),
             residual_ut: 0.0,
         }
     }

@@ -32,7 +32,7 @@
 
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
-use crate::localizer::{rot_z, Calibration, Estimate, Localizer, Planar};
+use crate::localizer::{regressor, rot_z, Calibration, Estimate, Localizer, Planar, M12};
 use crate::map::GridMap;
 
 /// RoSLAC settings.
@@ -103,9 +103,6 @@ impl Default for RoslacConfig {
     }
 }
 
-type M12 = SMatrix<f64, 12, 12>;
-type V12 = SVector<f64, 12>;
-
 /// Gradient of ½ Σ ‖C B_raw + b − g‖² / n with respect to C and b (Eq. 17 without
 /// the regularisation).
 pub fn calibration_gradient(
@@ -153,10 +150,9 @@ pub struct Roslac {
     last_odom: Option<Planar>,
     travelled_m: f64,
     history: std::collections::VecDeque<Past>,
-    sgd: Vec<Calibration>,
     /// RLS information matrix and vector per sensor.
     rls_a: Vec<M12>,
-    rls_c: Vec<V12>,
+    rls_c: Vec<crate::localizer::V12>,
     rls: Vec<Calibration>,
 }
 
@@ -171,7 +167,7 @@ impl Roslac {
     ) -> Self {
         let n = extrinsics.len();
         let prior = config.rls_prior;
-        let theta0 = V12::from_column_slice(&Calibration::identity().theta());
+        let theta0 = Calibration::identity().vector();
         Self {
             map,
             extrinsics,
@@ -180,7 +176,6 @@ impl Roslac {
             last_odom: None,
             travelled_m: 0.0,
             history: Default::default(),
-            sgd: vec![Calibration::identity(); n],
             rls_a: vec![M12::identity() * prior; n],
             rls_c: vec![theta0 * prior; n],
             rls: vec![Calibration::identity(); n],
@@ -354,27 +349,14 @@ impl Roslac {
             // Samples where the map is unsure teach the calibration little.
             let s2 = self.config.residual_sigma_ut.powi(2);
             let weight = s2 / (s2 + map_sigma * map_sigma);
-            // H = [Bᵀ 0 0 1 0 0; 0 Bᵀ 0 0 1 0; 0 0 Bᵀ 0 0 1] (Eq. 7)
-            let mut hm = SMatrix::<f64, 3, 12>::zeros();
-            for r in 0..3 {
-                for k in 0..3 {
-                    hm[(r, 3 * r + k)] = raw[k];
-                }
-                hm[(r, 9 + r)] = 1.0;
-            }
+            let hm = regressor(&raw); // Eq. 7
             let f = self.config.rls_forgetting;
             self.rls_a[i] = self.rls_a[i] * f + hm.transpose() * hm * weight;
             self.rls_c[i] = self.rls_c[i] * f + hm.transpose() * g * weight;
             if let Some(theta) = self.rls_a[i].cholesky().map(|c| c.solve(&self.rls_c[i])) {
-                let t: [f64; 12] = std::array::from_fn(|k| theta[k]);
-                self.rls[i] = Calibration::from_theta(&t);
+                self.rls[i] = Calibration::from_vector(&theta);
             }
         }
-    }
-
-    /// The RLS information matrix of sensor `i` (for observability diagnostics).
-    pub fn calibration_information(&self, i: usize) -> &M12 {
-        &self.rls_a[i]
     }
 }
 
@@ -414,7 +396,6 @@ impl Localizer for Roslac {
             residual = r;
         }
         self.pose = pose;
-        self.sgd = calib;
         // 4. RLS post-filter (Eq. 22–25).
         self.post_filter(readings_ut);
         Estimate {

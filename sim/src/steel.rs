@@ -362,8 +362,8 @@ mod tests {
 
     #[test]
     fn a_dipole_chain_acts_like_poles_at_its_ends() {
-        // A vertical bar magnetized along its axis: outside, B ≈ μ0/4π · q (r̂₊/r₊² − r̂₋/r₋²),
-        // q = M A. Check the chain against the two-pole field beside the foot.
+        // A vertical bar magnetized along its axis (induced by a vertical H, no
+        // remanence): outside, B ≈ μ0/4π · q (r̂₊/r₊² − r̂₋/r₋²), q = M A.
         let m = Member {
             a: [0.0, 0.0, 0.0],
             b: [0.0, 0.0, 5.0],
@@ -371,8 +371,8 @@ mod tests {
             width_m: 0.09,
         };
         let material = Material {
-            susceptibility: 0.0,
-            remanence_a_per_m: 1000.0,
+            susceptibility: 100.0,
+            remanence_a_per_m: 0.0,
             remanence_log_sigma: 0.0,
             remanence_patch_m: 100.0,
         };
@@ -384,34 +384,38 @@ mod tests {
         };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let mut dipoles = Vec::new();
-        expand_member(&m, &material, [0.0; 3], &magnetics, &mut rng, &mut dipoles);
-        let total: [f64; 3] = std::array::from_fn(|i| dipoles.iter().map(|d| d.moment[i]).sum());
-        let m_vec = total.map(|v| v / (5e-4 * 5.0));
+        expand_member(
+            &m,
+            &material,
+            [0.0, 0.0, 40.0],
+            &magnetics,
+            &mut rng,
+            &mut dipoles,
+        );
+        let (n_along, _) = demagnetizing_factors(5.0, 0.09);
+        let m_z = 100.0 / (1.0 + n_along * 100.0) * 40.0;
+        let total_z: f64 = dipoles.iter().map(|d| d.moment[2]).sum();
         assert!(
-            (norm(m_vec) - 1000.0).abs() < 1e-9,
-            "one patch: |M| is the median"
+            (total_z / (5e-4 * 5.0) - m_z).abs() < 1e-9 * m_z,
+            "the chain carries M·V"
         );
+        let q = m_z * 5e-4;
         let model = FieldModel::new([0.0; 3], &dipoles);
-        let p = [0.5, 0.0, 0.2];
-        let q_along = dot(m_vec, [0.0, 0.0, 1.0]) * 5e-4;
-        let pole = |at: [f64; 3], q: f64| {
-            let r = sub(p, at);
-            let n = norm(r);
-            r.map(|v| 1e-7 * q * v / n.powi(3))
-        };
-        let (top, foot) = (
-            pole([0.0, 0.0, 5.0], q_along),
-            pole([0.0, 0.0, 0.0], -q_along),
-        );
-        let b = model.field(p);
-        // Only the axial part of M makes poles at the ends; the transverse part makes
-        // a line of dipoles, so compare with a bar magnetized purely along its axis.
-        if (m_vec[2].abs() / 1000.0) > 0.99 {
-            for i in 0..3 {
-                assert!((b[i] - top[i] - foot[i]).abs() < 0.02 * norm(foot));
-            }
+        for p in [[0.5, 0.0, 0.2], [0.3, 0.4, -0.3], [1.0, 0.0, 2.5]] {
+            let pole = |at: [f64; 3], q: f64| {
+                let r = sub(p, at);
+                let n = norm(r);
+                r.map(|v| 1e-7 * q * v / n.powi(3))
+            };
+            let (top, foot) = (pole([0.0, 0.0, 5.0], q), pole([0.0, 0.0, 0.0], -q));
+            let b = model.field(p);
+            let expected: [f64; 3] = std::array::from_fn(|i| top[i] + foot[i]);
+            let err = norm(sub(b, expected));
+            assert!(
+                err < 0.01 * norm(expected),
+                "at {p:?}: {b:?} vs {expected:?}"
+            );
         }
-        assert!(b.iter().all(|v| v.is_finite()));
     }
 
     #[test]
