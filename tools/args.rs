@@ -110,6 +110,11 @@ pub struct EstimateArgs {
     /// Seed of the start-pose noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// RoSLAC settings (TOML with any of `estimator::roslac::RoslacConfig`'s
+    /// fields, e.g. `degenerate_gradient_ut_per_m = 0.0`); the rest keep their
+    /// defaults.
+    #[arg(long = "roslac-config")]
+    pub roslac_config: Option<PathBuf>,
     /// Output estimate log (.mcap).
     #[arg(long)]
     pub out: PathBuf,

@@ -168,6 +168,7 @@ fn compare(
                     method,
                     (input == "pcal").then_some(pcal_path.as_path()),
                     seed,
+                    Default::default(),
                 )?;
                 let pairs: Vec<(Vector3<f64>, Vector3<f64>)> = outcome
                     .run

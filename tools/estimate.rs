@@ -39,6 +39,7 @@ pub fn estimate(
     method: &str,
     precalibration: Option<&std::path::Path>,
     seed: u64,
+    roslac: estimator::roslac::RoslacConfig,
 ) -> Result<Outcome> {
     let mut input = estimator::log::read_robot_input(log)?;
     if let Some(damage) = &input.report.damage {
@@ -127,11 +128,7 @@ pub fn estimate(
             method == "rbpf",
         )),
         _ => Box::new(estimator::roslac::Roslac::new(
-            Default::default(),
-            map,
-            extrinsics,
-            start,
-            t.z,
+            roslac, map, extrinsics, start, t.z,
         )),
     };
     let mut run = drive(localizer.as_mut(), &input);
@@ -156,8 +153,26 @@ pub fn estimate(
     })
 }
 
+/// Read RoSLAC settings from a TOML file (unknown keys are errors).
+pub fn read_roslac_config(path: &std::path::Path) -> Result<estimator::roslac::RoslacConfig> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let config: estimator::roslac::RoslacConfig = toml::from_str(&text).map_err(|e| {
+        let line = e
+            .span()
+            .map(|s| format!(":{}", text[..s.start].matches('\n').count() + 1))
+            .unwrap_or_default();
+        anyhow::anyhow!("{}{line}: {}", path.display(), e.message())
+    })?;
+    Ok(config)
+}
+
 pub fn run(args: EstimateArgs) -> Result<()> {
     crate::generate::check_output(&args.out)?;
+    let roslac = match &args.roslac_config {
+        Some(path) => read_roslac_config(path)?,
+        None => Default::default(),
+    };
     let Outcome {
         run,
         input,
@@ -170,6 +185,7 @@ pub fn run(args: EstimateArgs) -> Result<()> {
         &args.method,
         args.precalibration.as_deref(),
         args.seed,
+        roslac,
     )?;
     let mut log = sim::log::LogWriter::create(&args.out)?;
     let mut meta = BTreeMap::new();
@@ -226,6 +242,7 @@ pub fn run(args: EstimateArgs) -> Result<()> {
             .iter()
             .filter(|r| r.is_none())
             .count() as u32;
+        let d = e.degeneracy;
         log.write(
             msgs::topics::ESTIMATE_DIAGNOSTICS,
             *t_ns,
@@ -238,6 +255,20 @@ pub fn run(args: EstimateArgs) -> Result<()> {
                 frame_ms: *ms,
                 residual_ut: e.residual_ut,
                 skipped_readings: skipped,
+                gradient_ut_per_m: msgs::FixedF64(
+                    d.map_or([f64::NAN; 2], |d| d.conditioning.gradients_ut_per_m),
+                ),
+                weakest_direction: msgs::FixedF64(d.map_or([f64::NAN; 2], |d| {
+                    let u = d.conditioning.directions.column(0);
+                    [u[0], u[1]]
+                })),
+                information_per_m2: msgs::FixedF64(
+                    d.map_or([f64::NAN; 2], |d| d.information_per_m2),
+                ),
+                yaw_gradient_ut_per_rad: d
+                    .map_or(f64::NAN, |d| d.conditioning.yaw_gradient_ut_per_rad),
+                suppressed_directions: d.map_or(0, |d| d.suppressed),
+                degenerate: d.is_some_and(|d| d.degenerate),
             },
         )?;
         if k % 100 == 0 || k == last {

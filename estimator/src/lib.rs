@@ -17,6 +17,7 @@ pub mod gp;
 pub mod localizer;
 pub mod log;
 pub mod map;
+pub mod observability;
 pub mod pf;
 pub mod roslac;
 pub mod score;

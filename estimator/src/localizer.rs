@@ -136,6 +136,69 @@ pub struct Estimate {
     pub calibration: Vec<Calibration>,
     /// Diagnostics: mean calibrated residual against the map, µT.
     pub residual_ut: f64,
+    /// How well the frame's readings determined the pose (RoSLAC; `None` for
+    /// localizers that do not report it).
+    pub degeneracy: Option<Degeneracy>,
+}
+
+/// The conditioning of a frame's pose update.
+///
+/// From the window's pose information (see [`crate::observability`]): the RMS
+/// field gradient along the weakest and the strongest floor direction. A direction
+/// whose gradient is below the threshold is *degenerate*: the readings barely
+/// change along it, so residual biases of tenths of a µT (map error, calibration
+/// error) would move the estimate by metres. The frame is flagged and the
+/// localizer leaves such directions to odometry.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Degeneracy {
+    pub conditioning: crate::observability::XyConditioning,
+    /// Fisher information along the weakest and strongest floor direction for the
+    /// localizer's reading σ, 1/m² (the xy eigenvalues of Σ JᵀJ / σ²).
+    pub information_per_m2: [f64; 2],
+    /// Floor directions left to odometry: 0, 1 (the weakest) or 2.
+    pub suppressed: u8,
+    pub degenerate: bool,
+}
+
+impl Default for Degeneracy {
+    fn default() -> Self {
+        Self {
+            conditioning: crate::observability::XyConditioning {
+                gradients_ut_per_m: [0.0; 2],
+                directions: nalgebra::Matrix2::identity(),
+                yaw_gradient_ut_per_rad: 0.0,
+            },
+            information_per_m2: [0.0; 2],
+            suppressed: 0,
+            degenerate: false,
+        }
+    }
+}
+
+impl Degeneracy {
+    /// Classify accumulated pose information against `threshold_ut_per_m`, for
+    /// readings of noise `sigma_ut`.
+    pub fn of(
+        info: &crate::observability::PoseInformation,
+        threshold_ut_per_m: f64,
+        sigma_ut: f64,
+    ) -> Self {
+        let conditioning = info.conditioning();
+        let suppressed = conditioning
+            .gradients_ut_per_m
+            .iter()
+            .filter(|&&g| g < threshold_ut_per_m)
+            .count() as u8;
+        let n = info.readings as f64;
+        Self {
+            conditioning,
+            information_per_m2: conditioning
+                .gradients_ut_per_m
+                .map(|g| g * g * n / (sigma_ut * sigma_ut)),
+            suppressed,
+            degenerate: suppressed > 0,
+        }
+    }
 }
 
 /// Predict with odometry, update with readings, report: the shared interface.

@@ -360,6 +360,7 @@ impl Localizer for ParticleFilter {
             pose: self.estimate,
             calibration: self.calibration_estimate.clone(),
             residual_ut: 0.0,
+            degeneracy: None,
         }
     }
 }

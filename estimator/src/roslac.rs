@@ -30,10 +30,13 @@
 //! - Residuals are weighted by the map's own σ where it has one (a GP map), with a
 //!   Huber loss; the RLS down-weights samples where the map is unsure.
 
-use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+use nalgebra::{Matrix3, SVector, Vector3};
 
-use crate::localizer::{regressor, rot_z, Calibration, Estimate, Localizer, Planar, M12};
+use crate::localizer::{
+    regressor, rot_z, Calibration, Degeneracy, Estimate, Localizer, Planar, M12,
+};
 use crate::map::GridMap;
+use crate::observability::{PoseInformation, SensorPrediction};
 
 /// RoSLAC settings.
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
@@ -79,6 +82,12 @@ pub struct RoslacConfig {
     /// biased contributions would then stay for ever; on the warehouse forgetting
     /// them halves e_θ (10-minute run, random distortions: 1.69 → 0.93 µT).
     pub rls_forgetting: f64,
+    /// A floor direction whose RMS field gradient over the window is below this is
+    /// degenerate, µT/m. Default 1.0. Its readings are left out of the pose update
+    /// (odometry carries the pose along it), and the RLS does not forget in such
+    /// frames, so directions of θ a flat stretch does not excite keep what was
+    /// learnt before it. 0 turns the handling off.
+    pub degenerate_gradient_ut_per_m: f64,
 }
 
 impl Default for RoslacConfig {
@@ -99,6 +108,7 @@ impl Default for RoslacConfig {
             rls_prior: 1.0,
             huber_k: 2.0,
             rls_forgetting: 0.9998,
+            degenerate_gradient_ut_per_m: 1.0,
         }
     }
 }
@@ -217,40 +227,10 @@ impl Roslac {
         per_sensor
     }
 
-    /// Predicted field in the sensor frame for a window sample at pose `x`, and its
-    /// Jacobian with respect to (x, y, yaw).
-    fn predict(&self, x: &Planar, s: &Sample) -> (Vector3<f64>, SMatrix<f64, 3, 3>) {
-        let (g, j, _) = self.predict_with_sigma(x, s);
-        (g, j)
-    }
-
-    /// [`Roslac::predict`] plus the map's σ at the sensor (µT).
-    fn predict_with_sigma(
-        &self,
-        x: &Planar,
-        s: &Sample,
-    ) -> (Vector3<f64>, SMatrix<f64, 3, 3>, f64) {
-        let r_yaw = rot_z(x.yaw);
-        let p_rot = r_yaw * s.p_in_base;
-        let p = Vector3::new(x.x, x.y, self.z0) + p_rot;
-        let r_sensor = r_yaw * s.r_in_base;
-        let m = self.map.sample_at([p.x, p.y, p.z]);
-        let g = r_sensor.transpose() * m.b_ut;
-        let rt_grad = r_sensor.transpose() * m.grad;
-        let dpsi_p = Vector3::new(-p_rot.y, p_rot.x, 0.0); // e_z × R_z p
-                                                           // d/dψ R_z(ψ)ᵀ v = −[e_z]× R_z(ψ)ᵀ v
-        let rt_b = r_yaw.transpose() * m.b_ut;
-        let d_rt = Vector3::new(rt_b.y, -rt_b.x, 0.0); // −e_z × v
-        let dg_dpsi = rt_grad * dpsi_p + s.r_in_base.transpose() * d_rt;
-        (
-            g,
-            SMatrix::<f64, 3, 3>::from_columns(&[
-                rt_grad.column(0).into(),
-                rt_grad.column(1).into(),
-                dg_dpsi,
-            ]),
-            m.sigma_ut,
-        )
+    /// Predicted field in the sensor frame for a window sample at pose `x`, its
+    /// Jacobian with respect to (x, y, yaw), and the map's σ there (µT).
+    fn predict(&self, x: &Planar, s: &Sample) -> SensorPrediction {
+        crate::observability::predict(&self.map, x, self.z0, &s.r_in_base, &s.p_in_base)
     }
 
     /// Eq. 15–17: preconditioned mini-batch descent of one sensor's θ on the window.
@@ -258,7 +238,10 @@ impl Roslac {
         if samples.is_empty() {
             return;
         }
-        let targets: Vec<Vector3<f64>> = samples.iter().map(|s| self.predict(pose, s).0).collect();
+        let targets: Vec<Vector3<f64>> = samples
+            .iter()
+            .map(|s| self.predict(pose, s).field_ut)
+            .collect();
         let n = samples.len() as f64;
         let b2 = samples.iter().map(|s| s.raw_ut.norm_squared()).sum::<f64>() / n / 3.0;
         let raw: Vec<Vector3<f64>> = samples.iter().map(|s| s.raw_ut).collect();
@@ -270,14 +253,15 @@ impl Roslac {
         }
     }
 
-    /// Eq. 18–21: Gauss-Newton of the pose with the odometry prior.
+    /// Eq. 18–21: Gauss-Newton of the pose with the odometry prior, updating only
+    /// the floor directions the window's field can see (see [`Degeneracy`]).
     fn gauss_newton(
         &self,
         pose: Planar,
         prediction: &Planar,
         window: &[Vec<Sample>],
         calib: &[Calibration],
-    ) -> (Planar, f64) {
+    ) -> (Planar, f64, Degeneracy) {
         let mut x = pose;
         let s2 = self.config.residual_sigma_ut.powi(2);
         let prior = SVector::<f64, 3>::new(
@@ -286,25 +270,20 @@ impl Roslac {
             self.config.prior_yaw_rad.powi(-2),
         );
         let mut mean_residual = 0.0;
+        let mut degeneracy = Degeneracy::default();
         for _ in 0..self.config.gn_iterations {
-            let mut h = SMatrix::<f64, 3, 3>::from_diagonal(&prior);
-            let dx_prior = SVector::<f64, 3>::new(
-                x.x - prediction.x,
-                x.y - prediction.y,
-                crate::localizer::wrap(x.yaw - prediction.yaw),
-            );
-            let mut g = SVector::<f64, 3>::from_iterator(
-                prior.iter().zip(dx_prior.iter()).map(|(p, d)| p * d),
-            );
+            let (mut h, mut g) = (Matrix3::zeros(), Vector3::zeros());
+            let mut info = PoseInformation::default();
             let (mut sum_r, mut count) = (0.0, 0.0);
             for (samples, theta) in window.iter().zip(calib) {
                 for s in samples {
-                    let (pred, dpred, map_sigma) = self.predict_with_sigma(&x, s);
-                    let r = theta.apply(&s.raw_ut) - pred;
-                    let j = -dpred; // ∂r/∂x
-                                    // Weight by reading and map uncertainty, with a Huber loss so that
-                                    // a map error of several σ cannot drag the pose.
-                    let var = s2 + map_sigma * map_sigma;
+                    let p = self.predict(&x, s);
+                    let r = theta.apply(&s.raw_ut) - p.field_ut;
+                    let j = -p.jacobian; // ∂r/∂x
+                    info.add(&j);
+                    // Weight by reading and map uncertainty, with a Huber loss so that
+                    // a map error of several σ cannot drag the pose.
+                    let var = s2 + p.map_sigma_ut * p.map_sigma_ut;
                     let z = r.norm() / var.sqrt();
                     let w = if z > self.config.huber_k {
                         self.config.huber_k / z
@@ -318,6 +297,26 @@ impl Roslac {
                 }
             }
             mean_residual = if count > 0.0 { sum_r / count } else { 0.0 };
+            // Degenerate floor directions: drop the readings' say in them, so the
+            // odometry prior alone carries the pose there.
+            degeneracy = Degeneracy::of(
+                &info,
+                self.config.degenerate_gradient_ut_per_m,
+                self.config.residual_sigma_ut,
+            );
+            let mut keep = Matrix3::identity();
+            for k in 0..degeneracy.suppressed as usize {
+                let u = degeneracy.conditioning.directions.column(k);
+                let u = Vector3::new(u[0], u[1], 0.0);
+                keep -= u * u.transpose();
+            }
+            let h = keep * h * keep + Matrix3::from_diagonal(&prior);
+            let dx_prior = Vector3::new(
+                x.x - prediction.x,
+                x.y - prediction.y,
+                crate::localizer::wrap(x.yaw - prediction.yaw),
+            );
+            let g = keep * g + prior.component_mul(&dx_prior);
             let Some(dx) = h.cholesky().map(|c| c.solve(&(-g))) else {
                 break;
             };
@@ -330,12 +329,12 @@ impl Roslac {
                 break;
             }
         }
-        (x, mean_residual)
+        (x, mean_residual, degeneracy)
     }
 
     /// Eq. 22–25: add the current frame to each sensor's least squares at the
     /// optimized pose.
-    fn post_filter(&mut self, readings: &[Option<Vector3<f64>>]) {
+    fn post_filter(&mut self, readings: &[Option<Vector3<f64>>], degenerate: bool) {
         let pose = self.pose;
         for i in 0..self.extrinsics.len() {
             let Some(raw) = readings[i] else { continue };
@@ -345,12 +344,22 @@ impl Roslac {
                 p_in_base: p_m,
                 raw_ut: raw,
             };
-            let (g, _, map_sigma) = self.predict_with_sigma(&pose, &s);
+            let SensorPrediction {
+                field_ut: g,
+                map_sigma_ut: map_sigma,
+                ..
+            } = self.predict(&pose, &s);
             // Samples where the map is unsure teach the calibration little.
             let s2 = self.config.residual_sigma_ut.powi(2);
             let weight = s2 / (s2 + map_sigma * map_sigma);
             let hm = regressor(&raw); // Eq. 7
-            let f = self.config.rls_forgetting;
+                                      // In a flat stretch the readings excite only some directions of θ;
+                                      // forgetting there would let the others decay to the prior.
+            let f = if degenerate {
+                1.0
+            } else {
+                self.config.rls_forgetting
+            };
             self.rls_a[i] = self.rls_a[i] * f + hm.transpose() * hm * weight;
             self.rls_c[i] = self.rls_c[i] * f + hm.transpose() * g * weight;
             if let Some(theta) = self.rls_a[i].cholesky().map(|c| c.solve(&self.rls_c[i])) {
@@ -384,6 +393,7 @@ impl Localizer for Roslac {
         // 3. Alternating optimization.
         let mut pose = prediction;
         let mut residual = 0.0;
+        let mut degeneracy = Degeneracy::default();
         let mut calib: Vec<Calibration> = self.rls.clone();
         for _ in 0..self.config.alternations {
             // a. calibration by gradient descent (Eq. 15–17), warm-started from the RLS θ
@@ -391,17 +401,19 @@ impl Localizer for Roslac {
                 self.descend(theta, samples, &pose);
             }
             // b. pose by Gauss-Newton (Eq. 18–21)
-            let (x, r) = self.gauss_newton(pose, &prediction, &window, &calib);
+            let (x, r, d) = self.gauss_newton(pose, &prediction, &window, &calib);
             pose = x;
             residual = r;
+            degeneracy = d;
         }
         self.pose = pose;
         // 4. RLS post-filter (Eq. 22–25).
-        self.post_filter(readings_ut);
+        self.post_filter(readings_ut, degeneracy.degenerate);
         Estimate {
             pose: self.pose,
             calibration: self.rls.clone(),
             residual_ut: residual,
+            degeneracy: Some(degeneracy),
         }
     }
 }
@@ -437,7 +449,7 @@ mod tests {
             raw_ut: Vector3::zeros(),
         };
         let x = Planar::new(3.3, 4.1, 0.7);
-        let (_, j) = roslac.predict(&x, &s);
+        let j = roslac.predict(&x, &s).jacobian;
         let h = 1e-6;
         for k in 0..3 {
             let mut xp = x;
@@ -456,7 +468,8 @@ mod tests {
                     xm.yaw -= h
                 }
             }
-            let fd = (roslac.predict(&xp, &s).0 - roslac.predict(&xm, &s).0) / (2.0 * h);
+            let fd =
+                (roslac.predict(&xp, &s).field_ut - roslac.predict(&xm, &s).field_ut) / (2.0 * h);
             for a in 0..3 {
                 assert!(
                     (j[(a, k)] - fd[a]).abs() < 1e-4 * (1.0 + fd[a].abs()),

@@ -277,6 +277,20 @@ pub struct EstimatorDiagnostics {
     pub residual_ut: f64,
     /// Readings missing or not finite in this frame.
     pub skipped_readings: u32,
+    /// RMS field gradient over the estimator's window along the weakest and the
+    /// strongest floor direction, µT/m (NaN if the method does not report it).
+    pub gradient_ut_per_m: FixedF64<2>,
+    /// The weakest floor direction, a unit vector in `map`.
+    pub weakest_direction: FixedF64<2>,
+    /// Fisher information of the window's readings along those two directions,
+    /// 1/m² (the xy eigenvalues of Σ JᵀJ / σ², ascending).
+    pub information_per_m2: FixedF64<2>,
+    /// RMS change of the readings per radian of heading, µT/rad.
+    pub yaw_gradient_ut_per_rad: f64,
+    /// Floor directions whose readings were left out (odometry carried them).
+    pub suppressed_directions: u8,
+    /// Some floor direction is degenerate (gradient below the method's threshold).
+    pub degenerate: bool,
 }
 
 /// A ROS 2 message type magsim logs: its full name and schema text.
