@@ -1,0 +1,283 @@
+//! Property tests (proptest) across random sensor distortions and seeds.
+//!
+//! - RoSLAC from identity: for random C and b per sensor in the documented ranges
+//!   (C's diagonal 1 ± 0.15, off-diagonal ± 0.1, b ± 30 µT per axis, as
+//!   `--distortion random` draws them), on a two-minute warehouse lap with the true
+//!   map, the ATE stays ≤ 0.15 m, the mean e_θ ≤ 2.0 µT and the mean C-diagonal
+//!   error ≤ 0.02 (the paper's Table III reports C-diagonal errors below 0.02 and
+//!   e_θ ≈ 1 µT after longer drives). The distortion is drawn as deviations from
+//!   identity, so a failing case shrinks towards a small distortion. The readings
+//!   are the log's true field in each sensor frame put through the generator's own
+//!   distortion model (`sim::sensors::Distortion`) and σ = 0.2 µT noise: the same
+//!   raw readings `magsim generate` would write for that distortion.
+//! - The generator: the distortion model inverts exactly; the noise has the σ it is
+//!   given; a run is byte-for-byte determined by its seed.
+//!
+//! `MAGSIM_PROPTEST_CASES` sets the number of RoSLAC cases (default 32; the other
+//! properties scale with it). Each RoSLAC case prints its figures and the worst so
+//! far (`cargo test --test properties -- --nocapture`).
+
+mod common;
+
+use std::path::PathBuf;
+use std::sync::{Mutex, OnceLock};
+
+use estimator::localizer::{drive, Planar};
+use magsim_msgs as msgs;
+use nalgebra::{Matrix3, Vector3};
+use proptest::prelude::*;
+use rand::SeedableRng;
+
+fn cases() -> u32 {
+    std::env::var("MAGSIM_PROPTEST_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(32)
+}
+
+/// The base run (identity sensors), its true per-sensor fields and a true-field map.
+struct Base {
+    _dir: tempfile::TempDir,
+    input: estimator::log::RobotInput,
+    /// Per frame, per sensor: the true field in the sensor frame, µT.
+    truth_ut: Vec<Vec<Vector3<f64>>>,
+    truth: estimator::log::Truth,
+    map: estimator::map::GridMap,
+    start: Planar,
+    z0: f64,
+}
+
+fn base() -> &'static Base {
+    static BASE: OnceLock<Base> = OnceLock::new();
+    BASE.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let config = sim::run::RunConfig {
+            seed: 4,
+            duration_s: Some(120.0),
+            distortion: sim::sensors::DistortionSpec::Identity,
+            ..Default::default()
+        };
+        let (log, _) = common::generate(dir.path(), "base.mcap", &config);
+        let input = estimator::log::read_robot_input(&log).unwrap();
+        let mut by_time: std::collections::BTreeMap<u64, Vec<Vector3<f64>>> = Default::default();
+        let n = input.sensors.len();
+        estimator::log::read_messages(&log, |topic, t, data| {
+            if let Some(i) = topic
+                .strip_prefix("/truth/mag/")
+                .and_then(|s| s.parse::<usize>().ok())
+            {
+                let m: msgs::MagneticField = msgs::decode(data).unwrap();
+                by_time
+                    .entry(t)
+                    .or_insert_with(|| vec![Vector3::zeros(); n])[i] =
+                    common::vec3(&m.magnetic_field) * 1e6;
+            }
+        })
+        .unwrap();
+        let truth_ut = input
+            .frames
+            .iter()
+            .map(|f| by_time[&f.t_ns].clone())
+            .collect();
+        let truth = estimator::log::read_truth(&log).unwrap();
+        // The true field on the map grid, over the lap's part of the floor.
+        let world = sim::world::World::warehouse();
+        let field = sim::field::TiledField::new(
+            sim::field::FieldModel::new(world.earth_field_t(), &sim::steel::world_dipoles(&world)),
+            [[0.0, world.size_m[0]], [0.0, world.size_m[1]]],
+            Default::default(),
+        );
+        let map = estimator::map::GridMap::sample(
+            [2.0, 7.0],
+            0.1,
+            421,
+            161,
+            vec![0.1, 0.2, 0.3],
+            "truth",
+            |p| field.field(p).map(|b| b * 1e6),
+        );
+        let first = truth.poses.values().next().unwrap();
+        let t = first.translation.vector;
+        Base {
+            _dir: dir,
+            input,
+            truth_ut,
+            map,
+            start: Planar::new(t.x, t.y, first.rotation.euler_angles().2),
+            z0: t.z,
+            truth,
+        }
+    })
+}
+
+/// A distortion drawn as a deviation from identity (shrinks towards identity).
+fn distortion() -> impl Strategy<Value = sim::sensors::Distortion> {
+    (
+        prop::array::uniform9(-1.0f64..1.0),
+        prop::array::uniform3(-30.0f64..30.0),
+    )
+        .prop_map(|(dc, b)| {
+            let c = Matrix3::from_fn(|i, j| {
+                if i == j {
+                    1.0 + 0.15 * dc[3 * i + j]
+                } else {
+                    0.1 * dc[3 * i + j]
+                }
+            });
+            sim::sensors::Distortion::new(c, Vector3::from(b))
+                .expect("diagonally dominant C is invertible")
+        })
+}
+
+/// Worst figures over the cases run: (ATE, e_θ, C-diagonal error).
+static WORST: Mutex<(f64, f64, f64)> = Mutex::new((0.0, 0.0, 0.0));
+
+fn roslac_case(distortions: &[sim::sensors::Distortion], noise_seed: u64) -> (f64, f64, f64) {
+    let base = base();
+    let noise = sim::sensors::Noise::new(0.2).unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(noise_seed);
+    let mut input = base.input.clone();
+    for (frame, truth) in input.frames.iter_mut().zip(&base.truth_ut) {
+        for ((r, d), b) in frame.readings_ut.iter_mut().zip(distortions).zip(truth) {
+            *r = Some(d.distort(b) + noise.sample(&mut rng));
+        }
+    }
+    let extrinsics = input
+        .sensors
+        .iter()
+        .map(|s| {
+            (
+                s.base_from_sensor
+                    .rotation
+                    .to_rotation_matrix()
+                    .into_inner(),
+                s.base_from_sensor.translation.vector,
+            )
+        })
+        .collect();
+    let mut roslac = estimator::roslac::Roslac::new(
+        Default::default(),
+        base.map.clone(),
+        extrinsics,
+        base.start,
+        base.z0,
+    );
+    let run = drive(&mut roslac, &input);
+    let pairs: Vec<_> = run
+        .t_ns
+        .iter()
+        .zip(&run.estimates)
+        .filter_map(|(t, e)| {
+            let g = base.truth.poses.get(t)?.translation.vector;
+            Some((Vector3::new(e.pose.x, e.pose.y, g.z), g))
+        })
+        .collect();
+    let (ate, _, _) = estimator::score::ate(&pairs);
+    let last = run.estimates.last().unwrap();
+    let mut e_theta = 0.0;
+    let mut c_diag = 0.0;
+    for (est, truth) in last.calibration.iter().zip(distortions) {
+        let dc = est.c - truth.c;
+        let db = est.b_ut - truth.b_ut;
+        e_theta += (dc.norm_squared() + db.norm_squared()).sqrt();
+        c_diag += (0..3).map(|k| dc[(k, k)].abs()).sum::<f64>() / 3.0;
+    }
+    let n = distortions.len() as f64;
+    (ate, e_theta / n, c_diag / n)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig {
+        cases: cases(),
+        max_shrink_iters: 64,
+        failure_persistence: None,
+        ..ProptestConfig::default()
+    })]
+
+    #[test]
+    fn roslac_calibrates_random_distortions_from_identity(
+        distortions in prop::collection::vec(distortion(), 8),
+        noise_seed in any::<u64>(),
+    ) {
+        let (ate, e_theta, c_diag) = roslac_case(&distortions, noise_seed);
+        {
+            let mut w = WORST.lock().unwrap();
+            *w = (w.0.max(ate), w.1.max(e_theta), w.2.max(c_diag));
+            eprintln!(
+                "case: ATE {ate:.3} m, e_θ {e_theta:.2} µT, C-diagonal {c_diag:.4}; worst so far {:.3} m, {:.2} µT, {:.4}",
+                w.0, w.1, w.2
+            );
+        }
+        prop_assert!(ate <= 0.15, "ATE {ate:.3} m");
+        prop_assert!(e_theta <= 2.0, "e_θ {e_theta:.2} µT");
+        prop_assert!(c_diag <= 0.02, "C-diagonal error {c_diag:.4}");
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig {
+        cases: cases() * 8,
+        failure_persistence: None,
+        ..ProptestConfig::default()
+    })]
+
+    #[test]
+    fn distortion_model_inverts_exactly(
+        d in distortion(),
+        field in prop::array::uniform3(-80.0f64..80.0),
+    ) {
+        let b = Vector3::from(field);
+        let raw = d.distort(&b);
+        let back = d.correct(&raw);
+        prop_assert!((back - b).norm() <= 1e-12 * (1.0 + b.norm()), "{b} → {raw} → {back}");
+        // And the estimator's θ form is the same map.
+        let theta = estimator::localizer::Calibration { c: d.c, b_ut: d.b_ut };
+        prop_assert!((theta.apply(&raw) - b).norm() <= 1e-12 * (1.0 + b.norm()));
+    }
+
+    #[test]
+    fn noise_has_the_sigma_it_is_given(sigma in 0.01f64..2.0, seed in any::<u64>()) {
+        let noise = sim::sensors::Noise::new(sigma).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let n = 20_000;
+        let (mut sum, mut sum2) = (Vector3::zeros(), Vector3::zeros());
+        for _ in 0..n {
+            let v = noise.sample(&mut rng);
+            sum += v;
+            sum2 += v.component_mul(&v);
+        }
+        for k in 0..3 {
+            let mean = sum[k] / n as f64;
+            let std = (sum2[k] / n as f64 - mean * mean).sqrt();
+            // 5 σ bounds on the sample mean and standard deviation.
+            prop_assert!(mean.abs() <= 5.0 * sigma / (n as f64).sqrt(), "mean {mean}");
+            prop_assert!((std / sigma - 1.0).abs() <= 5.0 / (2.0 * n as f64).sqrt(), "std {std} vs {sigma}");
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig {
+        cases: (cases() / 8).max(4),
+        failure_persistence: None,
+        ..ProptestConfig::default()
+    })]
+
+    #[test]
+    fn a_run_is_determined_by_its_seed(seed in any::<u64>()) {
+        let dir = tempfile::tempdir().unwrap();
+        let config = sim::run::RunConfig {
+            seed,
+            duration_s: Some(0.5),
+            distortion: sim::sensors::DistortionSpec::Random,
+            ..Default::default()
+        };
+        let (a, _) = common::generate(dir.path(), "a.mcap", &config);
+        let (b, _) = common::generate(dir.path(), "b.mcap", &config);
+        let other = sim::run::RunConfig { seed: seed.wrapping_add(1), ..config.clone() };
+        let (c, _) = common::generate(dir.path(), "c.mcap", &other);
+        let read = |p: &PathBuf| std::fs::read(p).unwrap();
+        prop_assert!(read(&a) == read(&b), "seed {seed}: two runs differ");
+        prop_assert!(read(&a) != read(&c), "seeds {seed} and {}: the same bytes", seed.wrapping_add(1));
+    }
+}
