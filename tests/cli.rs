@@ -279,3 +279,109 @@ fn an_interrupted_run_leaves_no_file() {
         "no file, temporary or final"
     );
 }
+
+#[test]
+fn observability_writes_readable_pictures_and_refuses_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let world = Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/flat_hall.toml");
+    let (w, d) = (world.to_str().unwrap(), dir.path());
+    let log = d.join("run.mcap");
+    let map = d.join("map.mcap");
+    let out = d.join("obs");
+    for args in [
+        vec![
+            "generate",
+            "--world",
+            w,
+            "--duration",
+            "50",
+            "--out",
+            log.to_str().unwrap(),
+        ],
+        vec![
+            "map",
+            "--truth",
+            "--world",
+            w,
+            "--out",
+            map.to_str().unwrap(),
+        ],
+        vec![
+            "observability",
+            "--map",
+            map.to_str().unwrap(),
+            "--world",
+            w,
+            "--log",
+            log.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    ] {
+        let (ok, _, err) = magsim(&args);
+        assert!(ok, "{args:?}: {err}");
+    }
+    for name in [
+        "localizability.png",
+        "route_information.png",
+        "calibration_excitation.png",
+    ] {
+        let bytes = std::fs::read(out.join(name)).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{name} is a PNG");
+        assert!(
+            bytes.len() > 20_000,
+            "{name} has content: {} bytes",
+            bytes.len()
+        );
+    }
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("observability.json")).unwrap()).unwrap();
+    // The bare middle of the flat hall is degenerate, the meshed ends are not.
+    let floor = summary["degenerate_floor_fraction"].as_f64().unwrap();
+    assert!(
+        (0.25..0.5).contains(&floor),
+        "degenerate floor fraction {floor}"
+    );
+    let route = &summary["route"];
+    assert_eq!(
+        route["uniform_field_unobservable"]
+            .as_array()
+            .unwrap()
+            .len(),
+        3
+    );
+    assert!(route["map_field_unobservable"]
+        .as_array()
+        .unwrap()
+        .is_empty());
+
+    // Bad input: one line naming the file, no panic.
+    let not_a_map = d.join("not_a_map.mcap");
+    std::fs::write(&not_a_map, b"not an mcap").unwrap();
+    let (ok, _, err) = magsim(&[
+        "observability",
+        "--map",
+        not_a_map.to_str().unwrap(),
+        "--out",
+        d.join("x").to_str().unwrap(),
+    ]);
+    assert!(
+        !ok && err.contains("not_a_map.mcap")
+            && err.lines().count() == 1
+            && !err.contains("panicked"),
+        "{err}"
+    );
+    let (ok, _, err) = magsim(&[
+        "observability",
+        "--map",
+        map.to_str().unwrap(),
+        "--step-m",
+        "-1",
+        "--out",
+        d.join("y").to_str().unwrap(),
+    ]);
+    assert!(
+        !ok && err.contains("--step-m"),
+        "negative step refused: {err}"
+    );
+}

@@ -31,6 +31,9 @@ pub enum Command {
     Calibrate(CalibrateArgs),
     /// Every method on raw and pre-calibrated readings: the paper's Tables I and II.
     Compare(CompareArgs),
+    /// Pictures of what the array can observe: localizability over the floor,
+    /// information along a route, the calibration directions it excites.
+    Observability(crate::observability::ObservabilityArgs),
 }
 
 #[derive(Args, Debug)]

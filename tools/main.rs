@@ -7,6 +7,8 @@ mod compare;
 mod estimate;
 mod generate;
 mod map;
+mod observability;
+mod plot;
 mod progress;
 mod score;
 mod sources;
@@ -30,6 +32,7 @@ fn main() -> std::process::ExitCode {
         args::Command::Score(a) => score::run(a),
         args::Command::Calibrate(a) => calibrate::run(a),
         args::Command::Compare(a) => compare::run(a),
+        args::Command::Observability(a) => observability::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

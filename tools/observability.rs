@@ -1,0 +1,452 @@
+//! `magsim observability`: what a magnetometer array can observe, as pictures.
+//!
+//! - `localizability.png`: over the floor, the array's weakest gradient (the RMS
+//!   field gradient along the least informative floor direction, µT/m; see
+//!   `estimator::observability`) at one heading, with the building drawn in.
+//! - with `--log`: `route_information.png`, the weakest and strongest gradient along
+//!   the logged route against distance, degenerate stretches shaded; and
+//!   `calibration_excitation.png`, the twelve eigenvalues of one sensor's
+//!   calibration information along that route, in a uniform field and in the map's
+//!   field, with the unobservable directions named.
+//! - `observability.json`: the figures behind the pictures.
+//!
+//! Analysis, not estimation: the route's poses are the log's ground truth.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use estimator::localizer::{rot_z, Planar};
+use estimator::observability::{
+    array_pose_information, describe_direction, localizability_grid, CalibrationInformation,
+    Extrinsic,
+};
+use nalgebra::Vector3;
+
+use crate::plot;
+
+#[derive(clap::Args, Debug)]
+pub struct ObservabilityArgs {
+    /// Map (.mcap) from `magsim map`.
+    #[arg(long)]
+    pub map: PathBuf,
+    /// World file, to draw its racks, pillars and conveyors (default: none drawn).
+    #[arg(long)]
+    pub world: Option<PathBuf>,
+    /// A run log: information along its route, and the calibration directions it excites.
+    #[arg(long)]
+    pub log: Option<PathBuf>,
+    /// Heading of the array for the floor map, degrees.
+    #[arg(
+        long = "heading-deg",
+        default_value_t = 0.0,
+        allow_negative_numbers = true
+    )]
+    pub heading_deg: f64,
+    /// Cell of the floor map, m.
+    #[arg(long = "step-m", default_value_t = 0.2, allow_negative_numbers = true)]
+    pub step_m: f64,
+    /// Degeneracy threshold on the weakest gradient, µT/m (RoSLAC's default).
+    #[arg(long, default_value_t = 1.0)]
+    pub threshold: f64,
+    /// Sensor whose calibration excitation is drawn.
+    #[arg(long, default_value_t = 0)]
+    pub sensor: usize,
+    /// Output folder (created).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// What the pictures show, in numbers.
+#[derive(serde::Serialize)]
+pub struct Summary {
+    pub map: String,
+    pub heading_deg: f64,
+    pub threshold_ut_per_m: f64,
+    /// Floor cells (where the array fits on the map, outside obstacles) with a
+    /// degenerate direction.
+    pub degenerate_floor_fraction: f64,
+    pub weakest_gradient_median_ut_per_m: f64,
+    pub route: Option<RouteSummary>,
+    pub pictures: Vec<String>,
+}
+
+#[derive(serde::Serialize)]
+pub struct RouteSummary {
+    pub log: String,
+    pub distance_m: f64,
+    pub degenerate_fraction: f64,
+    pub sensor: String,
+    /// Per-reading calibration information eigenvalues (ascending, scaled θ).
+    pub uniform_field_eigenvalues: Vec<f64>,
+    pub map_field_eigenvalues: Vec<f64>,
+    /// Directions with eigenvalue below 1e-6 in the uniform field.
+    pub uniform_field_unobservable: Vec<String>,
+    pub map_field_unobservable: Vec<String>,
+}
+
+/// Unobservable: per-reading information below this (scaled θ units).
+const UNOBSERVABLE: f64 = 1e-6;
+
+pub fn run(args: ObservabilityArgs) -> Result<()> {
+    anyhow::ensure!(
+        args.step_m.is_finite() && args.step_m > 0.0 && args.step_m <= 5.0,
+        "--step-m must be in (0, 5] m, got {}",
+        args.step_m
+    );
+    anyhow::ensure!(
+        args.threshold.is_finite() && args.threshold > 0.0,
+        "--threshold must be a positive gradient in µT/m, got {}",
+        args.threshold
+    );
+    anyhow::ensure!(args.heading_deg.is_finite(), "--heading-deg must be finite");
+    let map = estimator::map::GridMap::read(&args.map)?;
+    let outlines = match &args.world {
+        Some(path) => plot::outlines(&crate::generate::load_world(Some(path))?.0),
+        None => Vec::new(),
+    };
+    let route = match &args.log {
+        Some(log) => Some(read_route(log)?),
+        None => None,
+    };
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let (extrinsics, z0) = match &route {
+        Some(r) => (r.extrinsics.clone(), r.z0),
+        None => {
+            let robot = sim::robot::Robot::scout_mini();
+            (
+                robot
+                    .sensors
+                    .iter()
+                    .map(|s| {
+                        (
+                            s.base_from_sensor
+                                .rotation
+                                .to_rotation_matrix()
+                                .into_inner(),
+                            s.base_from_sensor.translation.vector,
+                        )
+                    })
+                    .collect(),
+                robot.wheel_radius_m,
+            )
+        }
+    };
+    let summary = write_pictures(&args, &map, &outlines, &extrinsics, z0, route.as_ref())?;
+    let json = args.out.join("observability.json");
+    std::fs::write(&json, serde_json::to_string_pretty(&summary)? + "\n")
+        .with_context(|| format!("cannot write {}", json.display()))?;
+    eprintln!(
+        "wrote {} pictures and observability.json to {}: {:.1} % of the floor degenerate at heading {}°{}",
+        summary.pictures.len(),
+        args.out.display(),
+        summary.degenerate_floor_fraction * 100.0,
+        args.heading_deg,
+        summary
+            .route
+            .as_ref()
+            .map(|r| format!(
+                "; {:.1} % of the route's {:.0} m degenerate",
+                r.degenerate_fraction * 100.0,
+                r.distance_m
+            ))
+            .unwrap_or_default()
+    );
+    Ok(())
+}
+
+/// A logged route: true poses and the robot's extrinsics.
+pub struct Route {
+    pub log: PathBuf,
+    pub poses: Vec<Planar>,
+    pub extrinsics: Vec<Extrinsic>,
+    pub z0: f64,
+}
+
+pub fn read_route(log: &Path) -> Result<Route> {
+    let input = estimator::log::read_robot_input(log)?;
+    let truth = estimator::log::read_truth(log)?;
+    let z0 = truth
+        .poses
+        .values()
+        .next()
+        .map(|p| p.translation.vector.z)
+        .unwrap_or(0.0);
+    let poses = truth
+        .poses
+        .values()
+        .map(|p| {
+            let t = p.translation.vector;
+            Planar::new(t.x, t.y, p.rotation.euler_angles().2)
+        })
+        .collect();
+    let extrinsics = input
+        .sensors
+        .iter()
+        .map(|s| {
+            (
+                s.base_from_sensor
+                    .rotation
+                    .to_rotation_matrix()
+                    .into_inner(),
+                s.base_from_sensor.translation.vector,
+            )
+        })
+        .collect();
+    Ok(Route {
+        log: log.into(),
+        poses,
+        extrinsics,
+        z0,
+    })
+}
+
+pub fn write_pictures(
+    args: &ObservabilityArgs,
+    map: &estimator::map::GridMap,
+    outlines: &[plot::Outline],
+    extrinsics: &[Extrinsic],
+    z0: f64,
+    route: Option<&Route>,
+) -> Result<Summary> {
+    let yaw = args.heading_deg.to_radians();
+    let mut grid = localizability_grid(map, extrinsics, z0, yaw, args.step_m);
+    // Where the robot cannot stand (racks, pillars, conveyors), there is nothing to
+    // localize: leave it blank.
+    for (k, v) in grid.weakest_ut_per_m.iter_mut().enumerate() {
+        let x = grid.origin_m[0] + (k % grid.nx) as f64 * grid.step_m;
+        let y = grid.origin_m[1] + (k / grid.nx) as f64 * grid.step_m;
+        if outlines
+            .iter()
+            .any(|o| x >= o.min[0] && x <= o.max[0] && y >= o.min[1] && y <= o.max[1])
+        {
+            *v = f64::NAN;
+        }
+    }
+    let finite: Vec<f64> = grid
+        .weakest_ut_per_m
+        .iter()
+        .copied()
+        .filter(|v| v.is_finite())
+        .collect();
+    anyhow::ensure!(
+        !finite.is_empty(),
+        "{}: the map is smaller than the array",
+        args.map.display()
+    );
+    let degenerate =
+        finite.iter().filter(|&&v| v < args.threshold).count() as f64 / finite.len() as f64;
+    let mut sorted = finite.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = sorted[sorted.len() / 2];
+    let mut pictures = Vec::new();
+
+    let track: Vec<(f64, f64)> = route
+        .map(|r| r.poses.iter().step_by(10).map(|p| (p.x, p.y)).collect())
+        .unwrap_or_default();
+    let tracks: Vec<plot::Track> = if track.is_empty() {
+        Vec::new()
+    } else {
+        vec![plot::Track {
+            label: "logged route",
+            colour: plot::PALETTE[3],
+            points: &track,
+        }]
+    };
+    let path = args.out.join("localizability.png");
+    plot::heat_map(
+        &path,
+        &format!(
+            "Localizability at heading {}°: weakest field gradient of the array ({:.0} % of the floor below {} µT/m)",
+            args.heading_deg,
+            degenerate * 100.0,
+            args.threshold
+        ),
+        &plot::Grid {
+            origin: [
+                grid.origin_m[0] - grid.step_m / 2.0,
+                grid.origin_m[1] - grid.step_m / 2.0,
+            ],
+            step: grid.step_m,
+            nx: grid.nx,
+            ny: grid.ny,
+            values: &grid.weakest_ut_per_m,
+        },
+        plot::Scale::Log10 {
+            min: 0.1,
+            max: 30.0,
+        },
+        "weakest gradient (µT/m)",
+        outlines,
+        &tracks,
+    )?;
+    pictures.push("localizability.png".to_string());
+
+    let route_summary = match route {
+        Some(r) => Some(route_pictures(args, map, r, &mut pictures)?),
+        None => None,
+    };
+    Ok(Summary {
+        map: args.map.display().to_string(),
+        heading_deg: args.heading_deg,
+        threshold_ut_per_m: args.threshold,
+        degenerate_floor_fraction: degenerate,
+        weakest_gradient_median_ut_per_m: median,
+        route: route_summary,
+        pictures,
+    })
+}
+
+fn route_pictures(
+    args: &ObservabilityArgs,
+    map: &estimator::map::GridMap,
+    route: &Route,
+    pictures: &mut Vec<String>,
+) -> Result<RouteSummary> {
+    anyhow::ensure!(
+        args.sensor < route.extrinsics.len(),
+        "--sensor {} but {} has {} sensors",
+        args.sensor,
+        route.log.display(),
+        route.extrinsics.len()
+    );
+    // Information along the route, one pose in ten (10 Hz).
+    let (mut weakest, mut strongest, mut shade) = (Vec::new(), Vec::new(), Vec::new());
+    let mut travelled = 0.0;
+    let mut last: Option<Planar> = None;
+    let mut flat_from: Option<f64> = None;
+    let mut degenerate = 0usize;
+    let mut on_map = 0usize;
+    for p in route.poses.iter().step_by(10) {
+        if let Some(l) = last {
+            travelled += ((p.x - l.x).powi(2) + (p.y - l.y).powi(2)).sqrt();
+        }
+        last = Some(*p);
+        if !map.contains(p.x, p.y) {
+            continue;
+        }
+        on_map += 1;
+        let c = array_pose_information(map, &route.extrinsics, route.z0, p).conditioning();
+        weakest.push((travelled, c.gradients_ut_per_m[0]));
+        strongest.push((travelled, c.gradients_ut_per_m[1]));
+        let flat = c.gradients_ut_per_m[0] < args.threshold;
+        degenerate += flat as usize;
+        match (flat, flat_from) {
+            (true, None) => flat_from = Some(travelled),
+            (false, Some(a)) => {
+                shade.push((a, travelled));
+                flat_from = None;
+            }
+            _ => {}
+        }
+    }
+    if let Some(a) = flat_from {
+        shade.push((a, travelled));
+    }
+    anyhow::ensure!(
+        on_map > 1,
+        "the route of {} lies off the map",
+        route.log.display()
+    );
+    let path = args.out.join("route_information.png");
+    plot::lines(
+        &path,
+        "Pose information along the route (grey: degenerate, readings cannot fix the position)",
+        "distance along the route (m)",
+        "RMS field gradient (µT/m)",
+        &[
+            plot::Series {
+                label: "weakest floor direction".into(),
+                colour: plot::PALETTE[1],
+                points: &weakest,
+            },
+            plot::Series {
+                label: "strongest floor direction".into(),
+                colour: plot::PALETTE[2],
+                points: &strongest,
+            },
+        ],
+        true,
+        &[(args.threshold, "degeneracy threshold")],
+        &shade,
+    )?;
+    pictures.push("route_information.png".to_string());
+
+    // Calibration excitation of one sensor: the route's rotations in a uniform field
+    // (the map's mean) against the map's own field. Readings are the environment
+    // field in the sensor frame (an ideal sensor: θ's information barely depends
+    // on the distortion for real ones).
+    let (r_m, p_m) = route.extrinsics[args.sensor];
+    let mean = map
+        .values_ut
+        .iter()
+        .fold(Vector3::zeros(), |a, v| a + Vector3::from(*v))
+        / map.values_ut.len() as f64;
+    let (mut uniform, mut anomalous) = (
+        CalibrationInformation::default(),
+        CalibrationInformation::default(),
+    );
+    for p in route.poses.iter().step_by(10) {
+        if !map.contains(p.x, p.y) {
+            continue;
+        }
+        let r_sensor = rot_z(p.yaw) * r_m;
+        uniform.add(&(r_sensor.transpose() * mean));
+        let field = estimator::observability::predict(map, p, route.z0, &r_m, &p_m).field_ut;
+        anomalous.add(&field);
+    }
+    let (u_values, _) = uniform.spectrum();
+    let (a_values, _) = anomalous.spectrum();
+    let describe = |info: &CalibrationInformation| -> Vec<String> {
+        info.unobservable(UNOBSERVABLE)
+            .iter()
+            .map(describe_direction)
+            .collect()
+    };
+    let (u_null, a_null) = (describe(&uniform), describe(&anomalous));
+    let sensor = format!("mag_{}", args.sensor);
+    let mut notes = vec![format!(
+        "Uniform field: {} of 12 directions unobservable{}",
+        u_null.len(),
+        if u_null.is_empty() {
+            String::new()
+        } else {
+            format!(": {}", u_null.join(";  "))
+        }
+    )];
+    notes.push(if a_null.is_empty() {
+        format!(
+            "Map's field: all 12 observable (smallest eigenvalue {:.1e}: anomalies vary B_z and |B| from place to place)",
+            a_values[0]
+        )
+    } else {
+        format!("Map's field: {} unobservable: {}", a_null.len(), a_null.join(";  "))
+    });
+    let path = args.out.join("calibration_excitation.png");
+    plot::log_bars(
+        &path,
+        &format!(
+            "Calibration directions the route excites ({sensor}, eigenvalues of Σ HᵀH per reading)"
+        ),
+        "eigen-direction of θ, weakest to strongest",
+        "information (θ in units of 50 µT)",
+        &(1..=12).map(|k| k.to_string()).collect::<Vec<_>>(),
+        &[
+            ("route in a uniform field".into(), u_values.to_vec()),
+            ("route in the map's field".into(), a_values.to_vec()),
+        ],
+        1e-9,
+        &notes,
+    )?;
+    pictures.push("calibration_excitation.png".to_string());
+    Ok(RouteSummary {
+        log: route.log.display().to_string(),
+        distance_m: travelled,
+        degenerate_fraction: degenerate as f64 / on_map as f64,
+        sensor,
+        uniform_field_eigenvalues: u_values.to_vec(),
+        map_field_eigenvalues: a_values.to_vec(),
+        uniform_field_unobservable: u_null,
+        map_field_unobservable: a_null,
+    })
+}
