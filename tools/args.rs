@@ -34,6 +34,9 @@ pub enum Command {
     /// Pictures of what the array can observe: localizability over the floor,
     /// information along a route, the calibration directions it excites.
     Observability(crate::observability::ObservabilityArgs),
+    /// The whole pipeline on the embedded warehouse in about two minutes: survey,
+    /// map, run, every method, the comparison table, pictures and a Foxglove view.
+    Demo(crate::demo::DemoArgs),
 }
 
 #[derive(Args, Debug)]

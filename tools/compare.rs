@@ -29,7 +29,7 @@ pub struct Row {
     pub frame_ms_mean: f64,
 }
 
-const METHODS: [&str; 3] = ["roslac", "pf", "rbpf"];
+pub const METHODS: [&str; 3] = ["roslac", "pf", "rbpf"];
 /// The paper's warehouse figures (Tables I and II): ATE raw, ATE p-cal, e_θ.
 const PAPER: [(&str, f64, f64, Option<f64>); 3] = [
     ("roslac", 0.087, 0.065, Some(1.017)),
@@ -93,7 +93,7 @@ pub fn run(args: CompareArgs) -> Result<()> {
     Ok(())
 }
 
-fn generate(
+pub fn generate(
     world: &sim::world::World,
     text: &str,
     robot: &sim::robot::Robot,
@@ -162,60 +162,82 @@ fn compare(
         let truth = estimator::log::read_truth(&log)?;
         for method in METHODS {
             for input in ["raw", "pcal"] {
-                let outcome = crate::estimate::estimate(
-                    &log,
-                    &map_path,
-                    method,
-                    (input == "pcal").then_some(pcal_path.as_path()),
-                    seed,
-                    Default::default(),
-                )?;
-                let pairs: Vec<(Vector3<f64>, Vector3<f64>)> = outcome
-                    .run
-                    .t_ns
-                    .iter()
-                    .zip(&outcome.run.estimates)
-                    .filter_map(|(t, e)| {
-                        truth.poses.get(t).map(|g| {
-                            (
-                                Vector3::new(e.pose.x, e.pose.y, outcome.z0),
-                                g.translation.vector,
-                            )
-                        })
-                    })
-                    .collect();
-                let (ate, _, _) = estimator::score::ate(&pairs);
-                let calib_error_ut = (method != "pf")
-                    .then(|| {
-                        let last = outcome.run.estimates.last()?;
-                        let est: Vec<([f64; 9], [f64; 3])> = last
-                            .calibration
-                            .iter()
-                            .map(|c| {
-                                (
-                                    std::array::from_fn(|k| c.c[(k / 3, k % 3)]),
-                                    [c.b_ut.x, c.b_ut.y, c.b_ut.z],
-                                )
-                            })
-                            .collect();
-                        estimator::score::calibration_errors(&est, &truth.calibration)
-                            .map(|(t, _, _)| t.iter().sum::<f64>() / t.len() as f64)
-                    })
-                    .flatten();
-                let (frame_ms_mean, _) = estimator::score::mean_p99(&outcome.run.frame_ms);
-                eprintln!("  {method:6} {input:4}: ATE {ate:.3} m, e_θ {}, {frame_ms_mean:.3} ms per frame", calib_error_ut.map(|v| format!("{v:.3} µT")).unwrap_or_else(|| "—".into()));
-                rows.push(Row {
-                    method: method.into(),
-                    input: input.into(),
-                    seed,
-                    ate_m: ate,
-                    calib_error_ut,
-                    frame_ms_mean,
-                });
+                let (row, _) = evaluate(&log, &map_path, &pcal_path, method, input, seed, &truth)?;
+                rows.push(row);
             }
         }
     }
     Ok(rows)
+}
+
+/// One method on one input (`raw` or `pcal`) of a run: its table row and outcome.
+pub fn evaluate(
+    log: &Path,
+    map_path: &Path,
+    pcal_path: &Path,
+    method: &str,
+    input: &str,
+    seed: u64,
+    truth: &estimator::log::Truth,
+) -> Result<(Row, crate::estimate::Outcome)> {
+    let outcome = crate::estimate::estimate(
+        log,
+        map_path,
+        method,
+        (input == "pcal").then_some(pcal_path),
+        seed,
+        Default::default(),
+    )?;
+    let pairs: Vec<(Vector3<f64>, Vector3<f64>)> = outcome
+        .run
+        .t_ns
+        .iter()
+        .zip(&outcome.run.estimates)
+        .filter_map(|(t, e)| {
+            truth.poses.get(t).map(|g| {
+                (
+                    Vector3::new(e.pose.x, e.pose.y, outcome.z0),
+                    g.translation.vector,
+                )
+            })
+        })
+        .collect();
+    let (ate, _, _) = estimator::score::ate(&pairs);
+    let calib_error_ut = (method != "pf")
+        .then(|| {
+            let last = outcome.run.estimates.last()?;
+            let est: Vec<([f64; 9], [f64; 3])> = last
+                .calibration
+                .iter()
+                .map(|c| {
+                    (
+                        std::array::from_fn(|k| c.c[(k / 3, k % 3)]),
+                        [c.b_ut.x, c.b_ut.y, c.b_ut.z],
+                    )
+                })
+                .collect();
+            estimator::score::calibration_errors(&est, &truth.calibration)
+                .map(|(t, _, _)| t.iter().sum::<f64>() / t.len() as f64)
+        })
+        .flatten();
+    let (frame_ms_mean, _) = estimator::score::mean_p99(&outcome.run.frame_ms);
+    eprintln!(
+        "  {method:6} {input:4}: ATE {ate:.3} m, e_θ {}, {frame_ms_mean:.3} ms per frame",
+        calib_error_ut
+            .map(|v| format!("{v:.3} µT"))
+            .unwrap_or_else(|| "—".into())
+    );
+    Ok((
+        Row {
+            method: method.into(),
+            input: input.into(),
+            seed,
+            ate_m: ate,
+            calib_error_ut,
+            frame_ms_mean,
+        },
+        outcome,
+    ))
 }
 
 fn mean(rows: &[Row], method: &str, input: &str, f: impl Fn(&Row) -> Option<f64>) -> Option<f64> {
@@ -227,8 +249,12 @@ fn mean(rows: &[Row], method: &str, input: &str, f: impl Fn(&Row) -> Option<f64>
     (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
 }
 
-fn print_tables(rows: &[Row]) {
-    let seeds = rows.iter().map(|r| r.seed).max().unwrap_or(0);
+pub fn print_tables(rows: &[Row]) {
+    let seeds = rows
+        .iter()
+        .map(|r| r.seed)
+        .collect::<std::collections::BTreeSet<_>>()
+        .len();
     let fmt = |v: Option<f64>| v.map(|v| format!("{v:.3}")).unwrap_or_else(|| "—".into());
     println!("Table I: localization ATE (m) on the warehouse, mean over {seeds} seed(s)");
     println!("| method | raw | p-cal | paper raw | paper p-cal |");

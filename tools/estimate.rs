@@ -173,13 +173,7 @@ pub fn run(args: EstimateArgs) -> Result<()> {
         Some(path) => read_roslac_config(path)?,
         None => Default::default(),
     };
-    let Outcome {
-        run,
-        input,
-        start,
-        z0,
-        name,
-    } = estimate(
+    let outcome = estimate(
         &args.log,
         &args.map,
         &args.method,
@@ -187,15 +181,51 @@ pub fn run(args: EstimateArgs) -> Result<()> {
         args.seed,
         roslac,
     )?;
-    let mut log = sim::log::LogWriter::create(&args.out)?;
+    write_log(
+        &args.out,
+        &outcome,
+        &args.log,
+        &args.map,
+        args.precalibration.as_deref(),
+        args.seed,
+    )?;
+    let (mean, p99) = estimator::score::mean_p99(&outcome.run.frame_ms);
+    eprintln!(
+        "wrote {}: {} frames by {}, {mean:.3} ms per frame (p99 {p99:.3}), {} skipped readings",
+        args.out.display(),
+        outcome.run.estimates.len(),
+        outcome.name,
+        outcome.run.skipped_readings
+    );
+    Ok(())
+}
+
+/// Write an estimate log: `/estimate/pose` and `/estimate/diagnostics` every
+/// frame, `/estimate/calibration` once a second and at the end.
+pub fn write_log(
+    out: &std::path::Path,
+    outcome: &Outcome,
+    log_path: &std::path::Path,
+    map_path: &std::path::Path,
+    precalibration: Option<&std::path::Path>,
+    seed: u64,
+) -> Result<()> {
+    let Outcome {
+        run,
+        input,
+        start,
+        z0,
+        name,
+    } = outcome;
+    let (start, z0) = (*start, *z0);
+    let mut log = sim::log::LogWriter::create(out)?;
     let mut meta = BTreeMap::new();
-    meta.insert("method".into(), args.method.clone());
-    meta.insert("log".into(), args.log.display().to_string());
-    meta.insert("map".into(), args.map.display().to_string());
+    meta.insert("method".into(), name.to_string());
+    meta.insert("log".into(), log_path.display().to_string());
+    meta.insert("map".into(), map_path.display().to_string());
     meta.insert(
         "precalibration".into(),
-        args.precalibration
-            .as_ref()
+        precalibration
             .map(|p| p.display().to_string())
             .unwrap_or_else(|| "none".into()),
     );
@@ -205,10 +235,7 @@ pub fn run(args: EstimateArgs) -> Result<()> {
     );
     meta.insert(
         "start_pose_noise".into(),
-        format!(
-            "sigma_xy_m={START_SIGMA_M} sigma_yaw_rad={START_SIGMA_RAD} seed={}",
-            args.seed
-        ),
+        format!("sigma_xy_m={START_SIGMA_M} sigma_yaw_rad={START_SIGMA_RAD} seed={seed}"),
     );
     meta.insert("resets".into(), "0".into());
     meta.insert("version".into(), env!("CARGO_PKG_VERSION").into());
@@ -251,7 +278,7 @@ pub fn run(args: EstimateArgs) -> Result<()> {
                     stamp,
                     frame_id: "map".into(),
                 },
-                method: args.method.clone(),
+                method: name.to_string(),
                 frame_ms: *ms,
                 residual_ut: e.residual_ut,
                 skipped_readings: skipped,
@@ -286,13 +313,6 @@ pub fn run(args: EstimateArgs) -> Result<()> {
         }
     }
     log.finish()
-        .with_context(|| format!("writing {}", args.out.display()))?;
-    let (mean, p99) = estimator::score::mean_p99(&run.frame_ms);
-    eprintln!(
-        "wrote {}: {} frames by {name}, {mean:.3} ms per frame (p99 {p99:.3}), {} skipped readings",
-        args.out.display(),
-        run.estimates.len(),
-        run.skipped_readings
-    );
+        .with_context(|| format!("writing {}", out.display()))?;
     Ok(())
 }

@@ -4,6 +4,7 @@
 mod args;
 mod calibrate;
 mod compare;
+mod demo;
 mod estimate;
 mod generate;
 mod map;
@@ -33,6 +34,7 @@ fn main() -> std::process::ExitCode {
         args::Command::Calibrate(a) => calibrate::run(a),
         args::Command::Compare(a) => compare::run(a),
         args::Command::Observability(a) => observability::run(a),
+        args::Command::Demo(a) => demo::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -157,10 +157,13 @@ pub fn heat_map(
             RGBColor(255, 255, 255).stroke_width(2),
         )
     }))?;
-    for t in tracks {
+    for (k, t) in tracks.iter().enumerate() {
         let c = t.colour;
+        // The first track (the reference) wider, so the others drawn over it show
+        // where they leave it.
+        let width = if k == 0 && tracks.len() > 1 { 5 } else { 2 };
         chart
-            .draw_series(LineSeries::new(t.points.iter().copied(), c.stroke_width(2)))?
+            .draw_series(LineSeries::new(t.points.iter().copied(), c.stroke_width(width)))?
             .label(t.label)
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], c.stroke_width(3)));
     }
@@ -276,7 +279,7 @@ pub fn lines(
                 )))?;
             }
             for (k, &(y, label)) in hlines.iter().enumerate() {
-                let c = PALETTE[7 - (k % 2)];
+                let c = [RGBColor(70, 70, 70), RGBColor(150, 150, 150)][k % 2];
                 chart
                     .draw_series(DashedLineSeries::new(
                         [(xmin, y), (xmax, y)],
@@ -322,7 +325,7 @@ pub fn lines(
         };
     }
     if log_y {
-        let (lo, hi) = (ymin.max(1e-6) / 1.5, ymax * 1.5);
+        let (lo, hi) = (ymin.max(ymax * 1e-3).max(1e-9) / 1.5, ymax * 1.5);
         body!(
             builder!().build_cartesian_2d(xmin..xmax, (lo..hi).log_scale())?,
             lo

@@ -293,6 +293,41 @@ pub struct EstimatorDiagnostics {
     pub degenerate: bool,
 }
 
+/// `nav_msgs/msg/MapMetaData`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MapMetaData {
+    pub map_load_time: Time,
+    pub resolution: f32,
+    pub width: u32,
+    pub height: u32,
+    pub origin: Pose,
+}
+
+/// `nav_msgs/msg/OccupancyGrid` (the demo's picture of a map, 0–100).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct OccupancyGrid {
+    pub header: Header,
+    pub info: MapMetaData,
+    pub data: Vec<i8>,
+}
+
+/// `nav_msgs/msg/Path`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Path {
+    pub header: Header,
+    pub poses: Vec<PoseStamped>,
+}
+
+/// `magsim_msgs/msg/TrajectoryError`: each method's position error against the
+/// ground truth at one instant, m (NaN where a method did not run).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrajectoryError {
+    pub header: Header,
+    pub roslac_m: f64,
+    pub rbpf_m: f64,
+    pub pf_m: f64,
+}
+
 /// A ROS 2 message type magsim logs: its full name and schema text.
 pub trait RosMessage: Serialize + for<'de> Deserialize<'de> {
     const SCHEMA: Schema;
@@ -312,6 +347,9 @@ ros_message! {
     PoseStamped => POSE_STAMPED,
     MagnetometerCalibration => MAGNETOMETER_CALIBRATION,
     EstimatorDiagnostics => ESTIMATOR_DIAGNOSTICS,
+    OccupancyGrid => OCCUPANCY_GRID,
+    Path => PATH,
+    TrajectoryError => TRAJECTORY_ERROR,
 }
 
 /// A message that does not decode as its schema says.

@@ -112,3 +112,46 @@ pub const ESTIMATOR_DIAGNOSTICS: Schema = Schema {
         header_deps!()
     ),
 };
+
+macro_rules! pose_deps {
+    () => {
+        concat!(
+            sep!("geometry_msgs/Pose"),
+            "Point position\nQuaternion orientation\n",
+            sep!("geometry_msgs/Point"),
+            "float64 x\nfloat64 y\nfloat64 z\n",
+            sep!("geometry_msgs/Quaternion"),
+            "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n"
+        )
+    };
+}
+
+pub const OCCUPANCY_GRID: Schema = Schema {
+    name: "nav_msgs/msg/OccupancyGrid",
+    text: concat!(
+        "std_msgs/Header header\nMapMetaData info\nint8[] data\n",
+        header_deps!(),
+        sep!("nav_msgs/MapMetaData"),
+        "builtin_interfaces/Time map_load_time\nfloat32 resolution\nuint32 width\nuint32 height\ngeometry_msgs/Pose origin\n",
+        pose_deps!()
+    ),
+};
+
+pub const PATH: Schema = Schema {
+    name: "nav_msgs/msg/Path",
+    text: concat!(
+        "std_msgs/Header header\ngeometry_msgs/PoseStamped[] poses\n",
+        header_deps!(),
+        sep!("geometry_msgs/PoseStamped"),
+        "std_msgs/Header header\nPose pose\n",
+        pose_deps!()
+    ),
+};
+
+pub const TRAJECTORY_ERROR: Schema = Schema {
+    name: "magsim_msgs/msg/TrajectoryError",
+    text: concat!(
+        "std_msgs/Header header\nfloat64 roslac_m\nfloat64 rbpf_m\nfloat64 pf_m\n",
+        header_deps!()
+    ),
+};
