@@ -31,6 +31,8 @@ pub enum Command {
     Calibrate(CalibrateArgs),
     /// Every method on raw and pre-calibrated readings: the paper's Tables I and II.
     Compare(CompareArgs),
+    /// Generate a dataset: one log per run of a spec, and a manifest.
+    Dataset(crate::dataset::DatasetArgs),
 }
 
 #[derive(Args, Debug)]

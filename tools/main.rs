@@ -4,6 +4,7 @@
 mod args;
 mod calibrate;
 mod compare;
+mod dataset;
 mod estimate;
 mod generate;
 mod map;
@@ -30,6 +31,7 @@ fn main() -> std::process::ExitCode {
         args::Command::Score(a) => score::run(a),
         args::Command::Calibrate(a) => calibrate::run(a),
         args::Command::Compare(a) => compare::run(a),
+        args::Command::Dataset(a) => dataset::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
