@@ -1,0 +1,262 @@
+//! The manifest: what a dataset's folder holds, read and written atomically.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use super::spec::Run;
+use super::Shard;
+
+/// `manifest.json`, or `manifest-shard-I-of-N.json`: the finished runs in run-list
+/// order. Nothing in it depends on the machine, the clock or the output folder.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    pub spec: SpecInfo,
+    pub magsim_version: String,
+    /// Runs in the whole spec (all shards).
+    pub runs_total: usize,
+    pub shard: Option<Shard>,
+    pub runs: Vec<RunEntry>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SpecInfo {
+    pub name: String,
+    /// Of the spec file's bytes.
+    pub sha256: String,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunEntry {
+    /// Position in the spec's run list.
+    pub index: usize,
+    pub id: String,
+    /// Relative to the manifest's folder.
+    pub file: String,
+    pub world: WorldInfo,
+    pub route: String,
+    pub seed: u64,
+    /// The spec's entry: default, random, identity, or a file relative to the spec.
+    pub distortion: String,
+    pub distortion_sha256: Option<String>,
+    pub noise_ut: f64,
+    /// The spec's duration; `null`: the route once.
+    pub requested_duration_s: Option<f64>,
+    /// Simulated seconds logged.
+    pub duration_s: f64,
+    pub sha256: String,
+    pub size_bytes: u64,
+    pub summary: RunStats,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WorldInfo {
+    /// The world file's `name`.
+    pub name: String,
+    /// The spec's entry, relative to the spec; `null` for the embedded warehouse.
+    pub file: Option<String>,
+    /// Of the world's TOML text.
+    pub sha256: String,
+}
+
+/// [`sim::run::RunSummary`]'s figures.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunStats {
+    pub distance_m: f64,
+    pub frames: u64,
+    pub messages: u64,
+    pub dipoles: usize,
+    pub contact_steps: u64,
+    pub max_height_error_m: f64,
+    pub route_finished: bool,
+    pub odom_final_error_m: f64,
+    pub odom_error_per_100m: f64,
+    pub odom_final_yaw_error_rad: f64,
+}
+
+impl From<&sim::run::RunSummary> for RunStats {
+    fn from(s: &sim::run::RunSummary) -> Self {
+        Self {
+            distance_m: s.distance_m,
+            frames: s.frames,
+            messages: s.messages,
+            dipoles: s.dipoles,
+            contact_steps: s.contact_steps,
+            max_height_error_m: s.max_height_error_m,
+            route_finished: s.route_finished,
+            odom_final_error_m: s.odom_final_error_m,
+            odom_error_per_100m: s.odom_error_per_100m,
+            odom_final_yaw_error_rad: s.odom_final_yaw_error_rad,
+        }
+    }
+}
+
+impl RunEntry {
+    /// Everything that decides a run's bytes, but not its place in the list.
+    #[allow(clippy::type_complexity)]
+    pub fn settings(
+        &self,
+    ) -> (
+        &str,
+        &str,
+        &WorldInfo,
+        &str,
+        u64,
+        &str,
+        &Option<String>,
+        u64,
+        Option<u64>,
+    ) {
+        (
+            &self.id,
+            &self.file,
+            &self.world,
+            &self.route,
+            self.seed,
+            &self.distortion,
+            &self.distortion_sha256,
+            self.noise_ut.to_bits(),
+            self.requested_duration_s.map(f64::to_bits),
+        )
+    }
+}
+
+impl Run<'_> {
+    /// The manifest entry of this run once its file is written.
+    pub fn entry(
+        &self,
+        duration_s: f64,
+        sha256: String,
+        size_bytes: u64,
+        summary: RunStats,
+    ) -> RunEntry {
+        RunEntry {
+            index: self.index,
+            id: self.id.clone(),
+            file: self.file(),
+            world: WorldInfo {
+                name: self.world.world.name.clone(),
+                file: self.world.file.clone(),
+                sha256: self.world.sha256.clone(),
+            },
+            route: self.route.clone(),
+            seed: self.seed,
+            distortion: self.distortion.entry.clone(),
+            distortion_sha256: self.distortion.sha256.clone(),
+            noise_ut: self.noise_ut,
+            requested_duration_s: self.duration_s,
+            duration_s,
+            sha256,
+            size_bytes,
+            summary,
+        }
+    }
+
+    /// An entry with this run's settings, for comparing with one found on disk.
+    pub fn settings_probe(&self) -> RunEntry {
+        self.entry(
+            0.0,
+            String::new(),
+            0,
+            RunStats::from(&sim::run::RunSummary::default()),
+        )
+    }
+}
+
+pub fn manifest_name(shard: Option<Shard>) -> String {
+    match shard {
+        Some(s) => format!("manifest-shard-{}-of-{}.json", s.index, s.count),
+        None => "manifest.json".into(),
+    }
+}
+
+pub fn read_manifest(path: &Path) -> Result<Manifest> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read manifest {}", path.display()))?;
+    serde_json::from_str(&text).map_err(|e| {
+        anyhow::anyhow!(
+            "{}:{}: not a dataset manifest: {e}",
+            path.display(),
+            e.line()
+        )
+    })
+}
+
+/// Pretty JSON, temporary file + rename: a reader never sees half a manifest.
+pub fn write_manifest(path: &Path, manifest: &Manifest) -> Result<()> {
+    let mut text = serde_json::to_string_pretty(manifest).context("manifest serializes")?;
+    text.push('\n');
+    let tmp = sim::log::temporary_path(path);
+    let write = || -> std::io::Result<()> {
+        use std::io::Write;
+        let mut file = std::fs::File::create(&tmp)?;
+        file.write_all(text.as_bytes())?;
+        file.sync_all()?;
+        std::fs::rename(&tmp, path)
+    };
+    write().map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        anyhow::anyhow!("cannot write manifest {}: {e}", path.display())
+    })
+}
+
+/// sha256 (hex) and size of a file.
+pub fn hash_file(path: &Path) -> std::io::Result<(String, u64)> {
+    let mut file = std::fs::File::open(path)?;
+    let mut hasher = Sha256::new();
+    let size = std::io::copy(&mut file, &mut hasher)?;
+    Ok((format!("{:x}", hasher.finalize()), size))
+}
+
+/// Entries of every manifest in `dir` (the full one and any shard's) written by this
+/// magsim version, by run id: the runs that may already be done.
+pub fn entries_on_disk(dir: &Path) -> BTreeMap<String, RunEntry> {
+    let mut found = BTreeMap::new();
+    let Ok(listing) = std::fs::read_dir(dir) else {
+        return found;
+    };
+    let mut names: Vec<String> = listing
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| {
+            n == "manifest.json" || (n.starts_with("manifest-shard-") && n.ends_with(".json"))
+        })
+        .collect();
+    names.sort();
+    for name in names {
+        match read_manifest(&dir.join(&name)) {
+            Ok(m) if m.magsim_version == env!("CARGO_PKG_VERSION") => {
+                for e in m.runs {
+                    found.entry(e.id.clone()).or_insert(e);
+                }
+            }
+            Ok(_) => {} // another version's runs may differ: redo them
+            Err(e) => eprintln!("magsim: warning: ignoring {name}: {e:#}"),
+        }
+    }
+    found
+}
+
+/// Remove temporary files that a killed earlier invocation left for these names
+/// (this process's own are removed by the log writer and the interrupt handler).
+pub fn remove_stale_partials(dir: &Path, names: &BTreeSet<String>) {
+    let Ok(listing) = std::fs::read_dir(dir) else {
+        return;
+    };
+    let own = format!(".partial-{}", std::process::id());
+    for e in listing.filter_map(|e| e.ok()) {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some((base, _pid)) = name
+            .strip_prefix('.')
+            .and_then(|n| n.rsplit_once(".partial-"))
+        else {
+            continue;
+        };
+        if names.contains(base) && !name.ends_with(&own) {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+}
