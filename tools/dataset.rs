@@ -57,8 +57,8 @@ pub struct GenerateDatasetArgs {
     #[arg(long, required_unless_present = "list")]
     pub out: Option<PathBuf>,
     /// Runs generated at once. Default: the available parallelism.
-    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
-    pub jobs: Option<u64>,
+    #[arg(long, value_parser = parse_jobs)]
+    pub jobs: Option<usize>,
     /// Only the runs with index % N == I − 1 (I is 1-based, 1 ≤ I ≤ N); the manifest
     /// is then manifest-shard-I-of-N.json.
     #[arg(long, value_name = "I/N", value_parser = parse_shard)]
@@ -99,6 +99,15 @@ impl Shard {
     /// How many of `runs` runs this shard takes.
     fn size(&self, runs: usize) -> usize {
         (runs + self.count - self.index) / self.count
+    }
+}
+
+fn parse_jobs(s: &str) -> std::result::Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(n) if n >= 1 => Ok(n),
+        _ => Err(format!(
+            "expected a whole number of runs at once, at least 1, got '{s}'"
+        )),
     }
 }
 
@@ -215,7 +224,7 @@ fn generate(args: GenerateDatasetArgs) -> Result<()> {
 
     // Runs in parallel, taken in list order; a failure stops new runs from starting.
     let jobs = match args.jobs {
-        Some(n) => usize::try_from(n).unwrap_or(usize::MAX),
+        Some(n) => n,
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
     }
     .min(todo.len().max(1));

@@ -28,7 +28,7 @@ struct SpecFile {
 #[derive(Deserialize)]
 #[serde(
     untagged,
-    expecting = "a list of seeds, e.g. [0, 1, 2], or a range, e.g. { first = 0, count = 100 }"
+    expecting = "seeds: a list of whole numbers ≥ 0, e.g. [0, 1, 2], or a range, e.g. { first = 0, count = 100 }"
 )]
 enum Seeds {
     List(Vec<u64>),
