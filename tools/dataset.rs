@@ -102,6 +102,11 @@ impl Shard {
     }
 }
 
+/// "1 run", "4 runs".
+fn runs_text(n: usize) -> String {
+    format!("{n} run{}", if n == 1 { "" } else { "s" })
+}
+
 fn parse_jobs(s: &str) -> std::result::Result<usize, String> {
     match s.parse::<usize>() {
         Ok(n) if n >= 1 => Ok(n),
@@ -193,17 +198,18 @@ fn generate(args: GenerateDatasetArgs) -> Result<()> {
     let skipped = done.len();
     let where_ = match args.shard {
         Some(s) => format!(
-            "shard {}/{}, {} of {} runs",
+            "shard {}/{}, {} of {}",
             s.index,
             s.count,
             selected.len(),
-            runs.len()
+            runs_text(runs.len())
         ),
-        None => format!("{} runs", runs.len()),
+        None => runs_text(runs.len()),
     };
     eprintln!(
-        "dataset '{}' ({where_}): skipped {skipped} runs already done, {} to generate",
+        "dataset '{}' ({where_}): skipped {} already done, {} to generate",
         spec.name,
+        runs_text(skipped),
         todo.len()
     );
     let state = Mutex::new(done);
@@ -292,9 +298,9 @@ fn generate(args: GenerateDatasetArgs) -> Result<()> {
     }
     let wall = started.elapsed().as_secs_f64();
     eprintln!(
-        "dataset '{}': {} runs in {} ({generated} generated in {wall:.1} s with {jobs} jobs, {skipped} already done); manifest {}",
+        "dataset '{}': {} in {} ({generated} generated in {wall:.1} s, {jobs} at a time; {skipped} already done); manifest {}",
         spec.name,
-        selected.len(),
+        runs_text(selected.len()),
         out.display(),
         manifest_path.display()
     );
@@ -419,14 +425,15 @@ fn merge(args: MergeArgs) -> Result<()> {
     };
     write_manifest(&args.out, &merged)?;
     eprintln!(
-        "merged {n} shards: {total} runs of '{}'{} into {}",
+        "merged {n} shards of '{}' ({}) into {}{}",
         merged.spec.name,
+        runs_text(total),
+        args.out.display(),
         if args.check {
-            ", every file checked"
+            "; every file checked"
         } else {
             ""
         },
-        args.out.display()
     );
     Ok(())
 }
