@@ -49,7 +49,7 @@ fn write_spec(dir: &Path, text: &str) -> PathBuf {
     path
 }
 
-/// Every file of a folder (not the hidden ones) with its bytes.
+/// Every file of a folder, hidden ones (temporary files) too, with its bytes.
 fn files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
     std::fs::read_dir(dir)
         .unwrap()
@@ -504,4 +504,72 @@ fn fails_on(dir: &Path, spec_text: &str, needles: &[&str], out: &Path) {
     for n in needles {
         assert!(lines[0].contains(n), "'{n}' in: {stderr}");
     }
+}
+
+#[test]
+fn an_interrupted_dataset_keeps_its_finished_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let head = "name = \"long\"\nworlds = [\"warehouse\"]\nseeds = [0]\n";
+    let spec = write_spec(dir.path(), &format!("{head}duration_s = [1.0, 100000.0]\n"));
+    let out = dir.path().join("d");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_magsim"))
+        .args([
+            "dataset",
+            "--spec",
+            s(&spec),
+            "--out",
+            s(&out),
+            "--jobs",
+            "1",
+        ])
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Interrupt once the first run is in the manifest and the second one is under way.
+    let started = std::time::Instant::now();
+    let under_way = || {
+        let names: Vec<String> = std::fs::read_dir(&out)
+            .map(|d| {
+                d.filter_map(|e| e.ok())
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .collect()
+            })
+            .unwrap_or_default();
+        names.iter().any(|n| n.contains("d100000.mcap.partial"))
+    };
+    while !under_way() && started.elapsed().as_secs() < 60 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(200));
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    assert!(!child.wait().unwrap().success());
+    let left: Vec<String> = files(&out).into_keys().collect();
+    assert_eq!(
+        left,
+        ["manifest.json", "warehouse-aisles-s0-default-n0.2-d1.mcap"]
+    );
+    assert!(std::fs::read_dir(&out).unwrap().all(|e| !e
+        .unwrap()
+        .file_name()
+        .to_string_lossy()
+        .contains("partial")));
+    assert_eq!(
+        manifest(&out.join("manifest.json"))["runs"]
+            .as_array()
+            .unwrap()
+            .len(),
+        1
+    );
+
+    // The finished run serves a changed spec that still lists it.
+    let spec = write_spec(dir.path(), &format!("{head}duration_s = [1.0]\n"));
+    let (_, stderr) = ok(&["dataset", "--spec", s(&spec), "--out", s(&out)]);
+    assert!(
+        stderr.contains("skipped 1 run already done, 0 to generate"),
+        "{stderr}"
+    );
 }
