@@ -291,10 +291,14 @@ fn generate(args: GenerateDatasetArgs) -> Result<()> {
     });
     let generated = finished.load(Ordering::SeqCst);
     if let Some(e) = first_error.into_inner().expect("not poisoned") {
-        return Err(e.context(format!(
-            "{generated} runs finished and kept in {}",
+        // The failure first, then what is kept: one line, as `main` prints it.
+        let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
+        bail!(
+            "{} ({} finished and kept in {})",
+            crate::dedup_chain(&chain).join(": "),
+            runs_text(generated),
             manifest_path.display()
-        )));
+        );
     }
     let wall = started.elapsed().as_secs_f64();
     eprintln!(
