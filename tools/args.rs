@@ -37,6 +37,8 @@ pub enum Command {
     /// The whole pipeline on the embedded warehouse in about two minutes: survey,
     /// map, run, every method, the comparison table, pictures and a Foxglove view.
     Demo(crate::demo::DemoArgs),
+    /// Generate a dataset: one log per run of a spec, and a manifest.
+    Dataset(crate::dataset::DatasetArgs),
 }
 
 #[derive(Args, Debug)]

@@ -95,7 +95,10 @@ pub fn run(args: DemoArgs) -> Result<()> {
     clock.step("survey driven");
     let (map, _) = estimator::gp::map_from_survey(&survey, 0.1, &[0.1, 0.2, 0.3], 0)?;
     let map_path = logs.join("map.mcap");
-    map.write(&map_path, BTreeMap::from([("survey".into(), "survey.mcap".into())]))?;
+    map.write(
+        &map_path,
+        BTreeMap::from([("survey".into(), "survey.mcap".into())]),
+    )?;
     clock.step("GP map built");
     let calib_log = logs.join("calibration.mcap");
     generate(
@@ -126,8 +129,9 @@ pub fn run(args: DemoArgs) -> Result<()> {
     let mut raw: BTreeMap<&str, crate::estimate::Outcome> = BTreeMap::new();
     for method in METHODS {
         for input in ["raw", "pcal"] {
-            let (row, outcome) =
-                evaluate(&log, &map_path, &pcal_path, method, input, args.seed, &truth)?;
+            let (row, outcome) = evaluate(
+                &log, &map_path, &pcal_path, method, input, args.seed, &truth,
+            )?;
             let est = logs.join(format!("estimate_{method}_{input}.mcap"));
             crate::estimate::write_log(
                 &est,
@@ -185,16 +189,25 @@ pub fn run(args: DemoArgs) -> Result<()> {
 
     let secs = clock.started.elapsed().as_secs_f64();
     eprintln!();
-    eprintln!("demo finished in {secs:.0} s. Everything is in {}:", args.out.display());
+    eprintln!(
+        "demo finished in {secs:.0} s. Everything is in {}:",
+        args.out.display()
+    );
     eprintln!("  logs/survey.mcap, map.mcap        the survey and its GP map");
     eprintln!("  logs/calibration.mcap, pcal.toml  the calibration drive and its p-cal");
     eprintln!("  logs/run.mcap                     the run (raw readings, odometry, ground truth)");
     eprintln!("  logs/estimate_<method>_<raw|pcal>.mcap  each method's estimate log");
-    eprintln!("  report/trajectories.png           the field map with the true and estimated paths");
-    eprintln!("  report/calibration.png            RoSLAC's calibration error per sensor over time");
+    eprintln!(
+        "  report/trajectories.png           the field map with the true and estimated paths"
+    );
+    eprintln!(
+        "  report/calibration.png            RoSLAC's calibration error per sensor over time"
+    );
     eprintln!("  report/error.png                  position error over time, every method");
     eprintln!("  report/localizability.png, route_information.png, calibration_excitation.png");
-    eprintln!("                                    what the array can observe (magsim observability)");
+    eprintln!(
+        "                                    what the array can observe (magsim observability)"
+    );
     eprintln!("  report/table.json                 the table above");
     eprintln!("  report/view.mcap + foxglove_layout.json  open logs/run.mcap and report/view.mcap");
     eprintln!("                                    together in Foxglove, import the layout");
@@ -406,7 +419,10 @@ fn write_view(
     log.metadata(
         "magsim_view",
         BTreeMap::from([
-            ("what".into(), "magsim demo: map picture, paths, estimates, errors".into()),
+            (
+                "what".into(),
+                "magsim demo: map picture, paths, estimates, errors".into(),
+            ),
             ("version".into(), env!("CARGO_PKG_VERSION").into()),
         ]),
     )?;

@@ -4,6 +4,7 @@
 mod args;
 mod calibrate;
 mod compare;
+mod dataset;
 mod demo;
 mod estimate;
 mod generate;
@@ -22,7 +23,7 @@ fn main() -> std::process::ExitCode {
     // name until a log is complete).
     let _ = ctrlc::set_handler(|| {
         sim::log::remove_partial_files();
-        eprintln!("magsim: interrupted; no output written");
+        eprintln!("magsim: interrupted; no partial file left behind (finished files are kept)");
         std::process::exit(130);
     });
     let result = match cli.command {
@@ -35,6 +36,7 @@ fn main() -> std::process::ExitCode {
         args::Command::Compare(a) => compare::run(a),
         args::Command::Observability(a) => observability::run(a),
         args::Command::Demo(a) => demo::run(a),
+        args::Command::Dataset(a) => dataset::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

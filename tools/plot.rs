@@ -163,7 +163,10 @@ pub fn heat_map(
         // where they leave it.
         let width = if k == 0 && tracks.len() > 1 { 5 } else { 2 };
         chart
-            .draw_series(LineSeries::new(t.points.iter().copied(), c.stroke_width(width)))?
+            .draw_series(LineSeries::new(
+                t.points.iter().copied(),
+                c.stroke_width(width),
+            ))?
             .label(t.label)
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], c.stroke_width(3)));
     }
