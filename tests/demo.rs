@@ -1,6 +1,7 @@
 //! `magsim demo` end to end on a short run: the table on stdout, the report's
-//! pictures, a Foxglove view that decodes with the log contract's types, and every
-//! log it says it wrote.
+//! pictures, a Foxglove view that decodes with the log contract's types and with
+//! the Python `mcap-ros2-support` reader (tests/python/check_view.py; skipped with
+//! MAGSIM_SKIP_PYTHON=1), and every log it says it wrote.
 
 mod common;
 
@@ -76,5 +77,22 @@ fn demo_writes_its_table_pictures_view_and_logs() {
     ] {
         let poses: Vec<(u64, msgs::PoseStamped)> = common::decode_all(&view, topic);
         assert!(poses.len() > 200, "{topic}");
+    }
+    if std::env::var_os("MAGSIM_SKIP_PYTHON").is_none() {
+        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/check_view.py");
+        let o = Command::new("python3")
+            .args([
+                script,
+                out.join("report/view.mcap").to_str().unwrap(),
+                out.join("logs/estimate_roslac_raw.mcap").to_str().unwrap(),
+            ])
+            .output()
+            .unwrap();
+        let text =
+            String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr);
+        assert!(
+            o.status.success() && text.contains("decoded view"),
+            "check_view.py: {text}"
+        );
     }
 }
