@@ -48,19 +48,7 @@ fn roslac(c: &mut Criterion) {
         first.translation.y,
         first.rotation.euler_angles().2,
     );
-    let extrinsics: Vec<_> = input
-        .sensors
-        .iter()
-        .map(|s| {
-            (
-                s.base_from_sensor
-                    .rotation
-                    .to_rotation_matrix()
-                    .into_inner(),
-                s.base_from_sensor.translation.vector,
-            )
-        })
-        .collect();
+    let extrinsics: Vec<_> = input.extrinsics();
     let odom: Vec<Planar> = input
         .frames
         .iter()

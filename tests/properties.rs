@@ -164,19 +164,7 @@ fn roslac_case(distortions: &[sim::sensors::Distortion], noise_seed: u64) -> (f6
             *r = Some(d.distort(b) + noise.sample(&mut rng));
         }
     }
-    let extrinsics = input
-        .sensors
-        .iter()
-        .map(|s| {
-            (
-                s.base_from_sensor
-                    .rotation
-                    .to_rotation_matrix()
-                    .into_inner(),
-                s.base_from_sensor.translation.vector,
-            )
-        })
-        .collect();
+    let extrinsics = input.extrinsics();
     let mut roslac = estimator::roslac::Roslac::new(
         Default::default(),
         base.map.clone(),

@@ -102,19 +102,7 @@ pub fn estimate(
         map.extent()
     );
 
-    let extrinsics: Vec<(Matrix3<f64>, Vector3<f64>)> = input
-        .sensors
-        .iter()
-        .map(|s| {
-            (
-                s.base_from_sensor
-                    .rotation
-                    .to_rotation_matrix()
-                    .into_inner(),
-                s.base_from_sensor.translation.vector,
-            )
-        })
-        .collect();
+    let extrinsics: Vec<(Matrix3<f64>, Vector3<f64>)> = input.extrinsics();
     let mut localizer: Box<dyn Localizer> = match method {
         "pf" | "rbpf" => Box::new(estimator::pf::ParticleFilter::new(
             estimator::pf::PfConfig {

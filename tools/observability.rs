@@ -180,19 +180,7 @@ pub fn read_route(log: &Path) -> Result<Route> {
             Planar::new(t.x, t.y, p.rotation.euler_angles().2)
         })
         .collect();
-    let extrinsics = input
-        .sensors
-        .iter()
-        .map(|s| {
-            (
-                s.base_from_sensor
-                    .rotation
-                    .to_rotation_matrix()
-                    .into_inner(),
-                s.base_from_sensor.translation.vector,
-            )
-        })
-        .collect();
+    let extrinsics = input.extrinsics();
     Ok(Route {
         log: log.into(),
         poses,

@@ -347,6 +347,7 @@ pub fn lines(
 }
 
 /// Grouped bars on a logarithmic axis: `groups[g].1[k]` is bar k of group g.
+#[allow(clippy::too_many_arguments)]
 pub fn log_bars(
     path: &Path,
     title: &str,

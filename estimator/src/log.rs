@@ -126,6 +126,25 @@ pub struct OdomSample {
     pub yaw: f64,
 }
 
+impl RobotInput {
+    /// Each sensor's mounting as (rotation, position) in `base_link`, the form the
+    /// localizers and the observability analysis take.
+    pub fn extrinsics(&self) -> Vec<crate::observability::Extrinsic> {
+        self.sensors
+            .iter()
+            .map(|s| {
+                (
+                    s.base_from_sensor
+                        .rotation
+                        .to_rotation_matrix()
+                        .into_inner(),
+                    s.base_from_sensor.translation.vector,
+                )
+            })
+            .collect()
+    }
+}
+
 /// What the estimator sees of a run.
 #[derive(Clone, Debug)]
 pub struct RobotInput {
