@@ -251,19 +251,7 @@ fn pictures(
     errors: &BTreeMap<String, Vec<(f64, f64)>>,
 ) -> Result<()> {
     // The map's |B| at sensor height, with the trajectories.
-    let layer = map
-        .heights_m
-        .iter()
-        .enumerate()
-        .min_by(|a, b| (a.1 - 0.2).abs().total_cmp(&(b.1 - 0.2).abs()))
-        .map(|(k, _)| k)
-        .unwrap_or(0);
-    let n = map.nx * map.ny;
-    let magnitude: Vec<f64> = map.values_ut[layer * n..(layer + 1) * n]
-        .iter()
-        .map(|v| Vector3::from(*v).norm())
-        .collect();
-    let (lo, hi) = percentiles(&magnitude, 0.01, 0.99);
+    let (magnitude, lo, hi) = field_magnitude(map);
     let truth_track: Vec<(f64, f64)> = truth
         .poses
         .values()
@@ -378,6 +366,24 @@ fn pictures(
     Ok(())
 }
 
+/// |B| of the map's layer nearest 0.2 m, and its 1st and 99th percentiles.
+fn field_magnitude(map: &estimator::map::GridMap) -> (Vec<f64>, f64, f64) {
+    let layer = map
+        .heights_m
+        .iter()
+        .enumerate()
+        .min_by(|a, b| (a.1 - 0.2).abs().total_cmp(&(b.1 - 0.2).abs()))
+        .map(|(k, _)| k)
+        .unwrap_or(0);
+    let n = map.nx * map.ny;
+    let magnitude: Vec<f64> = map.values_ut[layer * n..(layer + 1) * n]
+        .iter()
+        .map(|v| Vector3::from(*v).norm())
+        .collect();
+    let (lo, hi) = percentiles(&magnitude, 0.01, 0.99);
+    (magnitude, lo, hi)
+}
+
 fn percentiles(v: &[f64], a: f64, b: f64) -> (f64, f64) {
     let mut s: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
     s.sort_by(f64::total_cmp);
@@ -428,13 +434,7 @@ fn write_view(
     )?;
     let t0 = truth.poses.keys().next().copied().unwrap_or(0);
     // The map as a picture: |B| at 0.2 m scaled to 0–100.
-    let layer = map.heights_m.len() / 2;
-    let n = map.nx * map.ny;
-    let magnitude: Vec<f64> = map.values_ut[layer * n..(layer + 1) * n]
-        .iter()
-        .map(|v| Vector3::from(*v).norm())
-        .collect();
-    let (lo, hi) = percentiles(&magnitude, 0.01, 0.99);
+    let (magnitude, lo, hi) = field_magnitude(map);
     log.write(
         "/map/field",
         t0,

@@ -30,6 +30,19 @@ macro_rules! header_deps {
     };
 }
 
+macro_rules! pose_deps {
+    () => {
+        concat!(
+            sep!("geometry_msgs/Pose"),
+            "Point position\nQuaternion orientation\n",
+            sep!("geometry_msgs/Point"),
+            "float64 x\nfloat64 y\nfloat64 z\n",
+            sep!("geometry_msgs/Quaternion"),
+            "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n"
+        )
+    };
+}
+
 pub const MAGNETIC_FIELD: Schema = Schema {
     name: "sensor_msgs/msg/MagneticField",
     text: concat!(
@@ -45,12 +58,7 @@ pub const POSE_STAMPED: Schema = Schema {
     text: concat!(
         "std_msgs/Header header\nPose pose\n",
         header_deps!(),
-        sep!("geometry_msgs/Pose"),
-        "Point position\nQuaternion orientation\n",
-        sep!("geometry_msgs/Point"),
-        "float64 x\nfloat64 y\nfloat64 z\n",
-        sep!("geometry_msgs/Quaternion"),
-        "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n"
+        pose_deps!()
     ),
 };
 
@@ -61,12 +69,7 @@ pub const ODOMETRY: Schema = Schema {
         header_deps!(),
         sep!("geometry_msgs/PoseWithCovariance"),
         "Pose pose\nfloat64[36] covariance\n",
-        sep!("geometry_msgs/Pose"),
-        "Point position\nQuaternion orientation\n",
-        sep!("geometry_msgs/Point"),
-        "float64 x\nfloat64 y\nfloat64 z\n",
-        sep!("geometry_msgs/Quaternion"),
-        "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n",
+        pose_deps!(),
         sep!("geometry_msgs/TwistWithCovariance"),
         "Twist twist\nfloat64[36] covariance\n",
         sep!("geometry_msgs/Twist"),
@@ -112,19 +115,6 @@ pub const ESTIMATOR_DIAGNOSTICS: Schema = Schema {
         header_deps!()
     ),
 };
-
-macro_rules! pose_deps {
-    () => {
-        concat!(
-            sep!("geometry_msgs/Pose"),
-            "Point position\nQuaternion orientation\n",
-            sep!("geometry_msgs/Point"),
-            "float64 x\nfloat64 y\nfloat64 z\n",
-            sep!("geometry_msgs/Quaternion"),
-            "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n"
-        )
-    };
-}
 
 pub const OCCUPANCY_GRID: Schema = Schema {
     name: "nav_msgs/msg/OccupancyGrid",
