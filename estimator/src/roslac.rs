@@ -524,4 +524,62 @@ mod tests {
             );
         }
     }
+
+    #[test]
+    fn degenerate_directions_are_left_to_odometry() {
+        // B varies fast along x (5 µT/m) and slowly along y (0.3 µT/m); the
+        // readings carry a 0.5 µT bias in y that no pose explains.
+        let map = GridMap::sample([0.0, 0.0], 0.1, 80, 80, vec![0.1, 0.2, 0.3], "ramp", |p| {
+            [5.0 * p[0], 0.3 * p[1], -44.0]
+        });
+        let extrinsics: Vec<(Matrix3<f64>, Vector3<f64>)> = (0..4)
+            .map(|k| {
+                let a = k as f64 * std::f64::consts::FRAC_PI_2;
+                (
+                    Matrix3::identity(),
+                    Vector3::new(0.2 * a.cos(), 0.2 * a.sin(), 0.08),
+                )
+            })
+            .collect();
+        let truth = Planar::new(4.0, 4.0, 0.0);
+        let prediction = Planar::new(4.03, 4.03, 0.0);
+        let solve = |threshold: f64| {
+            let config = RoslacConfig {
+                degenerate_gradient_ut_per_m: threshold,
+                ..Default::default()
+            };
+            let roslac = Roslac::new(config, map.clone(), extrinsics.clone(), prediction, 0.12);
+            let window: Vec<Vec<Sample>> = extrinsics
+                .iter()
+                .map(|(r, p)| {
+                    let mut s = Sample {
+                        r_in_base: *r,
+                        p_in_base: *p,
+                        raw_ut: Vector3::zeros(),
+                    };
+                    s.raw_ut = roslac.predict(&truth, &s).field_ut + Vector3::new(0.0, 0.5, 0.0);
+                    vec![s; 12]
+                })
+                .collect();
+            let calib = vec![Calibration::identity(); extrinsics.len()];
+            roslac.gauss_newton(prediction, &prediction, &window, &calib)
+        };
+        let (with, _, d) = solve(1.0);
+        assert!(d.degenerate && d.suppressed == 1, "{d:?}");
+        // y is exactly odometry's; x is pulled from the prediction towards the
+        // truth (against the odometry prior).
+        assert!((with.y - prediction.y).abs() < 1e-12, "y {}", with.y);
+        assert!(
+            (with.x - truth.x).abs() < (prediction.x - truth.x).abs() - 0.005,
+            "x {}",
+            with.x
+        );
+        let (without, _, d) = solve(0.0);
+        assert!(!d.degenerate);
+        // Without the handling the bias drags y along the weak gradient: by over a
+        // millimetre in one frame against the 1 cm odometry prior, i.e. a drift of
+        // more than 0.1 m/s at 100 Hz, since each frame's prior is the last
+        // estimate moved by odometry.
+        assert!((without.y - prediction.y).abs() > 0.001, "y {}", without.y);
+    }
 }
