@@ -70,7 +70,7 @@ pub fn run(args: CompareArgs) -> Result<()> {
         let _ = std::fs::remove_dir_all(&dir);
     }
     let rows = result?;
-    print_tables(&rows);
+    print_tables(&rows, &world.name);
     if let Some(path) = &args.json {
         std::fs::write(path, serde_json::to_string_pretty(&rows)?)
             .with_context(|| format!("cannot write {}", path.display()))?;
@@ -249,14 +249,15 @@ fn mean(rows: &[Row], method: &str, input: &str, f: impl Fn(&Row) -> Option<f64>
     (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
 }
 
-pub fn print_tables(rows: &[Row]) {
+/// The tables, for runs on `world` (the paper's columns are its warehouse's).
+pub fn print_tables(rows: &[Row], world: &str) {
     let seeds = rows
         .iter()
         .map(|r| r.seed)
         .collect::<std::collections::BTreeSet<_>>()
         .len();
     let fmt = |v: Option<f64>| v.map(|v| format!("{v:.3}")).unwrap_or_else(|| "—".into());
-    println!("Table I: localization ATE (m) on the warehouse, mean over {seeds} seed(s)");
+    println!("Table I: localization ATE (m) on {world}, mean over {seeds} seed(s); the paper's on its warehouse");
     println!("| method | raw | p-cal | paper raw | paper p-cal |");
     println!("| --- | --- | --- | --- | --- |");
     for (m, pr, pp, _) in PAPER {

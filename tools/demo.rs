@@ -149,7 +149,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
     }
     clock.step("every method on raw and p-cal readings");
     println!();
-    crate::compare::print_tables(&rows);
+    crate::compare::print_tables(&rows, &world.name);
     println!();
     std::fs::write(
         report.join("table.json"),
