@@ -15,10 +15,10 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use estimator::localizer::{rot_z, Planar};
+use estimator::localizer::Planar;
 use estimator::observability::{
-    array_pose_information, describe_direction, localizability_grid, CalibrationInformation,
-    Extrinsic,
+    along_route, calibration_along_route, describe_direction, localizability_grid,
+    CalibrationInformation, Extrinsic,
 };
 use nalgebra::Vector3;
 
@@ -299,30 +299,26 @@ fn route_pictures(
         route.extrinsics.len()
     );
     // Information along the route, one pose in ten (10 Hz).
-    let (mut weakest, mut strongest, mut shade) = (Vec::new(), Vec::new(), Vec::new());
-    let mut travelled = 0.0;
-    let mut last: Option<Planar> = None;
-    let mut flat_from: Option<f64> = None;
-    let mut degenerate = 0usize;
-    let mut on_map = 0usize;
-    for p in route.poses.iter().step_by(10) {
-        if let Some(l) = last {
-            travelled += ((p.x - l.x).powi(2) + (p.y - l.y).powi(2)).sqrt();
-        }
-        last = Some(*p);
-        if !map.contains(p.x, p.y) {
-            continue;
-        }
-        on_map += 1;
-        let c = array_pose_information(map, &route.extrinsics, route.z0, p).conditioning();
-        weakest.push((travelled, c.gradients_ut_per_m[0]));
-        strongest.push((travelled, c.gradients_ut_per_m[1]));
-        let flat = c.gradients_ut_per_m[0] < args.threshold;
+    let poses: Vec<Planar> = route.poses.iter().step_by(10).copied().collect();
+    let along = along_route(map, &route.extrinsics, route.z0, &poses);
+    let on_map = along.len();
+    let weakest: Vec<(f64, f64)> = along
+        .iter()
+        .map(|(d, c)| (*d, c.gradients_ut_per_m[0]))
+        .collect();
+    let strongest: Vec<(f64, f64)> = along
+        .iter()
+        .map(|(d, c)| (*d, c.gradients_ut_per_m[1]))
+        .collect();
+    let travelled = along.last().map_or(0.0, |(d, _)| *d);
+    let (mut shade, mut flat_from, mut degenerate) = (Vec::new(), None, 0usize);
+    for &(d, g) in &weakest {
+        let flat = g < args.threshold;
         degenerate += flat as usize;
         match (flat, flat_from) {
-            (true, None) => flat_from = Some(travelled),
+            (true, None) => flat_from = Some(d),
             (false, Some(a)) => {
-                shade.push((a, travelled));
+                shade.push((a, d));
                 flat_from = None;
             }
             _ => {}
@@ -364,25 +360,14 @@ fn route_pictures(
     // (the map's mean) against the map's own field. Readings are the environment
     // field in the sensor frame (an ideal sensor: θ's information barely depends
     // on the distortion for real ones).
-    let (r_m, p_m) = route.extrinsics[args.sensor];
     let mean = map
         .values_ut
         .iter()
         .fold(Vector3::zeros(), |a, v| a + Vector3::from(*v))
         / map.values_ut.len() as f64;
-    let (mut uniform, mut anomalous) = (
-        CalibrationInformation::default(),
-        CalibrationInformation::default(),
-    );
-    for p in route.poses.iter().step_by(10) {
-        if !map.contains(p.x, p.y) {
-            continue;
-        }
-        let r_sensor = rot_z(p.yaw) * r_m;
-        uniform.add(&(r_sensor.transpose() * mean));
-        let field = estimator::observability::predict(map, p, route.z0, &r_m, &p_m).field_ut;
-        anomalous.add(&field);
-    }
+    let extrinsic = &route.extrinsics[args.sensor];
+    let uniform = calibration_along_route(map, extrinsic, route.z0, &poses, Some(mean));
+    let anomalous = calibration_along_route(map, extrinsic, route.z0, &poses, None);
     let (u_values, _) = uniform.spectrum();
     let (a_values, _) = anomalous.spectrum();
     let describe = |info: &CalibrationInformation| -> Vec<String> {

@@ -211,6 +211,55 @@ pub fn localizability_grid(
     }
 }
 
+/// Pose information along a route: the conditioning at each pose that lies on the
+/// map, with the distance travelled to it (m).
+pub fn along_route(
+    map: &GridMap,
+    extrinsics: &[Extrinsic],
+    z0: f64,
+    poses: &[Planar],
+) -> Vec<(f64, XyConditioning)> {
+    let mut out = Vec::new();
+    let mut travelled = 0.0;
+    let mut last: Option<&Planar> = None;
+    for p in poses {
+        if let Some(l) = last {
+            travelled += ((p.x - l.x).powi(2) + (p.y - l.y).powi(2)).sqrt();
+        }
+        last = Some(p);
+        if map.contains(p.x, p.y) {
+            out.push((
+                travelled,
+                array_pose_information(map, extrinsics, z0, p).conditioning(),
+            ));
+        }
+    }
+    out
+}
+
+/// One sensor's calibration information along a route, for an ideal sensor (its
+/// raw reading is the field in its frame; the information barely depends on a
+/// real sensor's distortion): in the map's field, or, with `uniform`, in that
+/// constant field (µT, map frame) under the same rotations.
+pub fn calibration_along_route(
+    map: &GridMap,
+    extrinsic: &Extrinsic,
+    z0: f64,
+    poses: &[Planar],
+    uniform: Option<Vector3<f64>>,
+) -> CalibrationInformation {
+    let (r_m, p_m) = extrinsic;
+    let mut info = CalibrationInformation::default();
+    for p in poses.iter().filter(|p| map.contains(p.x, p.y)) {
+        let field = match uniform {
+            Some(b) => (rot_z(p.yaw) * r_m).transpose() * b,
+            None => predict(map, p, z0, r_m, p_m).field_ut,
+        };
+        info.add(&field);
+    }
+    info
+}
+
 /// Accumulated calibration information of one sensor, Σ H̃ᵀH̃ with H̃ the
 /// regressor of Eq. 7 in units of [`FIELD_SCALE_UT`] (see `add`).
 #[derive(Clone, Copy, Debug, PartialEq)]
