@@ -155,24 +155,32 @@ impl LogWriter {
 
     /// Write the summary, flush, and move the file to its requested name.
     pub fn finish(mut self) -> Result<PathBuf> {
-        let mut writer = self.writer.take().expect("finish is called once");
-        writer.finish().map_err(|e| log_error(&self.path, e))?;
-        let buffered = writer.into_inner();
-        let file = buffered.into_inner().map_err(|e| Error::Io {
-            path: self.path.clone(),
-            source: e.into_error(),
-        })?;
-        file.sync_all().map_err(|source| Error::Io {
-            path: self.path.clone(),
-            source,
-        })?;
-        drop(file);
-        std::fs::rename(&self.tmp_path, &self.path).map_err(|source| Error::Io {
-            path: self.path.clone(),
-            source,
-        })?;
+        let writer = self.writer.take().expect("finish is called once");
+        let result = (|| -> Result<()> {
+            let mut writer = writer;
+            writer.finish().map_err(|e| log_error(&self.path, e))?;
+            let buffered = writer.into_inner();
+            let file = buffered.into_inner().map_err(|e| Error::Io {
+                path: self.path.clone(),
+                source: e.into_error(),
+            })?;
+            file.sync_all().map_err(|source| Error::Io {
+                path: self.path.clone(),
+                source,
+            })?;
+            drop(file);
+            std::fs::rename(&self.tmp_path, &self.path).map_err(|source| Error::Io {
+                path: self.path.clone(),
+                source,
+            })
+        })();
+        if result.is_err() {
+            // Failed at the last step (say, the name is taken by a folder): leave no
+            // temporary file behind either.
+            let _ = std::fs::remove_file(&self.tmp_path);
+        }
         unregister(&self.tmp_path);
-        Ok(self.path.clone())
+        result.map(|()| self.path.clone())
     }
 }
 
@@ -206,5 +214,31 @@ fn log_error(path: &Path, e: mcap::McapError) -> Error {
             path: path.into(),
             message: other.to_string(),
         },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_failed_rename_leaves_no_temporary_file() {
+        let dir = std::env::temp_dir().join(format!("magsim-log-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        // The requested name is taken by a non-empty folder: the final rename fails.
+        let target = dir.join("taken.mcap");
+        std::fs::create_dir_all(target.join("inside")).unwrap();
+        let log = LogWriter::create(&target).unwrap();
+        assert!(log.finish().is_err());
+        let left: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(
+            left,
+            vec!["taken.mcap".to_string()],
+            "only the folder remains"
+        );
     }
 }
