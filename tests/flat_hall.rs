@@ -4,9 +4,11 @@
 //! The true flat region is where the true field gradient, ‖∇B‖ (Frobenius, from
 //! the exact dipole sum), is below `FLAT_UT_PER_M` at every sensor of the array.
 //! The estimator knows nothing of this: it flags frames from its map's gradient
-//! over its window (`degenerate_gradient_ut_per_m`, 1 µT/m). The map is the true
-//! field sampled on the 0.1 m grid (`magsim map --truth`); the run has the default
-//! distortions, estimated from C = I, b = 0.
+//! over its window (`degenerate_gradient_ut_per_m`, 1 µT/m). Two maps: the true
+//! field sampled on the 0.1 m grid (`magsim map --truth`), and a GP map from the
+//! world's `survey` route (`magsim map --survey`), whose noise must not invent
+//! gradients on the flat floor. The run has the default distortions, estimated from
+//! C = I, b = 0.
 
 mod common;
 
@@ -37,7 +39,16 @@ fn planar(p: &Isometry3<f64>) -> (f64, f64, f64) {
 }
 
 #[test]
-fn degeneracy_flag_error_growth_and_recovery_on_the_flat_hall() {
+fn degeneracy_flag_error_growth_and_recovery_on_the_flat_hall_true_map() {
+    flat_hall(false);
+}
+
+#[test]
+fn degeneracy_flag_error_growth_and_recovery_on_the_flat_hall_gp_map() {
+    flat_hall(true);
+}
+
+fn flat_hall(gp_map: bool) {
     let dir = tempfile::tempdir().unwrap();
     let world_path = Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/flat_hall.toml");
     let world = sim::world::World::from_file(&world_path).unwrap();
@@ -57,7 +68,19 @@ fn degeneracy_flag_error_growth_and_recovery_on_the_flat_hall() {
         log.to_str().unwrap(),
         est.to_str().unwrap(),
     );
-    magsim(&["map", "--truth", "--world", w, "--out", m]);
+    if gp_map {
+        let survey = dir.path().join("survey.mcap");
+        let config = sim::run::RunConfig {
+            route: Some("survey".into()),
+            seed: 11,
+            distortion: sim::sensors::DistortionSpec::Identity,
+            ..Default::default()
+        };
+        sim::run::generate(&world, &text, &robot, &config, &survey, &mut |_, _| {}).unwrap();
+        magsim(&["map", "--survey", survey.to_str().unwrap(), "--out", m]);
+    } else {
+        magsim(&["map", "--truth", "--world", w, "--out", m]);
+    }
     magsim(&["estimate", "--log", l, "--map", m, "--out", e]);
 
     // The truth (scoring side only): poses, extrinsics, the exact field.
@@ -120,7 +143,8 @@ fn degeneracy_flag_error_growth_and_recovery_on_the_flat_hall() {
     let hit = flat.iter().filter(|r| r.degenerate).count() as f64 / flat.len() as f64;
     let false_alarm = other.iter().filter(|r| r.degenerate).count() as f64 / other.len() as f64;
     eprintln!(
-        "flat hall: {} flat frames, flagged {:.1} %; {} other frames, flagged {:.1} %",
+        "flat hall ({} map): {} flat frames, flagged {:.1} %; {} other frames, flagged {:.1} %",
+        if gp_map { "GP" } else { "true" },
         flat.len(),
         hit * 100.0,
         other.len(),

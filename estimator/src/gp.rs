@@ -1,9 +1,10 @@
 //! Magnetic mapping by Gaussian-process regression over sliding local windows
 //! (paper IV-A, its s-GPR idea): the floor is cut into blocks; each block's nodes are
 //! predicted from the survey samples within the block and a margin around it, with a
-//! squared-exponential kernel and the mean field of the survey as prior mean (the
-//! "local-scale Earth field"). Each field component is regressed independently with
-//! the same kernel, so one Cholesky factor serves all three.
+//! squared-exponential kernel whose σ_f each block takes from its own samples, and,
+//! as prior mean, a smooth local average of the survey's field (the "local-scale
+//! Earth field", `mean_length_m`). Each field component is regressed independently
+//! with the same kernel, so one Cholesky factor serves all three.
 //!
 //! The survey's poses are LiDAR-like: its ground truth plus noise (σ = 2 cm per
 //! axis, 0.2° in yaw, seeded), as a LiDAR relocalization on a prebuilt point cloud
@@ -27,8 +28,13 @@ use crate::map::GridMap;
 pub struct GpConfig {
     /// Kernel length scale, m. Default 0.25.
     pub length_m: f64,
-    /// Prior σ of the anomaly, µT. Default 6.
+    /// Prior σ of the anomaly, µT: the largest a block may use. Default 6. Each
+    /// block takes its own σ_f from its samples' variance about the prior mean
+    /// (less the noise variance), between `sigma_f_floor_ut` and this: a block of
+    /// flat floor then smooths its noise instead of fitting it.
     pub sigma_f_ut: f64,
+    /// Smallest per-block σ_f, µT. Default 0.3.
+    pub sigma_f_floor_ut: f64,
     /// Observation noise σ (sensor noise plus pose noise through the gradient), µT. Default 0.4.
     pub sigma_n_ut: f64,
     /// Block side, m. Default 1.5.
@@ -39,6 +45,11 @@ pub struct GpConfig {
     pub sample_spacing_m: f64,
     /// Most training points per block (the nearest are kept). Default 900.
     pub max_points: usize,
+    /// Length scale of the prior mean, m: a Gaussian-weighted local average of the
+    /// survey's field (a "local-scale Earth field"), so that away from the samples
+    /// (between survey lines, at the edges) the map returns to the field nearby
+    /// rather than to the whole survey's mean. Default 1.5. 0 uses the global mean.
+    pub mean_length_m: f64,
     /// LiDAR-like noise added to the survey's true poses, m per axis and rad in yaw.
     /// Defaults 0.02 and 0.0035 (0.2°).
     pub pose_sigma_m: f64,
@@ -50,11 +61,13 @@ impl Default for GpConfig {
         Self {
             length_m: 0.25,
             sigma_f_ut: 6.0,
+            sigma_f_floor_ut: 0.3,
             sigma_n_ut: 0.4,
             block_m: 1.5,
             margin_m: 0.6,
             sample_spacing_m: 0.05,
             max_points: 900,
+            mean_length_m: 1.5,
             pose_sigma_m: 0.02,
             pose_sigma_rad: 0.0035,
         }
@@ -196,6 +209,111 @@ fn local_posterior_variance(
     }
 }
 
+/// The GP's prior mean: the survey's field averaged with a Gaussian weight of
+/// `length_m` on a lattice of cells, interpolated bilinearly between cell centres.
+struct PriorMean {
+    origin: [f64; 2],
+    cell: f64,
+    nx: usize,
+    ny: usize,
+    values: Vec<Vector3<f64>>,
+}
+
+impl PriorMean {
+    fn new(
+        positions: &[Vector3<f64>],
+        fields: &[Vector3<f64>],
+        origin: [f64; 2],
+        extent: [f64; 2],
+        length_m: f64,
+    ) -> Self {
+        let global = fields.iter().sum::<Vector3<f64>>() / fields.len().max(1) as f64;
+        if !(length_m > 0.0) {
+            return Self {
+                origin,
+                cell: 1.0,
+                nx: 1,
+                ny: 1,
+                values: vec![global],
+            };
+        }
+        let cell = length_m / 3.0;
+        let nx = (extent[0] / cell).ceil() as usize + 1;
+        let ny = (extent[1] / cell).ceil() as usize + 1;
+        let (mut sums, mut counts) = (vec![Vector3::zeros(); nx * ny], vec![0.0; nx * ny]);
+        for (p, b) in positions.iter().zip(fields) {
+            let i = (((p.x - origin[0]) / cell).floor().max(0.0) as usize).min(nx - 1);
+            let j = (((p.y - origin[1]) / cell).floor().max(0.0) as usize).min(ny - 1);
+            sums[j * nx + i] += b;
+            counts[j * nx + i] += 1.0;
+        }
+        // Separable Gaussian smoothing of the sums and counts, along x then y.
+        let reach = (2.0 * length_m / cell).ceil() as isize;
+        let weights: Vec<(isize, f64)> = (-reach..=reach)
+            .map(|d| {
+                (
+                    d,
+                    (-(d as f64 * cell).powi(2) / (2.0 * length_m * length_m)).exp(),
+                )
+            })
+            .collect();
+        let smooth = |sums: &[Vector3<f64>], counts: &[f64], along_x: bool| {
+            let (mut s2, mut c2) = (vec![Vector3::zeros(); nx * ny], vec![0.0; nx * ny]);
+            for j in 0..ny {
+                for i in 0..nx {
+                    for &(d, w) in &weights {
+                        let (ii, jj) = if along_x {
+                            (i as isize + d, j as isize)
+                        } else {
+                            (i as isize, j as isize + d)
+                        };
+                        if ii < 0 || jj < 0 || ii >= nx as isize || jj >= ny as isize {
+                            continue;
+                        }
+                        let k = jj as usize * nx + ii as usize;
+                        s2[j * nx + i] += sums[k] * w;
+                        c2[j * nx + i] += counts[k] * w;
+                    }
+                }
+            }
+            (s2, c2)
+        };
+        let (s1, c1) = smooth(&sums, &counts, true);
+        let (s2, c2) = smooth(&s1, &c1, false);
+        // Where few samples are near, lean on the global mean (one pseudo-sample).
+        let values = s2
+            .iter()
+            .zip(&c2)
+            .map(|(s, &c)| (s + global) / (c + 1.0))
+            .collect();
+        Self {
+            origin,
+            cell,
+            nx,
+            ny,
+            values,
+        }
+    }
+
+    fn at(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        if self.values.len() == 1 {
+            return self.values[0];
+        }
+        // Cell centres sit at origin + (i + ½) cell.
+        let fx = ((p.x - self.origin[0]) / self.cell - 0.5).clamp(0.0, (self.nx - 1) as f64);
+        let fy = ((p.y - self.origin[1]) / self.cell - 0.5).clamp(0.0, (self.ny - 1) as f64);
+        let i = (fx.floor() as usize).min(self.nx.saturating_sub(2));
+        let j = (fy.floor() as usize).min(self.ny.saturating_sub(2));
+        let (u, v) = (fx - i as f64, fy - j as f64);
+        let at =
+            |i: usize, j: usize| self.values[j.min(self.ny - 1) * self.nx + i.min(self.nx - 1)];
+        at(i, j) * ((1.0 - u) * (1.0 - v))
+            + at(i + 1, j) * (u * (1.0 - v))
+            + at(i, j + 1) * ((1.0 - u) * v)
+            + at(i + 1, j + 1) * (u * v)
+    }
+}
+
 /// The sliding-window regression itself.
 pub fn regress(
     positions: &[Vector3<f64>],
@@ -217,6 +335,13 @@ pub fn regress(
     ];
     let nx = ((hi.x + 1.0 - origin[0]) / resolution_m).ceil() as usize + 1;
     let ny = ((hi.y + 1.0 - origin[1]) / resolution_m).ceil() as usize + 1;
+    let prior = PriorMean::new(
+        positions,
+        fields,
+        origin,
+        [nx as f64 * resolution_m, ny as f64 * resolution_m],
+        config.mean_length_m,
+    );
     // Bucket samples by block for the window queries.
     let bx = ((nx as f64 * resolution_m) / config.block_m).ceil() as usize;
     let by = ((ny as f64 * resolution_m) / config.block_m).ceil() as usize;
@@ -226,9 +351,10 @@ pub fn regress(
         let j = (((p.y - origin[1]) / config.block_m).floor().max(0.0) as usize).min(by - 1);
         buckets.entry((i, j)).or_default().push(k);
     }
-    let kernel = |a: &Vector3<f64>, b: &Vector3<f64>| {
-        config.sigma_f_ut.powi(2)
-            * (-(a - b).norm_squared() / (2.0 * config.length_m.powi(2))).exp()
+    let kernel_with = |sigma_f: f64| {
+        move |a: &Vector3<f64>, b: &Vector3<f64>| {
+            sigma_f * sigma_f * (-(a - b).norm_squared() / (2.0 * config.length_m.powi(2))).exp()
+        }
     };
     let blocks: Vec<(usize, usize)> = (0..by).flat_map(|j| (0..bx).map(move |i| (i, j))).collect();
     let results: Vec<Vec<(usize, [f64; 3], f64)>> = blocks
@@ -288,10 +414,22 @@ pub fn regress(
             if train.is_empty() {
                 return nodes
                     .into_iter()
-                    .map(|(k, _)| (k, [mean.x, mean.y, mean.z], config.sigma_f_ut))
+                    .map(|(k, p)| (k, prior.at(&p).into(), config.sigma_f_ut))
                     .collect();
             }
             let m = train.len();
+            let residuals: Vec<Vector3<f64>> = train
+                .iter()
+                .map(|&k| fields[k] - prior.at(&positions[k]))
+                .collect();
+            // This block's signal σ: its samples' spread about the prior mean, less
+            // the noise (moment matching), within [floor, sigma_f].
+            let spread = residuals.iter().map(|r| r.norm_squared()).sum::<f64>() / (3 * m) as f64;
+            let sigma_f = (spread - config.sigma_n_ut.powi(2))
+                .max(0.0)
+                .sqrt()
+                .clamp(config.sigma_f_floor_ut, config.sigma_f_ut);
+            let kernel = kernel_with(sigma_f);
             let mut kmat = DMatrix::from_fn(m, m, |a, b| {
                 kernel(&positions[train[a]], &positions[train[b]])
             });
@@ -301,16 +439,11 @@ pub fn regress(
             let Some(chol) = kmat.cholesky() else {
                 return nodes
                     .into_iter()
-                    .map(|(k, _)| (k, [mean.x, mean.y, mean.z], config.sigma_f_ut))
+                    .map(|(k, p)| (k, prior.at(&p).into(), config.sigma_f_ut))
                     .collect();
             };
             let alphas: Vec<DVector<f64>> = (0..3)
-                .map(|c| {
-                    chol.solve(&DVector::from_iterator(
-                        m,
-                        train.iter().map(|&k| fields[k][c] - mean[c]),
-                    ))
-                })
+                .map(|c| chol.solve(&DVector::from_iterator(m, residuals.iter().map(|r| r[c]))))
                 .collect();
             nodes
                 .into_iter()
@@ -320,12 +453,13 @@ pub fn regress(
                     // σ: the exact posterior of a GP on the nearest samples, which
                     // carry nearly all of the information about a node.
                     let var = local_posterior_variance(&p, &train, positions, &kernel, config);
+                    let mu = prior.at(&p);
                     (
                         k,
                         [
-                            mean.x + kstar.dot(&alphas[0]),
-                            mean.y + kstar.dot(&alphas[1]),
-                            mean.z + kstar.dot(&alphas[2]),
+                            mu.x + kstar.dot(&alphas[0]),
+                            mu.y + kstar.dot(&alphas[1]),
+                            mu.z + kstar.dot(&alphas[2]),
                         ],
                         var.max(0.0).sqrt(),
                     )
