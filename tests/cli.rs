@@ -1,20 +1,12 @@
 //! The program's contract on bad input: one clear line naming the file (and the
 //! line for a parse error), a non-zero exit, no panic, no output file.
 
+mod common;
+
 use std::path::Path;
 use std::process::Command;
 
-fn magsim(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_magsim"))
-        .args(args)
-        .output()
-        .expect("magsim runs");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into(),
-        String::from_utf8_lossy(&out.stderr).into(),
-    )
-}
+use common::magsim;
 
 fn world_path() -> String {
     concat!(env!("CARGO_MANIFEST_DIR"), "/worlds/warehouse.toml").to_string()

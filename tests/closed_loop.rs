@@ -53,6 +53,21 @@ fn magsim(args: &[&str]) -> Result<String, String> {
     }
 }
 
+/// `magsim estimate --log LOG --map MAP --out OUT [EXTRA...]`.
+fn estimate(log: &Path, map: &Path, out: &Path, extra: &[&str]) -> Result<String, String> {
+    let mut args = vec![
+        "estimate",
+        "--log",
+        log.to_str().unwrap(),
+        "--map",
+        map.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    magsim(&args)
+}
+
 fn score(log: &Path, estimate: &Path, extra: &[&str]) -> serde_json::Value {
     let mut args = vec![
         "score",
@@ -79,16 +94,7 @@ fn closed_loop(name: &str, config: RunConfig) -> (PathBuf, PathBuf, serde_json::
     let (dir, map) = gp_map();
     let (log, _) = common::generate(dir.path(), &format!("{name}.mcap"), &config);
     let est = dir.path().join(format!("{name}.est.mcap"));
-    magsim(&[
-        "estimate",
-        "--log",
-        log.to_str().unwrap(),
-        "--map",
-        map.to_str().unwrap(),
-        "--out",
-        est.to_str().unwrap(),
-    ])
-    .expect("estimate runs");
+    estimate(&log, &map, &est, &[]).expect("estimate runs");
     let s = score(&log, &est, &[]);
     eprintln!(
         "{name}: ATE {:.4} m (aligned {:.4}), e_θ {:.3} µT, per sensor {}, {:.3} ms per frame (p99 {:.3}), {} frames",
@@ -154,16 +160,7 @@ fn magsim_ate_equals_evo_ate() {
         },
     );
     let est = dir.path().join("evo.est.mcap");
-    magsim(&[
-        "estimate",
-        "--log",
-        log.to_str().unwrap(),
-        "--map",
-        map.to_str().unwrap(),
-        "--out",
-        est.to_str().unwrap(),
-    ])
-    .unwrap();
+    estimate(&log, &map, &est, &[]).unwrap();
     let tum = dir.path().join("tum");
     let s = score(&log, &est, &["--tum-dir", tum.to_str().unwrap()]);
     let evo = |align: bool| -> f64 {
@@ -271,15 +268,7 @@ fn estimator_survives_damaged_and_incomplete_input() {
     for k in 1..40 {
         let at = bytes.len() * k / 40;
         std::fs::write(&cut, &bytes[..at]).unwrap();
-        match magsim(&[
-            "estimate",
-            "--log",
-            cut.to_str().unwrap(),
-            "--map",
-            map.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ]) {
+        match estimate(&cut, &map, &out, &[]) {
             Ok(text) => {
                 estimated += 1;
                 assert!(
@@ -303,41 +292,14 @@ fn estimator_survives_damaged_and_incomplete_input() {
     }
     let bad = dir.path().join("corrupt.mcap");
     std::fs::write(&bad, &corrupt).unwrap();
-    let text = magsim(&[
-        "estimate",
-        "--log",
-        bad.to_str().unwrap(),
-        "--map",
-        map.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ])
-    .expect("estimates up to the corrupt chunk");
+    let text = estimate(&bad, &map, &out, &[]).expect("estimates up to the corrupt chunk");
     assert!(text.contains("warning"), "{text}");
     // Not a log at all.
     std::fs::write(&bad, b"hello").unwrap();
-    let e = magsim(&[
-        "estimate",
-        "--log",
-        bad.to_str().unwrap(),
-        "--map",
-        map.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ])
-    .unwrap_err();
+    let e = estimate(&bad, &map, &out, &[]).unwrap_err();
     assert!(e.contains("corrupt.mcap"), "{e}");
     // A map that is not a map, and one that does not cover the route.
-    let e = magsim(&[
-        "estimate",
-        "--log",
-        log.to_str().unwrap(),
-        "--map",
-        log.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ])
-    .unwrap_err();
+    let e = estimate(&log, &log, &out, &[]).unwrap_err();
     assert!(e.contains("not a valid magsim map"), "{e}");
     let small = dir.path().join("small_map.mcap");
     estimator::map::GridMap::sample([20.0, 20.0], 0.1, 20, 20, vec![0.2], "test", |_| {
@@ -345,16 +307,7 @@ fn estimator_survives_damaged_and_incomplete_input() {
     })
     .write(&small, Default::default())
     .unwrap();
-    let e = magsim(&[
-        "estimate",
-        "--log",
-        log.to_str().unwrap(),
-        "--map",
-        small.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ])
-    .unwrap_err();
+    let e = estimate(&log, &small, &out, &[]).unwrap_err();
     assert!(e.contains("does not cover"), "{e}");
 }
 
@@ -416,16 +369,7 @@ fn nan_and_missing_readings_are_skipped_and_counted() {
     }
     w.finish().unwrap();
     let est = dir.path().join("gaps.est.mcap");
-    let text = magsim(&[
-        "estimate",
-        "--log",
-        gaps.to_str().unwrap(),
-        "--map",
-        map.to_str().unwrap(),
-        "--out",
-        est.to_str().unwrap(),
-    ])
-    .unwrap();
+    let text = estimate(&gaps, &map, &est, &[]).unwrap();
     assert!(text.contains("non-finite"), "{text}");
     let s = score(&gaps, &est, &[]);
     assert!(nans > 0 && dropped > 0);
@@ -476,21 +420,11 @@ fn every_method_on_the_same_scenario() {
     for method in ["roslac", "pf", "rbpf"] {
         for input in ["raw", "pcal"] {
             let est = dir.path().join(format!("harness_{method}_{input}.mcap"));
-            let mut args = vec![
-                "estimate",
-                "--log",
-                log.to_str().unwrap(),
-                "--map",
-                map.to_str().unwrap(),
-                "--method",
-                method,
-                "--out",
-                est.to_str().unwrap(),
-            ];
+            let mut extra = vec!["--method", method];
             if input == "pcal" {
-                args.extend(["--precalibration", pcal.to_str().unwrap()]);
+                extra.extend(["--precalibration", pcal.to_str().unwrap()]);
             }
-            magsim(&args).unwrap();
+            estimate(&log, map, &est, &extra).unwrap();
             let s = score(&log, &est, &[]);
             eprintln!(
                 "{method:6} {input:4}: ATE {:.3} m, e_θ {}, {:.3} ms per frame",
@@ -568,17 +502,12 @@ fn calibrate_and_compare_reject_bad_input() {
             ..Default::default()
         },
     );
-    let e = magsim(&[
-        "estimate",
-        "--log",
-        log.to_str().unwrap(),
-        "--map",
-        map.to_str().unwrap(),
-        "--precalibration",
-        bad.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ])
+    let e = estimate(
+        &log,
+        &map,
+        &out,
+        &["--precalibration", bad.to_str().unwrap()],
+    )
     .unwrap_err();
     assert!(e.contains("bad_pcal.toml"), "{e}");
 }

@@ -10,18 +10,7 @@ use std::process::Command;
 
 use sha2::{Digest, Sha256};
 
-/// Run magsim: (success, stdout, stderr).
-fn magsim(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_magsim"))
-        .args(args)
-        .output()
-        .expect("magsim runs");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into(),
-        String::from_utf8_lossy(&out.stderr).into(),
-    )
-}
+use common::magsim;
 
 fn ok(args: &[&str]) -> (String, String) {
     let (success, stdout, stderr) = magsim(args);

@@ -13,7 +13,6 @@
 mod common;
 
 use std::path::Path;
-use std::process::Command;
 
 use magsim_msgs as msgs;
 use nalgebra::{Isometry3, Vector3};
@@ -25,12 +24,8 @@ const FLAT_UT_PER_M: f64 = 1.0;
 const RECOVERY_M: f64 = 1.0;
 
 fn magsim(args: &[&str]) {
-    let out = Command::new(env!("CARGO_BIN_EXE_magsim"))
-        .args(args)
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "magsim {args:?}: {stderr}");
+    let (ok, _, stderr) = common::magsim(args);
+    assert!(ok, "magsim {args:?}: {stderr}");
 }
 
 fn planar(p: &Isometry3<f64>) -> (f64, f64, f64) {

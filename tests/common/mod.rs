@@ -9,6 +9,19 @@ use std::path::{Path, PathBuf};
 use magsim_msgs as msgs;
 use sim::run::{RunConfig, RunSummary};
 
+/// Run the magsim program: (success, stdout, stderr).
+pub fn magsim(args: &[&str]) -> (bool, String, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_magsim"))
+        .args(args)
+        .output()
+        .expect("magsim runs");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
+}
+
 pub fn warehouse() -> (sim::world::World, String) {
     (
         sim::world::World::warehouse(),
