@@ -25,7 +25,7 @@ use serde::{Deserialize, Serialize};
 
 use manifest::{
     entries_on_disk, hash_file, manifest_name, read_manifest, remove_stale_partials,
-    write_manifest, Manifest, RunEntry, RunStats, SpecInfo,
+    write_manifest, Manifest, RunEntry, SpecInfo,
 };
 use spec::{Run, Spec};
 
@@ -258,7 +258,8 @@ fn generate(args: GenerateDatasetArgs) -> Result<()> {
         .with_context(|| format!("run {}", r.id))?;
         let (sha256, size) =
             hash_file(&path).with_context(|| format!("cannot read back {}", path.display()))?;
-        let entry = r.entry(summary.duration_s, sha256, size, RunStats::from(&summary));
+        let simulated_s = summary.duration_s;
+        let entry = r.entry(sha256, size, summary);
         let mut entries = state.lock().expect("not poisoned");
         entries.insert(r.index, entry);
         write_manifest(&manifest_path, &manifest(&entries))?;
@@ -268,7 +269,7 @@ fn generate(args: GenerateDatasetArgs) -> Result<()> {
                 "[{k}/{}] {}: {:.1} s simulated in {:.1} s",
                 todo.len(),
                 r.id,
-                summary.duration_s,
+                simulated_s,
                 t0.elapsed().as_secs_f64()
             );
         }

@@ -12,14 +12,14 @@ use std::path::Path;
 
 use nalgebra::{Isometry3, Vector3};
 use rand::SeedableRng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use magsim_msgs as msgs;
 use msgs::topics;
 
 use crate::drive::{wheel_speeds, Follower, FollowerConfig};
 use crate::error::{Error, Result};
-use crate::field::{FieldModel, TileConfig, TiledField};
+use crate::field::TiledField;
 use crate::log::LogWriter;
 use crate::physics::{Physics, PhysicsConfig};
 use crate::robot::Robot;
@@ -66,7 +66,7 @@ impl Default for RunConfig {
 }
 
 /// What a run did, for the program's report and for tests.
-#[derive(Clone, Debug, Default, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct RunSummary {
     pub route: String,
     pub duration_s: f64,
@@ -122,11 +122,7 @@ pub fn generate(
     let distortions = config.distortion.resolve(robot.sensors.len(), &mut rng)?;
 
     let dipoles = crate::steel::world_dipoles(world);
-    let field = TiledField::new(
-        FieldModel::new(world.earth_field_t(), &dipoles),
-        [[0.0, world.size_m[0]], [0.0, world.size_m[1]]],
-        TileConfig::default(),
-    );
+    let field = crate::steel::world_field(world, &dipoles);
     let mut follower = Follower::new(
         route,
         FollowerConfig::default(),

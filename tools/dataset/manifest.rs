@@ -49,7 +49,7 @@ pub struct RunEntry {
     pub duration_s: f64,
     pub sha256: String,
     pub size_bytes: u64,
-    pub summary: RunStats,
+    pub summary: sim::run::RunSummary,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -60,38 +60,6 @@ pub struct WorldInfo {
     pub file: Option<String>,
     /// Of the world's TOML text.
     pub sha256: String,
-}
-
-/// [`sim::run::RunSummary`]'s figures.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct RunStats {
-    pub distance_m: f64,
-    pub frames: u64,
-    pub messages: u64,
-    pub dipoles: usize,
-    pub contact_steps: u64,
-    pub max_height_error_m: f64,
-    pub route_finished: bool,
-    pub odom_final_error_m: f64,
-    pub odom_error_per_100m: f64,
-    pub odom_final_yaw_error_rad: f64,
-}
-
-impl From<&sim::run::RunSummary> for RunStats {
-    fn from(s: &sim::run::RunSummary) -> Self {
-        Self {
-            distance_m: s.distance_m,
-            frames: s.frames,
-            messages: s.messages,
-            dipoles: s.dipoles,
-            contact_steps: s.contact_steps,
-            max_height_error_m: s.max_height_error_m,
-            route_finished: s.route_finished,
-            odom_final_error_m: s.odom_final_error_m,
-            odom_error_per_100m: s.odom_error_per_100m,
-            odom_final_yaw_error_rad: s.odom_final_yaw_error_rad,
-        }
-    }
 }
 
 impl RunEntry {
@@ -128,10 +96,9 @@ impl Run<'_> {
     /// The manifest entry of this run once its file is written.
     pub fn entry(
         &self,
-        duration_s: f64,
         sha256: String,
         size_bytes: u64,
-        summary: RunStats,
+        summary: sim::run::RunSummary,
     ) -> RunEntry {
         RunEntry {
             index: self.index,
@@ -148,7 +115,7 @@ impl Run<'_> {
             distortion_sha256: self.distortion.sha256.clone(),
             noise_ut: self.noise_ut,
             requested_duration_s: self.duration_s,
-            duration_s,
+            duration_s: summary.duration_s,
             sha256,
             size_bytes,
             summary,
@@ -157,12 +124,7 @@ impl Run<'_> {
 
     /// An entry with this run's settings, for comparing with one found on disk.
     pub fn settings_probe(&self) -> RunEntry {
-        self.entry(
-            0.0,
-            String::new(),
-            0,
-            RunStats::from(&sim::run::RunSummary::default()),
-        )
+        self.entry(String::new(), 0, sim::run::RunSummary::default())
     }
 }
 
