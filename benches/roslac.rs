@@ -27,11 +27,7 @@ fn roslac(c: &mut Criterion) {
         &mut |_, _| {},
     )
     .unwrap();
-    let field = sim::field::TiledField::new(
-        sim::field::FieldModel::new(world.earth_field_t(), &sim::steel::world_dipoles(&world)),
-        [[0.0, 45.0], [0.0, 40.0]],
-        Default::default(),
-    );
+    let field = sim::steel::world_field(&world, &sim::steel::world_dipoles(&world));
     let map = estimator::map::GridMap::sample(
         [0.0, 0.0],
         0.1,

@@ -101,11 +101,7 @@ fn base() -> &'static Base {
         let truth = estimator::log::read_truth(&log).unwrap();
         // The true field on the map grid, over the lap's part of the floor.
         let world = sim::world::World::warehouse();
-        let field = sim::field::TiledField::new(
-            sim::field::FieldModel::new(world.earth_field_t(), &sim::steel::world_dipoles(&world)),
-            [[0.0, world.size_m[0]], [0.0, world.size_m[1]]],
-            Default::default(),
-        );
+        let field = sim::steel::world_field(&world, &sim::steel::world_dipoles(&world));
         let map = estimator::map::GridMap::sample(
             [2.0, 7.0],
             0.1,

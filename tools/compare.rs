@@ -53,12 +53,7 @@ pub fn run(args: CompareArgs) -> Result<()> {
         crate::generate::check_output(out)?;
     }
     let (world, world_text) = crate::generate::load_world(args.world.as_deref())?;
-    let survey_route = world
-        .routes
-        .iter()
-        .find(|r| r.kind == sim::world::RouteKind::Survey)
-        .map(|r| r.name.clone())
-        .with_context(|| format!("world '{}' has no survey route", world.name))?;
+    let survey_route = world.survey_route()?.name.clone();
     let robot = sim::robot::Robot::scout_mini();
     let temporary = args.work_dir.is_none();
     let dir = args.work_dir.clone().unwrap_or_else(|| {

@@ -66,12 +66,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         step: Instant::now(),
     };
     let (world, text) = crate::generate::load_world(args.world.as_deref())?;
-    let survey_route = world
-        .routes
-        .iter()
-        .find(|r| r.kind == sim::world::RouteKind::Survey)
-        .map(|r| r.name.clone())
-        .with_context(|| format!("world '{}' has no survey route", world.name))?;
+    let survey_route = world.survey_route()?.name.clone();
     let robot = sim::robot::Robot::scout_mini();
     let logs = args.out.join("logs");
     let report = args.out.join("report");
@@ -540,26 +535,21 @@ fn write_view(
                 _ => error.pf_m = err,
             }
             if *m == "roslac" {
-                let d = e.degeneracy.unwrap_or_default();
+                let skipped = o.input.frames[i]
+                    .readings_ut
+                    .iter()
+                    .filter(|r| r.is_none())
+                    .count() as u32;
                 log.write(
                     "/estimate/roslac/diagnostics",
                     *t,
-                    &msgs::EstimatorDiagnostics {
-                        header: header(*t, "map"),
-                        method: "roslac".into(),
-                        frame_ms: o.run.frame_ms[i],
-                        residual_ut: e.residual_ut,
-                        skipped_readings: 0,
-                        gradient_ut_per_m: msgs::FixedF64(d.conditioning.gradients_ut_per_m),
-                        weakest_direction: msgs::FixedF64({
-                            let u = d.conditioning.directions.column(0);
-                            [u[0], u[1]]
-                        }),
-                        information_per_m2: msgs::FixedF64(d.information_per_m2),
-                        yaw_gradient_ut_per_rad: d.conditioning.yaw_gradient_ut_per_rad,
-                        suppressed_directions: d.suppressed,
-                        degenerate: d.degenerate,
-                    },
+                    &crate::estimate::diagnostics(
+                        header(*t, "map"),
+                        "roslac",
+                        e,
+                        o.run.frame_ms[i],
+                        skipped,
+                    ),
                 )?;
             }
         }

@@ -188,6 +188,36 @@ pub fn run(args: EstimateArgs) -> Result<()> {
     Ok(())
 }
 
+/// One frame's `magsim_msgs/msg/EstimatorDiagnostics` (NaN and false where the
+/// method reports no conditioning).
+pub fn diagnostics(
+    header: msgs::Header,
+    method: &str,
+    e: &estimator::localizer::Estimate,
+    frame_ms: f64,
+    skipped_readings: u32,
+) -> msgs::EstimatorDiagnostics {
+    let d = e.degeneracy;
+    msgs::EstimatorDiagnostics {
+        header,
+        method: method.to_string(),
+        frame_ms,
+        residual_ut: e.residual_ut,
+        skipped_readings,
+        gradient_ut_per_m: msgs::FixedF64(
+            d.map_or([f64::NAN; 2], |d| d.conditioning.gradients_ut_per_m),
+        ),
+        weakest_direction: msgs::FixedF64(d.map_or([f64::NAN; 2], |d| {
+            let u = d.conditioning.directions.column(0);
+            [u[0], u[1]]
+        })),
+        information_per_m2: msgs::FixedF64(d.map_or([f64::NAN; 2], |d| d.information_per_m2)),
+        yaw_gradient_ut_per_rad: d.map_or(f64::NAN, |d| d.conditioning.yaw_gradient_ut_per_rad),
+        suppressed_directions: d.map_or(0, |d| d.suppressed),
+        degenerate: d.is_some_and(|d| d.degenerate()),
+    }
+}
+
 /// Write an estimate log: `/estimate/pose` and `/estimate/diagnostics` every
 /// frame, `/estimate/calibration` once a second and at the end.
 pub fn write_log(
@@ -257,34 +287,19 @@ pub fn write_log(
             .iter()
             .filter(|r| r.is_none())
             .count() as u32;
-        let d = e.degeneracy;
         log.write(
             msgs::topics::ESTIMATE_DIAGNOSTICS,
             *t_ns,
-            &msgs::EstimatorDiagnostics {
-                header: msgs::Header {
+            &diagnostics(
+                msgs::Header {
                     stamp,
                     frame_id: "map".into(),
                 },
-                method: name.to_string(),
-                frame_ms: *ms,
-                residual_ut: e.residual_ut,
-                skipped_readings: skipped,
-                gradient_ut_per_m: msgs::FixedF64(
-                    d.map_or([f64::NAN; 2], |d| d.conditioning.gradients_ut_per_m),
-                ),
-                weakest_direction: msgs::FixedF64(d.map_or([f64::NAN; 2], |d| {
-                    let u = d.conditioning.directions.column(0);
-                    [u[0], u[1]]
-                })),
-                information_per_m2: msgs::FixedF64(
-                    d.map_or([f64::NAN; 2], |d| d.information_per_m2),
-                ),
-                yaw_gradient_ut_per_rad: d
-                    .map_or(f64::NAN, |d| d.conditioning.yaw_gradient_ut_per_rad),
-                suppressed_directions: d.map_or(0, |d| d.suppressed),
-                degenerate: d.is_some_and(|d| d.degenerate),
-            },
+                name,
+                e,
+                *ms,
+                skipped,
+            ),
         )?;
         if k % 100 == 0 || k == last {
             for (i, c) in e.calibration.iter().enumerate() {

@@ -20,11 +20,7 @@ pub fn run(args: MapArgs) -> Result<()> {
     let map = if args.truth {
         let (world, _) = crate::generate::load_world(args.world.as_deref())?;
         let dipoles = sim::steel::world_dipoles(&world);
-        let field = sim::field::TiledField::new(
-            sim::field::FieldModel::new(world.earth_field_t(), &dipoles),
-            [[0.0, world.size_m[0]], [0.0, world.size_m[1]]],
-            Default::default(),
-        );
+        let field = sim::steel::world_field(&world, &dipoles);
         let nx = (world.size_m[0] / args.resolution).floor() as usize + 1;
         let ny = (world.size_m[1] / args.resolution).floor() as usize + 1;
         meta.insert("world".into(), world.name.clone());

@@ -157,7 +157,6 @@ pub struct Degeneracy {
     pub information_per_m2: [f64; 2],
     /// Floor directions left to odometry: 0, 1 (the weakest) or 2.
     pub suppressed: u8,
-    pub degenerate: bool,
 }
 
 impl Default for Degeneracy {
@@ -170,12 +169,16 @@ impl Default for Degeneracy {
             },
             information_per_m2: [0.0; 2],
             suppressed: 0,
-            degenerate: false,
         }
     }
 }
 
 impl Degeneracy {
+    /// Some floor direction is degenerate (and was left to odometry).
+    pub fn degenerate(&self) -> bool {
+        self.suppressed > 0
+    }
+
     /// Classify accumulated pose information against `threshold_ut_per_m`, for
     /// readings of noise `sigma_ut`.
     pub fn of(
@@ -196,7 +199,6 @@ impl Degeneracy {
                 .gradients_ut_per_m
                 .map(|g| g * g * n / (sigma_ut * sigma_ut)),
             suppressed,
-            degenerate: suppressed > 0,
         }
     }
 }

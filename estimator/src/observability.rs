@@ -100,27 +100,17 @@ impl XyConditioning {
     pub fn weakest_ut_per_m(&self) -> f64 {
         self.gradients_ut_per_m[0]
     }
-
-    /// Condition number of the floor-plane information (∞ if flat).
-    pub fn condition(&self) -> f64 {
-        (self.gradients_ut_per_m[1] / self.gradients_ut_per_m[0]).powi(2)
-    }
 }
 
 impl PoseInformation {
     pub fn add(&mut self, jacobian: &Matrix3<f64>) {
-        self.sum_jtj += jacobian.transpose() * jacobian;
+        self.add_product(&(jacobian.transpose() * jacobian));
+    }
+
+    /// Add one reading's JᵀJ, when the caller has it already.
+    pub fn add_product(&mut self, jtj: &Matrix3<f64>) {
+        self.sum_jtj += jtj;
         self.readings += 1;
-    }
-
-    pub fn merge(&mut self, other: &PoseInformation) {
-        self.sum_jtj += other.sum_jtj;
-        self.readings += other.readings;
-    }
-
-    /// Fisher information about (x, y, ψ) for reading noise σ (µT).
-    pub fn fisher(&self, sigma_ut: f64) -> Matrix3<f64> {
-        self.sum_jtj / (sigma_ut * sigma_ut)
     }
 
     /// Eigen-structure of the xy block, per reading (RMS gradients).

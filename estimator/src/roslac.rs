@@ -280,7 +280,8 @@ impl Roslac {
                     let p = self.predict(&x, s);
                     let r = theta.apply(&s.raw_ut) - p.field_ut;
                     let j = -p.jacobian; // ∂r/∂x
-                    info.add(&j);
+                    let jtj = j.transpose() * j;
+                    info.add_product(&jtj);
                     // Weight by reading and map uncertainty, with a Huber loss so that
                     // a map error of several σ cannot drag the pose.
                     let var = s2 + p.map_sigma_ut * p.map_sigma_ut;
@@ -290,7 +291,7 @@ impl Roslac {
                     } else {
                         1.0
                     } / var;
-                    h += j.transpose() * j * w;
+                    h += jtj * w;
                     g += j.transpose() * r * w;
                     sum_r += r.norm();
                     count += 1.0;
@@ -408,7 +409,7 @@ impl Localizer for Roslac {
         }
         self.pose = pose;
         // 4. RLS post-filter (Eq. 22–25).
-        self.post_filter(readings_ut, degeneracy.degenerate);
+        self.post_filter(readings_ut, degeneracy.degenerate());
         Estimate {
             pose: self.pose,
             calibration: self.rls.clone(),
@@ -565,7 +566,7 @@ mod tests {
             roslac.gauss_newton(prediction, &prediction, &window, &calib)
         };
         let (with, _, d) = solve(1.0);
-        assert!(d.degenerate && d.suppressed == 1, "{d:?}");
+        assert!(d.degenerate() && d.suppressed == 1, "{d:?}");
         // y is exactly odometry's; x is pulled from the prediction towards the
         // truth (against the odometry prior).
         assert!((with.y - prediction.y).abs() < 1e-12, "y {}", with.y);
@@ -575,7 +576,7 @@ mod tests {
             with.x
         );
         let (without, _, d) = solve(0.0);
-        assert!(!d.degenerate);
+        assert!(!d.degenerate());
         // Without the handling the bias drags y along the weak gradient: by over a
         // millimetre in one frame against the 1 cm odometry prior, i.e. a drift of
         // more than 0.1 m/s at 100 Hz, since each frame's prior is the last

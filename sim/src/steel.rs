@@ -42,6 +42,16 @@ impl Member {
     }
 }
 
+/// The world's field (Earth's plus its dipoles), tiled over its floor: what runs
+/// sample, and what a true-field map is made of.
+pub fn world_field(world: &World, dipoles: &[Dipole]) -> crate::field::TiledField {
+    crate::field::TiledField::new(
+        crate::field::FieldModel::new(world.earth_field_t(), dipoles),
+        [[0.0, world.size_m[0]], [0.0, world.size_m[1]]],
+        Default::default(),
+    )
+}
+
 /// All of a world's dipoles, in a fixed order (racks, pillars, conveyors, each in
 /// file order), so the same world gives the same list on every machine.
 pub fn world_dipoles(world: &World) -> Vec<Dipole> {

@@ -319,6 +319,16 @@ impl World {
             })
     }
 
+    /// The route a map is surveyed on: the first survey route.
+    pub fn survey_route(&self) -> Result<&Route> {
+        self.routes
+            .iter()
+            .find(|r| r.kind == RouteKind::Survey)
+            .ok_or_else(|| Error::Invalid {
+                what: format!("world '{}' has no survey route", self.name),
+            })
+    }
+
     /// Earth's field, T.
     pub fn earth_field_t(&self) -> [f64; 3] {
         self.earth.field_ut.map(|v| v * 1e-6)
