@@ -13,8 +13,16 @@ use serde::de::{self, Deserializer, SeqAccess, Visitor};
 use serde::ser::{SerializeTuple, Serializer};
 use serde::{Deserialize, Serialize};
 
+pub mod atomic;
+pub mod calibration;
+pub mod error;
 mod schemas;
+pub mod writer;
+
+pub use calibration::Calibration;
+pub use error::{Error, Result};
 pub use schemas::Schema;
+pub use writer::LogWriter;
 
 /// Topic names of the log contract (DESIGN.md, "The log contract").
 pub mod topics {
@@ -135,6 +143,38 @@ pub struct Pose {
 }
 
 /// `geometry_msgs/msg/PoseStamped`.
+impl Pose {
+    /// From a rigid transform (e.g. `map_from_base`).
+    pub fn from_isometry(iso: &nalgebra::Isometry3<f64>) -> Self {
+        let t = iso.translation.vector;
+        let q = iso.rotation.into_inner().coords;
+        Pose {
+            position: Vector3 {
+                x: t.x,
+                y: t.y,
+                z: t.z,
+            },
+            orientation: Quaternion {
+                x: q[0],
+                y: q[1],
+                z: q[2],
+                w: q[3],
+            },
+        }
+    }
+
+    /// As a rigid transform (the quaternion normalised).
+    pub fn to_isometry(&self) -> nalgebra::Isometry3<f64> {
+        let (p, q) = (self.position, self.orientation);
+        nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::new(p.x, p.y, p.z),
+            nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                q.w, q.x, q.y, q.z,
+            )),
+        )
+    }
+}
+
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct PoseStamped {
     pub header: Header,

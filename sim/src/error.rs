@@ -30,8 +30,9 @@ pub enum Error {
         available: Vec<String>,
     },
 
-    #[error("writing the log {}: {message}", path.display())]
-    Log { path: PathBuf, message: String },
+    /// Writing a log or a file, reading a calibration file (the shared file layer).
+    #[error(transparent)]
+    Files(#[from] magsim_msgs::Error),
 
     #[error("physics: {0}")]
     Physics(String),

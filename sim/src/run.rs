@@ -23,7 +23,7 @@ use crate::field::TiledField;
 use crate::log::LogWriter;
 use crate::physics::{Physics, PhysicsConfig};
 use crate::robot::Robot;
-use crate::sensors::{Distortion, DistortionSpec, Noise, WheelOdometry};
+use crate::sensors::{Calibration as Distortion, DistortionSpec, Noise, WheelOdometry};
 use crate::world::World;
 
 /// Settings of one run. Defaults: the world's localization route, seed 0, the whole
@@ -529,7 +529,8 @@ fn write_odometry(
                 covariance: msgs::FixedF64(twist_cov),
             },
         },
-    )
+    )?;
+    Ok(())
 }
 
 #[allow(clippy::too_many_arguments)]

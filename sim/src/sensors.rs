@@ -1,57 +1,18 @@
 //! Sensor models: magnetometer distortion (Tolles-Lawson, hard + soft iron) with
 //! noise, and wheel odometry integrated from the encoders.
 //!
-//! Calibration convention (paper Eq. 5, DESIGN.md): `B_env_in_sensor = C · B_raw + b`,
+//! Calibration convention (paper Eq. 5, docs/log-contract.md): `B_env_in_sensor = C · B_raw + b`,
 //! so the generator writes `B_raw = C⁻¹ (B_env_in_sensor − b) + n`, n ~ N(0, σ² I).
-
-use std::path::Path;
 
 use nalgebra::{Matrix3, Vector3};
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
-use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 
-/// θ of one sensor: C (dimensionless) and b (µT).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Distortion {
-    pub c: Matrix3<f64>,
-    pub b_ut: Vector3<f64>,
-    /// C⁻¹, kept so every reading does not invert C again.
-    c_inv: Matrix3<f64>,
-}
-
-impl Distortion {
-    /// Fails when C is singular or badly conditioned (no real sensor is).
-    pub fn new(c: Matrix3<f64>, b_ut: Vector3<f64>) -> Result<Self> {
-        let svd = c.svd(false, false);
-        let (max, min) = (svd.singular_values.max(), svd.singular_values.min());
-        if !(min > 0.0 && max / min < 1e3) || !b_ut.iter().all(|v| v.is_finite()) {
-            return Err(Error::Invalid {
-                what: format!("calibration matrix C is singular or ill-conditioned: {c}"),
-            });
-        }
-        let c_inv = c.try_inverse().ok_or_else(|| Error::Invalid {
-            what: "calibration matrix C is singular".into(),
-        })?;
-        Ok(Self { c, b_ut, c_inv })
-    }
-
-    pub fn identity() -> Self {
-        Self::new(Matrix3::identity(), Vector3::zeros()).expect("identity is invertible")
-    }
-
-    /// The noiseless raw reading for a true field in the sensor frame (µT).
-    pub fn distort(&self, b_env_ut: &Vector3<f64>) -> Vector3<f64> {
-        self.c_inv * (b_env_ut - self.b_ut)
-    }
-
-    /// The calibrated field for a raw reading (µT): `C · B_raw + b`.
-    pub fn correct(&self, b_raw_ut: &Vector3<f64>) -> Vector3<f64> {
-        self.c * b_raw_ut + self.b_ut
-    }
-}
+/// A sensor's distortion is its true calibration θ (the one shared type): the
+/// generator writes `B_raw = θ.distort(B_env) + n`.
+pub use magsim_msgs::Calibration;
 
 /// Which distortion set a run uses.
 #[derive(Clone, Debug, PartialEq)]
@@ -63,7 +24,7 @@ pub enum DistortionSpec {
     Random,
     /// None: C = I, b = 0 (ideal sensors, e.g. for a survey with calibrated sensors).
     Identity,
-    /// Read from a TOML file (see [`DistortionFile`]).
+    /// Read from a TOML file ([`magsim_msgs::calibration`] has the format).
     File(std::path::PathBuf),
 }
 
@@ -90,44 +51,24 @@ impl std::fmt::Display for DistortionSpec {
     }
 }
 
-/// A distortion file:
-///
-/// ```toml
-/// [[sensor]]
-/// frame_id = "mag_0"
-/// c = [1.05, 0.02, 0.0,  -0.01, 0.97, 0.03,  0.0, 0.01, 1.02]   # row-major
-/// b_ut = [4.0, -6.5, 2.0]
-/// ```
-///
-/// Every sensor of the robot must appear once. `magsim calibrate` writes this format.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct DistortionFile {
-    pub sensor: Vec<SensorDistortion>,
-}
-
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SensorDistortion {
-    pub frame_id: String,
-    pub c: [f64; 9],
-    pub b_ut: [f64; 3],
-}
-
 impl DistortionSpec {
     /// The distortion of each of `n` sensors. `rng` is the run's RNG (used by `Random`).
-    pub fn resolve(&self, n: usize, rng: &mut impl Rng) -> Result<Vec<Distortion>> {
+    /// Sensors are `mag_0 … mag_<n-1>`, as the robot names them.
+    pub fn resolve(&self, n: usize, rng: &mut impl Rng) -> Result<Vec<Calibration>> {
         match self {
             Self::Default => Ok(default_distortions(n)),
-            Self::Identity => Ok(vec![Distortion::identity(); n]),
+            Self::Identity => Ok(vec![Calibration::identity(); n]),
             Self::Random => Ok((0..n).map(|_| random_distortion(rng)).collect()),
-            Self::File(path) => read_distortion_file(path, n),
+            Self::File(path) => {
+                let frames: Vec<String> = (0..n).map(magsim_msgs::mag_frame).collect();
+                Ok(magsim_msgs::calibration::read_file(path, &frames)?)
+            }
         }
     }
 }
 
 /// One random distortion in the documented ranges.
-pub fn random_distortion(rng: &mut impl Rng) -> Distortion {
+pub fn random_distortion(rng: &mut impl Rng) -> Calibration {
     loop {
         let c = Matrix3::from_fn(|i, j| {
             if i == j {
@@ -138,7 +79,7 @@ pub fn random_distortion(rng: &mut impl Rng) -> Distortion {
         });
         let b = Vector3::from_fn(|_, _| rng.random_range(-30.0..30.0));
         // With these ranges C is diagonally dominant, so this never loops.
-        if let Ok(d) = Distortion::new(c, b) {
+        if let Ok(d) = Calibration::checked(c, b) {
             return d;
         }
     }
@@ -147,7 +88,7 @@ pub fn random_distortion(rng: &mut impl Rng) -> Distortion {
 /// The default set: eight documented distortions (repeated if a robot has more
 /// sensors). Scale errors of 2–12 %, cross-axis terms up to 0.08, hard-iron biases of
 /// 4–25 µT, as a steel chassis and motors give.
-pub fn default_distortions(n: usize) -> Vec<Distortion> {
+pub fn default_distortions(n: usize) -> Vec<Calibration> {
     const SET: [([f64; 9], [f64; 3]); 8] = [
         (
             [1.06, 0.03, -0.02, 0.01, 0.95, 0.04, -0.03, 0.02, 1.03],
@@ -185,69 +126,10 @@ pub fn default_distortions(n: usize) -> Vec<Distortion> {
     (0..n)
         .map(|i| {
             let (c, b) = SET[i % SET.len()];
-            Distortion::new(Matrix3::from_row_slice(&c), Vector3::from(b))
+            Calibration::checked(Matrix3::from_row_slice(&c), Vector3::from(b))
                 .expect("the default set is well-conditioned")
         })
         .collect()
-}
-
-/// Read a [`DistortionFile`] for `n` sensors.
-pub fn read_distortion_file(path: &Path, n: usize) -> Result<Vec<Distortion>> {
-    let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
-        path: path.into(),
-        source,
-    })?;
-    let file: DistortionFile = toml::from_str(&text).map_err(|e| Error::Parse {
-        path: Some(path.into()),
-        line: e.span().map(|s| crate::world::line_of(&text, s.start)),
-        message: e.message().to_string(),
-    })?;
-    let mut out = vec![None; n];
-    for s in &file.sensor {
-        let index = magsim_msgs::parse_mag_index(&s.frame_id)
-            .filter(|&i| i < n)
-            .ok_or_else(|| Error::InvalidIn {
-                path: Some(path.into()),
-                what: format!(
-                    "unknown sensor frame '{}' (the robot has mag_0 … mag_{})",
-                    s.frame_id,
-                    n - 1
-                ),
-            })?;
-        let d = Distortion::new(Matrix3::from_row_slice(&s.c), Vector3::from(s.b_ut))
-            .map_err(|e| e.in_file(path))?;
-        if out[index].replace(d).is_some() {
-            return Err(Error::InvalidIn {
-                path: Some(path.into()),
-                what: format!("sensor '{}' appears twice", s.frame_id),
-            });
-        }
-    }
-    out.into_iter()
-        .enumerate()
-        .map(|(i, d)| {
-            d.ok_or_else(|| Error::InvalidIn {
-                path: Some(path.into()),
-                what: format!("no distortion for sensor mag_{i}"),
-            })
-        })
-        .collect()
-}
-
-/// Write distortions in the [`DistortionFile`] format.
-pub fn distortion_file_text(distortions: &[Distortion]) -> String {
-    let file = DistortionFile {
-        sensor: distortions
-            .iter()
-            .enumerate()
-            .map(|(i, d)| SensorDistortion {
-                frame_id: magsim_msgs::mag_frame(i),
-                c: std::array::from_fn(|k| d.c[(k / 3, k % 3)]),
-                b_ut: [d.b_ut.x, d.b_ut.y, d.b_ut.z],
-            })
-            .collect(),
-    };
-    toml::to_string(&file).expect("a distortion file serializes")
 }
 
 /// Gaussian reading noise, σ in µT per axis.
@@ -352,7 +234,7 @@ mod tests {
                 rng.random_range(-60.0..60.0),
                 rng.random_range(-60.0..60.0),
             );
-            assert!((d.correct(&d.distort(&b)) - b).norm() < 1e-12);
+            assert!((d.apply(&d.distort(&b)) - b).norm() < 1e-12);
             for i in 0..3 {
                 assert!((0.85..1.15).contains(&d.c[(i, i)]));
                 assert!((-30.0..30.0).contains(&d.b_ut[i]));
@@ -374,8 +256,12 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("d.toml");
         let set = default_distortions(8);
-        std::fs::write(&path, distortion_file_text(&set)).unwrap();
-        let back = read_distortion_file(&path, 8).unwrap();
+        let frames: Vec<String> = (0..8).map(magsim_msgs::mag_frame).collect();
+        let text = magsim_msgs::calibration::file_text(frames.iter().map(String::as_str).zip(&set));
+        std::fs::write(&path, text).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let spec = DistortionSpec::File(path.clone());
+        let back = spec.resolve(8, &mut rng).unwrap();
         for (a, b) in set.iter().zip(&back) {
             assert!((a.c - b.c).norm() < 1e-12 && (a.b_ut - b.b_ut).norm() < 1e-12);
         }
@@ -384,12 +270,13 @@ mod tests {
             "[[sensor]]\nframe_id = \"mag_9\"\nc = [1,0,0,0,1,0,0,0,1]\nb_ut = [0,0,0]\n",
         )
         .unwrap();
-        assert!(read_distortion_file(&path, 8)
+        assert!(spec
+            .resolve(8, &mut rng)
             .unwrap_err()
             .to_string()
             .contains("mag_9"));
         std::fs::write(&path, "[[sensor]]\nframe_id = 3\n").unwrap();
-        let e = read_distortion_file(&path, 8).unwrap_err().to_string();
+        let e = spec.resolve(8, &mut rng).unwrap_err().to_string();
         assert!(e.contains("d.toml:2"), "{e}");
         std::fs::remove_dir_all(&dir).ok();
     }

@@ -294,6 +294,21 @@ impl World {
         Ok(world)
     }
 
+    /// A world file, or the embedded warehouse without one; with the TOML text, which
+    /// a log carries as an attachment.
+    pub fn load(path: Option<&Path>) -> Result<(Self, String)> {
+        match path {
+            Some(path) => {
+                let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+                    path: path.into(),
+                    source,
+                })?;
+                Ok((Self::from_str(&text).map_err(|e| e.in_file(path))?, text))
+            }
+            None => Ok((Self::warehouse(), WAREHOUSE_TOML.to_string())),
+        }
+    }
+
     /// The embedded default world (the warehouse).
     pub fn warehouse() -> Self {
         Self::from_str(WAREHOUSE_TOML).expect("the embedded warehouse world is valid")

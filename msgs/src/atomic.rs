@@ -1,0 +1,108 @@
+//! Files appear whole or not at all: everything magsim writes goes to a temporary
+//! name beside the target and is renamed into place when complete, so a reader (or
+//! a resumed dataset) never finds a half file under the requested name. The
+//! temporary names are registered so an interrupt handler can remove them
+//! ([`remove_partial_files`]).
+
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+
+/// Temporary files not yet renamed into place.
+static PARTIAL: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
+
+pub(crate) fn register(path: &Path) {
+    if let Ok(mut partial) = PARTIAL.lock() {
+        partial.push(path.into());
+    }
+}
+
+pub(crate) fn unregister(path: &Path) {
+    if let Ok(mut partial) = PARTIAL.lock() {
+        partial.retain(|p| p != path);
+    }
+}
+
+/// Remove every unfinished file's temporary (for a SIGINT handler: the process is
+/// about to exit, so no writer will touch them again).
+pub fn remove_partial_files() {
+    if let Ok(partial) = PARTIAL.lock() {
+        for p in partial.iter() {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+}
+
+/// `dir/.name.partial-<pid>`: beside the target so the rename stays on one file system.
+pub fn temporary_path(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "file".into());
+    path.with_file_name(format!(".{name}.partial-{}", std::process::id()))
+}
+
+/// Write `bytes` to `path` through a temporary file and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = temporary_path(path);
+    register(&tmp);
+    let result = std::fs::write(&tmp, bytes).and_then(|()| std::fs::rename(&tmp, path));
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    unregister(&tmp);
+    result.map_err(|source| Error::Io {
+        path: path.into(),
+        source,
+    })
+}
+
+/// Fail before any work if `out` cannot be written (its folder missing or
+/// read-only, or the name taken by a folder), naming the file.
+pub fn check_writable(out: &Path) -> Result<()> {
+    let invalid = |what: String| Error::Invalid { path: None, what };
+    let dir = match out.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    if !dir.is_dir() {
+        return Err(invalid(format!(
+            "cannot write {}: folder {} does not exist",
+            out.display(),
+            dir.display()
+        )));
+    }
+    if out.is_dir() {
+        return Err(invalid(format!(
+            "cannot write {}: it is a folder",
+            out.display()
+        )));
+    }
+    let probe = temporary_path(out);
+    std::fs::File::create(&probe).map_err(|source| Error::Io {
+        path: out.into(),
+        source,
+    })?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_failed_rename_leaves_no_temporary_file() {
+        let dir = std::env::temp_dir().join(format!("magsim-atomic-test-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("taken.txt").join("inside")).unwrap();
+        assert!(write_atomic(&dir.join("taken.txt"), b"x").is_err());
+        assert!(write_atomic(&dir.join("fine.txt"), b"y").is_ok());
+        let mut left: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        left.sort();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(left, vec!["fine.txt".to_string(), "taken.txt".to_string()]);
+    }
+}
