@@ -7,23 +7,40 @@
 
 use std::path::Path;
 
-use nalgebra::{SMatrix, SVector, Vector3};
+use magsim_msgs::calibration::{regressor, Calibration, M12, V12};
 
 use crate::error::{Error, Result};
-use crate::localizer::Calibration;
 use crate::map::GridMap;
+use crate::sensor_model::field_at;
 
-/// θ of every sensor from a log with ground truth and a map.
-pub fn precalibrate(log: &Path, map: &GridMap, seed: u64) -> Result<(Vec<Calibration>, usize)> {
+/// Frames used: one in five (20 Hz at 100 Hz readings); neighbouring frames see
+/// nearly the same field, so more add time, not information.
+const FRAME_STRIDE: usize = 5;
+/// Fewest frames on the map for a calibration: twelve unknowns per sensor need a
+/// drive with some turning, not a handful of readings.
+const MIN_FRAMES: usize = 100;
+/// Reading variance in the weights, µT² (σ = 0.2 µT, the simulated sensors' noise),
+/// to which each sample adds the map's own variance.
+const READING_VARIANCE_UT2: f64 = 0.04;
+/// Prior weight toward (I, 0), so directions the drive leaves unobservable stay finite.
+const PRIOR_WEIGHT: f64 = 1e-6;
+
+/// θ of every sensor, by frame id, from a log with ground truth and a map; and the
+/// number of frames used.
+pub fn precalibrate(
+    log: &Path,
+    map: &GridMap,
+    seed: u64,
+) -> Result<(Vec<(String, Calibration)>, usize)> {
     let input = crate::log::read_robot_input(log)?;
     let truth = crate::log::read_truth(log)?;
     let config = crate::gp::GpConfig::default();
     let mut lidar_noise = crate::gp::LidarNoise::new(&config, seed);
     let n = input.sensors.len();
-    let mut a = vec![SMatrix::<f64, 12, 12>::zeros(); n];
-    let mut b = vec![SVector::<f64, 12>::zeros(); n];
+    let mut a = vec![M12::zeros(); n];
+    let mut b = vec![V12::zeros(); n];
     let mut used = 0;
-    for frame in input.frames.iter().step_by(5) {
+    for frame in input.frames.iter().step_by(FRAME_STRIDE) {
         let Some(pose) = truth.poses.get(&frame.t_ns) else {
             continue;
         };
@@ -36,18 +53,15 @@ pub fn precalibrate(log: &Path, map: &GridMap, seed: u64) -> Result<(Vec<Calibra
             let Some(raw) = frame.readings_ut[i] else {
                 continue;
             };
-            let map_from_sensor = lidar * s.base_from_sensor;
-            let q = map_from_sensor.translation.vector;
-            let m = map.sample_at([q.x, q.y, q.z]);
-            let g: Vector3<f64> = map_from_sensor.rotation.inverse() * m.b_ut;
-            let w = 1.0 / (0.04 + m.sigma_ut.powi(2));
-            let h = crate::localizer::regressor(&raw);
+            let (g, map_sigma) = field_at(map, &(lidar * s.base_from_sensor));
+            let w = 1.0 / (READING_VARIANCE_UT2 + map_sigma.powi(2));
+            let h = regressor(&raw);
             a[i] += h.transpose() * h * w;
             b[i] += h.transpose() * g * w;
         }
         used += 1;
     }
-    if used < 100 {
+    if used < MIN_FRAMES {
         return Err(Error::Missing {
             path: log.into(),
             what: format!("only {used} frames with poses on the map: too few to calibrate"),
@@ -56,10 +70,13 @@ pub fn precalibrate(log: &Path, map: &GridMap, seed: u64) -> Result<(Vec<Calibra
     let theta0 = Calibration::identity().vector();
     let calib = (0..n)
         .map(|i| {
-            // A whisper of prior toward (I, 0) keeps unobservable directions finite.
-            let ai = a[i] + SMatrix::<f64, 12, 12>::identity() * 1e-6;
-            let bi = b[i] + theta0 * 1e-6;
-            Calibration::from_vector(&ai.cholesky().map(|c| c.solve(&bi)).unwrap_or(theta0))
+            let ai = a[i] + M12::identity() * PRIOR_WEIGHT;
+            let bi = b[i] + theta0 * PRIOR_WEIGHT;
+            let theta = ai.cholesky().map(|c| c.solve(&bi)).unwrap_or(theta0);
+            (
+                input.sensors[i].frame_id.clone(),
+                Calibration::from_vector(&theta),
+            )
         })
         .collect();
     Ok((calib, used))

@@ -23,6 +23,10 @@ pub enum Error {
 
     #[error("{what}")]
     Invalid { what: String },
+
+    /// Writing a log or a file, reading a calibration file (the shared file layer).
+    #[error(transparent)]
+    Files(#[from] magsim_msgs::Error),
 }
 
 pub type Result<T, E = Error> = std::result::Result<T, E>;

@@ -15,7 +15,8 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use magsim_msgs::Calibration;
+use nalgebra::{DMatrix, DVector, Vector3};
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 
@@ -116,11 +117,17 @@ pub fn survey_samples(
 ) -> Result<(Vec<Vector3<f64>>, Vec<Vector3<f64>>, String)> {
     let input = crate::log::read_robot_input(path)?;
     let truth = crate::log::read_truth(path)?;
-    let n = input.sensors.len();
-    let calibration: Vec<(Matrix3<f64>, Vector3<f64>)> = (0..n)
-        .map(|i| match truth.calibration.get(&i) {
-            Some((c, b)) => (Matrix3::from_row_slice(c), Vector3::from(*b)),
-            None => (Matrix3::identity(), Vector3::zeros()),
+    // The mapping robot is calibrated beforehand: its readings are corrected with
+    // the survey's true θ (identity for a survey recorded with ideal sensors).
+    let calibration: Vec<Calibration> = input
+        .sensors
+        .iter()
+        .map(|s| {
+            truth
+                .calibration
+                .get(&s.frame_id)
+                .copied()
+                .unwrap_or_else(Calibration::identity)
         })
         .collect();
     let mut lidar = LidarNoise::new(config, seed);
@@ -140,10 +147,9 @@ pub fn survey_samples(
             let Some(raw) = frame.readings_ut[i] else {
                 continue;
             };
-            let (c, b) = calibration[i];
             let map_from_sensor = lidar_pose * s.base_from_sensor;
             positions.push(map_from_sensor.translation.vector);
-            fields.push(map_from_sensor.rotation * (c * raw + b));
+            fields.push(map_from_sensor.rotation * calibration[i].apply(&raw));
         }
     }
     if positions.is_empty() {

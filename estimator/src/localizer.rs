@@ -5,7 +5,8 @@
 //! with its pose and calibration estimate. The driver interpolates odometry to the
 //! frames, times each step, and collects the results.
 
-use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+use magsim_msgs::Calibration;
+use nalgebra::{Matrix3, Vector3};
 
 use crate::log::{OdomSample, RobotInput};
 
@@ -50,6 +51,14 @@ impl Planar {
     pub fn rotation(&self) -> Matrix3<f64> {
         rot_z(self.yaw)
     }
+
+    /// As a 3-D pose at height `z`, level (the floor is flat).
+    pub fn at_height(&self, z: f64) -> nalgebra::Isometry3<f64> {
+        nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::new(self.x, self.y, z),
+            nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, self.yaw),
+        )
+    }
 }
 
 pub fn rot_z(yaw: f64) -> Matrix3<f64> {
@@ -63,70 +72,6 @@ pub fn wrap(a: f64) -> f64 {
         a -= std::f64::consts::TAU;
     }
     a
-}
-
-/// 12 × 12 and 12-vectors over θ.
-pub type M12 = SMatrix<f64, 12, 12>;
-pub type V12 = SVector<f64, 12>;
-
-/// The 3 × 12 regressor H(B_raw) of Eq. 7: `C · B_raw + b = H θ`.
-pub fn regressor(raw: &Vector3<f64>) -> SMatrix<f64, 3, 12> {
-    let mut h = SMatrix::<f64, 3, 12>::zeros();
-    for r in 0..3 {
-        for k in 0..3 {
-            h[(r, 3 * r + k)] = raw[k];
-        }
-        h[(r, 9 + r)] = 1.0;
-    }
-    h
-}
-
-/// One sensor's calibration θ: `B_env_in_sensor = C · B_raw + b`.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Calibration {
-    pub c: Matrix3<f64>,
-    pub b_ut: Vector3<f64>,
-}
-
-impl Calibration {
-    pub fn identity() -> Self {
-        Self {
-            c: Matrix3::identity(),
-            b_ut: Vector3::zeros(),
-        }
-    }
-
-    /// θ as the paper's twelve-vector (rows of C, then b).
-    pub fn theta(&self) -> [f64; 12] {
-        let mut t = [0.0; 12];
-        for r in 0..3 {
-            for k in 0..3 {
-                t[3 * r + k] = self.c[(r, k)];
-            }
-            t[9 + r] = self.b_ut[r];
-        }
-        t
-    }
-
-    /// θ as a vector, for the least-squares and Kalman filters.
-    pub fn vector(&self) -> V12 {
-        V12::from_column_slice(&self.theta())
-    }
-
-    pub fn from_vector(v: &V12) -> Self {
-        Self::from_theta(&std::array::from_fn(|k| v[k]))
-    }
-
-    pub fn from_theta(t: &[f64; 12]) -> Self {
-        Self {
-            c: Matrix3::from_row_slice(&t[..9]),
-            b_ut: Vector3::new(t[9], t[10], t[11]),
-        }
-    }
-
-    pub fn apply(&self, raw_ut: &Vector3<f64>) -> Vector3<f64> {
-        self.c * raw_ut + self.b_ut
-    }
 }
 
 /// What a localizer reports after a frame.
@@ -258,17 +203,6 @@ pub fn drive(localizer: &mut dyn Localizer, input: &RobotInput) -> Run {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn regressor_reproduces_the_affine_model() {
-        let c = Calibration {
-            c: Matrix3::new(1.1, 0.02, -0.03, 0.01, 0.9, 0.05, -0.02, 0.04, 1.05),
-            b_ut: Vector3::new(3.0, -7.0, 12.0),
-        };
-        let raw = Vector3::new(21.0, -4.0, -43.0);
-        assert!((regressor(&raw) * c.vector() - c.apply(&raw)).norm() < 1e-12);
-        assert_eq!(Calibration::from_vector(&c.vector()), c);
-    }
 
     #[test]
     fn planar_algebra() {

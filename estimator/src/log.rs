@@ -6,16 +6,21 @@
 //! the damage is reported in [`ReadReport::damage`] rather than as an error.
 //!
 //! [`read_robot_input`] takes what a real robot has: raw readings, wheel odometry,
-//! the extrinsics. `/ground_truth/*` and `/truth/*` are not touched there; scoring
-//! reads them with [`read_truth`].
+//! the extrinsics. `/ground_truth/*` and `/truth/*` are not touched there.
+//! [`read_truth`] reads them for two kinds of reader, and for nothing else:
+//! scoring, and the offline steps that stand for a LiDAR-localised robot (the
+//! survey map and the p-cal take the true poses plus LiDAR-like noise, see
+//! [`crate::gp::LidarNoise`]). The estimators never call it; a session gets only
+//! its start pose from the truth ([`read_first_pose`]).
 
 use std::collections::BTreeMap;
 use std::io::Read;
 use std::path::Path;
 
 use magsim_msgs as msgs;
+use magsim_msgs::Calibration;
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Vector3};
 
 use crate::error::{Error, Result};
 
@@ -27,6 +32,8 @@ pub struct ReadReport {
     pub undecodable: u64,
     /// Where the log was damaged (truncated, corrupt chunk), if it was.
     pub damage: Option<String>,
+    /// The metadata records met on the way (name → entries).
+    pub metadata: BTreeMap<String, BTreeMap<String, String>>,
 }
 
 /// Call `visit(topic, log_time_ns, payload)` for every message, in file order.
@@ -84,6 +91,9 @@ pub fn read_messages(path: &Path, mut visit: impl FnMut(&str, u64, &[u8])) -> Re
                             visit(topic, header.log_time, &data);
                         }
                     }
+                    Ok(mcap::records::Record::Metadata(m)) => {
+                        report.metadata.insert(m.name, m.metadata);
+                    }
                     Ok(_) => {}
                     Err(e) => {
                         report.damage = Some(e.to_string());
@@ -127,9 +137,14 @@ pub struct OdomSample {
 }
 
 impl RobotInput {
+    /// The sensors' frame ids, in order.
+    pub fn frame_ids(&self) -> Vec<String> {
+        self.sensors.iter().map(|s| s.frame_id.clone()).collect()
+    }
+
     /// Each sensor's mounting as (rotation, position) in `base_link`, the form the
     /// localizers and the observability analysis take.
-    pub fn extrinsics(&self) -> Vec<crate::observability::Extrinsic> {
+    pub fn extrinsics(&self) -> Vec<crate::sensor_model::Extrinsic> {
         self.sensors
             .iter()
             .map(|s| {
@@ -154,18 +169,6 @@ pub struct RobotInput {
     pub report: ReadReport,
     /// Readings that were NaN or infinite (dropped, counted).
     pub non_finite: u64,
-}
-
-pub fn pose_of(p: &msgs::Pose) -> Isometry3<f64> {
-    Isometry3::from_parts(
-        Translation3::new(p.position.x, p.position.y, p.position.z),
-        UnitQuaternion::from_quaternion(Quaternion::new(
-            p.orientation.w,
-            p.orientation.x,
-            p.orientation.y,
-            p.orientation.z,
-        )),
-    )
 }
 
 /// Read raw readings, odometry and extrinsics.
@@ -224,7 +227,7 @@ pub fn read_robot_input(path: &Path) -> Result<RobotInput> {
                             };
                             sensors.push(Extrinsic {
                                 frame_id: t.child_frame_id.clone(),
-                                base_from_sensor: pose_of(&pose),
+                                base_from_sensor: pose.to_isometry(),
                             });
                         }
                     }
@@ -291,7 +294,7 @@ pub fn read_first_pose(path: &Path) -> Result<(u64, Isometry3<f64>)> {
     read_messages(path, |topic, t, data| {
         if first.is_none() && topic == msgs::topics::GROUND_TRUTH_POSE {
             if let Ok(p) = msgs::decode::<msgs::PoseStamped>(data) {
-                first = Some((t, pose_of(&p.pose)));
+                first = Some((t, p.pose.to_isometry()));
             }
         }
     })?;
@@ -301,12 +304,12 @@ pub fn read_first_pose(path: &Path) -> Result<(u64, Isometry3<f64>)> {
     })
 }
 
-/// Ground truth, for scoring only.
+/// Ground truth: for scoring, and for the LiDAR stand-in of the survey and p-cal.
 #[derive(Clone, Debug, Default)]
 pub struct Truth {
     pub poses: BTreeMap<u64, Isometry3<f64>>,
-    /// Per sensor: C (row-major) and b (µT).
-    pub calibration: BTreeMap<usize, ([f64; 9], [f64; 3])>,
+    /// Each sensor's true θ, by frame id.
+    pub calibration: BTreeMap<String, Calibration>,
     pub report: ReadReport,
 }
 
@@ -317,13 +320,11 @@ pub fn read_truth(path: &Path) -> Result<Truth> {
     let report = read_messages(path, |topic, t, data| {
         if topic == msgs::topics::GROUND_TRUTH_POSE {
             if let Ok(p) = msgs::decode::<msgs::PoseStamped>(data) {
-                poses.insert(t, pose_of(&p.pose));
+                poses.insert(t, p.pose.to_isometry());
             }
         } else if topic == msgs::topics::TRUTH_CALIBRATION {
             if let Ok(c) = msgs::decode::<msgs::MagnetometerCalibration>(data) {
-                if let Some(i) = msgs::parse_mag_index(&c.frame_id) {
-                    calibration.insert(i, (c.c.0, c.b.0.map(|v| v * 1e6)));
-                }
+                calibration.insert(c.frame_id.clone(), Calibration::from_msg(&c));
             }
         }
     })?;

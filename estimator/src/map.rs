@@ -199,92 +199,74 @@ impl GridMap {
 
     /// Write the map as an MCAP file (temporary name, then renamed).
     pub fn write(&self, path: &Path, extra: BTreeMap<String, String>) -> Result<()> {
-        let io = |source: std::io::Error| Error::Io {
+        let map_err = |e: mcap::McapError| Error::Log {
             path: path.into(),
-            source,
+            message: e.to_string(),
         };
-        let tmp = path.with_file_name(format!(
-            ".{}.partial-{}",
-            path.file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_default(),
-            std::process::id()
-        ));
-        let result = (|| -> Result<()> {
-            let file = std::fs::File::create(&tmp).map_err(io)?;
-            let map_err = |e: mcap::McapError| Error::Log {
-                path: path.into(),
-                message: e.to_string(),
-            };
-            let mut w = mcap::WriteOptions::new()
-                .compression(Some(mcap::Compression::Zstd))
-                .compression_threads(0)
-                .create(std::io::BufWriter::new(file))
-                .map_err(map_err)?;
-            let mut meta = extra;
-            meta.insert("format".into(), "magsim grid map 1".into());
-            meta.insert("frame_id".into(), "map".into());
-            meta.insert("units".into(), "uT".into());
-            meta.insert(
-                "origin_m".into(),
-                format!("{},{}", self.origin_m[0], self.origin_m[1]),
-            );
-            meta.insert("resolution_m".into(), self.resolution_m.to_string());
-            meta.insert("nx".into(), self.nx.to_string());
-            meta.insert("ny".into(), self.ny.to_string());
-            meta.insert(
-                "heights_m".into(),
-                self.heights_m
-                    .iter()
-                    .map(|h| h.to_string())
-                    .collect::<Vec<_>>()
-                    .join(","),
-            );
-            meta.insert(
-                "layout".into(),
-                "f64 little-endian, index ((z * ny + y) * nx + x) * 3 + component".into(),
-            );
-            meta.insert("source".into(), self.source.clone());
-            w.write_metadata(&mcap::records::Metadata {
-                name: MAP_METADATA.into(),
-                metadata: meta,
-            })
+        // The whole map is built in memory (tens of MB at most) and written through
+        // the shared temporary-file-and-rename, so no half map is ever under `path`.
+        let mut w = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_threads(0)
+            .create(std::io::Cursor::new(Vec::new()))
             .map_err(map_err)?;
-            let mut data = Vec::with_capacity(self.values_ut.len() * 24);
-            for v in &self.values_ut {
-                for c in v {
-                    data.extend_from_slice(&c.to_le_bytes());
-                }
+        let mut meta = extra;
+        meta.insert("format".into(), "magsim grid map 1".into());
+        meta.insert("frame_id".into(), "map".into());
+        meta.insert("units".into(), "uT".into());
+        meta.insert(
+            "origin_m".into(),
+            format!("{},{}", self.origin_m[0], self.origin_m[1]),
+        );
+        meta.insert("resolution_m".into(), self.resolution_m.to_string());
+        meta.insert("nx".into(), self.nx.to_string());
+        meta.insert("ny".into(), self.ny.to_string());
+        meta.insert(
+            "heights_m".into(),
+            self.heights_m
+                .iter()
+                .map(|h| h.to_string())
+                .collect::<Vec<_>>()
+                .join(","),
+        );
+        meta.insert(
+            "layout".into(),
+            "f64 little-endian, index ((z * ny + y) * nx + x) * 3 + component".into(),
+        );
+        meta.insert("source".into(), self.source.clone());
+        w.write_metadata(&mcap::records::Metadata {
+            name: MAP_METADATA.into(),
+            metadata: meta,
+        })
+        .map_err(map_err)?;
+        let mut data = Vec::with_capacity(self.values_ut.len() * 24);
+        for v in &self.values_ut {
+            for c in v {
+                data.extend_from_slice(&c.to_le_bytes());
             }
+        }
+        w.attach(&mcap::Attachment {
+            log_time: 0,
+            create_time: 0,
+            name: GRID_ATTACHMENT.into(),
+            media_type: "application/octet-stream".into(),
+            data: data.into(),
+        })
+        .map_err(map_err)?;
+        if let Some(sigma) = &self.sigma_ut {
+            let data: Vec<u8> = sigma.iter().flat_map(|v| v.to_le_bytes()).collect();
             w.attach(&mcap::Attachment {
                 log_time: 0,
                 create_time: 0,
-                name: GRID_ATTACHMENT.into(),
+                name: SIGMA_ATTACHMENT.into(),
                 media_type: "application/octet-stream".into(),
                 data: data.into(),
             })
             .map_err(map_err)?;
-            if let Some(sigma) = &self.sigma_ut {
-                let data: Vec<u8> = sigma.iter().flat_map(|v| v.to_le_bytes()).collect();
-                w.attach(&mcap::Attachment {
-                    log_time: 0,
-                    create_time: 0,
-                    name: SIGMA_ATTACHMENT.into(),
-                    media_type: "application/octet-stream".into(),
-                    data: data.into(),
-                })
-                .map_err(map_err)?;
-            }
-            w.finish().map_err(map_err)?;
-            Ok(())
-        })();
-        match result {
-            Ok(()) => std::fs::rename(&tmp, path).map_err(io),
-            Err(e) => {
-                let _ = std::fs::remove_file(&tmp);
-                Err(e)
-            }
         }
+        w.finish().map_err(map_err)?;
+        let bytes = w.into_inner().into_inner();
+        Ok(magsim_msgs::atomic::write_atomic(path, &bytes)?)
     }
 
     /// Load and validate a map file.

@@ -25,57 +25,14 @@
 
 use nalgebra::{Matrix2, Matrix3, SMatrix, SymmetricEigen, Vector3};
 
-use crate::localizer::{regressor, rot_z, Planar, M12, V12};
+use magsim_msgs::calibration::{regressor, M12, V12};
+
+use crate::localizer::{rot_z, Planar};
 use crate::map::GridMap;
+use crate::sensor_model::{predict, Extrinsic};
 
 /// Nominal field that scales C's entries in the calibration information, µT.
 pub const FIELD_SCALE_UT: f64 = 50.0;
-
-/// A sensor's mounting: rotation and position in `base_link`.
-pub type Extrinsic = (Matrix3<f64>, Vector3<f64>);
-
-/// A sensor's predicted reading from the map at a pose, and its Jacobian.
-#[derive(Clone, Copy, Debug)]
-pub struct SensorPrediction {
-    /// Field in the sensor frame, µT.
-    pub field_ut: Vector3<f64>,
-    /// ∂field/∂(x, y, ψ): µT/m, µT/m, µT/rad.
-    pub jacobian: Matrix3<f64>,
-    /// The map's σ at the sensor, µT.
-    pub map_sigma_ut: f64,
-}
-
-/// The map's field in a sensor mounted at (`r_in_base`, `p_in_base`) on a base
-/// at planar pose `x` and height `z0`, with its pose Jacobian.
-pub fn predict(
-    map: &GridMap,
-    x: &Planar,
-    z0: f64,
-    r_in_base: &Matrix3<f64>,
-    p_in_base: &Vector3<f64>,
-) -> SensorPrediction {
-    let r_yaw = rot_z(x.yaw);
-    let p_rot = r_yaw * p_in_base;
-    let p = Vector3::new(x.x, x.y, z0) + p_rot;
-    let r_sensor = r_yaw * r_in_base;
-    let m = map.sample_at([p.x, p.y, p.z]);
-    let field_ut = r_sensor.transpose() * m.b_ut;
-    let rt_grad = r_sensor.transpose() * m.grad;
-    // ∂p/∂ψ = e_z × R_z p, and ∂/∂ψ R_z(ψ)ᵀ v = −[e_z]× R_z(ψ)ᵀ v.
-    let dpsi_p = Vector3::new(-p_rot.y, p_rot.x, 0.0);
-    let rt_b = r_yaw.transpose() * m.b_ut;
-    let d_rt = Vector3::new(rt_b.y, -rt_b.x, 0.0);
-    let dg_dpsi = rt_grad * dpsi_p + r_in_base.transpose() * d_rt;
-    SensorPrediction {
-        field_ut,
-        jacobian: Matrix3::from_columns(&[
-            rt_grad.column(0).into(),
-            rt_grad.column(1).into(),
-            dg_dpsi,
-        ]),
-        map_sigma_ut: m.sigma_ut,
-    }
-}
 
 /// Accumulated pose information Σ JᵀJ (unweighted: divide by σ² for Fisher
 /// information), over `readings` sensor readings.
@@ -267,7 +224,7 @@ impl Default for CalibrationInformation {
     }
 }
 
-/// Names of θ's twelve entries, in [`crate::localizer::Calibration::theta`] order.
+/// Names of θ's twelve entries, in [`magsim_msgs::Calibration::theta`] order.
 pub const THETA_NAMES: [&str; 12] = [
     "c11", "c12", "c13", "c21", "c22", "c23", "c31", "c32", "c33", "b1", "b2", "b3",
 ];
@@ -418,42 +375,5 @@ mod tests {
             "{:?}",
             anomalous.spectrum().0
         );
-    }
-
-    #[test]
-    fn prediction_matches_the_localizers_model() {
-        // The Jacobian against finite differences (the same model RoSLAC uses).
-        let map = GridMap::sample([0.0, 0.0], 0.1, 60, 60, vec![0.1, 0.2, 0.3], "t", |p| {
-            [
-                20.0 + 4.0 * (p[0] * 1.3).sin(),
-                2.0 + 5.0 * (p[1] * 1.1).sin(),
-                -44.0 + 3.0 * (p[0] * 0.9 + p[1] * 0.4).cos(),
-            ]
-        });
-        let (r, p) = (rot_z(0.7), Vector3::new(0.2, -0.1, 0.08));
-        let x = Planar::new(2.3, 3.1, 0.4);
-        let j = predict(&map, &x, 0.12, &r, &p).jacobian;
-        let h = 1e-6;
-        let f = |dx: f64, dy: f64, dpsi: f64| {
-            predict(
-                &map,
-                &Planar::new(x.x + dx, x.y + dy, x.yaw + dpsi),
-                0.12,
-                &r,
-                &p,
-            )
-            .field_ut
-        };
-        let cols = [
-            (f(h, 0.0, 0.0) - f(-h, 0.0, 0.0)) / (2.0 * h),
-            (f(0.0, h, 0.0) - f(0.0, -h, 0.0)) / (2.0 * h),
-            (f(0.0, 0.0, h) - f(0.0, 0.0, -h)) / (2.0 * h),
-        ];
-        for (k, c) in cols.iter().enumerate() {
-            assert!(
-                (j.column(k) - c).norm() < 1e-4 * (1.0 + c.norm()),
-                "column {k}"
-            );
-        }
     }
 }

@@ -32,11 +32,12 @@
 
 use nalgebra::{Matrix3, SVector, Vector3};
 
-use crate::localizer::{
-    regressor, rot_z, Calibration, Degeneracy, Estimate, Localizer, Planar, M12,
-};
+use magsim_msgs::calibration::{regressor, Calibration, M12};
+
+use crate::localizer::{rot_z, Degeneracy, Estimate, Localizer, Planar};
 use crate::map::GridMap;
-use crate::observability::{PoseInformation, SensorPrediction};
+use crate::observability::PoseInformation;
+use crate::sensor_model::{predict, SensorPrediction};
 
 /// RoSLAC settings.
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
@@ -162,7 +163,7 @@ pub struct Roslac {
     history: std::collections::VecDeque<Past>,
     /// RLS information matrix and vector per sensor.
     rls_a: Vec<M12>,
-    rls_c: Vec<crate::localizer::V12>,
+    rls_c: Vec<magsim_msgs::calibration::V12>,
     rls: Vec<Calibration>,
 }
 
@@ -230,7 +231,7 @@ impl Roslac {
     /// Predicted field in the sensor frame for a window sample at pose `x`, its
     /// Jacobian with respect to (x, y, yaw), and the map's σ there (µT).
     fn predict(&self, x: &Planar, s: &Sample) -> SensorPrediction {
-        crate::observability::predict(&self.map, x, self.z0, &s.r_in_base, &s.p_in_base)
+        predict(&self.map, x, self.z0, &s.r_in_base, &s.p_in_base)
     }
 
     /// Eq. 15–17: preconditioned mini-batch descent of one sensor's θ on the window.
@@ -431,55 +432,6 @@ mod tests {
                 -44.0 + 3.0 * (p[0] * 0.9 + p[1] * 0.4).cos() - 2.0 * p[2],
             ]
         })
-    }
-
-    #[test]
-    fn pose_jacobian_matches_finite_differences() {
-        let map = test_map();
-        let r_m = nalgebra::Rotation3::from_euler_angles(0.3, -0.2, 1.1).into_inner();
-        let roslac = Roslac::new(
-            RoslacConfig::default(),
-            map,
-            vec![(r_m, Vector3::new(0.3, 0.1, 0.08))],
-            Planar::default(),
-            0.12,
-        );
-        let s = Sample {
-            r_in_base: rot_z(0.4) * r_m,
-            p_in_base: Vector3::new(0.25, -0.3, 0.08),
-            raw_ut: Vector3::zeros(),
-        };
-        let x = Planar::new(3.3, 4.1, 0.7);
-        let j = roslac.predict(&x, &s).jacobian;
-        let h = 1e-6;
-        for k in 0..3 {
-            let mut xp = x;
-            let mut xm = x;
-            match k {
-                0 => {
-                    xp.x += h;
-                    xm.x -= h
-                }
-                1 => {
-                    xp.y += h;
-                    xm.y -= h
-                }
-                _ => {
-                    xp.yaw += h;
-                    xm.yaw -= h
-                }
-            }
-            let fd =
-                (roslac.predict(&xp, &s).field_ut - roslac.predict(&xm, &s).field_ut) / (2.0 * h);
-            for a in 0..3 {
-                assert!(
-                    (j[(a, k)] - fd[a]).abs() < 1e-4 * (1.0 + fd[a].abs()),
-                    "∂g{a}/∂x{k}: {} vs {}",
-                    j[(a, k)],
-                    fd[a]
-                );
-            }
-        }
     }
 
     #[test]

@@ -1,16 +1,28 @@
-//! Scoring an estimate against the ground truth in the log (paper Eq. 26–27).
+//! Scoring an estimate against the ground truth (paper Eq. 26–27), one path for
+//! `magsim score`, compare, the demo and the tests: an [`EstimateTrack`] — from an
+//! estimate log or straight from a session's [`Outcome`] — and the log's [`Truth`]
+//! give a [`Score`].
 //!
 //! - ATE: RMSE of the estimated `base_link` positions against the true ones at the
 //!   same stamps, in the map frame, both as they are and after the rigid (rotation
 //!   plus translation, no scale) alignment that minimises it (Umeyama/Kabsch, as
 //!   `evo_ape --align` does).
-//! - Calibration error per sensor: e_θ = ‖θ_e − θ_g‖₂ over the twelve parameters with
-//!   b in µT (Eq. 27), and separately its C part (dimensionless) and b part (µT).
+//! - Calibration error per sensor, paired by frame id: e_θ = ‖θ_e − θ_g‖₂ over the
+//!   twelve parameters with b in µT (Eq. 27), and its C part (dimensionless) and b
+//!   part (µT); `null` for a method that does not estimate θ.
 
 use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::Path;
 
-use nalgebra::{Matrix3, Vector3};
+use magsim_msgs as msgs;
+use msgs::Calibration;
+use nalgebra::{Isometry3, Matrix3, Vector3};
 use serde::Serialize;
+
+use crate::error::{Error, Result};
+use crate::log::{ReadReport, Truth};
+use crate::session::Outcome;
 
 /// The score, as `magsim score --json` prints it.
 #[derive(Clone, Debug, Default, Serialize)]
@@ -20,7 +32,7 @@ pub struct Score {
     /// ATE after rigid alignment, m.
     pub ate_aligned_m: f64,
     /// Mean of the per-sensor e_θ at the end of the run, µT (`null` if the method
-    /// does not calibrate).
+    /// does not estimate calibration).
     pub calib_error_ut: Option<f64>,
     pub calib_error_ut_per_sensor: Option<Vec<f64>>,
     /// ‖C_e − C_g‖_F per sensor.
@@ -33,10 +45,151 @@ pub struct Score {
     pub frames: usize,
     /// Readings missing or not finite, skipped by the estimator.
     pub skipped: u64,
-    /// Resets to ground truth (magsim's estimators never reset: 0).
+    /// Resets of the estimate to ground truth, as the estimate declares them (its
+    /// `magsim_estimate` metadata `resets`; magsim's estimators never reset).
     pub resets: u64,
     /// Largest position error, m.
     pub max_error_m: f64,
+}
+
+/// What scoring needs of an estimate.
+#[derive(Clone, Debug, Default)]
+pub struct EstimateTrack {
+    pub method: String,
+    /// Estimated `base_link` pose in `map`, by stamp (ns).
+    pub poses: BTreeMap<u64, Isometry3<f64>>,
+    /// The final θ per sensor, in the estimate's sensor order (`None`: the method
+    /// does not estimate calibration).
+    pub calibration: Option<Vec<(String, Calibration)>>,
+    pub frame_ms: Vec<f64>,
+    pub skipped: u64,
+    pub resets: u64,
+}
+
+impl EstimateTrack {
+    /// From a session's outcome, without a round trip through a file.
+    pub fn from_outcome(outcome: &Outcome) -> Self {
+        let run = &outcome.run;
+        Self {
+            method: outcome.method.name().into(),
+            poses: run
+                .t_ns
+                .iter()
+                .zip(&run.estimates)
+                .map(|(t, e)| (*t, e.pose.at_height(outcome.z0)))
+                .collect(),
+            calibration: outcome.final_calibration(),
+            frame_ms: run.frame_ms.clone(),
+            skipped: run.skipped_readings,
+            resets: 0,
+        }
+    }
+
+    /// From an estimate log (`magsim estimate`'s output), with what the walk found.
+    pub fn read(path: &Path) -> Result<(Self, ReadReport)> {
+        let mut track = EstimateTrack::default();
+        let mut calibration: Vec<(String, Calibration)> = Vec::new();
+        let report = crate::log::read_messages(path, |topic, t, data| {
+            if topic == msgs::topics::ESTIMATE_POSE {
+                if let Ok(p) = msgs::decode::<msgs::PoseStamped>(data) {
+                    track.poses.insert(t, p.pose.to_isometry());
+                }
+            } else if topic == msgs::topics::ESTIMATE_CALIBRATION {
+                if let Ok(c) = msgs::decode::<msgs::MagnetometerCalibration>(data) {
+                    let theta = Calibration::from_msg(&c);
+                    match calibration.iter_mut().find(|(f, _)| *f == c.frame_id) {
+                        Some(entry) => entry.1 = theta,
+                        None => calibration.push((c.frame_id, theta)),
+                    }
+                }
+            } else if topic == msgs::topics::ESTIMATE_DIAGNOSTICS {
+                if let Ok(d) = msgs::decode::<msgs::EstimatorDiagnostics>(data) {
+                    track.frame_ms.push(d.frame_ms);
+                    track.skipped += u64::from(d.skipped_readings);
+                    track.method = d.method;
+                }
+            }
+        })?;
+        if track.poses.is_empty() {
+            return Err(Error::Missing {
+                path: path.into(),
+                what: "no /estimate/pose messages".into(),
+            });
+        }
+        track.calibration = (!calibration.is_empty()).then_some(calibration);
+        let meta = report.metadata.get("magsim_estimate");
+        if let Some(resets) = meta.and_then(|m| m.get("resets")) {
+            track.resets = resets.parse().map_err(|_| Error::Missing {
+                path: path.into(),
+                what: format!("magsim_estimate metadata: resets '{resets}' is not a count"),
+            })?;
+        }
+        Ok((track, report))
+    }
+}
+
+/// Score `estimate` against `truth`. Fails when they share no stamp (not the
+/// estimate of this log) or a sensor of the estimate has no true θ.
+pub fn score(truth: &Truth, estimate: &EstimateTrack) -> Result<Score> {
+    let pairs: Vec<(Vector3<f64>, Vector3<f64>)> = estimate
+        .poses
+        .iter()
+        .filter_map(|(t, e)| {
+            let g = truth.poses.get(t)?;
+            Some((e.translation.vector, g.translation.vector))
+        })
+        .collect();
+    if pairs.is_empty() {
+        return Err(Error::Invalid {
+            what: "the estimate and the log share no stamps: is the estimate of this log?".into(),
+        });
+    }
+    let (ate_m, ate_aligned_m, max_error_m) = ate(&pairs);
+    let errors = match &estimate.calibration {
+        Some(c) => Some(calibration_errors(c, &truth.calibration)?),
+        None => None,
+    };
+    let (frame_ms_mean, frame_ms_p99) = mean_p99(&estimate.frame_ms);
+    let column = |f: fn(&msgs::calibration::ThetaError) -> f64| {
+        errors
+            .as_ref()
+            .map(|e| e.iter().map(f).collect::<Vec<f64>>())
+    };
+    let total = column(|e| e.total_ut);
+    Ok(Score {
+        ate_m,
+        ate_aligned_m,
+        calib_error_ut: total
+            .as_ref()
+            .map(|t| t.iter().sum::<f64>() / t.len().max(1) as f64),
+        calib_error_ut_per_sensor: total,
+        calib_error_c_per_sensor: column(|e| e.c),
+        calib_error_b_ut_per_sensor: column(|e| e.b_ut),
+        frame_ms_mean,
+        frame_ms_p99,
+        frames: pairs.len(),
+        skipped: estimate.skipped,
+        resets: estimate.resets,
+        max_error_m,
+    })
+}
+
+/// e_θ and its parts per sensor, each paired with the truth by frame id.
+pub fn calibration_errors(
+    estimated: &[(String, Calibration)],
+    truth: &BTreeMap<String, Calibration>,
+) -> Result<Vec<msgs::calibration::ThetaError>> {
+    estimated
+        .iter()
+        .map(|(frame, theta)| {
+            truth
+                .get(frame)
+                .map(|g| theta.error_to(g))
+                .ok_or_else(|| Error::Invalid {
+                    what: format!("the log has no true calibration of sensor {frame}"),
+                })
+        })
+        .collect()
 }
 
 /// ATE (raw, aligned, max) of matched position pairs (estimate, truth).
@@ -85,25 +238,6 @@ pub fn rigid_alignment(pairs: &[(Vector3<f64>, Vector3<f64>)]) -> (Matrix3<f64>,
     (r, mg - r * me)
 }
 
-/// e_θ, its C and b parts, per sensor.
-pub fn calibration_errors(
-    estimated: &[([f64; 9], [f64; 3])],
-    truth: &BTreeMap<usize, ([f64; 9], [f64; 3])>,
-) -> Option<(Vec<f64>, Vec<f64>, Vec<f64>)> {
-    let mut total = Vec::new();
-    let mut c_part = Vec::new();
-    let mut b_part = Vec::new();
-    for (i, (c, b)) in estimated.iter().enumerate() {
-        let (tc, tb) = truth.get(&i)?;
-        let dc: f64 = c.iter().zip(tc).map(|(a, b)| (a - b).powi(2)).sum();
-        let db: f64 = b.iter().zip(tb).map(|(a, b)| (a - b).powi(2)).sum();
-        total.push((dc + db).sqrt());
-        c_part.push(dc.sqrt());
-        b_part.push(db.sqrt());
-    }
-    Some((total, c_part, b_part))
-}
-
 /// Mean and 99th percentile.
 pub fn mean_p99(v: &[f64]) -> (f64, f64) {
     if v.is_empty() {
@@ -114,6 +248,32 @@ pub fn mean_p99(v: &[f64]) -> (f64, f64) {
     s.sort_by(|a, b| a.total_cmp(b));
     let idx = ((s.len() as f64 * 0.99).ceil() as usize).clamp(1, s.len()) - 1;
     (mean, s[idx])
+}
+
+/// Write poses as a TUM trajectory (`timestamp x y z qx qy qz qw`, seconds), for evo.
+pub fn write_tum<'a>(
+    path: &Path,
+    poses: impl Iterator<Item = (u64, &'a Isometry3<f64>)>,
+) -> Result<()> {
+    let mut text = Vec::new();
+    for (t, p) in poses {
+        let q = p.rotation.into_inner().coords;
+        let v = p.translation.vector;
+        writeln!(
+            text,
+            "{:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}",
+            t as f64 * 1e-9,
+            v.x,
+            v.y,
+            v.z,
+            q[0],
+            q[1],
+            q[2],
+            q[3]
+        )
+        .expect("writing to memory cannot fail");
+    }
+    Ok(magsim_msgs::atomic::write_atomic(path, &text)?)
 }
 
 #[cfg(test)]
@@ -132,5 +292,46 @@ mod tests {
             .collect();
         let (raw, aligned, _) = ate(&pairs);
         assert!(raw > 0.5 && aligned < 1e-9, "{raw} {aligned}");
+    }
+
+    #[test]
+    fn sensors_pair_by_frame_id_not_by_position() {
+        let truth: BTreeMap<String, Calibration> = [
+            ("mag_0".to_string(), Calibration::identity()),
+            (
+                "mag_1".to_string(),
+                Calibration {
+                    c: Matrix3::identity() * 1.1,
+                    b_ut: Vector3::new(3.0, 0.0, 4.0),
+                },
+            ),
+        ]
+        .into();
+        // The estimate lists mag_1 only: its error must be against mag_1's truth.
+        let estimated = vec![("mag_1".to_string(), Calibration::identity())];
+        let e = calibration_errors(&estimated, &truth).unwrap();
+        let expected = (3.0f64 * 0.01 + 25.0).sqrt();
+        assert!((e[0].total_ut - expected).abs() < 1e-12, "{:?}", e[0]);
+        assert!(calibration_errors(&[("mag_7".into(), Calibration::identity())], &truth).is_err());
+    }
+
+    #[test]
+    fn a_method_without_calibration_scores_null() {
+        let mut truth = Truth::default();
+        truth.poses.insert(5, Isometry3::identity());
+        let track = EstimateTrack {
+            poses: [(5, Isometry3::translation(0.3, 0.4, 0.0))].into(),
+            ..Default::default()
+        };
+        let s = score(&truth, &track).unwrap();
+        assert!((s.ate_m - 0.5).abs() < 1e-12);
+        assert!(s.calib_error_ut.is_none() && s.calib_error_ut_per_sensor.is_none());
+        let json = serde_json::to_value(&s).unwrap();
+        assert!(json["calib_error_ut"].is_null());
+        let elsewhere = EstimateTrack {
+            poses: [(6, Isometry3::identity())].into(),
+            ..Default::default()
+        };
+        assert!(score(&truth, &elsewhere).is_err());
     }
 }

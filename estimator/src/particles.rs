@@ -1,0 +1,208 @@
+//! What PF and RBPF share (paper V-B baselines): a weighted set of planar poses,
+//! its odometry motion model, its update schedule, systematic resampling, and the
+//! weighted mean.
+//!
+//! - Motion: the odometry increment in the body frame plus Gaussian noise of
+//!   `motion_xy` m and `motion_yaw` rad per metre driven and per radian turned, and a
+//!   small floor per update.
+//! - Successive 100 Hz frames see nearly the same field, so the filters update only
+//!   once the robot has moved `update_m` or turned `update_rad` since the last; in
+//!   between, the estimate follows odometry.
+//! - Systematic resampling when the effective sample size falls below n/2.
+
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, Normal};
+
+use crate::localizer::{wrap, Planar};
+
+/// Settings of the particle set, shared by PF and RBPF.
+#[derive(Clone, Debug)]
+pub struct ParticleConfig {
+    /// Particles. Default 3000 (the paper's n).
+    pub particles: usize,
+    /// Motion noise per metre driven (m) and per radian turned (rad). Defaults 0.05,
+    /// 0.05: above the drift of a skid steer's wheel odometry (2–5 % of distance).
+    pub motion_xy: f64,
+    pub motion_yaw: f64,
+    /// Heading noise per metre driven, rad. Default 0.01: a skid steer's heading
+    /// drifts with distance too, not only with turning.
+    pub motion_yaw_per_m: f64,
+    /// Motion noise floor per update, m and rad. Defaults 0.005, 0.002.
+    pub floor_xy: f64,
+    pub floor_yaw: f64,
+    /// Reading σ in the likelihood (noise plus unmodelled error), µT. Default 1.0.
+    pub reading_sigma_ut: f64,
+    /// Update after this much motion, m and rad. Defaults 0.05, 0.03.
+    pub update_m: f64,
+    pub update_rad: f64,
+    /// Initial spread around the start pose, m and rad. Defaults 0.1, 0.03.
+    pub init_xy: f64,
+    pub init_yaw: f64,
+    /// Seed of the filter's own randomness.
+    pub seed: u64,
+}
+
+impl Default for ParticleConfig {
+    fn default() -> Self {
+        Self {
+            particles: 3000,
+            motion_xy: 0.05,
+            motion_yaw: 0.05,
+            motion_yaw_per_m: 0.01,
+            floor_xy: 0.005,
+            floor_yaw: 0.002,
+            reading_sigma_ut: 1.0,
+            update_m: 0.05,
+            update_rad: 0.03,
+            init_xy: 0.1,
+            init_yaw: 0.03,
+            seed: 0,
+        }
+    }
+}
+
+/// Weighted planar poses with their motion and resampling.
+pub struct ParticleSet {
+    pub config: ParticleConfig,
+    pub poses: Vec<Planar>,
+    pub log_weights: Vec<f64>,
+    rng: rand_chacha::ChaCha8Rng,
+    last_odom: Option<Planar>,
+    /// Distance (m), turning (rad) and the composed increment since the last update.
+    since_update: (f64, f64, Planar),
+    /// The current estimate: the weighted mean after an update, odometry in between.
+    pub estimate: Planar,
+}
+
+/// Normal(0, σ) for a σ that the settings guarantee is finite and ≥ 0.
+fn normal(sigma: f64) -> Normal<f64> {
+    Normal::new(0.0, sigma.max(0.0)).unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("σ = 0"))
+}
+
+impl ParticleSet {
+    pub fn new(config: ParticleConfig, start: Planar) -> Self {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(config.seed);
+        let (nxy, nyaw) = (normal(config.init_xy), normal(config.init_yaw));
+        let poses: Vec<Planar> = (0..config.particles)
+            .map(|_| {
+                Planar::new(
+                    start.x + nxy.sample(&mut rng),
+                    start.y + nxy.sample(&mut rng),
+                    wrap(start.yaw + nyaw.sample(&mut rng)),
+                )
+            })
+            .collect();
+        Self {
+            log_weights: vec![0.0; config.particles],
+            poses,
+            rng,
+            last_odom: None,
+            since_update: (0.0, 0.0, Planar::default()),
+            estimate: start,
+            config,
+        }
+    }
+
+    /// Take the frame's odometry; `Some(increment)` when it is time to predict and
+    /// update (the motion since the last update), `None` when the estimate just
+    /// follows odometry.
+    pub fn advance(&mut self, odom: Planar) -> Option<Planar> {
+        let increment = self.last_odom.map(|o| o.between(&odom)).unwrap_or_default();
+        self.last_odom = Some(odom);
+        let (d, a, acc) = self.since_update;
+        let acc = acc.compose(&increment);
+        let (d, a) = (
+            d + (increment.x.powi(2) + increment.y.powi(2)).sqrt(),
+            a + increment.yaw.abs(),
+        );
+        if d >= self.config.update_m || a >= self.config.update_rad {
+            self.since_update = (0.0, 0.0, Planar::default());
+            Some(acc)
+        } else {
+            self.since_update = (d, a, acc);
+            self.estimate = self.estimate.compose(&increment);
+            None
+        }
+    }
+
+    /// Move every particle by the increment plus motion noise.
+    pub fn predict(&mut self, increment: &Planar) {
+        let c = &self.config;
+        let dist = (increment.x.powi(2) + increment.y.powi(2)).sqrt();
+        let sxy = c.floor_xy + c.motion_xy * dist;
+        let syaw = c.floor_yaw + c.motion_yaw * increment.yaw.abs() + c.motion_yaw_per_m * dist;
+        let (nxy, nyaw) = (normal(sxy), normal(syaw));
+        for p in &mut self.poses {
+            let noisy = Planar::new(
+                increment.x + nxy.sample(&mut self.rng),
+                increment.y + nxy.sample(&mut self.rng),
+                increment.yaw + nyaw.sample(&mut self.rng),
+            );
+            *p = p.compose(&noisy);
+        }
+    }
+
+    /// Weights relative to the largest (the largest is 1).
+    pub fn relative_weights(&self) -> Vec<f64> {
+        let max = self
+            .log_weights
+            .iter()
+            .copied()
+            .fold(f64::NEG_INFINITY, f64::max);
+        self.log_weights.iter().map(|lw| (lw - max).exp()).collect()
+    }
+
+    /// Add per-particle log-likelihoods; resample when the effective sample size
+    /// falls below n/2. Returns the resampled indices, if it resampled, so a caller
+    /// with per-particle state (RBPF) can follow.
+    pub fn reweight(&mut self, log_likelihoods: &[f64]) -> Option<Vec<usize>> {
+        for (w, l) in self.log_weights.iter_mut().zip(log_likelihoods) {
+            *w += l;
+        }
+        let max = self
+            .log_weights
+            .iter()
+            .copied()
+            .fold(f64::NEG_INFINITY, f64::max);
+        for w in &mut self.log_weights {
+            *w -= max;
+        }
+        let weights: Vec<f64> = self.log_weights.iter().map(|w| w.exp()).collect();
+        let total: f64 = weights.iter().sum();
+        let ess = total * total / weights.iter().map(|w| w * w).sum::<f64>();
+        (ess < self.poses.len() as f64 / 2.0).then(|| self.resample(&weights, total))
+    }
+
+    /// Systematic resampling; returns the picked indices.
+    fn resample(&mut self, weights: &[f64], total: f64) -> Vec<usize> {
+        let n = self.poses.len();
+        let step = total / n as f64;
+        let mut u = self.rng.random_range(0.0..step);
+        let (mut i, mut acc) = (0, weights[0]);
+        let mut picks = Vec::with_capacity(n);
+        for _ in 0..n {
+            while acc < u && i + 1 < n {
+                i += 1;
+                acc += weights[i];
+            }
+            picks.push(i);
+            u += step;
+        }
+        self.poses = picks.iter().map(|&k| self.poses[k]).collect();
+        self.log_weights = vec![0.0; n];
+        picks
+    }
+
+    /// The weighted mean pose (circular mean of the yaw); it becomes the estimate.
+    pub fn update_estimate(&mut self) {
+        let (mut x, mut y, mut s, mut c, mut total) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for (p, w) in self.poses.iter().zip(self.relative_weights()) {
+            x += w * p.x;
+            y += w * p.y;
+            s += w * p.yaw.sin();
+            c += w * p.yaw.cos();
+            total += w;
+        }
+        self.estimate = Planar::new(x / total, y / total, s.atan2(c));
+    }
+}

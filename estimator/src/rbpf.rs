@@ -1,0 +1,165 @@
+//! RBPF (paper V-B baseline, Siebler et al. 2023): particles over the pose (see
+//! [`crate::particles`]) with, per particle and sensor, a Kalman filter over the
+//! twelve calibration parameters θ.
+//!
+//! The measurement is linear in θ: the map's field at the particle's sensor pose
+//! equals H(B_raw) θ plus noise. H depends only on the raw reading, so with a
+//! constant noise every particle's covariance and gain evolve identically: one
+//! covariance per sensor is kept and only the means are per particle.
+
+use magsim_msgs::calibration::{regressor, Calibration, M12, V12};
+use nalgebra::{Matrix3, SMatrix, Vector3};
+use rayon::prelude::*;
+
+use crate::localizer::{Estimate, Localizer, Planar};
+use crate::map::GridMap;
+use crate::particles::{ParticleConfig, ParticleSet};
+use crate::sensor_model::{field_only, Extrinsic};
+
+/// RBPF settings: the particle set's and the calibration prior.
+#[derive(Clone, Debug)]
+pub struct RbpfConfig {
+    pub particles: ParticleConfig,
+    /// Prior σ of C's entries, dimensionless. Default 0.15: soft-iron scale and
+    /// cross-axis errors of real mounted sensors stay within ±15 %.
+    pub prior_c: f64,
+    /// Prior σ of b, µT. Default 30: hard-iron offsets of sensors on a robot chassis
+    /// are tens of µT.
+    pub prior_b_ut: f64,
+}
+
+impl Default for RbpfConfig {
+    fn default() -> Self {
+        Self {
+            particles: ParticleConfig::default(),
+            prior_c: 0.15,
+            prior_b_ut: 30.0,
+        }
+    }
+}
+
+/// One sensor's shared Kalman quantities for a frame: H, the gain, S⁻¹.
+type Gain = (SMatrix<f64, 3, 12>, SMatrix<f64, 12, 3>, Matrix3<f64>);
+
+pub struct Rbpf {
+    set: ParticleSet,
+    map: GridMap,
+    extrinsics: Vec<Extrinsic>,
+    z0: f64,
+    /// Per particle, per sensor: θ's mean.
+    means: Vec<Vec<V12>>,
+    /// Per sensor: θ's covariance, shared by every particle.
+    covariances: Vec<M12>,
+    /// The weighted mean θ, recomputed only when the particles change.
+    calibration: Vec<Calibration>,
+}
+
+impl Rbpf {
+    pub fn new(
+        config: RbpfConfig,
+        map: GridMap,
+        extrinsics: Vec<Extrinsic>,
+        start: Planar,
+        z0: f64,
+    ) -> Self {
+        let n = extrinsics.len();
+        let theta0 = Calibration::identity().vector();
+        let mut p0 = M12::zeros();
+        for k in 0..12 {
+            p0[(k, k)] = if k < 9 {
+                config.prior_c.powi(2)
+            } else {
+                config.prior_b_ut.powi(2)
+            };
+        }
+        let particles = config.particles.particles;
+        Self {
+            set: ParticleSet::new(config.particles, start),
+            map,
+            extrinsics,
+            z0,
+            means: vec![vec![theta0; n]; particles],
+            covariances: vec![p0; n],
+            calibration: vec![Calibration::identity(); n],
+        }
+    }
+
+    fn update(&mut self, readings: &[Option<Vector3<f64>>]) {
+        let s2 = self.set.config.reading_sigma_ut.powi(2);
+        let gains: Vec<Option<Gain>> = (0..self.extrinsics.len())
+            .map(|i| {
+                let raw = readings[i]?;
+                let h = regressor(&raw);
+                let s = h * self.covariances[i] * h.transpose() + Matrix3::identity() * s2;
+                let s_inv = s.try_inverse()?;
+                Some((h, self.covariances[i] * h.transpose() * s_inv, s_inv))
+            })
+            .collect();
+        let this = &*self;
+        let updates: Vec<(f64, Vec<V12>)> = (0..this.set.poses.len())
+            .into_par_iter()
+            .with_min_len(64)
+            .map(|k| {
+                let mut log_l = 0.0;
+                let mut means = this.means[k].clone();
+                for (i, g) in gains.iter().enumerate() {
+                    let Some((h, gain, s_inv)) = g else { continue };
+                    let (expected, _) =
+                        field_only(&this.map, &this.set.poses[k], this.z0, &this.extrinsics[i]);
+                    // Innovation of the linear model: expected map value vs H θ.
+                    let nu = expected - h * means[i];
+                    log_l -= 0.5 * (nu.transpose() * s_inv * nu)[(0, 0)];
+                    means[i] += gain * nu;
+                }
+                (log_l, means)
+            })
+            .collect();
+        let (log_ls, means): (Vec<f64>, Vec<Vec<V12>>) = updates.into_iter().unzip();
+        self.means = means;
+        for (i, g) in gains.iter().enumerate() {
+            if let Some((h, gain, _)) = g {
+                self.covariances[i] = (M12::identity() - gain * h) * self.covariances[i];
+            }
+        }
+        if let Some(picks) = self.set.reweight(&log_ls) {
+            self.means = picks.iter().map(|&k| self.means[k].clone()).collect();
+        }
+    }
+
+    fn mean_calibration(&self) -> Vec<Calibration> {
+        let ws = self.set.relative_weights();
+        let total: f64 = ws.iter().sum();
+        (0..self.extrinsics.len())
+            .map(|i| {
+                let mean = self
+                    .means
+                    .iter()
+                    .zip(&ws)
+                    .fold(V12::zeros(), |acc, (m, w)| acc + m[i] * *w)
+                    / total;
+                Calibration::from_vector(&mean)
+            })
+            .collect()
+    }
+}
+
+impl Localizer for Rbpf {
+    fn name(&self) -> &'static str {
+        "rbpf"
+    }
+
+    fn step(&mut self, odom: Planar, readings_ut: &[Option<Vector3<f64>>]) -> Estimate {
+        if let Some(increment) = self.set.advance(odom) {
+            self.set.predict(&increment);
+            self.update(readings_ut);
+            self.set.update_estimate();
+            self.calibration = self.mean_calibration();
+        }
+        Estimate {
+            pose: self.set.estimate,
+            calibration: self.calibration.clone(),
+            residual_ut: 0.0,
+            degeneracy: None,
+        }
+    }
+}

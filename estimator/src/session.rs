@@ -1,0 +1,280 @@
+//! An estimation session: one method over one log with one map, as `magsim
+//! estimate`, `compare`, the demo and the tests run it.
+//!
+//! The session gets what a real robot has — raw readings, wheel odometry, the
+//! extrinsics, the map — and a start pose: the log's first ground-truth pose plus
+//! noise of σ = 5 cm per axis and 1° in yaw ([`StartNoise`], seeded), as a robot
+//! placed by hand at a surveyed spot. Nothing else of the truth is read. With a
+//! pre-calibration the raw readings are corrected first, and the θ reported is
+//! the composite of both (`C = C_e C_p`, `b = C_e b_p + b_e`).
+
+use std::path::Path;
+
+use magsim_msgs::Calibration;
+use nalgebra::Isometry3;
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+
+use crate::error::{Error, Result};
+use crate::localizer::{drive, Localizer, Planar, Run};
+use crate::log::RobotInput;
+use crate::map::GridMap;
+use crate::particles::ParticleConfig;
+use crate::rbpf::RbpfConfig;
+use crate::roslac::RoslacConfig;
+
+/// The estimators magsim has.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Method {
+    /// RoSLAC (paper Section IV): joint localization and calibration.
+    #[default]
+    Roslac,
+    /// Particle filter, pure localization (n = 3000).
+    Pf,
+    /// Rao-Blackwellised particle filter with joint calibration (n = 3000).
+    Rbpf,
+}
+
+impl Method {
+    pub const ALL: [Method; 3] = [Method::Roslac, Method::Pf, Method::Rbpf];
+
+    /// The name on the command line, in logs and in tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Roslac => "roslac",
+            Method::Pf => "pf",
+            Method::Rbpf => "rbpf",
+        }
+    }
+
+    /// Whether the method estimates θ (PF keeps the calibration it is given, so it
+    /// reports none and scores `null`).
+    pub fn estimates_calibration(self) -> bool {
+        !matches!(self, Method::Pf)
+    }
+}
+
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        Method::ALL
+            .into_iter()
+            .find(|m| m.name() == s)
+            .ok_or_else(|| Error::Invalid {
+                what: format!("unknown method '{s}' (known: roslac, pf, rbpf)"),
+            })
+    }
+}
+
+/// Start-pose noise: a robot placed by hand at a surveyed spot.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StartNoise {
+    /// Per axis, m. Default 0.05.
+    pub sigma_m: f64,
+    /// Yaw, rad. Default 0.0175 (1°).
+    pub sigma_rad: f64,
+}
+
+impl Default for StartNoise {
+    fn default() -> Self {
+        Self {
+            sigma_m: 0.05,
+            sigma_rad: 0.0175,
+        }
+    }
+}
+
+/// How to run a session.
+#[derive(Clone, Debug, Default)]
+pub struct SessionConfig {
+    pub method: Method,
+    /// Seed of the start-pose noise and of the particle filters' randomness.
+    pub seed: u64,
+    pub roslac: RoslacConfig,
+    /// θ applied to the raw readings before the method sees them.
+    pub precalibration: Option<Vec<Calibration>>,
+    pub start_noise: StartNoise,
+}
+
+/// A method run over a log.
+pub struct Outcome {
+    pub method: Method,
+    pub run: Run,
+    /// What the method saw (pre-calibrated readings, if a pre-calibration was given).
+    pub input: RobotInput,
+    pub start: Planar,
+    /// The base's height, kept from the start pose (the floor is flat).
+    pub z0: f64,
+}
+
+impl Outcome {
+    /// The calibration the method reports at the end, by frame id (`None` for a
+    /// method that does not estimate it).
+    pub fn final_calibration(&self) -> Option<Vec<(String, Calibration)>> {
+        if !self.method.estimates_calibration() {
+            return None;
+        }
+        let last = self.run.estimates.last()?;
+        Some(
+            self.input
+                .frame_ids()
+                .into_iter()
+                .zip(last.calibration.iter().copied())
+                .collect(),
+        )
+    }
+}
+
+/// The start pose from the first ground-truth pose: (x, y, yaw) with noise, and z.
+pub fn start_pose(first: &Isometry3<f64>, noise: &StartNoise, seed: u64) -> Result<(Planar, f64)> {
+    let normal = |s: f64| {
+        Normal::new(0.0, s).map_err(|_| Error::Invalid {
+            what: format!("start-pose noise σ must be finite and ≥ 0, got {s}"),
+        })
+    };
+    let (n_xy, n_yaw) = (normal(noise.sigma_m)?, normal(noise.sigma_rad)?);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let (_, _, yaw) = first.rotation.euler_angles();
+    let t = first.translation.vector;
+    let start = Planar::new(
+        t.x + n_xy.sample(&mut rng),
+        t.y + n_xy.sample(&mut rng),
+        yaw + n_yaw.sample(&mut rng),
+    );
+    Ok((start, t.z))
+}
+
+/// Odometry poses whose dead-reckoned position from the start lies off the map may
+/// be at most this fraction: beyond it the map does not cover the route.
+pub const MAX_OFF_MAP_FRACTION: f64 = 0.1;
+
+/// Run `config.method` over `input` with `map`, starting near `first_pose`.
+pub fn estimate(
+    mut input: RobotInput,
+    map: GridMap,
+    first_pose: &Isometry3<f64>,
+    config: &SessionConfig,
+) -> Result<Outcome> {
+    if let Some(pre) = &config.precalibration {
+        if pre.len() != input.sensors.len() {
+            return Err(Error::Invalid {
+                what: format!(
+                    "the pre-calibration has {} sensors, the log {}",
+                    pre.len(),
+                    input.sensors.len()
+                ),
+            });
+        }
+        for frame in &mut input.frames {
+            for (r, c) in frame.readings_ut.iter_mut().zip(pre) {
+                *r = r.map(|b| c.apply(&b));
+            }
+        }
+    }
+    let (start, z0) = start_pose(first_pose, &config.start_noise, config.seed)?;
+    check_coverage(&input, &map, &start)?;
+    let extrinsics = input.extrinsics();
+    let mut localizer: Box<dyn Localizer> = match config.method {
+        Method::Roslac => Box::new(crate::roslac::Roslac::new(
+            config.roslac.clone(),
+            map,
+            extrinsics,
+            start,
+            z0,
+        )),
+        Method::Pf => Box::new(crate::pf::ParticleFilter::new(
+            ParticleConfig {
+                seed: config.seed,
+                ..Default::default()
+            },
+            map,
+            extrinsics,
+            start,
+            z0,
+        )),
+        Method::Rbpf => Box::new(crate::rbpf::Rbpf::new(
+            RbpfConfig {
+                particles: ParticleConfig {
+                    seed: config.seed,
+                    ..Default::default()
+                },
+                ..Default::default()
+            },
+            map,
+            extrinsics,
+            start,
+            z0,
+        )),
+    };
+    let mut run = drive(localizer.as_mut(), &input);
+    if let Some(pre) = &config.precalibration {
+        for e in &mut run.estimates {
+            for (c, p) in e.calibration.iter_mut().zip(pre) {
+                *c = c.after(p);
+            }
+        }
+    }
+    Ok(Outcome {
+        method: config.method,
+        run,
+        input,
+        start,
+        z0,
+    })
+}
+
+/// The start pose and the dead-reckoned route from it must lie on the map.
+fn check_coverage(input: &RobotInput, map: &GridMap, start: &Planar) -> Result<()> {
+    let o0 = input.odometry[0];
+    let origin = Planar::new(o0.x, o0.y, o0.yaw);
+    let outside = input
+        .odometry
+        .iter()
+        .filter(|o| {
+            let p = start.compose(&origin.between(&Planar::new(o.x, o.y, o.yaw)));
+            !map.contains(p.x, p.y)
+        })
+        .count();
+    let too_many = outside as f64 >= input.odometry.len() as f64 * MAX_OFF_MAP_FRACTION;
+    if !map.contains(start.x, start.y) || too_many {
+        return Err(Error::Invalid {
+            what: format!(
+                "the map does not cover the route: the start pose or {outside} of {} odometry poses lie off its extent {:?}",
+                input.odometry.len(),
+                map.extent()
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// [`estimate`] from files: the log (readings, odometry, extrinsics, and its first
+/// ground-truth pose as the start), the map, and an optional pre-calibration file.
+pub fn estimate_files(
+    log: &Path,
+    map_path: &Path,
+    precalibration: Option<&Path>,
+    mut config: SessionConfig,
+) -> Result<Outcome> {
+    let input = crate::log::read_robot_input(log)?;
+    let map = GridMap::read(map_path)?;
+    if let Some(path) = precalibration {
+        config.precalibration = Some(magsim_msgs::calibration::read_file(
+            path,
+            &input.frame_ids(),
+        )?);
+    }
+    let (_, first) = crate::log::read_first_pose(log)?;
+    estimate(input, map, &first, &config).map_err(|e| match e {
+        Error::Invalid { what } => Error::Invalid {
+            what: format!("{} with {}: {what}", log.display(), map_path.display()),
+        },
+        other => other,
+    })
+}
