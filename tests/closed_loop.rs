@@ -233,8 +233,7 @@ fn gp_map_agrees_with_the_true_field_where_the_robot_drives() {
             &magsim_msgs::truth_mag_topic(i),
         );
         for ((_, p), (_, b)) in poses.iter().zip(&truth).step_by(10) {
-            let map_from_sensor =
-                estimator::log::pose_of(&p.pose) * robot.sensors[i].base_from_sensor;
+            let map_from_sensor = p.pose.to_isometry() * robot.sensors[i].base_from_sensor;
             let q = map_from_sensor.translation.vector;
             let b_map = map_from_sensor.rotation * common::vec3(&b.magnetic_field) * 1e6;
             let e = (map.sample_at([q.x, q.y, q.z]).b_ut - b_map).norm();

@@ -369,7 +369,14 @@ fn a_run_has_the_bytes_of_magsim_generate() {
     let distortion = dir.path().join("cal.toml");
     std::fs::write(
         &distortion,
-        sim::sensors::distortion_file_text(&sim::sensors::default_distortions(8)),
+        magsim_msgs::calibration::file_text(
+            (0..8)
+                .map(magsim_msgs::mag_frame)
+                .collect::<Vec<_>>()
+                .iter()
+                .map(String::as_str)
+                .zip(&sim::sensors::default_distortions(8)),
+        ),
     )
     .unwrap();
     let spec = write_spec(

@@ -116,7 +116,7 @@ fn flat_hall(gp_map: bool) {
         }
         last = Some((x, y));
         let ep = Vector3::new(pose.pose.position.x, pose.pose.position.y, 0.0);
-        let (_, _, eyaw) = planar(&estimator::log::pose_of(&pose.pose));
+        let (_, _, eyaw) = planar(&pose.pose.to_isometry());
         rows.push(Row {
             flat,
             degenerate: diag.degenerate,

@@ -14,7 +14,7 @@
 //!   the field error stayed near 0.24 µT in those cases.) The distortion is drawn
 //!   as deviations from identity, so a failing case shrinks towards a small
 //!   distortion. The readings are the log's true field in each sensor frame put
-//!   through the generator's own distortion model (`sim::sensors::Distortion`) and
+//!   through the generator's own distortion model (`magsim_msgs::Calibration`) and
 //!   σ = 0.2 µT noise: the same raw readings `magsim generate` would write for that
 //!   distortion.
 //! - The generator: the distortion model inverts exactly; the noise has the σ it is
@@ -126,7 +126,7 @@ fn base() -> &'static Base {
 }
 
 /// A distortion drawn as a deviation from identity (shrinks towards identity).
-fn distortion() -> impl Strategy<Value = sim::sensors::Distortion> {
+fn distortion() -> impl Strategy<Value = magsim_msgs::Calibration> {
     (
         prop::array::uniform9(-1.0f64..1.0),
         prop::array::uniform3(-30.0f64..30.0),
@@ -139,7 +139,7 @@ fn distortion() -> impl Strategy<Value = sim::sensors::Distortion> {
                     0.1 * dc[3 * i + j]
                 }
             });
-            sim::sensors::Distortion::new(c, Vector3::from(b))
+            magsim_msgs::Calibration::checked(c, Vector3::from(b))
                 .expect("diagonally dominant C is invertible")
         })
 }
@@ -150,7 +150,7 @@ static WORST: Mutex<(f64, f64, f64, f64)> = Mutex::new((0.0, 0.0, 0.0, 0.0));
 /// ATE (m), mean e_θ (µT), mean C-diagonal error, and the calibrated-field error:
 /// the RMS over every frame and sensor of ‖θ_est(B_raw) − C_true B_raw − b_true‖
 /// with the final θ, µT — the part of the calibration error the readings see.
-fn roslac_case(distortions: &[sim::sensors::Distortion], noise_seed: u64) -> (f64, f64, f64, f64) {
+fn roslac_case(distortions: &[magsim_msgs::Calibration], noise_seed: u64) -> (f64, f64, f64, f64) {
     let base = base();
     let noise = sim::sensors::Noise::new(0.2).unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(noise_seed);
@@ -197,7 +197,7 @@ fn roslac_case(distortions: &[sim::sensors::Distortion], noise_seed: u64) -> (f6
             .zip(distortions)
         {
             if let Some(raw) = r {
-                se += (est.apply(raw) - truth.correct(raw)).norm_squared();
+                se += (est.apply(raw) - truth.apply(raw)).norm_squared();
                 count += 1.0;
             }
         }
@@ -251,11 +251,8 @@ proptest! {
     ) {
         let b = Vector3::from(field);
         let raw = d.distort(&b);
-        let back = d.correct(&raw);
+        let back = d.apply(&raw);
         prop_assert!((back - b).norm() <= 1e-12 * (1.0 + b.norm()), "{b} → {raw} → {back}");
-        // And the estimator's θ form is the same map.
-        let theta = estimator::localizer::Calibration { c: d.c, b_ut: d.b_ut };
-        prop_assert!((theta.apply(&raw) - b).norm() <= 1e-12 * (1.0 + b.norm()));
     }
 
     #[test]

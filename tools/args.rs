@@ -33,10 +33,10 @@ pub enum Command {
     Compare(CompareArgs),
     /// Pictures of what the array can observe: localizability over the floor,
     /// information along a route, the calibration directions it excites.
-    Observability(crate::observability::ObservabilityArgs),
+    Observability(ObservabilityArgs),
     /// The whole pipeline on the embedded warehouse in about two minutes: survey,
     /// map, run, every method, the comparison table, pictures and a Foxglove view.
-    Demo(crate::demo::DemoArgs),
+    Demo(DemoArgs),
     /// Generate a dataset: one log per run of a spec, and a manifest.
     Dataset(crate::dataset::DatasetArgs),
 }
@@ -187,4 +187,52 @@ pub struct SourcesArgs {
     /// Write to this file instead of standard output.
     #[arg(long)]
     pub out: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+pub struct ObservabilityArgs {
+    /// Map (.mcap) from `magsim map`.
+    #[arg(long)]
+    pub map: PathBuf,
+    /// World file, to draw its racks, pillars and conveyors (default: none drawn).
+    #[arg(long)]
+    pub world: Option<PathBuf>,
+    /// A run log: information along its route, and the calibration directions it excites.
+    #[arg(long)]
+    pub log: Option<PathBuf>,
+    /// Heading of the array for the floor map, degrees.
+    #[arg(
+        long = "heading-deg",
+        default_value_t = 0.0,
+        allow_negative_numbers = true
+    )]
+    pub heading_deg: f64,
+    /// Cell of the floor map, m.
+    #[arg(long = "step-m", default_value_t = 0.2, allow_negative_numbers = true)]
+    pub step_m: f64,
+    /// Degeneracy threshold on the weakest gradient, µT/m (RoSLAC's default).
+    #[arg(long, default_value_t = 1.0)]
+    pub threshold: f64,
+    /// Sensor whose calibration excitation is drawn.
+    #[arg(long, default_value_t = 0)]
+    pub sensor: usize,
+    /// Output folder (created).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(Args, Debug)]
+pub struct DemoArgs {
+    /// Output folder: `logs/` and `report/` are written inside it.
+    #[arg(long, default_value = "magsim-demo")]
+    pub out: PathBuf,
+    /// Seed of the run (the survey, calibration drive and map are fixed).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Simulated seconds of the run. Default: the localization route once.
+    #[arg(long, allow_negative_numbers = true)]
+    pub duration: Option<f64>,
+    /// World file. Default: the embedded warehouse.
+    #[arg(long)]
+    pub world: Option<PathBuf>,
 }

@@ -1,45 +1,22 @@
-//! `magsim calibrate`: offline pre-calibration (the paper's "p-cal").
+//! `magsim calibrate`: offline pre-calibration (the paper's "p-cal",
+//! `estimator::calib`), written in the calibration file format.
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 
 use crate::args::CalibrateArgs;
 
 pub fn run(args: CalibrateArgs) -> Result<()> {
-    crate::generate::check_output(&args.out)?;
+    magsim_msgs::atomic::check_writable(&args.out)?;
     let map = estimator::map::GridMap::read(&args.map)?;
     let (calibration, frames) = estimator::calib::precalibrate(&args.log, &map, args.seed)?;
-    write(&args.out, &calibration)?;
+    magsim_msgs::calibration::write_file(
+        &args.out,
+        calibration.iter().map(|(f, c)| (f.as_str(), c)),
+    )?;
     eprintln!(
         "wrote {}: θ of {} sensors from {frames} frames",
         args.out.display(),
         calibration.len()
     );
     Ok(())
-}
-
-/// Write θ in the `--distortion FILE` format (temporary name, then renamed).
-pub fn write(
-    path: &std::path::Path,
-    calibration: &[estimator::localizer::Calibration],
-) -> Result<()> {
-    let distortions = calibration
-        .iter()
-        .map(|c| sim::sensors::Distortion::new(c.c, c.b_ut))
-        .collect::<Result<Vec<_>, _>>()
-        .context("the estimated calibration is singular")?;
-    let tmp = sim::log::temporary_path(path);
-    std::fs::write(&tmp, sim::sensors::distortion_file_text(&distortions))
-        .with_context(|| format!("cannot write {}", path.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
-}
-
-/// Read a calibration file for `n` sensors.
-pub fn read(path: &std::path::Path, n: usize) -> Result<Vec<estimator::localizer::Calibration>> {
-    Ok(sim::sensors::read_distortion_file(path, n)?
-        .into_iter()
-        .map(|d| estimator::localizer::Calibration {
-            c: d.c,
-            b_ut: d.b_ut,
-        })
-        .collect())
 }

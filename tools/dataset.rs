@@ -165,7 +165,7 @@ fn generate(args: GenerateDatasetArgs) -> Result<()> {
     std::fs::create_dir_all(&out)
         .with_context(|| format!("cannot create the output folder {}", out.display()))?;
     let manifest_path = out.join(manifest_name(args.shard));
-    crate::generate::check_output(&manifest_path)?;
+    magsim_msgs::atomic::check_writable(&manifest_path)?;
 
     // Resume: a run whose file is there with its manifest's checksum is done.
     let on_disk = entries_on_disk(&out);
@@ -293,10 +293,9 @@ fn generate(args: GenerateDatasetArgs) -> Result<()> {
     let generated = finished.load(Ordering::SeqCst);
     if let Some(e) = first_error.into_inner().expect("not poisoned") {
         // The failure first, then what is kept: one line, as `main` prints it.
-        let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
         bail!(
             "{} ({} finished and kept in {})",
-            crate::dedup_chain(&chain).join(": "),
+            crate::one_line(&e),
             runs_text(generated),
             manifest_path.display()
         );
@@ -422,7 +421,7 @@ fn merge(args: MergeArgs) -> Result<()> {
             );
         }
     }
-    crate::generate::check_output(&args.out)?;
+    magsim_msgs::atomic::check_writable(&args.out)?;
     let merged = Manifest {
         shard: None,
         runs: runs.into_values().map(|(e, _)| e).collect(),

@@ -1,6 +1,6 @@
 //! `magsim generate`: one run as an MCAP log.
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 
 use crate::args::GenerateArgs;
 
@@ -16,8 +16,8 @@ pub fn run(args: GenerateArgs) -> Result<()> {
         "--noise-ut must be a finite σ ≥ 0 µT, got {}",
         args.noise_ut
     );
-    check_output(&args.out)?;
-    let (world, world_text) = load_world(args.world.as_deref())?;
+    magsim_msgs::atomic::check_writable(&args.out)?;
+    let (world, world_text) = sim::world::World::load(args.world.as_deref())?;
     let robot = match &args.robot {
         Some(path) => sim::robot::Robot::from_file(path)?,
         None => sim::robot::Robot::scout_mini(),
@@ -66,44 +66,4 @@ pub fn run(args: GenerateArgs) -> Result<()> {
         if summary.contact_steps > 0 { format!("; WARNING: the robot touched obstacles in {} steps", summary.contact_steps) } else { String::new() },
     );
     Ok(())
-}
-
-/// Fail before any work if the output cannot be written (its folder missing or
-/// read-only), naming the file.
-pub fn check_output(out: &std::path::Path) -> Result<()> {
-    let dir = match out.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => std::path::PathBuf::from("."),
-    };
-    anyhow::ensure!(
-        dir.is_dir(),
-        "cannot write {}: folder {} does not exist",
-        out.display(),
-        dir.display()
-    );
-    anyhow::ensure!(
-        !out.is_dir(),
-        "cannot write {}: it is a folder",
-        out.display()
-    );
-    let probe = sim::log::temporary_path(out);
-    std::fs::File::create(&probe).with_context(|| format!("cannot write {}", out.display()))?;
-    let _ = std::fs::remove_file(&probe);
-    Ok(())
-}
-
-/// A world file, or the embedded warehouse; with its text for the log's attachment.
-pub fn load_world(path: Option<&std::path::Path>) -> Result<(sim::world::World, String)> {
-    match path {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("cannot read world file {}", path.display()))?;
-            let world = sim::world::World::from_str(&text).map_err(|e| e.in_file(path))?;
-            Ok((world, text))
-        }
-        None => Ok((
-            sim::world::World::warehouse(),
-            sim::world::WAREHOUSE_TOML.to_string(),
-        )),
-    }
 }

@@ -1,5 +1,6 @@
 //! `magsim`: generate magnetometer-array datasets, build maps, run and score
-//! estimators. One file per subcommand; `main` alone maps errors to exit codes.
+//! estimators. One small file per subcommand (validate the arguments, call the
+//! libraries, print); `main` alone maps errors to exit codes.
 
 mod args;
 mod calibrate;
@@ -10,7 +11,6 @@ mod estimate;
 mod generate;
 mod map;
 mod observability;
-mod plot;
 mod progress;
 mod score;
 mod sources;
@@ -20,9 +20,9 @@ use clap::Parser;
 fn main() -> std::process::ExitCode {
     let cli = args::Cli::parse();
     // Ctrl-C: leave no temporary file behind (nothing is ever under the requested
-    // name until a log is complete).
+    // name until it is complete).
     let _ = ctrlc::set_handler(|| {
-        sim::log::remove_partial_files();
+        magsim_msgs::atomic::remove_partial_files();
         eprintln!("magsim: interrupted; no partial file left behind (finished files are kept)");
         std::process::exit(130);
     });
@@ -41,21 +41,39 @@ fn main() -> std::process::ExitCode {
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            // One line: the error and its causes, outermost first.
-            let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
-            eprintln!("magsim: error: {}", dedup_chain(&chain).join(": "));
+            eprintln!("magsim: error: {}", one_line(&e));
             std::process::ExitCode::FAILURE
         }
     }
 }
 
-/// Drop causes whose text the outer message already contains.
-fn dedup_chain(chain: &[String]) -> Vec<String> {
+/// An error and its causes on one line, outermost first, without causes whose text
+/// an outer message already contains.
+pub fn one_line(e: &anyhow::Error) -> String {
     let mut out: Vec<String> = Vec::new();
-    for c in chain {
+    for c in e.chain().map(|c| c.to_string()) {
         if !out.iter().any(|o| o.contains(c.as_str())) {
-            out.push(c.clone());
+            out.push(c);
         }
     }
-    out
+    out.join(": ")
+}
+
+/// Warn (once each) about what reading a log skipped or could not read.
+pub fn warn_about_input(log: &std::path::Path, input: &estimator::log::RobotInput) {
+    if let Some(damage) = &input.report.damage {
+        eprintln!(
+            "magsim: warning: {}: {damage}; using the {} messages before it",
+            log.display(),
+            input.report.messages
+        );
+    }
+    if input.non_finite > 0 || input.report.undecodable > 0 {
+        eprintln!(
+            "magsim: warning: {}: skipped {} non-finite and {} undecodable messages",
+            log.display(),
+            input.non_finite,
+            input.report.undecodable
+        );
+    }
 }

@@ -2,7 +2,7 @@
 //! recompute the field: `earth_field` (T, map frame) and `dipoles`
 //! `[{ "position": [x, y, z] (m), "moment": [mx, my, mz] (A·m²) }]`.
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 
 use crate::args::SourcesArgs;
 
@@ -14,7 +14,7 @@ struct Sources<'a> {
 }
 
 pub fn run(args: SourcesArgs) -> Result<()> {
-    let (world, _) = crate::generate::load_world(args.world.as_deref())?;
+    let (world, _) = sim::world::World::load(args.world.as_deref())?;
     let sources = Sources {
         world: &world.name,
         earth_field: world.earth_field_t(),
@@ -23,12 +23,8 @@ pub fn run(args: SourcesArgs) -> Result<()> {
     let json = serde_json::to_string(&sources)?;
     match &args.out {
         Some(path) => {
-            crate::generate::check_output(path)?;
-            let tmp = sim::log::temporary_path(path);
-            std::fs::write(&tmp, json)
-                .with_context(|| format!("cannot write {}", path.display()))?;
-            std::fs::rename(&tmp, path)
-                .with_context(|| format!("cannot write {}", path.display()))?;
+            magsim_msgs::atomic::check_writable(path)?;
+            magsim_msgs::atomic::write_atomic(path, json.as_bytes())?;
         }
         None => println!("{json}"),
     }

@@ -1,4 +1,4 @@
-//! `magsim observability`: what a magnetometer array can observe, as pictures.
+//! What a magnetometer array can observe, as pictures (`magsim observability`).
 //!
 //! - `localizability.png`: over the floor, the array's weakest gradient (the RMS
 //!   field gradient along the least informative floor direction, µT/m; see
@@ -14,46 +14,68 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
 use estimator::localizer::Planar;
 use estimator::observability::{
     along_route, calibration_along_route, describe_direction, localizability_grid,
-    CalibrationInformation, Extrinsic,
+    CalibrationInformation,
 };
+use estimator::sensor_model::Extrinsic;
+
+use crate::error::{Error, Result};
 use nalgebra::Vector3;
 
 use crate::plot;
 
-#[derive(clap::Args, Debug)]
-pub struct ObservabilityArgs {
-    /// Map (.mcap) from `magsim map`.
-    #[arg(long)]
-    pub map: PathBuf,
-    /// World file, to draw its racks, pillars and conveyors (default: none drawn).
-    #[arg(long)]
-    pub world: Option<PathBuf>,
-    /// A run log: information along its route, and the calibration directions it excites.
-    #[arg(long)]
-    pub log: Option<PathBuf>,
+/// What to draw.
+#[derive(Clone, Debug)]
+pub struct Settings {
     /// Heading of the array for the floor map, degrees.
-    #[arg(
-        long = "heading-deg",
-        default_value_t = 0.0,
-        allow_negative_numbers = true
-    )]
     pub heading_deg: f64,
     /// Cell of the floor map, m.
-    #[arg(long = "step-m", default_value_t = 0.2, allow_negative_numbers = true)]
     pub step_m: f64,
-    /// Degeneracy threshold on the weakest gradient, µT/m (RoSLAC's default).
-    #[arg(long, default_value_t = 1.0)]
-    pub threshold: f64,
+    /// Degeneracy threshold on the weakest gradient, µT/m.
+    pub threshold_ut_per_m: f64,
     /// Sensor whose calibration excitation is drawn.
-    #[arg(long, default_value_t = 0)]
     pub sensor: usize,
-    /// Output folder (created).
-    #[arg(long)]
+    /// Output folder (must exist).
     pub out: PathBuf,
+    /// The map's name in captions and the summary.
+    pub map_name: String,
+}
+
+impl Settings {
+    /// Defaults: heading 0°, 0.2 m cells, RoSLAC's 1 µT/m threshold, sensor 0.
+    pub fn new(out: PathBuf, map_name: String) -> Self {
+        Self {
+            heading_deg: 0.0,
+            step_m: 0.2,
+            threshold_ut_per_m: estimator::roslac::RoslacConfig::default()
+                .degenerate_gradient_ut_per_m,
+            sensor: 0,
+            out,
+            map_name,
+        }
+    }
+
+    /// Refuse settings no picture can be drawn with.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.step_m.is_finite() && self.step_m > 0.0 && self.step_m <= 5.0) {
+            return Err(Error::invalid(format!(
+                "--step-m must be in (0, 5] m, got {}",
+                self.step_m
+            )));
+        }
+        if !(self.threshold_ut_per_m.is_finite() && self.threshold_ut_per_m > 0.0) {
+            return Err(Error::invalid(format!(
+                "--threshold must be a positive gradient in µT/m, got {}",
+                self.threshold_ut_per_m
+            )));
+        }
+        if !self.heading_deg.is_finite() {
+            return Err(Error::invalid("--heading-deg must be finite"));
+        }
+        Ok(())
+    }
 }
 
 /// What the pictures show, in numbers.
@@ -86,74 +108,6 @@ pub struct RouteSummary {
 
 /// Unobservable: per-reading information below this (scaled θ units).
 const UNOBSERVABLE: f64 = 1e-6;
-
-pub fn run(args: ObservabilityArgs) -> Result<()> {
-    anyhow::ensure!(
-        args.step_m.is_finite() && args.step_m > 0.0 && args.step_m <= 5.0,
-        "--step-m must be in (0, 5] m, got {}",
-        args.step_m
-    );
-    anyhow::ensure!(
-        args.threshold.is_finite() && args.threshold > 0.0,
-        "--threshold must be a positive gradient in µT/m, got {}",
-        args.threshold
-    );
-    anyhow::ensure!(args.heading_deg.is_finite(), "--heading-deg must be finite");
-    let map = estimator::map::GridMap::read(&args.map)?;
-    let outlines = match &args.world {
-        Some(path) => plot::outlines(&crate::generate::load_world(Some(path))?.0),
-        None => Vec::new(),
-    };
-    let route = match &args.log {
-        Some(log) => Some(read_route(log)?),
-        None => None,
-    };
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create {}", args.out.display()))?;
-    let (extrinsics, z0) = match &route {
-        Some(r) => (r.extrinsics.clone(), r.z0),
-        None => {
-            let robot = sim::robot::Robot::scout_mini();
-            (
-                robot
-                    .sensors
-                    .iter()
-                    .map(|s| {
-                        (
-                            s.base_from_sensor
-                                .rotation
-                                .to_rotation_matrix()
-                                .into_inner(),
-                            s.base_from_sensor.translation.vector,
-                        )
-                    })
-                    .collect(),
-                robot.wheel_radius_m,
-            )
-        }
-    };
-    let summary = write_pictures(&args, &map, &outlines, &extrinsics, z0, route.as_ref())?;
-    let json = args.out.join("observability.json");
-    std::fs::write(&json, serde_json::to_string_pretty(&summary)? + "\n")
-        .with_context(|| format!("cannot write {}", json.display()))?;
-    eprintln!(
-        "wrote {} pictures and observability.json to {}: {:.1} % of the floor degenerate at heading {}°{}",
-        summary.pictures.len(),
-        args.out.display(),
-        summary.degenerate_floor_fraction * 100.0,
-        args.heading_deg,
-        summary
-            .route
-            .as_ref()
-            .map(|r| format!(
-                "; {:.1} % of the route's {:.0} m degenerate",
-                r.degenerate_fraction * 100.0,
-                r.distance_m
-            ))
-            .unwrap_or_default()
-    );
-    Ok(())
-}
 
 /// A logged route: true poses and the robot's extrinsics.
 pub struct Route {
@@ -189,8 +143,9 @@ pub fn read_route(log: &Path) -> Result<Route> {
     })
 }
 
+/// Draw the pictures into `args.out` and return what they show.
 pub fn write_pictures(
-    args: &ObservabilityArgs,
+    args: &Settings,
     map: &estimator::map::GridMap,
     outlines: &[plot::Outline],
     extrinsics: &[Extrinsic],
@@ -217,13 +172,17 @@ pub fn write_pictures(
         .copied()
         .filter(|v| v.is_finite())
         .collect();
-    anyhow::ensure!(
-        !finite.is_empty(),
-        "{}: the map is smaller than the array",
-        args.map.display()
-    );
-    let degenerate =
-        finite.iter().filter(|&&v| v < args.threshold).count() as f64 / finite.len() as f64;
+    if finite.is_empty() {
+        return Err(Error::invalid(format!(
+            "{}: the map is smaller than the array",
+            args.map_name
+        )));
+    }
+    let degenerate = finite
+        .iter()
+        .filter(|&&v| v < args.threshold_ut_per_m)
+        .count() as f64
+        / finite.len() as f64;
     let mut sorted = finite.clone();
     sorted.sort_by(f64::total_cmp);
     let median = sorted[sorted.len() / 2];
@@ -248,7 +207,7 @@ pub fn write_pictures(
             "Localizability at heading {}°: weakest field gradient of the array ({:.0} % of the floor below {} µT/m)",
             args.heading_deg,
             degenerate * 100.0,
-            args.threshold
+            args.threshold_ut_per_m
         ),
         &plot::Grid {
             origin: [
@@ -275,9 +234,9 @@ pub fn write_pictures(
         None => None,
     };
     Ok(Summary {
-        map: args.map.display().to_string(),
+        map: args.map_name.clone(),
         heading_deg: args.heading_deg,
-        threshold_ut_per_m: args.threshold,
+        threshold_ut_per_m: args.threshold_ut_per_m,
         degenerate_floor_fraction: degenerate,
         weakest_gradient_median_ut_per_m: median,
         route: route_summary,
@@ -286,18 +245,19 @@ pub fn write_pictures(
 }
 
 fn route_pictures(
-    args: &ObservabilityArgs,
+    args: &Settings,
     map: &estimator::map::GridMap,
     route: &Route,
     pictures: &mut Vec<String>,
 ) -> Result<RouteSummary> {
-    anyhow::ensure!(
-        args.sensor < route.extrinsics.len(),
-        "--sensor {} but {} has {} sensors",
-        args.sensor,
-        route.log.display(),
-        route.extrinsics.len()
-    );
+    if args.sensor >= route.extrinsics.len() {
+        return Err(Error::invalid(format!(
+            "--sensor {} but {} has {} sensors",
+            args.sensor,
+            route.log.display(),
+            route.extrinsics.len()
+        )));
+    }
     // Information along the route, one pose in ten (10 Hz).
     let poses: Vec<Planar> = route.poses.iter().step_by(10).copied().collect();
     let along = along_route(map, &route.extrinsics, route.z0, &poses);
@@ -313,7 +273,7 @@ fn route_pictures(
     let travelled = along.last().map_or(0.0, |(d, _)| *d);
     let (mut shade, mut flat_from, mut degenerate) = (Vec::new(), None, 0usize);
     for &(d, g) in &weakest {
-        let flat = g < args.threshold;
+        let flat = g < args.threshold_ut_per_m;
         degenerate += flat as usize;
         match (flat, flat_from) {
             (true, None) => flat_from = Some(d),
@@ -327,11 +287,12 @@ fn route_pictures(
     if let Some(a) = flat_from {
         shade.push((a, travelled));
     }
-    anyhow::ensure!(
-        on_map > 1,
-        "the route of {} lies off the map",
-        route.log.display()
-    );
+    if on_map <= 1 {
+        return Err(Error::invalid(format!(
+            "the route of {} lies off the map",
+            route.log.display()
+        )));
+    }
     let path = args.out.join("route_information.png");
     plot::lines(
         &path,
@@ -351,7 +312,7 @@ fn route_pictures(
             },
         ],
         true,
-        &[(args.threshold, "degeneracy threshold")],
+        &[(args.threshold_ut_per_m, "degeneracy threshold")],
         &shade,
     )?;
     pictures.push("route_information.png".to_string());
@@ -422,4 +383,23 @@ fn route_pictures(
         uniform_field_unobservable: u_null,
         map_field_unobservable: a_null,
     })
+}
+
+/// A robot's sensor mountings as the analysis takes them, and the base's height
+/// (its wheel radius: the base frame sits on the wheel axles).
+pub fn robot_extrinsics(robot: &sim::robot::Robot) -> (Vec<Extrinsic>, f64) {
+    let extrinsics = robot
+        .sensors
+        .iter()
+        .map(|s| {
+            (
+                s.base_from_sensor
+                    .rotation
+                    .to_rotation_matrix()
+                    .into_inner(),
+                s.base_from_sensor.translation.vector,
+            )
+        })
+        .collect();
+    (extrinsics, robot.wheel_radius_m)
 }

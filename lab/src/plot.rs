@@ -4,11 +4,21 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use crate::error::{Error, Result};
+
+/// What plotters' drawing calls fail with, turned into [`Error::Picture`] at the edge.
+type DrawResult = std::result::Result<(), Box<dyn std::error::Error>>;
+
+fn picture_error(path: &Path) -> impl FnOnce(Box<dyn std::error::Error>) -> Error + '_ {
+    move |e| Error::Picture {
+        path: path.into(),
+        message: e.to_string(),
+    }
+}
 use plotters::prelude::*;
 use plotters::style::colors::colormaps::ViridisRGB;
 
-const FONT: &[u8] = include_bytes!("fonts/DejaVuSans.ttf");
+const FONT: &[u8] = include_bytes!("../fonts/DejaVuSans.ttf");
 
 fn register_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
@@ -103,7 +113,7 @@ fn colour(u: f64) -> RGBColor {
 }
 
 /// A floor heat map with obstacle outlines, tracks, and a colour bar.
-pub fn heat_map(
+fn draw_heat_map(
     path: &Path,
     title: &str,
     grid: &Grid,
@@ -111,7 +121,7 @@ pub fn heat_map(
     bar_label: &str,
     obstacles: &[Outline],
     tracks: &[Track],
-) -> Result<()> {
+) -> DrawResult {
     register_font();
     let [x0, y0] = grid.origin;
     let (x1, y1) = (
@@ -181,15 +191,28 @@ pub fn heat_map(
     }
     colour_bar(&bar, scale, bar_label)?;
     root.present()
-        .with_context(|| format!("cannot write {}", path.display()))?;
+        .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
     Ok(())
+}
+
+pub fn heat_map(
+    path: &Path,
+    title: &str,
+    grid: &Grid,
+    scale: Scale,
+    bar_label: &str,
+    obstacles: &[Outline],
+    tracks: &[Track],
+) -> Result<()> {
+    draw_heat_map(path, title, grid, scale, bar_label, obstacles, tracks)
+        .map_err(picture_error(path))
 }
 
 fn colour_bar(
     area: &DrawingArea<BitMapBackend, plotters::coord::Shift>,
     scale: Scale,
     label: &str,
-) -> Result<()> {
+) -> DrawResult {
     macro_rules! bar {
         ($range:expr) => {{
             let mut chart = ChartBuilder::on(area)
@@ -232,7 +255,7 @@ pub struct Series<'a> {
 /// Lines over a shared x axis; `log_y` for a logarithmic y axis; `hlines` are
 /// labelled dashed reference levels; `shade` are x intervals shaded grey.
 #[allow(clippy::too_many_arguments)]
-pub fn lines(
+fn draw_lines(
     path: &Path,
     title: &str,
     x_label: &str,
@@ -241,7 +264,7 @@ pub fn lines(
     log_y: bool,
     hlines: &[(f64, &str)],
     shade: &[(f64, f64)],
-) -> Result<()> {
+) -> DrawResult {
     register_font();
     let root = BitMapBackend::new(path, (1100, 600)).into_drawing_area();
     root.fill(&WHITE)?;
@@ -260,7 +283,9 @@ pub fn lines(
         ymin = ymin.min(y);
         ymax = ymax.max(y);
     }
-    anyhow::ensure!(xmin < xmax, "nothing to plot for {}", path.display());
+    if xmin >= xmax {
+        return Err(format!("nothing to plot for {}", path.display()).into());
+    }
     if ymin >= ymax {
         ymax = ymin + 1.0;
     }
@@ -342,13 +367,28 @@ pub fn lines(
         );
     }
     root.present()
-        .with_context(|| format!("cannot write {}", path.display()))?;
+        .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
     Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+pub fn lines(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+    log_y: bool,
+    hlines: &[(f64, &str)],
+    shade: &[(f64, f64)],
+) -> Result<()> {
+    draw_lines(path, title, x_label, y_label, series, log_y, hlines, shade)
+        .map_err(picture_error(path))
 }
 
 /// Grouped bars on a logarithmic axis: `groups[g].1[k]` is bar k of group g.
 #[allow(clippy::too_many_arguments)]
-pub fn log_bars(
+fn draw_log_bars(
     path: &Path,
     title: &str,
     x_label: &str,
@@ -357,7 +397,7 @@ pub fn log_bars(
     groups: &[(String, Vec<f64>)],
     floor: f64,
     notes: &[String],
-) -> Result<()> {
+) -> DrawResult {
     register_font();
     let root = BitMapBackend::new(path, (1100, 650)).into_drawing_area();
     root.fill(&WHITE)?;
@@ -419,6 +459,23 @@ pub fn log_bars(
         ))?;
     }
     root.present()
-        .with_context(|| format!("cannot write {}", path.display()))?;
+        .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
     Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+pub fn log_bars(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    categories: &[String],
+    groups: &[(String, Vec<f64>)],
+    floor: f64,
+    notes: &[String],
+) -> Result<()> {
+    draw_log_bars(
+        path, title, x_label, y_label, categories, groups, floor, notes,
+    )
+    .map_err(picture_error(path))
 }

@@ -151,7 +151,7 @@ pub fn read_manifest(path: &Path) -> Result<Manifest> {
 pub fn write_manifest(path: &Path, manifest: &Manifest) -> Result<()> {
     let mut text = serde_json::to_string_pretty(manifest).context("manifest serializes")?;
     text.push('\n');
-    let tmp = sim::log::temporary_path(path);
+    let tmp = magsim_msgs::atomic::temporary_path(path);
     let write = || -> std::io::Result<()> {
         use std::io::Write;
         let mut file = std::fs::File::create(&tmp)?;

@@ -315,7 +315,8 @@ impl Spec {
                             format!("cannot read distortion file {}: {e}", file.display()),
                         )
                     })?;
-                    sim::sensors::read_distortion_file(&file, sensors)
+                    let frames: Vec<String> = (0..sensors).map(magsim_msgs::mag_frame).collect();
+                    magsim_msgs::calibration::read_file(&file, &frames)
                         .map_err(|e| err(entry.span(), e.to_string()))?;
                     let stem = file.file_stem().map(|s| s.to_string_lossy().into_owned());
                     SpecDistortion {

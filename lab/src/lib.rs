@@ -1,0 +1,25 @@
+//! magsim's experiments: what the program's `compare`, `demo`, `dataset` and
+//! `observability` commands and the closed-loop tests run, as a library.
+//!
+//! ```text
+//! recipe::Scene (world + robot) ─> recipe::Recipe: survey ─> GP map ─> calibration
+//!                                  drive ─> p-cal ─> run          (sim, estimator)
+//!     compare::compare ─> every estimator::session::Method on raw and p-cal input
+//!                        ─> estimator::score ─> rows, the paper's tables
+//!     demo::run ─> the same on one run, with plot, observability pictures and view
+//!     dataset ─> one generated log per run of a spec, with a manifest
+//! truth_map ─> a map of the world's true field
+//! ```
+//!
+//! Settings are plain structs; the program (`tools/`) turns its arguments into them.
+
+pub mod compare;
+pub mod demo;
+pub mod error;
+pub mod observability;
+pub mod plot;
+pub mod recipe;
+pub mod truth_map;
+pub mod view;
+
+pub use error::{Error, Result};

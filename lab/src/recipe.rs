@@ -1,0 +1,215 @@
+//! The experiment recipe every comparison, the demo and the closed-loop tests run:
+//!
+//! 1. a survey: the world's survey route with calibrated sensors (a mapping robot
+//!    is calibrated beforehand), seed 11;
+//! 2. its GP map (`estimator::gp`), 0.1 m grid, layers at 0.1, 0.2 and 0.3 m;
+//! 3. per run seed s, a calibration drive (120 s of the localization route, seed
+//!    1000 + s, the run's distortions) and its offline p-cal;
+//! 4. the run itself (seed s): the localization route with raw, distorted sensors.
+//!
+//! A [`Scene`] is what the recipe runs in: a world (with its TOML text, which the
+//! logs carry) and a robot.
+
+use std::path::{Path, PathBuf};
+
+use estimator::map::GridMap;
+use magsim_msgs::Calibration;
+use sim::run::{RunConfig, RunSummary};
+use sim::sensors::DistortionSpec;
+
+use crate::error::Result;
+
+/// A world and a robot.
+pub struct Scene {
+    pub world: sim::world::World,
+    /// The world file's text (attached to every log).
+    pub world_text: String,
+    pub robot: sim::robot::Robot,
+}
+
+impl Scene {
+    /// A world file (or the embedded warehouse) and a URDF (or the embedded Scout Mini).
+    pub fn load(world: Option<&Path>, robot: Option<&Path>) -> Result<Self> {
+        let (world, world_text) = sim::world::World::load(world)?;
+        let robot = match robot {
+            Some(path) => sim::robot::Robot::from_file(path)?,
+            None => sim::robot::Robot::scout_mini(),
+        };
+        Ok(Self {
+            world,
+            world_text,
+            robot,
+        })
+    }
+
+    /// The embedded warehouse with the embedded Scout Mini.
+    pub fn warehouse() -> Self {
+        Self {
+            world: sim::world::World::warehouse(),
+            world_text: sim::world::WAREHOUSE_TOML.to_string(),
+            robot: sim::robot::Robot::scout_mini(),
+        }
+    }
+
+    /// Generate one run into `out`.
+    pub fn generate(&self, config: &RunConfig, out: &Path) -> Result<RunSummary> {
+        Ok(sim::run::generate(
+            &self.world,
+            &self.world_text,
+            &self.robot,
+            config,
+            out,
+            &mut |_, _| {},
+        )?)
+    }
+}
+
+/// How a map is built from a survey.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MapSettings {
+    /// Grid spacing, m. Default 0.1 (the paper's).
+    pub resolution_m: f64,
+    /// Heights of the layers, m. Default 0.1, 0.2, 0.3: they bracket the sensors of
+    /// a ground robot (the Scout Mini's at 0.20 m), so the map's vertical
+    /// interpolation covers a lower or higher mounting.
+    pub heights_m: Vec<f64>,
+    /// Seed of the survey's LiDAR-like pose noise.
+    pub pose_seed: u64,
+}
+
+impl Default for MapSettings {
+    fn default() -> Self {
+        Self {
+            resolution_m: 0.1,
+            heights_m: vec![0.1, 0.2, 0.3],
+            pose_seed: 0,
+        }
+    }
+}
+
+/// The recipe's settings (defaults as in the module doc).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Recipe {
+    pub survey_seed: u64,
+    pub map: MapSettings,
+    /// Length of the calibration drive, s.
+    pub calibration_drive_s: f64,
+    /// The calibration drive of run seed s has seed `calibration_seed_offset + s`.
+    pub calibration_seed_offset: u64,
+    /// Distortions of the calibration drive and the run (one robot's sensors).
+    pub distortion: DistortionSpec,
+}
+
+impl Default for Recipe {
+    fn default() -> Self {
+        Self {
+            survey_seed: 11,
+            map: MapSettings::default(),
+            calibration_drive_s: 120.0,
+            calibration_seed_offset: 1000,
+            distortion: DistortionSpec::Default,
+        }
+    }
+}
+
+/// The survey and its map, shared by every run of a comparison.
+pub struct Surveyed {
+    pub survey: PathBuf,
+    pub map_path: PathBuf,
+    pub map: GridMap,
+}
+
+/// One run seed's files: the calibration drive, its p-cal, the run.
+pub struct SeedRun {
+    pub seed: u64,
+    pub calibration_log: PathBuf,
+    pub pcal_path: PathBuf,
+    /// The p-cal by frame id.
+    pub pcal: Vec<(String, Calibration)>,
+    pub log: PathBuf,
+}
+
+impl Recipe {
+    /// Drive the world's survey route with calibrated sensors into `out`.
+    pub fn survey(&self, scene: &Scene, out: &Path) -> Result<RunSummary> {
+        scene.generate(
+            &RunConfig {
+                route: Some(scene.world.survey_route()?.name.clone()),
+                seed: self.survey_seed,
+                distortion: DistortionSpec::Identity,
+                ..Default::default()
+            },
+            out,
+        )
+    }
+
+    /// The GP map of a survey log, and what the regression used.
+    pub fn survey_map(&self, survey: &Path) -> Result<(GridMap, String)> {
+        Ok(estimator::gp::map_from_survey(
+            survey,
+            self.map.resolution_m,
+            &self.map.heights_m,
+            self.map.pose_seed,
+        )?)
+    }
+
+    /// Survey into `dir/survey.mcap` and map it into `dir/map.mcap`.
+    pub fn survey_and_map(&self, scene: &Scene, dir: &Path) -> Result<Surveyed> {
+        let survey = dir.join("survey.mcap");
+        self.survey(scene, &survey)?;
+        let (map, _) = self.survey_map(&survey)?;
+        let map_path = dir.join("map.mcap");
+        map.write(
+            &map_path,
+            [("survey".to_string(), "survey.mcap".to_string())].into(),
+        )?;
+        Ok(Surveyed {
+            survey,
+            map_path,
+            map,
+        })
+    }
+
+    /// The run config of run seed `seed` (`duration_s`: None drives the route once).
+    pub fn run_config(&self, seed: u64, duration_s: Option<f64>) -> RunConfig {
+        RunConfig {
+            seed,
+            duration_s,
+            distortion: self.distortion.clone(),
+            ..Default::default()
+        }
+    }
+
+    /// Seed `seed`'s calibration drive and p-cal (`calibration<suffix>.mcap`,
+    /// `pcal<suffix>.toml`) and its run (`run<suffix>.mcap`) in `dir`.
+    pub fn seed_run(
+        &self,
+        scene: &Scene,
+        surveyed: &Surveyed,
+        seed: u64,
+        duration_s: Option<f64>,
+        (dir, suffix): (&Path, &str),
+    ) -> Result<SeedRun> {
+        let calibration_log = dir.join(format!("calibration{suffix}.mcap"));
+        let calibration = self.run_config(
+            self.calibration_seed_offset + seed,
+            Some(self.calibration_drive_s),
+        );
+        scene.generate(&calibration, &calibration_log)?;
+        let (pcal, _) = estimator::calib::precalibrate(&calibration_log, &surveyed.map, seed)?;
+        let pcal_path = dir.join(format!("pcal{suffix}.toml"));
+        magsim_msgs::calibration::write_file(
+            &pcal_path,
+            pcal.iter().map(|(f, c)| (f.as_str(), c)),
+        )?;
+        let log = dir.join(format!("run{suffix}.mcap"));
+        scene.generate(&self.run_config(seed, duration_s), &log)?;
+        Ok(SeedRun {
+            seed,
+            calibration_log,
+            pcal_path,
+            pcal,
+            log,
+        })
+    }
+}

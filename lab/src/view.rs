@@ -1,0 +1,202 @@
+//! `view.mcap`: what Foxglove draws beside the run log (lab/foxglove_layout.md): the
+//! map as an occupancy grid of |B|, the true and estimated poses and paths, each
+//! method's position error, RoSLAC's diagnostics, tf.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use estimator::output::{diagnostics, map_header, skipped_in_frame};
+use estimator::session::{Method, Outcome};
+use magsim_msgs as msgs;
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+
+use crate::error::Result;
+use crate::observability::Route;
+
+fn header(t_ns: u64, frame: &str) -> msgs::Header {
+    msgs::Header {
+        stamp: msgs::Time::from_nanos(t_ns),
+        frame_id: frame.into(),
+    }
+}
+
+fn planar_pose(x: f64, y: f64, z: f64, yaw: f64) -> msgs::Pose {
+    msgs::Pose::from_isometry(&Isometry3::from_parts(
+        Translation3::new(x, y, z),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+    ))
+}
+
+/// Write the view of the demo's raw-input estimates.
+pub fn write_view(
+    path: &Path,
+    map: &estimator::map::GridMap,
+    raw: &BTreeMap<Method, Outcome>,
+    truth: &estimator::log::Truth,
+    route: &Route,
+) -> Result<()> {
+    let mut log = msgs::LogWriter::create(path)?;
+    log.metadata(
+        "magsim_view",
+        BTreeMap::from([
+            (
+                "what".into(),
+                "magsim demo: map picture, paths, estimates, errors".into(),
+            ),
+            ("version".into(), env!("CARGO_PKG_VERSION").into()),
+        ]),
+    )?;
+    let t0 = truth.poses.keys().next().copied().unwrap_or(0);
+    write_map_and_mounts(&mut log, map, route, t0)?;
+    // Messages in time order: every 10th frame (10 Hz), paths at 1 Hz.
+    let mut truth_path = Vec::new();
+    let mut paths: BTreeMap<Method, Vec<msgs::PoseStamped>> = BTreeMap::new();
+    let z0 = route.z0;
+    for (k, (t, g)) in truth.poses.iter().enumerate().step_by(10) {
+        let (x, y, yaw) = (
+            g.translation.vector.x,
+            g.translation.vector.y,
+            g.rotation.euler_angles().2,
+        );
+        let truth_pose = msgs::PoseStamped {
+            header: header(*t, "map"),
+            pose: planar_pose(x, y, z0, yaw),
+        };
+        log.write(msgs::topics::GROUND_TRUTH_POSE, *t, &truth_pose)?;
+        log.write(
+            "/tf",
+            *t,
+            &msgs::TfMessage {
+                transforms: vec![msgs::TransformStamped {
+                    header: header(*t, "map"),
+                    child_frame_id: "base_link".into(),
+                    transform: msgs::Transform {
+                        translation: truth_pose.pose.position,
+                        rotation: truth_pose.pose.orientation,
+                    },
+                }],
+            },
+        )?;
+        if k % 50 == 0 {
+            truth_path.push(truth_pose.clone());
+        }
+        let mut error = msgs::TrajectoryError {
+            header: header(*t, "map"),
+            roslac_m: f64::NAN,
+            rbpf_m: f64::NAN,
+            pf_m: f64::NAN,
+        };
+        for (m, o) in raw {
+            let Ok(i) = o.run.t_ns.binary_search(t) else {
+                continue;
+            };
+            let e = &o.run.estimates[i];
+            let pose = msgs::PoseStamped {
+                header: header(*t, "map"),
+                pose: planar_pose(e.pose.x, e.pose.y, z0, e.pose.yaw),
+            };
+            log.write(&format!("/estimate/{m}/pose"), *t, &pose)?;
+            if k % 50 == 0 {
+                paths.entry(*m).or_default().push(pose);
+            }
+            let err = ((e.pose.x - x).powi(2) + (e.pose.y - y).powi(2)).sqrt();
+            match m {
+                Method::Roslac => error.roslac_m = err,
+                Method::Rbpf => error.rbpf_m = err,
+                Method::Pf => error.pf_m = err,
+            }
+            if *m == Method::Roslac {
+                let d = diagnostics(
+                    map_header(*t),
+                    m.name(),
+                    e,
+                    o.run.frame_ms[i],
+                    skipped_in_frame(o, i),
+                );
+                log.write("/estimate/roslac/diagnostics", *t, &d)?;
+            }
+        }
+        log.write("/score/error", *t, &error)?;
+        if k % 100 == 0 {
+            log.write(
+                "/ground_truth/path",
+                *t,
+                &msgs::Path {
+                    header: header(*t, "map"),
+                    poses: truth_path.clone(),
+                },
+            )?;
+            for (m, poses) in &paths {
+                log.write(
+                    &format!("/estimate/{m}/path"),
+                    *t,
+                    &msgs::Path {
+                        header: header(*t, "map"),
+                        poses: poses.clone(),
+                    },
+                )?;
+            }
+        }
+    }
+    log.finish()?;
+    Ok(())
+}
+
+/// The map picture (|B| at sensor height scaled to 0–100) and the sensor mountings.
+fn write_map_and_mounts(
+    log: &mut msgs::LogWriter,
+    map: &estimator::map::GridMap,
+    route: &Route,
+    t0: u64,
+) -> Result<()> {
+    // The map as a picture: |B| at 0.2 m scaled to 0–100.
+    let (magnitude, lo, hi) = crate::demo::field_magnitude(map);
+    log.write(
+        "/map/field",
+        t0,
+        &msgs::OccupancyGrid {
+            header: header(t0, "map"),
+            info: msgs::MapMetaData {
+                map_load_time: msgs::Time::from_nanos(t0),
+                resolution: map.resolution_m as f32,
+                width: map.nx as u32,
+                height: map.ny as u32,
+                origin: planar_pose(
+                    map.origin_m[0] - map.resolution_m / 2.0,
+                    map.origin_m[1] - map.resolution_m / 2.0,
+                    -0.05,
+                    0.0,
+                ),
+            },
+            data: magnitude
+                .iter()
+                .map(|v| (((v - lo) / (hi - lo)).clamp(0.0, 1.0) * 100.0).round() as i8)
+                .collect(),
+        },
+    )?;
+    log.write(
+        msgs::topics::TF_STATIC,
+        t0,
+        &msgs::TfMessage {
+            transforms: (0..route.extrinsics.len())
+                .map(|i| {
+                    let (r, p) = route.extrinsics[i];
+                    let iso = Isometry3::from_parts(
+                        Translation3::from(p),
+                        UnitQuaternion::from_matrix(&r),
+                    );
+                    let pose = msgs::Pose::from_isometry(&iso);
+                    msgs::TransformStamped {
+                        header: header(t0, "base_link"),
+                        child_frame_id: msgs::mag_frame(i),
+                        transform: msgs::Transform {
+                            translation: pose.position,
+                            rotation: pose.orientation,
+                        },
+                    }
+                })
+                .collect(),
+        },
+    )?;
+    Ok(())
+}
