@@ -14,6 +14,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 
+mod validate;
+
 /// A whole world file.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -267,6 +269,13 @@ impl Route {
 /// diagonal (0.43 m) plus a margin for the follower cutting corners.
 pub const ROUTE_CLEARANCE_M: f64 = 0.6;
 
+/// Fastest a route may drive, m/s: the Scout Mini's top speed.
+pub const ROUTE_MAX_SPEED_MPS: f64 = 3.0;
+
+/// Half the thickness of the perimeter walls' boxes, m (they sit outside the floor,
+/// so only their inner faces matter).
+const WALL_HALF_THICKNESS_M: f64 = 0.1;
+
 impl World {
     /// Load and validate a world file.
     pub fn from_file(path: &Path) -> Result<Self> {
@@ -385,7 +394,7 @@ impl World {
         }
         if self.wall_height_m > 0.0 {
             let [sx, sy] = self.size_m;
-            let (t, h) = (0.1, self.wall_height_m / 2.0);
+            let (t, h) = (WALL_HALF_THICKNESS_M, self.wall_height_m / 2.0);
             for (c, e) in [
                 ([sx / 2.0, -t, h], [sx / 2.0 + 2.0 * t, t, h]),
                 ([sx / 2.0, sy + t, h], [sx / 2.0 + 2.0 * t, t, h]),
@@ -401,202 +410,6 @@ impl World {
         }
         out
     }
-
-    fn validate(&self) -> Result<()> {
-        let invalid = |what: String| Err(Error::Invalid { what });
-        let positive = |name: &str, v: f64| -> Result<()> {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(Error::Invalid {
-                    what: format!("{name} must be a positive number, got {v}"),
-                })
-            }
-        };
-        positive("size_m[0]", self.size_m[0])?;
-        positive("size_m[1]", self.size_m[1])?;
-        if !self.earth.field_ut.iter().all(|v| v.is_finite()) {
-            return invalid("earth.field_ut must be finite".into());
-        }
-        positive("magnetics.spacing_m", self.magnetics.spacing_m)?;
-        if !(self.magnetics.spacing_growth >= 0.0) {
-            return invalid("magnetics.spacing_growth must be ≥ 0".into());
-        }
-        for (name, m) in &self.materials {
-            if !(m.susceptibility >= 0.0
-                && m.remanence_a_per_m >= 0.0
-                && m.remanence_log_sigma >= 0.0)
-            {
-                return invalid(format!(
-                    "material '{name}': susceptibility and remanence must be ≥ 0"
-                ));
-            }
-            positive(
-                &format!("material '{name}' remanence_patch_m"),
-                m.remanence_patch_m,
-            )?;
-        }
-        let material = |owner: &str, name: &str| -> Result<()> {
-            if self.materials.contains_key(name) {
-                Ok(())
-            } else {
-                Err(Error::Invalid {
-                    what: format!("{owner} uses unknown material '{name}'"),
-                })
-            }
-        };
-        for r in &self.racks {
-            material(&format!("racks '{}'", r.name), &r.material)?;
-            for (k, v) in [
-                ("row_pitch_m", r.row_pitch_m),
-                ("bay_length_m", r.bay_length_m),
-                ("depth_m", r.depth_m),
-                ("height_m", r.height_m),
-                ("upright_section_cm2", r.upright_section_cm2),
-                ("upright_width_m", r.upright_width_m),
-                ("beam_section_cm2", r.beam_section_cm2),
-                ("beam_width_m", r.beam_width_m),
-            ] {
-                positive(&format!("racks '{}' {k}", r.name), v)?;
-            }
-            if r.rows == 0 || r.bays == 0 {
-                return invalid(format!(
-                    "racks '{}' needs at least one row and one bay",
-                    r.name
-                ));
-            }
-        }
-        for p in &self.pillars {
-            material(&format!("pillars '{}'", p.name), &p.material)?;
-            for (k, v) in [
-                ("size_m", p.size_m),
-                ("height_m", p.height_m),
-                ("bar_diameter_mm", p.bar_diameter_mm),
-            ] {
-                positive(&format!("pillars '{}' {k}", p.name), v)?;
-            }
-            if p.bars < 4 || 2.0 * p.cover_m >= p.size_m || p.rebar_base_z_m >= p.height_m {
-                return invalid(format!(
-                    "pillars '{}': need ≥ 4 bars, cover < size/2, rebar base below the top",
-                    p.name
-                ));
-            }
-        }
-        for c in &self.conveyors {
-            material(&format!("conveyor '{}'", c.name), &c.material)?;
-            for (k, v) in [
-                ("width_m", c.width_m),
-                ("height_m", c.height_m),
-                ("rail_section_cm2", c.rail_section_cm2),
-                ("rail_width_m", c.rail_width_m),
-                ("leg_spacing_m", c.leg_spacing_m),
-                ("leg_section_cm2", c.leg_section_cm2),
-                ("leg_width_m", c.leg_width_m),
-            ] {
-                positive(&format!("conveyor '{}' {k}", c.name), v)?;
-            }
-            let (dx, dy) = (c.end_m[0] - c.start_m[0], c.end_m[1] - c.start_m[1]);
-            if (dx != 0.0) == (dy != 0.0) {
-                return invalid(format!("conveyor '{}' must run along x or along y", c.name));
-            }
-            if c.motors
-                .iter()
-                .any(|m| !(0.0..=1.0).contains(&m.at) || !m.moment_am2.is_finite())
-            {
-                return invalid(format!(
-                    "conveyor '{}': motor 'at' must be in [0, 1]",
-                    c.name
-                ));
-            }
-        }
-        for f in &self.floor_mesh {
-            material(&format!("floor_mesh '{}'", f.name), &f.material)?;
-            for (k, v) in [
-                ("depth_m", f.depth_m),
-                ("cell_m", f.cell_m),
-                ("bar_diameter_mm", f.bar_diameter_mm),
-                ("bar_pitch_m", f.bar_pitch_m),
-            ] {
-                positive(&format!("floor_mesh '{}' {k}", f.name), v)?;
-            }
-            let [[x0, x1], [y0, y1]] = f.region_m;
-            if !(x1 > x0 && y1 > y0) || ((x1 - x0) / f.cell_m) * ((y1 - y0) / f.cell_m) > 4e6 {
-                return invalid(format!(
-                    "floor_mesh '{}': region must be non-empty and hold at most 4 million cells",
-                    f.name
-                ));
-            }
-        }
-        let mut names = std::collections::BTreeSet::new();
-        let obstacles = self.obstacles();
-        for route in &self.routes {
-            if !names.insert(route.name.as_str()) {
-                return invalid(format!("route '{}' is defined twice", route.name));
-            }
-            if !(route.speed_mps > 0.0 && route.speed_mps <= 3.0) {
-                return invalid(format!(
-                    "route '{}': speed_mps must be in (0, 3] (the Scout Mini's top speed)",
-                    route.name
-                ));
-            }
-            if route.waypoints_m.len() < 2 {
-                return invalid(format!(
-                    "route '{}' needs at least two waypoints",
-                    route.name
-                ));
-            }
-            let mut pts = route.waypoints_m.clone();
-            if route.closed {
-                pts.push(route.waypoints_m[0]);
-            }
-            for (i, w) in pts.windows(2).enumerate() {
-                for o in obstacles.iter().filter(|o| o.kind != ObstacleKind::Wall) {
-                    let d = segment_box_distance(w[0], w[1], o);
-                    if d < ROUTE_CLEARANCE_M {
-                        return invalid(format!(
-                            "route '{}' segment {i} ({:?} → {:?}) passes {d:.2} m from a {:?} at ({:.2}, {:.2}); it must keep {ROUTE_CLEARANCE_M} m",
-                            route.name, w[0], w[1], o.kind, o.center_m[0], o.center_m[1]
-                        ));
-                    }
-                }
-                for p in [w[0], w[1]] {
-                    let margin = ROUTE_CLEARANCE_M;
-                    if p[0] < margin
-                        || p[1] < margin
-                        || p[0] > self.size_m[0] - margin
-                        || p[1] > self.size_m[1] - margin
-                    {
-                        return invalid(format!(
-                            "route '{}' waypoint {p:?} is within {margin} m of the walls",
-                            route.name
-                        ));
-                    }
-                }
-            }
-        }
-        Ok(())
-    }
-}
-
-/// Shortest distance in the floor plane between a segment and a box's footprint.
-fn segment_box_distance(a: [f64; 2], b: [f64; 2], o: &Obstacle) -> f64 {
-    let (cx, cy) = (o.center_m[0], o.center_m[1]);
-    let (hx, hy) = (o.half_extents_m[0], o.half_extents_m[1]);
-    let point_box = |p: [f64; 2]| {
-        let dx = ((p[0] - cx).abs() - hx).max(0.0);
-        let dy = ((p[1] - cy).abs() - hy).max(0.0);
-        (dx * dx + dy * dy).sqrt()
-    };
-    // The distance along the segment is convex, so a fine sampling plus a golden
-    // search would do; 200 samples per segment are exact enough for a clearance check.
-    let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
-    let n = ((len / 0.02).ceil() as usize).clamp(1, 10_000);
-    (0..=n)
-        .map(|k| {
-            let t = k as f64 / n as f64;
-            point_box([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])])
-        })
-        .fold(f64::INFINITY, f64::min)
 }
 
 /// 1-based line of a byte offset.
