@@ -1,0 +1,302 @@
+//! The sensor stage of a run: the true state of each physics step in, readings,
+//! wheel odometry and their log records out, in step order.
+//!
+//! Per frame: for each magnetometer `B_raw = C⁻¹ (R_map_from_sensorᵀ · M(p_sensor) − b) + n`
+//! → `/mag/<i>`, `/truth/mag/<i>`, then `/ground_truth/pose`, all with the frame's
+//! stamp; on odometry frames also `/joint_states` and `/odom`.
+
+use nalgebra::{Isometry3, Vector3};
+
+use magsim_msgs as msgs;
+use msgs::topics;
+
+use super::{pose_msg, RunConfig};
+use crate::error::Result;
+use crate::field::TiledField;
+use crate::log::LogWriter;
+use crate::robot::Robot;
+use crate::sensors::{Distortion, Noise, WheelOdometry};
+
+/// Frames per batch of the sensor stage.
+const BATCH_FRAMES: usize = 32;
+/// Fewest sensor positions one rayon task evaluates the field at.
+const FIELD_MIN_POINTS_PER_TASK: usize = 8;
+/// The twist noise published with `/odom`, as a user would configure it for a skid
+/// steer: σ of the forward speed (m/s) and of the yaw rate (rad/s). Documented for
+/// the log's readers; nothing here uses it.
+const ODOM_SIGMA_V_MPS: f64 = 0.05;
+const ODOM_SIGMA_YAW_RATE_RADPS: f64 = 0.1;
+
+/// The true state of one physics step, passed from physics to the sensor stage.
+pub(super) struct Frame {
+    pub(super) step: u64,
+    pub(super) map_from_base: Isometry3<f64>,
+    /// Present on odometry steps.
+    pub(super) wheels: Option<Encoders>,
+}
+
+/// The wheels' encoders at one step.
+pub(super) struct Encoders {
+    /// Mean encoder angle of the (left, right) side, rad.
+    pub(super) side_angles_rad: (f64, f64),
+    /// Each wheel's angle (rad) and rate (rad/s), in the URDF's wheel order.
+    pub(super) angles_rad: Vec<f64>,
+    pub(super) rates_radps: Vec<f64>,
+}
+
+/// Readings, odometry and log records from the true states.
+pub(super) struct SensorStage<'a> {
+    robot: &'a Robot,
+    field: &'a TiledField,
+    distortions: &'a [Distortion],
+    noise: Noise,
+    noise_ut: f64,
+    odom_every: u32,
+    /// The physics step, s and ns (each frame's stamp is its step times this).
+    step_s: f64,
+    step_ns: u64,
+    odometry: WheelOdometry,
+    map_from_odom: Isometry3<f64>,
+    wheel_joints: Vec<String>,
+}
+
+/// What the sensor stage reports back for the run's summary.
+pub(super) struct SensorOutcome {
+    pub(super) messages: u64,
+    pub(super) odom_in_map: Isometry3<f64>,
+    pub(super) last_map_from_base: Isometry3<f64>,
+}
+
+impl<'a> SensorStage<'a> {
+    /// `map_from_base` is the robot's pose at the first frame: the `odom` frame
+    /// starts there.
+    pub(super) fn new(
+        robot: &'a Robot,
+        field: &'a TiledField,
+        distortions: &'a [Distortion],
+        noise: Noise,
+        config: &RunConfig,
+        step_s: f64,
+        map_from_base: Isometry3<f64>,
+    ) -> Self {
+        Self {
+            robot,
+            field,
+            distortions,
+            noise,
+            noise_ut: config.noise_ut,
+            odom_every: config.odom_every,
+            step_s,
+            step_ns: (step_s * 1e9).round() as u64,
+            odometry: WheelOdometry::new(robot.wheel_radius_m, robot.track_m * config.track_scale),
+            map_from_odom: planar(map_from_base),
+            wheel_joints: robot.wheels.iter().map(|w| w.joint.clone()).collect(),
+        }
+    }
+
+    pub(super) fn run(
+        mut self,
+        rx: std::sync::mpsc::Receiver<Frame>,
+        log: &mut LogWriter,
+        rng: &mut impl rand::Rng,
+    ) -> Result<SensorOutcome> {
+        let mut messages = 0;
+        let mut last = Isometry3::identity();
+        let topics: Vec<(String, String)> = self
+            .robot
+            .sensors
+            .iter()
+            .map(|s| (msgs::mag_topic(s.index), msgs::truth_mag_topic(s.index)))
+            .collect();
+        let n = self.robot.sensors.len();
+        // Frames arrive in batches; the batch's fields are computed in parallel (the
+        // physics thread leaves a core partly idle), then written in step order with
+        // the noise drawn sequentially, so the bytes do not depend on the threads.
+        let mut batch: Vec<Frame> = Vec::with_capacity(BATCH_FRAMES);
+        let mut fields: Vec<[f64; 3]> = Vec::new();
+        let mut frames = rx.into_iter().peekable();
+        while frames.peek().is_some() {
+            batch.clear();
+            batch.extend(frames.by_ref().take(BATCH_FRAMES));
+            self.fields_at_sensors(&batch, &mut fields);
+            for (k, frame) in batch.drain(..).enumerate() {
+                last = frame.map_from_base;
+                let b_in_map_t = &fields[k * n..(k + 1) * n];
+                messages += self.write_frame(frame, b_in_map_t, &topics, log, rng)?;
+            }
+        }
+        Ok(SensorOutcome {
+            messages,
+            odom_in_map: self.map_from_odom * odom_from_base(&self.odometry),
+            last_map_from_base: last,
+        })
+    }
+
+    /// The field (T, map frame) at every sensor of every frame, frame-major.
+    fn fields_at_sensors(&self, batch: &[Frame], fields: &mut Vec<[f64; 3]>) {
+        use rayon::prelude::*;
+        let points: Vec<[f64; 3]> = batch
+            .iter()
+            .flat_map(|f| {
+                self.robot
+                    .sensors
+                    .iter()
+                    .map(move |s| (f.map_from_base * s.base_from_sensor).translation.vector)
+            })
+            .map(|p| [p.x, p.y, p.z])
+            .collect();
+        fields.clear();
+        points
+            .par_iter()
+            .with_min_len(FIELD_MIN_POINTS_PER_TASK)
+            .map(|&p| self.field.field(p))
+            .collect_into_vec(fields);
+    }
+
+    /// One frame's records, given the field at each of its sensors; returns how
+    /// many were written.
+    fn write_frame(
+        &mut self,
+        frame: Frame,
+        b_in_map_t: &[[f64; 3]],
+        topics: &[(String, String)],
+        log: &mut LogWriter,
+        rng: &mut impl rand::Rng,
+    ) -> Result<u64> {
+        let t_ns = frame.step * self.step_ns;
+        let stamp = msgs::Time::from_nanos(t_ns);
+        let map_from_base = frame.map_from_base;
+        let n = self.robot.sensors.len();
+        for ((sensor, distortion), ((raw_topic, truth_topic), b_map)) in self
+            .robot
+            .sensors
+            .iter()
+            .zip(self.distortions)
+            .zip(topics.iter().zip(b_in_map_t))
+        {
+            let map_from_sensor = map_from_base * sensor.base_from_sensor;
+            let b_sensor_ut = map_from_sensor.rotation.inverse() * Vector3::from(*b_map) * 1e6;
+            let raw_ut = distortion.distort(&b_sensor_ut) + self.noise.sample(rng);
+            let header = msgs::Header {
+                stamp,
+                frame_id: sensor.frame_id.clone(),
+            };
+            log.write(
+                raw_topic,
+                t_ns,
+                &magnetic_field(header.clone(), raw_ut, self.noise_ut),
+            )?;
+            log.write(truth_topic, t_ns, &magnetic_field(header, b_sensor_ut, 0.0))?;
+        }
+        log.write(
+            topics::GROUND_TRUTH_POSE,
+            t_ns,
+            &msgs::PoseStamped {
+                header: msgs::Header {
+                    stamp,
+                    frame_id: "map".into(),
+                },
+                pose: pose_msg(&map_from_base),
+            },
+        )?;
+        let mut messages = 2 * n as u64 + 1;
+        if let Some(wheels) = frame.wheels {
+            let (left, right) = wheels.side_angles_rad;
+            self.odometry
+                .update(left, right, self.step_s * f64::from(self.odom_every));
+            write_odometry(log, &self.wheel_joints, wheels, &self.odometry, stamp, t_ns)?;
+            messages += 2;
+        }
+        Ok(messages)
+    }
+}
+
+fn magnetic_field(header: msgs::Header, b_ut: Vector3<f64>, sigma_ut: f64) -> msgs::MagneticField {
+    let var = (sigma_ut * 1e-6).powi(2);
+    msgs::MagneticField {
+        header,
+        magnetic_field: msgs::Vector3 {
+            x: b_ut.x * 1e-6,
+            y: b_ut.y * 1e-6,
+            z: b_ut.z * 1e-6,
+        },
+        magnetic_field_covariance: msgs::FixedF64([var, 0.0, 0.0, 0.0, var, 0.0, 0.0, 0.0, var]),
+    }
+}
+
+/// The yaw-only part of a pose at floor level: the `odom` frame's origin.
+fn planar(iso: Isometry3<f64>) -> Isometry3<f64> {
+    let (_, _, yaw) = iso.rotation.euler_angles();
+    let t = iso.translation.vector;
+    Isometry3::from_parts(
+        nalgebra::Translation3::new(t.x, t.y, 0.0),
+        nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+    )
+}
+
+/// The integrated odometry pose, in the `odom` frame.
+fn odom_from_base(odo: &WheelOdometry) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        nalgebra::Translation3::new(odo.x, odo.y, 0.0),
+        nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, odo.yaw),
+    )
+}
+
+fn write_odometry(
+    log: &mut LogWriter,
+    joints: &[String],
+    wheels: Encoders,
+    odo: &WheelOdometry,
+    stamp: msgs::Time,
+    t_ns: u64,
+) -> Result<()> {
+    log.write(
+        topics::JOINT_STATES,
+        t_ns,
+        &msgs::JointState {
+            header: msgs::Header {
+                stamp,
+                frame_id: String::new(),
+            },
+            name: joints.to_vec(),
+            position: wheels.angles_rad,
+            velocity: wheels.rates_radps,
+            effort: Vec::new(),
+        },
+    )?;
+    // Covariances: the integrated pose's is unknown and growing (left zero); the
+    // twist's is the configured noise above.
+    let mut twist_cov = [0.0; 36];
+    twist_cov[0] = ODOM_SIGMA_V_MPS.powi(2);
+    twist_cov[35] = ODOM_SIGMA_YAW_RATE_RADPS.powi(2);
+    log.write(
+        topics::ODOM,
+        t_ns,
+        &msgs::Odometry {
+            header: msgs::Header {
+                stamp,
+                frame_id: "odom".into(),
+            },
+            child_frame_id: "base_link".into(),
+            pose: msgs::PoseWithCovariance {
+                pose: pose_msg(&odom_from_base(odo)),
+                covariance: msgs::FixedF64([0.0; 36]),
+            },
+            twist: msgs::TwistWithCovariance {
+                twist: msgs::Twist {
+                    linear: msgs::Vector3 {
+                        x: odo.v,
+                        y: 0.0,
+                        z: 0.0,
+                    },
+                    angular: msgs::Vector3 {
+                        x: 0.0,
+                        y: 0.0,
+                        z: odo.omega,
+                    },
+                },
+                covariance: msgs::FixedF64(twist_cov),
+            },
+        },
+    )
+}
