@@ -18,12 +18,28 @@ use crate::error::{Error, Result};
 use crate::robot::Robot;
 use crate::world::World;
 
+/// Standard gravity, m/s².
+const GRAVITY_MPS2: f32 = 9.81;
+/// The floor slab: half its thickness (its top is z = 0) and how far it reaches
+/// past the building on every side, m.
+const FLOOR_HALF_THICKNESS_M: f32 = 0.25;
+const FLOOR_MARGIN_M: f32 = 1.0;
+/// Friction coefficients of the floor and of the obstacles' boxes. rapier averages
+/// the two colliders' coefficients of a contact (its default combine rule).
+const FLOOR_FRICTION: f32 = 1.0;
+const OBSTACLE_FRICTION: f32 = 0.5;
+/// Height of the wheels' bottoms above the floor when the robot is placed, m, so
+/// that it starts out of contact and settles onto its wheels.
+const SPAWN_CLEARANCE_M: f32 = 0.002;
+
 /// Physics settings.
 #[derive(Clone, Copy, Debug)]
 pub struct PhysicsConfig {
-    /// Step, s. Default 0.01 (100 Hz, the magnetometers' rate).
+    /// Step, s. Default 0.01 (100 Hz). A run takes one magnetometer reading and one
+    /// ground-truth pose per step.
     pub dt: f64,
-    /// Wheel–floor friction coefficient. Default 0.8 (rubber on sealed concrete).
+    /// The wheels' friction coefficient. Default 0.8 (rubber on sealed concrete);
+    /// averaged with the floor's 1.0, the wheel–floor contact has 0.9.
     pub wheel_friction: f64,
     /// Velocity motor gain, N·m·s/rad. Default 20.
     pub motor_damping: f64,
@@ -84,29 +100,7 @@ impl Physics {
         let mut bodies = RigidBodySet::new();
         let mut colliders = ColliderSet::new();
 
-        let ground = bodies.insert(RigidBodyBuilder::fixed());
-        let [sx, sy] = world.size_m.map(|v| v as f32);
-        // Floor slab with its top at z = 0, a little larger than the building.
-        colliders.insert_with_parent(
-            ColliderBuilder::cuboid(sx / 2.0 + 1.0, sy / 2.0 + 1.0, 0.25)
-                .translation(Vector::new(sx / 2.0, sy / 2.0, -0.25))
-                .friction(1.0),
-            ground,
-            &mut bodies,
-        );
-        let mut obstacle_colliders = HashSet::new();
-        for o in world.obstacles() {
-            let [cx, cy, cz] = o.center_m.map(|v| v as f32);
-            let [hx, hy, hz] = o.half_extents_m.map(|v| v as f32);
-            let h = colliders.insert_with_parent(
-                ColliderBuilder::cuboid(hx, hy, hz)
-                    .translation(Vector::new(cx, cy, cz))
-                    .friction(0.5),
-                ground,
-                &mut bodies,
-            );
-            obstacle_colliders.insert(h);
-        }
+        let obstacle_colliders = insert_building(world, &mut bodies, &mut colliders);
 
         let [x, y, yaw] = start.map(|v| v as f32);
         let options = UrdfLoaderOptions {
@@ -116,7 +110,7 @@ impl Physics {
             enable_joint_collisions: false,
             make_roots_fixed: false,
             shift: Pose::from_parts(
-                Vector::new(x, y, robot.wheel_radius_m as f32 + 0.002),
+                Vector::new(x, y, robot.wheel_radius_m as f32 + SPAWN_CLEARANCE_M),
                 Rotation::from_rotation_z(yaw),
             ),
             collider_blueprint: ColliderBuilder::default()
@@ -155,36 +149,17 @@ impl Physics {
             .iter()
             .flat_map(|l| l.colliders.iter().map(|c| c.handle))
             .collect();
-        let mut wheels = Vec::new();
-        for wheel in &robot.wheels {
-            let index = joint_names
-                .iter()
-                .position(|n| *n == wheel.joint)
-                .ok_or_else(|| {
-                    Error::Physics(format!(
-                        "wheel joint '{}' made no rapier joint",
-                        wheel.joint
-                    ))
-                })?;
-            let handle = handles.joints[index].joint;
-            let joint = impulse_joints
-                .get_mut(handle, true)
-                .ok_or_else(|| Error::Physics("lost a wheel joint".into()))?;
-            // The loader aligns the joint's local x with the URDF axis, so the wheel turns about AngX.
-            joint
-                .data
-                .set_motor_model(JointAxis::AngX, MotorModel::ForceBased)
-                .set_motor_velocity(JointAxis::AngX, 0.0, config.motor_damping as f32)
-                .set_motor_max_force(JointAxis::AngX, config.motor_max_torque as f32);
-            wheels.push(WheelJoint {
-                handle,
-                left: wheel.left,
-                last_wrapped: 0.0,
-                angle: 0.0,
-            });
-        }
+        let joint_handles: Vec<ImpulseJointHandle> =
+            handles.joints.iter().map(|j| j.joint).collect();
+        let wheels = wheel_motors(
+            robot,
+            &joint_names,
+            &joint_handles,
+            &mut impulse_joints,
+            &config,
+        )?;
         let mut physics = Self {
-            gravity: Vector::new(0.0, 0.0, -9.81),
+            gravity: Vector::new(0.0, 0.0, -GRAVITY_MPS2),
             params,
             pipeline: PhysicsPipeline::new(),
             islands: IslandManager::new(),
@@ -314,6 +289,83 @@ impl Physics {
         let q = f1.inverse() * f2;
         wrap_pi(2.0 * q.x.atan2(q.w))
     }
+}
+
+/// The fixed part of the world: the floor slab and the obstacles' boxes, on one
+/// fixed body; returns the obstacles' colliders.
+fn insert_building(
+    world: &World,
+    bodies: &mut RigidBodySet,
+    colliders: &mut ColliderSet,
+) -> HashSet<ColliderHandle> {
+    let ground = bodies.insert(RigidBodyBuilder::fixed());
+    let [sx, sy] = world.size_m.map(|v| v as f32);
+    // Floor slab with its top at z = 0, a little larger than the building.
+    colliders.insert_with_parent(
+        ColliderBuilder::cuboid(
+            sx / 2.0 + FLOOR_MARGIN_M,
+            sy / 2.0 + FLOOR_MARGIN_M,
+            FLOOR_HALF_THICKNESS_M,
+        )
+        .translation(Vector::new(sx / 2.0, sy / 2.0, -FLOOR_HALF_THICKNESS_M))
+        .friction(FLOOR_FRICTION),
+        ground,
+        bodies,
+    );
+    let mut obstacle_colliders = HashSet::new();
+    for o in world.obstacles() {
+        let [cx, cy, cz] = o.center_m.map(|v| v as f32);
+        let [hx, hy, hz] = o.half_extents_m.map(|v| v as f32);
+        let h = colliders.insert_with_parent(
+            ColliderBuilder::cuboid(hx, hy, hz)
+                .translation(Vector::new(cx, cy, cz))
+                .friction(OBSTACLE_FRICTION),
+            ground,
+            bodies,
+        );
+        obstacle_colliders.insert(h);
+    }
+    obstacle_colliders
+}
+
+/// A force-based velocity motor on each of the robot's wheel joints, found by name
+/// among the loaded joints (`joint_names[i]` made `joint_handles[i]`).
+fn wheel_motors(
+    robot: &Robot,
+    joint_names: &[String],
+    joint_handles: &[ImpulseJointHandle],
+    impulse_joints: &mut ImpulseJointSet,
+    config: &PhysicsConfig,
+) -> Result<Vec<WheelJoint>> {
+    let mut wheels = Vec::new();
+    for wheel in &robot.wheels {
+        let index = joint_names
+            .iter()
+            .position(|n| *n == wheel.joint)
+            .ok_or_else(|| {
+                Error::Physics(format!(
+                    "wheel joint '{}' made no rapier joint",
+                    wheel.joint
+                ))
+            })?;
+        let handle = joint_handles[index];
+        let joint = impulse_joints
+            .get_mut(handle, true)
+            .ok_or_else(|| Error::Physics("lost a wheel joint".into()))?;
+        // The loader aligns the joint's local x with the URDF axis, so the wheel turns about AngX.
+        joint
+            .data
+            .set_motor_model(JointAxis::AngX, MotorModel::ForceBased)
+            .set_motor_velocity(JointAxis::AngX, 0.0, config.motor_damping as f32)
+            .set_motor_max_force(JointAxis::AngX, config.motor_max_torque as f32);
+        wheels.push(WheelJoint {
+            handle,
+            left: wheel.left,
+            last_wrapped: 0.0,
+            angle: 0.0,
+        });
+    }
+    Ok(wheels)
 }
 
 fn wrap_pi(a: f32) -> f32 {
