@@ -95,8 +95,10 @@ impl Physics {
         start: [f64; 3],
         config: PhysicsConfig,
     ) -> Result<Self> {
-        let mut params = IntegrationParameters::default();
-        params.dt = config.dt as f32;
+        let params = IntegrationParameters {
+            dt: config.dt as f32,
+            ..Default::default()
+        };
         let mut bodies = RigidBodySet::new();
         let mut colliders = ColliderSet::new();
 

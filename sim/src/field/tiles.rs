@@ -257,13 +257,15 @@ impl Tile {
         let mut b = [0.0; 3];
         for (c, bc) in b.iter_mut().enumerate() {
             let mut acc = 0.0;
-            for i in 0..nx {
-                for j in 0..ny {
+            for (i, tx_i) in tx[..nx].iter().enumerate() {
+                for (j, ty_j) in ty[..ny].iter().enumerate() {
                     let base = ((c * nx + i) * ny + j) * nz;
-                    let w = tx[i] * ty[j];
+                    let w = tx_i * ty_j;
                     let mut s = 0.0;
-                    for k in 0..nz {
-                        s += self.coefficients[base + k] * tz[k];
+                    for (coefficient, tz_k) in
+                        self.coefficients[base..base + nz].iter().zip(&tz[..nz])
+                    {
+                        s += coefficient * tz_k;
                     }
                     acc += w * s;
                 }

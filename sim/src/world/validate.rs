@@ -70,7 +70,8 @@ fn check_magnetics(world: &World) -> Result<()> {
         return invalid("earth.field_ut must be finite".into());
     }
     positive("magnetics.spacing_m", world.magnetics.spacing_m)?;
-    if !(world.magnetics.spacing_growth >= 0.0) {
+    let growth = world.magnetics.spacing_growth;
+    if growth.is_nan() || growth < 0.0 {
         return invalid("magnetics.spacing_growth must be ≥ 0".into());
     }
     Ok(())
