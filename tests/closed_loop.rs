@@ -326,7 +326,7 @@ fn nan_and_missing_readings_are_skipped_and_counted() {
     // Rewrite the log: NaN in every 50th reading of mag_2, mag_5 missing for 2 s.
     let src = common::read_log(&log);
     let gaps = dir.path().join("gaps_rewritten.mcap");
-    let mut w = sim::log::LogWriter::create(&gaps).unwrap();
+    let mut w = magsim_msgs::LogWriter::create(&gaps).unwrap();
     let mut all: Vec<(u64, String, String, Vec<u8>)> = Vec::new();
     for (topic, msgs_) in &src.topics {
         for (t, schema, data) in msgs_ {

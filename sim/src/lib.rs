@@ -18,7 +18,6 @@
 pub mod drive;
 pub mod error;
 pub mod field;
-pub mod log;
 pub mod physics;
 pub mod robot;
 pub mod run;
