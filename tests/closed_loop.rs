@@ -1,10 +1,11 @@
-//! Closed loop on the warehouse: survey → GP map → run with raw, distorted sensors
-//! → RoSLAC → score against the ground truth. Floors from the estimator issue: ATE
-//! ≤ 0.15 m and mean e_θ ≤ 2 µT (the goal is 0.05 m and 0.5 µT; the figures reached
-//! are printed). Also: magsim's ATE equals evo's from the TUM files, the GP map's
-//! error against the true field on a run's sensor positions, and bad input to the
-//! estimator (cut logs, corrupt chunks, NaN and missing readings, a map that does
-//! not cover the route).
+//! Closed loop on the warehouse: the recipe's survey → GP map → run with raw,
+//! distorted sensors → RoSLAC → score against the ground truth, through the
+//! libraries (lab, estimator::session, estimator::score), with bounds near what each
+//! scenario measures. Through the program (its command surface): magsim's ATE equals
+//! evo's from `score --tum-dir`, bad input to the estimator (cut logs, corrupt
+//! chunks, NaN and missing readings, a map that does not cover the route), and
+//! compare's tables and rows. Also the GP map's error against the true field on a
+//! run's sensor positions.
 
 mod common;
 
@@ -12,31 +13,26 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 
+use estimator::score::{score, EstimateTrack};
+use estimator::session::{estimate_files, Method, SessionConfig};
 use sim::run::RunConfig;
 
-/// The survey and its GP map, built once for all tests of this file.
-fn gp_map() -> &'static (tempfile::TempDir, PathBuf) {
-    static MAP: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
+/// The recipe's survey and its GP map (lab::recipe), built once for all tests of
+/// this file.
+fn surveyed() -> &'static (tempfile::TempDir, lab::recipe::Surveyed) {
+    static MAP: OnceLock<(tempfile::TempDir, lab::recipe::Surveyed)> = OnceLock::new();
     MAP.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap();
-        let config = RunConfig {
-            route: Some("survey".into()),
-            seed: 11,
-            distortion: sim::sensors::DistortionSpec::Identity,
-            ..Default::default()
-        };
-        let (survey, _) = common::generate(dir.path(), "survey.mcap", &config);
-        let map = dir.path().join("gp_map.mcap");
-        magsim(&[
-            "map",
-            "--survey",
-            survey.to_str().unwrap(),
-            "--out",
-            map.to_str().unwrap(),
-        ])
-        .expect("map builds");
-        (dir, map)
+        let surveyed = lab::recipe::Recipe::default()
+            .survey_and_map(&lab::recipe::Scene::warehouse(), dir.path())
+            .expect("survey and map");
+        (dir, surveyed)
     })
+}
+
+fn gp_map() -> (&'static tempfile::TempDir, &'static PathBuf) {
+    let (dir, surveyed) = surveyed();
+    (dir, &surveyed.map_path)
 }
 
 fn magsim(args: &[&str]) -> Result<String, String> {
@@ -68,7 +64,8 @@ fn estimate(log: &Path, map: &Path, out: &Path, extra: &[&str]) -> Result<String
     magsim(&args)
 }
 
-fn score(log: &Path, estimate: &Path, extra: &[&str]) -> serde_json::Value {
+/// `magsim score --log LOG --estimate EST --json [EXTRA...]`.
+fn score_cli(log: &Path, estimate: &Path, extra: &[&str]) -> serde_json::Value {
     let mut args = vec![
         "score",
         "--log",
@@ -90,43 +87,56 @@ fn score(log: &Path, estimate: &Path, extra: &[&str]) -> serde_json::Value {
     serde_json::from_slice(&out.stdout).expect("score JSON")
 }
 
-fn closed_loop(name: &str, config: RunConfig) -> (PathBuf, PathBuf, serde_json::Value) {
+/// Generate a warehouse run, run RoSLAC over it from identity (the library's
+/// session, as `magsim estimate` runs it) and score it.
+fn closed_loop(name: &str, config: RunConfig) -> estimator::score::Score {
     let (dir, map) = gp_map();
     let (log, _) = common::generate(dir.path(), &format!("{name}.mcap"), &config);
-    let est = dir.path().join(format!("{name}.est.mcap"));
-    estimate(&log, &map, &est, &[]).expect("estimate runs");
-    let s = score(&log, &est, &[]);
+    let outcome = estimate_files(&log, map, None, SessionConfig::default()).expect("estimate runs");
+    let truth = estimator::log::read_truth(&log).unwrap();
+    let s = score(&truth, &EstimateTrack::from_outcome(&outcome)).unwrap();
     eprintln!(
-        "{name}: ATE {:.4} m (aligned {:.4}), e_θ {:.3} µT, per sensor {}, {:.3} ms per frame (p99 {:.3}), {} frames",
-        s["ate_m"].as_f64().unwrap(),
-        s["ate_aligned_m"].as_f64().unwrap(),
-        s["calib_error_ut"].as_f64().unwrap(),
-        s["calib_error_ut_per_sensor"],
-        s["frame_ms_mean"].as_f64().unwrap(),
-        s["frame_ms_p99"].as_f64().unwrap(),
-        s["frames"]
+        "{name}: ATE {:.4} m (aligned {:.4}), e_θ {:.3} µT, per sensor {:?}, {:.3} ms per frame (p99 {:.3}), {} frames",
+        s.ate_m,
+        s.ate_aligned_m,
+        s.calib_error_ut.unwrap(),
+        s.calib_error_ut_per_sensor.as_ref().unwrap(),
+        s.frame_ms_mean,
+        s.frame_ms_p99,
+        s.frames
     );
-    (log, est, s)
+    s
 }
+
+/// Measured on these scenarios (the aisles once, from identity): default
+/// distortions seed 21, random distortions seed 22, and `compare --duration 40`
+/// seed 1. Each bound is 1.5× its measurement: the seed-to-seed spread of
+/// `compare --seeds 3` on the warehouse is about ±15 %, so only a regression of half
+/// again fails.
+const DEFAULT_ATE_M: f64 = 0.030;
+const DEFAULT_E_THETA_UT: f64 = 0.92;
+const RANDOM_ATE_M: f64 = 0.035;
+const RANDOM_E_THETA_UT: f64 = 1.13;
+const COMPARE_ROSLAC_M: f64 = 0.043;
 
 #[test]
 fn roslac_localizes_and_calibrates_from_identity_on_the_default_distortions() {
-    let (_, _, s) = closed_loop(
+    let s = closed_loop(
         "default",
         RunConfig {
             seed: 21,
             ..Default::default()
         },
     );
-    assert!(s["ate_m"].as_f64().unwrap() <= 0.15);
-    assert!(s["calib_error_ut"].as_f64().unwrap() <= 2.0);
-    assert_eq!(s["resets"], 0);
-    assert_eq!(s["skipped"], 0);
+    assert!(s.ate_m <= 1.5 * DEFAULT_ATE_M, "ATE {}", s.ate_m);
+    let e_theta = s.calib_error_ut.unwrap();
+    assert!(e_theta <= 1.5 * DEFAULT_E_THETA_UT, "e_θ {e_theta}");
+    assert_eq!(s.skipped, 0);
 }
 
 #[test]
 fn roslac_converges_from_identity_on_random_distortions() {
-    let (_, _, s) = closed_loop(
+    let s = closed_loop(
         "random",
         RunConfig {
             seed: 22,
@@ -134,8 +144,9 @@ fn roslac_converges_from_identity_on_random_distortions() {
             ..Default::default()
         },
     );
-    assert!(s["ate_m"].as_f64().unwrap() <= 0.15);
-    assert!(s["calib_error_ut"].as_f64().unwrap() <= 2.0);
+    assert!(s.ate_m <= 1.5 * RANDOM_ATE_M, "ATE {}", s.ate_m);
+    let e_theta = s.calib_error_ut.unwrap();
+    assert!(e_theta <= 1.5 * RANDOM_E_THETA_UT, "e_θ {e_theta}");
 }
 
 #[test]
@@ -162,7 +173,7 @@ fn magsim_ate_equals_evo_ate() {
     let est = dir.path().join("evo.est.mcap");
     estimate(&log, &map, &est, &[]).unwrap();
     let tum = dir.path().join("tum");
-    let s = score(&log, &est, &["--tum-dir", tum.to_str().unwrap()]);
+    let s = score_cli(&log, &est, &["--tum-dir", tum.to_str().unwrap()]);
     let evo = |align: bool| -> f64 {
         let mut args = vec![
             "tum".to_string(),
@@ -370,7 +381,7 @@ fn nan_and_missing_readings_are_skipped_and_counted() {
     let est = dir.path().join("gaps.est.mcap");
     let text = estimate(&gaps, &map, &est, &[]).unwrap();
     assert!(text.contains("non-finite"), "{text}");
-    let s = score(&gaps, &est, &[]);
+    let s = score_cli(&gaps, &est, &[]);
     assert!(nans > 0 && dropped > 0);
     assert_eq!(
         s["skipped"].as_u64().unwrap(),
@@ -380,76 +391,71 @@ fn nan_and_missing_readings_are_skipped_and_counted() {
     assert!(s["ate_m"].as_f64().unwrap() < 0.15);
 }
 
-/// Every localizer on the same scenario, raw and pre-calibrated (the harness of the
-/// baselines issue): RoSLAC's raw ATE well below PF's, pre-calibration helping PF,
-/// RBPF localizing and calibrating.
+/// Every localizer on the same scenario, raw and pre-calibrated, through the
+/// harness `compare` and the demo use (lab::compare::Evaluation): RoSLAC's raw ATE
+/// well below PF's, pre-calibration helping PF, RBPF localizing and calibrating.
 #[test]
 fn every_method_on_the_same_scenario() {
-    let (dir, map) = gp_map();
-    let (calib_log, _) = common::generate(
-        dir.path(),
-        "harness_calib.mcap",
-        &RunConfig {
-            seed: 1031,
-            duration_s: Some(120.0),
-            ..Default::default()
-        },
-    );
-    let pcal = dir.path().join("harness_pcal.toml");
-    magsim(&[
-        "calibrate",
-        "--log",
-        calib_log.to_str().unwrap(),
-        "--map",
-        map.to_str().unwrap(),
-        "--out",
-        pcal.to_str().unwrap(),
-    ])
-    .unwrap();
-    let (log, _) = common::generate(
-        dir.path(),
-        "harness.mcap",
-        &RunConfig {
-            seed: 31,
-            duration_s: Some(150.0),
-            ..Default::default()
-        },
-    );
-    let mut ate = std::collections::BTreeMap::new();
-    for method in ["roslac", "pf", "rbpf"] {
-        for input in ["raw", "pcal"] {
-            let est = dir.path().join(format!("harness_{method}_{input}.mcap"));
-            let mut extra = vec!["--method", method];
-            if input == "pcal" {
-                extra.extend(["--precalibration", pcal.to_str().unwrap()]);
-            }
-            estimate(&log, map, &est, &extra).unwrap();
-            let s = score(&log, &est, &[]);
-            eprintln!(
-                "{method:6} {input:4}: ATE {:.3} m, e_θ {}, {:.3} ms per frame",
-                s["ate_m"].as_f64().unwrap(),
-                s["calib_error_ut"],
-                s["frame_ms_mean"].as_f64().unwrap()
-            );
-            ate.insert((method, input), s["ate_m"].as_f64().unwrap());
-            if method == "rbpf" {
-                assert!(s["calib_error_ut"].as_f64().unwrap() <= 2.0);
-            }
+    let (dir, surveyed) = surveyed();
+    let recipe = lab::recipe::Recipe::default();
+    let files = recipe
+        .seed_run(
+            &lab::recipe::Scene::warehouse(),
+            surveyed,
+            31,
+            Some(150.0),
+            (dir.path(), "_harness"),
+        )
+        .unwrap();
+    let input = estimator::log::read_robot_input(&files.log).unwrap();
+    let truth = estimator::log::read_truth(&files.log).unwrap();
+    let evaluation =
+        lab::compare::Evaluation::new(&input, &files.log, &truth, &surveyed.map, &files.pcal, 31)
+            .unwrap();
+    let mut rows = std::collections::BTreeMap::new();
+    for method in Method::ALL {
+        for input in lab::compare::INPUTS {
+            let (row, _) = evaluation.run(method, input).unwrap();
+            eprintln!("{}", lab::compare::row_line(&row));
+            assert_eq!(row.calib_error_ut.is_none(), method == Method::Pf);
+            rows.insert((method, input), row);
         }
     }
+    let ate = |m, i| rows[&(m, i)].ate_m;
+    let e_theta = |m, i| rows[&(m, i)].calib_error_ut.unwrap();
+    // Orderings the paper reports, which must hold with a clear factor.
     assert!(
-        ate[&("roslac", "raw")] * 3.0 < ate[&("pf", "raw")],
+        ate(Method::Roslac, "raw") * 3.0 < ate(Method::Pf, "raw"),
         "RoSLAC on raw readings well below PF"
     );
     assert!(
-        ate[&("pf", "pcal")] < ate[&("pf", "raw")] / 3.0,
+        ate(Method::Pf, "pcal") < ate(Method::Pf, "raw") / 3.0,
         "pre-calibration helps PF"
     );
-    assert!(
-        ate[&("rbpf", "raw")] <= 0.15
-            && ate[&("roslac", "raw")] <= 0.15
-            && ate[&("roslac", "pcal")] <= 0.15
-    );
+    // Bounds near what this scenario measures (seed 31, 150 s), at 1.5× (the
+    // seed-to-seed spread of `compare --seeds 3` on the warehouse is about ±15 %),
+    // so a regression of half again fails.
+    const MEASURED_ATE_M: [(Method, &str, f64); 4] = [
+        (Method::Roslac, "raw", 0.036),
+        (Method::Roslac, "pcal", 0.028),
+        (Method::Rbpf, "raw", 0.020),
+        (Method::Pf, "pcal", 0.016),
+    ];
+    const MEASURED_E_THETA_UT: [(Method, f64); 2] = [(Method::Roslac, 1.12), (Method::Rbpf, 0.95)];
+    for (m, i, measured) in MEASURED_ATE_M {
+        assert!(
+            ate(m, i) <= 1.5 * measured,
+            "{m} {i}: ATE {:.4} m, measured {measured}",
+            ate(m, i)
+        );
+    }
+    for (m, measured) in MEASURED_E_THETA_UT {
+        let e = e_theta(m, "raw");
+        assert!(
+            e <= 1.5 * measured,
+            "{m}: e_θ {e:.3} µT, measured {measured}"
+        );
+    }
 }
 
 #[test]
@@ -528,11 +534,28 @@ fn compare_writes_the_tables_and_rows() {
     ])
     .unwrap();
     assert!(
-        text.contains("Table I") && text.contains("Table II") && text.contains("0.087"),
+        text.contains("Table I") && text.contains("Table II"),
         "{text}"
     );
     let rows: Vec<serde_json::Value> =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    // Table I shows magsim's own rows: each method's raw and p-cal ATE as the JSON has it.
+    let ate = |m: &str, i: &str| {
+        rows.iter()
+            .find(|r| r["method"] == m && r["input"] == i)
+            .and_then(|r| r["ate_m"].as_f64())
+            .unwrap()
+    };
+    for m in ["roslac", "pf", "rbpf"] {
+        let line = format!("| {m} | {:.3} | {:.3} |", ate(m, "raw"), ate(m, "pcal"));
+        assert!(text.contains(&line), "{line} in {text}");
+    }
+    // RoSLAC on 40 s of the warehouse from identity, bound as above.
+    assert!(
+        ate("roslac", "raw") <= 1.5 * COMPARE_ROSLAC_M,
+        "{}",
+        ate("roslac", "raw")
+    );
     assert_eq!(rows.len(), 6, "3 methods × raw/pcal × 1 seed");
     for r in &rows {
         for key in [

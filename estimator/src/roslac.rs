@@ -424,16 +424,6 @@ impl Localizer for Roslac {
 mod tests {
     use super::*;
 
-    fn test_map() -> GridMap {
-        GridMap::sample([0.0, 0.0], 0.1, 80, 80, vec![0.1, 0.2, 0.3], "test", |p| {
-            [
-                20.0 + 4.0 * (p[0] * 1.3).sin() * (p[1] * 0.7).cos() + 3.0 * p[2],
-                2.0 + 5.0 * (p[1] * 1.1).sin(),
-                -44.0 + 3.0 * (p[0] * 0.9 + p[1] * 0.4).cos() - 2.0 * p[2],
-            ]
-        })
-    }
-
     #[test]
     fn calibration_gradient_matches_finite_differences() {
         let raw = [

@@ -334,4 +334,37 @@ mod tests {
         };
         assert!(score(&truth, &elsewhere).is_err());
     }
+
+    #[test]
+    fn resets_are_read_from_the_estimate_and_a_bad_count_is_refused() {
+        let dir = std::env::temp_dir().join(format!("magsim-score-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let write = |name: &str, resets: &str| {
+            let path = dir.join(name);
+            let mut log = msgs::LogWriter::create(&path).unwrap();
+            log.metadata(
+                "magsim_estimate",
+                [("resets".to_string(), resets.to_string())].into(),
+            )
+            .unwrap();
+            let pose = msgs::PoseStamped {
+                header: crate::output::map_header(7),
+                pose: msgs::Pose::default(),
+            };
+            log.write(msgs::topics::ESTIMATE_POSE, 7, &pose).unwrap();
+            log.finish().unwrap();
+            path
+        };
+        let (track, _) = EstimateTrack::read(&write("three.mcap", "3")).unwrap();
+        assert_eq!(track.resets, 3);
+        assert!(
+            track.calibration.is_none(),
+            "no /estimate/calibration: null"
+        );
+        let e = EstimateTrack::read(&write("bad.mcap", "many"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("bad.mcap") && e.contains("resets"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }

@@ -24,7 +24,7 @@ pub use error::{Error, Result};
 pub use schemas::Schema;
 pub use writer::LogWriter;
 
-/// Topic names of the log contract (DESIGN.md, "The log contract").
+/// Topic names of the log contract (docs/log-contract.md).
 pub mod topics {
     /// Raw (distorted, noisy) reading of sensor `i`: [`mag`](super::mag_topic).
     pub const MAG_PREFIX: &str = "/mag/";

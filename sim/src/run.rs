@@ -51,7 +51,7 @@ pub struct RunConfig {
 /// A skid steer's effective track over its geometric track, as a user calibrates
 /// it: the ratio of the yaw the encoders imply with the geometric track to the true
 /// yaw. rapier's contact model gives 2.19 turning in place and 2.22 in moving turns
-/// for the Scout Mini at wheel friction 0.8 (DESIGN.md's trial found "about 2"); the
+/// for the Scout Mini at wheel friction 0.8 (docs/architecture.md's physics notes: "about twice"); the
 /// `skid_steer_track_scale_is_calibrated` test in `tests/generate.rs` measures it.
 pub const SKID_TRACK_SCALE: f64 = 2.22;
 

@@ -430,7 +430,7 @@ mod tests {
 
     #[test]
     fn rack_upright_foot_gives_about_a_microtesla_at_half_a_metre() {
-        // DESIGN.md's rough figure for the induced part of a 5 cm² upright.
+        // docs/architecture.md's rough figure ("Field notes") for the induced part of a 5 cm² upright.
         let m = Member {
             a: [0.0, 0.0, 0.0],
             b: [0.0, 0.0, 5.0],
