@@ -27,16 +27,7 @@ fn roslac(c: &mut Criterion) {
         &mut |_, _| {},
     )
     .unwrap();
-    let field = sim::steel::world_field(&world, &sim::steel::world_dipoles(&world));
-    let map = estimator::map::GridMap::sample(
-        [0.0, 0.0],
-        0.1,
-        451,
-        401,
-        vec![0.1, 0.2, 0.3],
-        "truth",
-        |p| field.field(p).map(|b| b * 1e6),
-    );
+    let map = lab::truth_map::truth_map(&world, &lab::recipe::MapSettings::default());
     let input = estimator::log::read_robot_input(&log).unwrap();
     let (_, first) = estimator::log::read_first_pose(&log).unwrap();
     let start = Planar::new(

@@ -171,7 +171,7 @@ fn magsim_ate_equals_evo_ate() {
         },
     );
     let est = dir.path().join("evo.est.mcap");
-    estimate(&log, &map, &est, &[]).unwrap();
+    estimate(&log, map, &est, &[]).unwrap();
     let tum = dir.path().join("tum");
     let s = score_cli(&log, &est, &["--tum-dir", tum.to_str().unwrap()]);
     let evo = |align: bool| -> f64 {
@@ -278,7 +278,7 @@ fn estimator_survives_damaged_and_incomplete_input() {
     for k in 1..40 {
         let at = bytes.len() * k / 40;
         std::fs::write(&cut, &bytes[..at]).unwrap();
-        match estimate(&cut, &map, &out, &[]) {
+        match estimate(&cut, map, &out, &[]) {
             Ok(text) => {
                 estimated += 1;
                 assert!(
@@ -302,11 +302,11 @@ fn estimator_survives_damaged_and_incomplete_input() {
     }
     let bad = dir.path().join("corrupt.mcap");
     std::fs::write(&bad, &corrupt).unwrap();
-    let text = estimate(&bad, &map, &out, &[]).expect("estimates up to the corrupt chunk");
+    let text = estimate(&bad, map, &out, &[]).expect("estimates up to the corrupt chunk");
     assert!(text.contains("warning"), "{text}");
     // Not a log at all.
     std::fs::write(&bad, b"hello").unwrap();
-    let e = estimate(&bad, &map, &out, &[]).unwrap_err();
+    let e = estimate(&bad, map, &out, &[]).unwrap_err();
     assert!(e.contains("corrupt.mcap"), "{e}");
     // A map that is not a map, and one that does not cover the route.
     let e = estimate(&log, &log, &out, &[]).unwrap_err();
@@ -379,7 +379,7 @@ fn nan_and_missing_readings_are_skipped_and_counted() {
     }
     w.finish().unwrap();
     let est = dir.path().join("gaps.est.mcap");
-    let text = estimate(&gaps, &map, &est, &[]).unwrap();
+    let text = estimate(&gaps, map, &est, &[]).unwrap();
     assert!(text.contains("non-finite"), "{text}");
     let s = score_cli(&gaps, &est, &[]);
     assert!(nans > 0 && dropped > 0);
@@ -509,7 +509,7 @@ fn calibrate_and_compare_reject_bad_input() {
     );
     let e = estimate(
         &log,
-        &map,
+        map,
         &out,
         &["--precalibration", bad.to_str().unwrap()],
     )

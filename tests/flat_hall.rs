@@ -5,16 +5,13 @@
 //! the exact dipole sum), is below `FLAT_UT_PER_M` at every sensor of the array.
 //! The estimator knows nothing of this: it flags frames from its map's gradient
 //! over its window (`degenerate_gradient_ut_per_m`, 1 µT/m). Two maps: the true
-//! field sampled on the 0.1 m grid (`magsim map --truth`), and a GP map from the
-//! world's `survey` route (`magsim map --survey`), whose noise must not invent
-//! gradients on the flat floor. The run has the default distortions, estimated from
-//! C = I, b = 0.
-
-mod common;
+//! field sampled on the recipe's grid (`lab::truth_map`, as `magsim map --truth`),
+//! and the recipe's GP map from the world's `survey` route, whose noise must not
+//! invent gradients on the flat floor. The run has the default distortions,
+//! estimated from C = I, b = 0, by the library's session (as `magsim estimate`).
 
 use std::path::Path;
 
-use magsim_msgs as msgs;
 use nalgebra::{Isometry3, Vector3};
 
 /// A frame is inside the true flat region when every sensor sees ‖∇B‖ below this.
@@ -22,11 +19,6 @@ const FLAT_UT_PER_M: f64 = 1.0;
 /// After leaving the flat region the error must be back under 0.15 m within this
 /// distance of travel.
 const RECOVERY_M: f64 = 1.0;
-
-fn magsim(args: &[&str]) {
-    let (ok, _, stderr) = common::magsim(args);
-    assert!(ok, "magsim {args:?}: {stderr}");
-}
 
 fn planar(p: &Isometry3<f64>) -> (f64, f64, f64) {
     let t = p.translation.vector;
@@ -46,49 +38,28 @@ fn degeneracy_flag_error_growth_and_recovery_on_the_flat_hall_gp_map() {
 fn flat_hall(gp_map: bool) {
     let dir = tempfile::tempdir().unwrap();
     let world_path = Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/flat_hall.toml");
-    let world = sim::world::World::from_file(&world_path).unwrap();
-    let text = std::fs::read_to_string(&world_path).unwrap();
-    let robot = sim::robot::Robot::scout_mini();
+    let scene = lab::recipe::Scene::load(Some(&world_path), None).unwrap();
+    let recipe = lab::recipe::Recipe::default();
     let log = dir.path().join("run.mcap");
-    let config = sim::run::RunConfig {
-        seed: 5,
-        ..Default::default()
-    };
-    sim::run::generate(&world, &text, &robot, &config, &log, &mut |_, _| {}).unwrap();
-    let map = dir.path().join("map.mcap");
-    let est = dir.path().join("est.mcap");
-    let (w, m, l, e) = (
-        world_path.to_str().unwrap(),
-        map.to_str().unwrap(),
-        log.to_str().unwrap(),
-        est.to_str().unwrap(),
-    );
-    if gp_map {
+    scene.generate(&recipe.run_config(5, None), &log).unwrap();
+    let map = if gp_map {
         let survey = dir.path().join("survey.mcap");
-        let config = sim::run::RunConfig {
-            route: Some("survey".into()),
-            seed: 11,
-            distortion: sim::sensors::DistortionSpec::Identity,
-            ..Default::default()
-        };
-        sim::run::generate(&world, &text, &robot, &config, &survey, &mut |_, _| {}).unwrap();
-        magsim(&["map", "--survey", survey.to_str().unwrap(), "--out", m]);
+        recipe.survey(&scene, &survey).unwrap();
+        recipe.survey_map(&survey).unwrap().0
     } else {
-        magsim(&["map", "--truth", "--world", w, "--out", m]);
-    }
-    magsim(&["estimate", "--log", l, "--map", m, "--out", e]);
+        lab::truth_map::truth_map(&scene.world, &recipe.map)
+    };
+    let input = estimator::log::read_robot_input(&log).unwrap();
+    let (_, first) = estimator::log::read_first_pose(&log).unwrap();
+    let outcome = estimator::session::estimate(input, map, &first, &Default::default()).unwrap();
 
     // The truth (scoring side only): poses, extrinsics, the exact field.
     let truth = estimator::log::read_truth(&log).unwrap();
-    let sensors = estimator::log::read_robot_input(&log).unwrap().sensors;
+    let sensors = &outcome.input.sensors;
+    let world = &scene.world;
     let field =
-        sim::field::FieldModel::new(world.earth_field_t(), &sim::steel::world_dipoles(&world));
-    let estimate = common::read_log(&est);
-    let poses: Vec<(u64, msgs::PoseStamped)> =
-        common::decode_all(&estimate, msgs::topics::ESTIMATE_POSE);
-    let diagnostics: Vec<(u64, msgs::EstimatorDiagnostics)> =
-        common::decode_all(&estimate, msgs::topics::ESTIMATE_DIAGNOSTICS);
-    let odometry = estimator::log::read_robot_input(&log).unwrap().odometry;
+        sim::field::FieldModel::new(world.earth_field_t(), &sim::steel::world_dipoles(world));
+    let odometry = &outcome.input.odometry;
 
     struct Row {
         flat: bool,
@@ -102,7 +73,7 @@ fn flat_hall(gp_map: bool) {
     let mut rows: Vec<Row> = Vec::new();
     let mut travelled = 0.0;
     let mut last: Option<(f64, f64)> = None;
-    for ((t, pose), (_, diag)) in poses.iter().zip(&diagnostics) {
+    for (t, e) in outcome.run.t_ns.iter().zip(&outcome.run.estimates) {
         let truth_pose = truth.poses[t];
         let flat = sensors.iter().all(|s| {
             let p = truth_pose * nalgebra::Point3::from(s.base_from_sensor.translation.vector);
@@ -115,16 +86,14 @@ fn flat_hall(gp_map: bool) {
             travelled += ((x - lx).powi(2) + (y - ly).powi(2)).sqrt();
         }
         last = Some((x, y));
-        let ep = Vector3::new(pose.pose.position.x, pose.pose.position.y, 0.0);
-        let (_, _, eyaw) = planar(&pose.pose.to_isometry());
         rows.push(Row {
             flat,
-            degenerate: diag.degenerate,
-            error_m: (ep - Vector3::new(x, y, 0.0)).norm(),
+            degenerate: e.degeneracy.is_some_and(|d| d.degenerate()),
+            error_m: (Vector3::new(e.pose.x, e.pose.y, 0.0) - Vector3::new(x, y, 0.0)).norm(),
             travelled_m: travelled,
             truth: (x, y, yaw),
-            estimate: estimator::localizer::Planar::new(ep.x, ep.y, eyaw),
-            odom: estimator::localizer::odometry_at(&odometry, *t),
+            estimate: e.pose,
+            odom: estimator::localizer::odometry_at(odometry, *t),
         });
     }
     let flat: Vec<&Row> = rows.iter().filter(|r| r.flat).collect();

@@ -99,17 +99,11 @@ fn base() -> &'static Base {
             .map(|f| by_time[&f.t_ns].clone())
             .collect();
         let truth = estimator::log::read_truth(&log).unwrap();
-        // The true field on the map grid, over the lap's part of the floor.
-        let world = sim::world::World::warehouse();
-        let field = sim::steel::world_field(&world, &sim::steel::world_dipoles(&world));
-        let map = estimator::map::GridMap::sample(
-            [2.0, 7.0],
-            0.1,
-            421,
-            161,
-            vec![0.1, 0.2, 0.3],
-            "truth",
-            |p| field.field(p).map(|b| b * 1e6),
+        // The true field on the recipe's grid, over the lap's part of the floor.
+        let map = lab::truth_map::truth_map_over(
+            &sim::world::World::warehouse(),
+            &lab::recipe::MapSettings::default(),
+            [[2.0, 44.0], [7.0, 23.0]],
         );
         let first = truth.poses.values().next().unwrap();
         let t = first.translation.vector;

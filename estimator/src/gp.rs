@@ -109,12 +109,18 @@ impl LidarNoise {
     }
 }
 
-/// Training samples (position in map, field in map, µT) from a survey log.
-pub fn survey_samples(
-    path: &Path,
-    config: &GpConfig,
-    seed: u64,
-) -> Result<(Vec<Vector3<f64>>, Vec<Vector3<f64>>, String)> {
+/// A survey's training samples.
+pub struct SurveySamples {
+    /// Sensor positions in `map`, m.
+    pub positions: Vec<Vector3<f64>>,
+    /// The calibrated field there, in `map`, µT.
+    pub fields: Vec<Vector3<f64>>,
+    /// What was used, for the user.
+    pub report: String,
+}
+
+/// Training samples from a survey log.
+pub fn survey_samples(path: &Path, config: &GpConfig, seed: u64) -> Result<SurveySamples> {
     let input = crate::log::read_robot_input(path)?;
     let truth = crate::log::read_truth(path)?;
     // The mapping robot is calibrated beforehand: its readings are corrected with
@@ -168,7 +174,11 @@ pub fn survey_samples(
             "none"
         }
     );
-    Ok((positions, fields, report))
+    Ok(SurveySamples {
+        positions,
+        fields,
+        report,
+    })
 }
 
 /// Build a map over the survey's extent (plus 1 m) from its samples.
@@ -179,7 +189,11 @@ pub fn map_from_survey(
     seed: u64,
 ) -> Result<(GridMap, String)> {
     let config = GpConfig::default();
-    let (positions, fields, report) = survey_samples(path, &config, seed)?;
+    let SurveySamples {
+        positions,
+        fields,
+        report,
+    } = survey_samples(path, &config, seed)?;
     let map = regress(&positions, &fields, resolution_m, heights_m, &config);
     Ok((map, report))
 }
@@ -234,7 +248,7 @@ impl PriorMean {
         length_m: f64,
     ) -> Self {
         let global = fields.iter().sum::<Vector3<f64>>() / fields.len().max(1) as f64;
-        if !(length_m > 0.0) {
+        if length_m.is_nan() || length_m <= 0.0 {
             return Self {
                 origin,
                 cell: 1.0,
@@ -320,7 +334,218 @@ impl PriorMean {
     }
 }
 
-/// The sliding-window regression itself.
+/// The map extends this far past the survey's samples, m.
+const MAP_MARGIN_M: f64 = 1.0;
+/// Height at which a block's centre is taken when it has more samples than
+/// `max_points` and the nearest are kept, m: the Scout Mini's sensor height (the
+/// choice only orders samples; every layer is predicted from the same ones).
+const BLOCK_CENTRE_HEIGHT_M: f64 = 0.2;
+
+/// The grid a survey's map covers: the samples' extent plus [`MAP_MARGIN_M`].
+struct Layout {
+    origin: [f64; 2],
+    resolution_m: f64,
+    nx: usize,
+    ny: usize,
+}
+
+impl Layout {
+    fn of(positions: &[Vector3<f64>], resolution_m: f64) -> Self {
+        let (mut lo, mut hi) = (positions[0], positions[0]);
+        for p in positions {
+            lo = lo.inf(p);
+            hi = hi.sup(p);
+        }
+        let origin = [
+            ((lo.x - MAP_MARGIN_M) / resolution_m).floor() * resolution_m,
+            ((lo.y - MAP_MARGIN_M) / resolution_m).floor() * resolution_m,
+        ];
+        let nx = ((hi.x + MAP_MARGIN_M - origin[0]) / resolution_m).ceil() as usize + 1;
+        let ny = ((hi.y + MAP_MARGIN_M - origin[1]) / resolution_m).ceil() as usize + 1;
+        Self {
+            origin,
+            resolution_m,
+            nx,
+            ny,
+        }
+    }
+
+    /// The nodes (flat index, position) of the block `[x0, x1) × [y0, y1)` on every layer.
+    fn nodes_in(
+        &self,
+        heights_m: &[f64],
+        [x0, y0, x1, y1]: [f64; 4],
+    ) -> Vec<(usize, Vector3<f64>)> {
+        let (origin, r, nx, ny) = (self.origin, self.resolution_m, self.nx, self.ny);
+        let ix0 = ((x0 - origin[0]) / r).ceil() as usize;
+        let iy0 = ((y0 - origin[1]) / r).ceil() as usize;
+        let mut nodes = Vec::new();
+        for (iz, &z) in heights_m.iter().enumerate() {
+            let mut iy = iy0;
+            while iy < ny && origin[1] + iy as f64 * r < y1 - 1e-9 {
+                let mut ix = ix0;
+                while ix < nx && origin[0] + ix as f64 * r < x1 - 1e-9 {
+                    nodes.push((
+                        (iz * ny + iy) * nx + ix,
+                        Vector3::new(origin[0] + ix as f64 * r, origin[1] + iy as f64 * r, z),
+                    ));
+                    ix += 1;
+                }
+                iy += 1;
+            }
+        }
+        nodes
+    }
+}
+
+/// The survey's samples bucketed by block, for the window queries.
+struct Blocks<'a> {
+    positions: &'a [Vector3<f64>],
+    config: &'a GpConfig,
+    origin: [f64; 2],
+    bx: usize,
+    by: usize,
+    buckets: BTreeMap<(usize, usize), Vec<usize>>,
+}
+
+impl<'a> Blocks<'a> {
+    fn new(positions: &'a [Vector3<f64>], layout: &Layout, config: &'a GpConfig) -> Self {
+        let origin = layout.origin;
+        let bx = ((layout.nx as f64 * layout.resolution_m) / config.block_m).ceil() as usize;
+        let by = ((layout.ny as f64 * layout.resolution_m) / config.block_m).ceil() as usize;
+        let mut buckets: BTreeMap<(usize, usize), Vec<usize>> = BTreeMap::new();
+        for (k, p) in positions.iter().enumerate() {
+            let i = (((p.x - origin[0]) / config.block_m).floor().max(0.0) as usize).min(bx - 1);
+            let j = (((p.y - origin[1]) / config.block_m).floor().max(0.0) as usize).min(by - 1);
+            buckets.entry((i, j)).or_default().push(k);
+        }
+        Self {
+            positions,
+            config,
+            origin,
+            bx,
+            by,
+            buckets,
+        }
+    }
+
+    /// Block (i, j)'s extent `[x0, y0, x1, y1]`.
+    fn extent(&self, (i, j): (usize, usize)) -> [f64; 4] {
+        let b = self.config.block_m;
+        let (x0, y0) = (self.origin[0] + i as f64 * b, self.origin[1] + j as f64 * b);
+        [x0, y0, x0 + b, y0 + b]
+    }
+
+    /// The training samples of block (i, j): those within the margin around it, the
+    /// nearest `max_points` of them if there are more.
+    fn training(&self, (i, j): (usize, usize)) -> Vec<usize> {
+        let c = self.config;
+        let [x0, y0, x1, y1] = self.extent((i, j));
+        let reach = (c.margin_m / c.block_m).ceil() as usize;
+        let mut train: Vec<usize> = Vec::new();
+        for jj in j.saturating_sub(reach)..=(j + reach).min(self.by - 1) {
+            for ii in i.saturating_sub(reach)..=(i + reach).min(self.bx - 1) {
+                if let Some(b) = self.buckets.get(&(ii, jj)) {
+                    train.extend(b.iter().copied().filter(|&k| {
+                        let p = self.positions[k];
+                        p.x >= x0 - c.margin_m
+                            && p.x <= x1 + c.margin_m
+                            && p.y >= y0 - c.margin_m
+                            && p.y <= y1 + c.margin_m
+                    }));
+                }
+            }
+        }
+        let centre = Vector3::new((x0 + x1) / 2.0, (y0 + y1) / 2.0, BLOCK_CENTRE_HEIGHT_M);
+        if train.len() > c.max_points {
+            let positions = self.positions;
+            train.sort_by(|&a, &b| {
+                (positions[a] - centre)
+                    .norm_squared()
+                    .total_cmp(&(positions[b] - centre).norm_squared())
+            });
+            train.truncate(c.max_points);
+        }
+        train
+    }
+}
+
+/// The squared-exponential kernel with signal σ `sigma_f` and the config's length.
+fn kernel_with(
+    config: &GpConfig,
+    sigma_f: f64,
+) -> impl Fn(&Vector3<f64>, &Vector3<f64>) -> f64 + '_ {
+    move |a: &Vector3<f64>, b: &Vector3<f64>| {
+        sigma_f * sigma_f * (-(a - b).norm_squared() / (2.0 * config.length_m.powi(2))).exp()
+    }
+}
+
+/// One block: its nodes' posterior mean (prior mean plus the GP on the residuals)
+/// and σ, from its training samples.
+fn regress_block(
+    nodes: Vec<(usize, Vector3<f64>)>,
+    train: &[usize],
+    (positions, fields): (&[Vector3<f64>], &[Vector3<f64>]),
+    prior: &PriorMean,
+    config: &GpConfig,
+) -> Vec<(usize, [f64; 3], f64)> {
+    let prior_only = |nodes: Vec<(usize, Vector3<f64>)>| {
+        nodes
+            .into_iter()
+            .map(|(k, p)| (k, prior.at(&p).into(), config.sigma_f_ut))
+            .collect()
+    };
+    if train.is_empty() {
+        return prior_only(nodes);
+    }
+    let m = train.len();
+    let residuals: Vec<Vector3<f64>> = train
+        .iter()
+        .map(|&k| fields[k] - prior.at(&positions[k]))
+        .collect();
+    // This block's signal σ: its samples' spread about the prior mean, less the
+    // noise (moment matching), within [floor, sigma_f].
+    let spread = residuals.iter().map(|r| r.norm_squared()).sum::<f64>() / (3 * m) as f64;
+    let sigma_f = (spread - config.sigma_n_ut.powi(2))
+        .max(0.0)
+        .sqrt()
+        .clamp(config.sigma_f_floor_ut, config.sigma_f_ut);
+    let kernel = kernel_with(config, sigma_f);
+    let mut kmat = DMatrix::from_fn(m, m, |a, b| {
+        kernel(&positions[train[a]], &positions[train[b]])
+    });
+    for d in 0..m {
+        kmat[(d, d)] += config.sigma_n_ut.powi(2);
+    }
+    let Some(chol) = kmat.cholesky() else {
+        return prior_only(nodes);
+    };
+    let alphas: Vec<DVector<f64>> = (0..3)
+        .map(|c| chol.solve(&DVector::from_iterator(m, residuals.iter().map(|r| r[c]))))
+        .collect();
+    nodes
+        .into_iter()
+        .map(|(k, p)| {
+            let kstar = DVector::from_iterator(m, train.iter().map(|&t| kernel(&p, &positions[t])));
+            // σ: the exact posterior of a GP on the nearest samples, which carry
+            // nearly all of the information about a node.
+            let var = local_posterior_variance(&p, train, positions, &kernel, config);
+            let mu = prior.at(&p);
+            (
+                k,
+                [
+                    mu.x + kstar.dot(&alphas[0]),
+                    mu.y + kstar.dot(&alphas[1]),
+                    mu.z + kstar.dot(&alphas[2]),
+                ],
+                var.max(0.0).sqrt(),
+            )
+        })
+        .collect()
+}
+
+/// The sliding-window regression: every block of the grid from its own window of
+/// samples, in parallel.
 pub fn regress(
     positions: &[Vector3<f64>],
     fields: &[Vector3<f64>],
@@ -330,147 +555,25 @@ pub fn regress(
 ) -> GridMap {
     use rayon::prelude::*;
     let mean = fields.iter().sum::<Vector3<f64>>() / fields.len() as f64;
-    let (mut lo, mut hi) = (positions[0], positions[0]);
-    for p in positions {
-        lo = lo.inf(p);
-        hi = hi.sup(p);
-    }
-    let origin = [
-        ((lo.x - 1.0) / resolution_m).floor() * resolution_m,
-        ((lo.y - 1.0) / resolution_m).floor() * resolution_m,
-    ];
-    let nx = ((hi.x + 1.0 - origin[0]) / resolution_m).ceil() as usize + 1;
-    let ny = ((hi.y + 1.0 - origin[1]) / resolution_m).ceil() as usize + 1;
+    let layout = Layout::of(positions, resolution_m);
+    let (nx, ny) = (layout.nx, layout.ny);
     let prior = PriorMean::new(
         positions,
         fields,
-        origin,
+        layout.origin,
         [nx as f64 * resolution_m, ny as f64 * resolution_m],
         config.mean_length_m,
     );
-    // Bucket samples by block for the window queries.
-    let bx = ((nx as f64 * resolution_m) / config.block_m).ceil() as usize;
-    let by = ((ny as f64 * resolution_m) / config.block_m).ceil() as usize;
-    let mut buckets: BTreeMap<(usize, usize), Vec<usize>> = BTreeMap::new();
-    for (k, p) in positions.iter().enumerate() {
-        let i = (((p.x - origin[0]) / config.block_m).floor().max(0.0) as usize).min(bx - 1);
-        let j = (((p.y - origin[1]) / config.block_m).floor().max(0.0) as usize).min(by - 1);
-        buckets.entry((i, j)).or_default().push(k);
-    }
-    let kernel_with = |sigma_f: f64| {
-        move |a: &Vector3<f64>, b: &Vector3<f64>| {
-            sigma_f * sigma_f * (-(a - b).norm_squared() / (2.0 * config.length_m.powi(2))).exp()
-        }
-    };
-    let blocks: Vec<(usize, usize)> = (0..by).flat_map(|j| (0..bx).map(move |i| (i, j))).collect();
-    let results: Vec<Vec<(usize, [f64; 3], f64)>> = blocks
+    let blocks = Blocks::new(positions, &layout, config);
+    let ids: Vec<(usize, usize)> = (0..blocks.by)
+        .flat_map(|j| (0..blocks.bx).map(move |i| (i, j)))
+        .collect();
+    let results: Vec<Vec<(usize, [f64; 3], f64)>> = ids
         .par_iter()
-        .map(|&(i, j)| {
-            let (x0, y0) = (
-                origin[0] + i as f64 * config.block_m,
-                origin[1] + j as f64 * config.block_m,
-            );
-            let (x1, y1) = (x0 + config.block_m, y0 + config.block_m);
-            let reach = (config.margin_m / config.block_m).ceil() as usize;
-            let mut train: Vec<usize> = Vec::new();
-            for jj in j.saturating_sub(reach)..=(j + reach).min(by - 1) {
-                for ii in i.saturating_sub(reach)..=(i + reach).min(bx - 1) {
-                    if let Some(b) = buckets.get(&(ii, jj)) {
-                        train.extend(b.iter().copied().filter(|&k| {
-                            let p = positions[k];
-                            p.x >= x0 - config.margin_m
-                                && p.x <= x1 + config.margin_m
-                                && p.y >= y0 - config.margin_m
-                                && p.y <= y1 + config.margin_m
-                        }));
-                    }
-                }
-            }
-            let centre = Vector3::new((x0 + x1) / 2.0, (y0 + y1) / 2.0, 0.2);
-            if train.len() > config.max_points {
-                train.sort_by(|&a, &b| {
-                    (positions[a] - centre)
-                        .norm_squared()
-                        .total_cmp(&(positions[b] - centre).norm_squared())
-                });
-                train.truncate(config.max_points);
-            }
-            // Nodes of this block.
-            let ix0 = ((x0 - origin[0]) / resolution_m).ceil() as usize;
-            let iy0 = ((y0 - origin[1]) / resolution_m).ceil() as usize;
-            let mut nodes = Vec::new();
-            for (iz, &z) in heights_m.iter().enumerate() {
-                let mut iy = iy0;
-                while iy < ny && origin[1] + iy as f64 * resolution_m < y1 - 1e-9 {
-                    let mut ix = ix0;
-                    while ix < nx && origin[0] + ix as f64 * resolution_m < x1 - 1e-9 {
-                        nodes.push((
-                            (iz * ny + iy) * nx + ix,
-                            Vector3::new(
-                                origin[0] + ix as f64 * resolution_m,
-                                origin[1] + iy as f64 * resolution_m,
-                                z,
-                            ),
-                        ));
-                        ix += 1;
-                    }
-                    iy += 1;
-                }
-            }
-            if train.is_empty() {
-                return nodes
-                    .into_iter()
-                    .map(|(k, p)| (k, prior.at(&p).into(), config.sigma_f_ut))
-                    .collect();
-            }
-            let m = train.len();
-            let residuals: Vec<Vector3<f64>> = train
-                .iter()
-                .map(|&k| fields[k] - prior.at(&positions[k]))
-                .collect();
-            // This block's signal σ: its samples' spread about the prior mean, less
-            // the noise (moment matching), within [floor, sigma_f].
-            let spread = residuals.iter().map(|r| r.norm_squared()).sum::<f64>() / (3 * m) as f64;
-            let sigma_f = (spread - config.sigma_n_ut.powi(2))
-                .max(0.0)
-                .sqrt()
-                .clamp(config.sigma_f_floor_ut, config.sigma_f_ut);
-            let kernel = kernel_with(sigma_f);
-            let mut kmat = DMatrix::from_fn(m, m, |a, b| {
-                kernel(&positions[train[a]], &positions[train[b]])
-            });
-            for d in 0..m {
-                kmat[(d, d)] += config.sigma_n_ut.powi(2);
-            }
-            let Some(chol) = kmat.cholesky() else {
-                return nodes
-                    .into_iter()
-                    .map(|(k, p)| (k, prior.at(&p).into(), config.sigma_f_ut))
-                    .collect();
-            };
-            let alphas: Vec<DVector<f64>> = (0..3)
-                .map(|c| chol.solve(&DVector::from_iterator(m, residuals.iter().map(|r| r[c]))))
-                .collect();
-            nodes
-                .into_iter()
-                .map(|(k, p)| {
-                    let kstar =
-                        DVector::from_iterator(m, train.iter().map(|&t| kernel(&p, &positions[t])));
-                    // σ: the exact posterior of a GP on the nearest samples, which
-                    // carry nearly all of the information about a node.
-                    let var = local_posterior_variance(&p, &train, positions, &kernel, config);
-                    let mu = prior.at(&p);
-                    (
-                        k,
-                        [
-                            mu.x + kstar.dot(&alphas[0]),
-                            mu.y + kstar.dot(&alphas[1]),
-                            mu.z + kstar.dot(&alphas[2]),
-                        ],
-                        var.max(0.0).sqrt(),
-                    )
-                })
-                .collect()
+        .map(|&id| {
+            let train = blocks.training(id);
+            let nodes = layout.nodes_in(heights_m, blocks.extent(id));
+            regress_block(nodes, &train, (positions, fields), &prior, config)
         })
         .collect();
     let mut values = vec![[mean.x, mean.y, mean.z]; nx * ny * heights_m.len()];
@@ -484,7 +587,7 @@ pub fn regress(
         }
     }
     GridMap {
-        origin_m: origin,
+        origin_m: layout.origin,
         resolution_m,
         nx,
         ny,

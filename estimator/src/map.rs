@@ -290,109 +290,128 @@ impl GridMap {
         let meta = mcap::read::metadata(&bytes, meta_index)
             .map_err(|e| bad(e.to_string()))?
             .metadata;
-        let get = |k: &str| {
-            meta.get(k)
-                .ok_or_else(|| bad(format!("metadata lacks '{k}'")))
+        let header = Header::parse(&meta).map_err(bad)?;
+        let nodes = header.nx * header.ny * header.heights_m.len();
+        let attachment = |name: &str, per_node: usize| -> Result<Option<Vec<f64>>> {
+            let Some(index) = summary.attachment_indexes.iter().find(|a| a.name == name) else {
+                return Ok(None);
+            };
+            let att = mcap::read::attachment(&bytes, index).map_err(|e| bad(e.to_string()))?;
+            let expected = nodes * per_node * 8;
+            if att.data.len() != expected {
+                return Err(bad(format!(
+                    "{name} holds {} bytes, {} × {} × {} nodes need {expected}",
+                    att.data.len(),
+                    header.nx,
+                    header.ny,
+                    header.heights_m.len()
+                )));
+            }
+            Ok(Some(
+                att.data
+                    .chunks_exact(8)
+                    .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
+                    .collect(),
+            ))
         };
+        let values = attachment(GRID_ATTACHMENT, 3)?
+            .ok_or_else(|| bad(format!("no '{GRID_ATTACHMENT}' attachment")))?;
+        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+            return Err(bad(format!("grid value {i} is not finite")));
+        }
+        let sigma_ut = attachment(SIGMA_ATTACHMENT, 1)?;
+        if sigma_ut
+            .as_ref()
+            .is_some_and(|s| s.iter().any(|v| !(v.is_finite() && *v >= 0.0)))
+        {
+            return Err(bad("sigma values must be finite and ≥ 0".into()));
+        }
+        Ok(Self {
+            origin_m: header.origin_m,
+            resolution_m: header.resolution_m,
+            nx: header.nx,
+            ny: header.ny,
+            heights_m: header.heights_m,
+            values_ut: values.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+            source: meta.get("source").cloned().unwrap_or_default(),
+            sigma_ut,
+        })
+    }
+}
+
+/// Most nodes a map file may declare (all layers): 10⁹ nodes are 24 GB of field
+/// values, more than any floor at any sensible resolution needs.
+pub const MAX_MAP_NODES: usize = 1_000_000_000;
+
+/// The grid a map file's metadata declares, validated.
+#[derive(Debug)]
+struct Header {
+    origin_m: [f64; 2],
+    resolution_m: f64,
+    nx: usize,
+    ny: usize,
+    heights_m: Vec<f64>,
+}
+
+impl Header {
+    fn parse(meta: &BTreeMap<String, String>) -> std::result::Result<Self, String> {
+        let get = |k: &str| meta.get(k).ok_or_else(|| format!("metadata lacks '{k}'"));
         if get("frame_id")? != "map" || get("units")? != "uT" {
-            return Err(bad(format!(
+            return Err(format!(
                 "map is in frame '{}' with units '{}'; expected 'map' and 'uT'",
                 get("frame_id")?,
                 get("units")?
-            )));
+            ));
         }
-        let num = |k: &str| -> Result<f64> {
+        let list = |k: &str| -> std::result::Result<Vec<f64>, String> {
             get(k)?
-                .parse::<f64>()
-                .map_err(|_| bad(format!("'{k}' is not a number")))
+                .split(',')
+                .map(|s| s.trim().parse::<f64>())
+                .collect::<std::result::Result<_, _>>()
+                .map_err(|_| format!("bad {k}"))
         };
-        let origin: Vec<f64> = get("origin_m")?
-            .split(',')
-            .map(|s| s.trim().parse::<f64>())
-            .collect::<std::result::Result<_, _>>()
-            .map_err(|_| bad("bad origin_m".into()))?;
-        let heights_m: Vec<f64> = get("heights_m")?
-            .split(',')
-            .map(|s| s.trim().parse::<f64>())
-            .collect::<std::result::Result<_, _>>()
-            .map_err(|_| bad("bad heights_m".into()))?;
-        let (resolution_m, nx, ny) = (
-            num("resolution_m")?,
-            num("nx")? as usize,
-            num("ny")? as usize,
-        );
+        let count = |k: &str| -> std::result::Result<usize, String> {
+            get(k)?
+                .trim()
+                .parse::<usize>()
+                .map_err(|_| format!("'{k}' is not a whole number of nodes"))
+        };
+        let (origin, heights_m) = (list("origin_m")?, list("heights_m")?);
+        let resolution_m = get("resolution_m")?
+            .parse::<f64>()
+            .map_err(|_| "'resolution_m' is not a number".to_string())?;
+        let (nx, ny) = (count("nx")?, count("ny")?);
         if origin.len() != 2
             || !origin.iter().all(|v| v.is_finite())
             || !(resolution_m > 0.0 && resolution_m.is_finite())
             || nx < 2
             || ny < 2
         {
-            return Err(bad("origin, resolution and size must be finite and positive, with at least 2 × 2 nodes".into()));
+            return Err("origin, resolution and size must be finite and positive, with at least 2 × 2 nodes".into());
         }
         if heights_m.is_empty()
-            || heights_m.windows(2).any(|w| !(w[1] > w[0]))
+            || heights_m
+                .windows(2)
+                .any(|w| w[1].partial_cmp(&w[0]) != Some(std::cmp::Ordering::Greater))
             || !heights_m.iter().all(|h| h.is_finite())
         {
-            return Err(bad("heights must be finite and increasing".into()));
+            return Err("heights must be finite and increasing".into());
         }
-        let att_index = summary
-            .attachment_indexes
-            .iter()
-            .find(|a| a.name == GRID_ATTACHMENT)
-            .ok_or_else(|| bad("no 'grid' attachment".into()))?;
-        let att = mcap::read::attachment(&bytes, att_index).map_err(|e| bad(e.to_string()))?;
-        let expected = nx * ny * heights_m.len() * 3 * 8;
-        if att.data.len() != expected {
-            return Err(bad(format!(
-                "grid holds {} bytes, {nx} × {ny} × {} nodes need {expected}",
-                att.data.len(),
-                heights_m.len()
-            )));
-        }
-        let values: Vec<f64> = att
-            .data
-            .chunks_exact(8)
-            .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
-            .collect();
-        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-            return Err(bad(format!("grid value {i} is not finite")));
-        }
-        let values_ut = values.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
-        let sigma_ut = match summary
-            .attachment_indexes
-            .iter()
-            .find(|a| a.name == SIGMA_ATTACHMENT)
-        {
-            Some(index) => {
-                let att = mcap::read::attachment(&bytes, index).map_err(|e| bad(e.to_string()))?;
-                if att.data.len() != expected / 3 {
-                    return Err(bad(format!(
-                        "sigma holds {} bytes, expected {}",
-                        att.data.len(),
-                        expected / 3
-                    )));
-                }
-                let sigma: Vec<f64> = att
-                    .data
-                    .chunks_exact(8)
-                    .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
-                    .collect();
-                if sigma.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
-                    return Err(bad("sigma values must be finite and ≥ 0".into()));
-                }
-                Some(sigma)
-            }
-            None => None,
-        };
+        nx.checked_mul(ny)
+            .and_then(|n| n.checked_mul(heights_m.len()))
+            .filter(|&n| n <= MAX_MAP_NODES)
+            .ok_or_else(|| {
+                format!(
+                    "{nx} × {ny} × {} nodes is more than a map may hold ({MAX_MAP_NODES})",
+                    heights_m.len()
+                )
+            })?;
         Ok(Self {
             origin_m: [origin[0], origin[1]],
             resolution_m,
             nx,
             ny,
             heights_m,
-            values_ut,
-            source: meta.get("source").cloned().unwrap_or_default(),
-            sigma_ut,
         })
     }
 }
@@ -481,5 +500,32 @@ mod tests {
         let e = GridMap::read(&path).unwrap_err().to_string();
         assert!(e.contains("'odom'") && e.contains("m.mcap"), "{e}");
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// Sizes read from a file are whole numbers and bounded before anything is
+    /// allocated (a map declaring 1.5 or 10¹² nodes once went through `as usize`).
+    #[test]
+    fn a_map_header_with_a_bad_or_huge_size_is_refused() {
+        let meta = |nx: &str, ny: &str| -> BTreeMap<String, String> {
+            [
+                ("frame_id", "map"),
+                ("units", "uT"),
+                ("origin_m", "0,0"),
+                ("resolution_m", "0.1"),
+                ("nx", nx),
+                ("ny", ny),
+                ("heights_m", "0.1,0.2"),
+            ]
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect()
+        };
+        assert!(Header::parse(&meta("4", "3")).is_ok());
+        let e = Header::parse(&meta("2.5", "3")).unwrap_err();
+        assert!(e.contains("'nx' is not a whole number"), "{e}");
+        let e = Header::parse(&meta("1000000", "1000000")).unwrap_err();
+        assert!(e.contains("more than a map may hold"), "{e}");
+        let e = Header::parse(&meta("18446744073709551615", "3")).unwrap_err();
+        assert!(e.contains("more than a map may hold"), "{e}");
     }
 }

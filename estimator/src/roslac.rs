@@ -4,11 +4,10 @@
 //! 1. predict the pose with the odometry increment;
 //! 2. accumulate the sequence: the frames of the last `window_m` of odometry, each
 //!    placed relative to the current one by odometry (Eq. 12–14);
-//! 3. alternate (`alternations` times):
-//!    a. per-sensor calibration by mini-batch gradient descent with L2
-//!       regularisation on the window, given the pose (Eq. 15–17);
-//!    b. the pose by Gauss-Newton on the manifold, given the calibration
-//!       (Eq. 18–21);
+//! 3. alternate (`alternations` times) (a) per-sensor calibration by mini-batch
+//!    gradient descent with L2 regularisation on the window, given the pose
+//!    (Eq. 15–17), and (b) the pose by Gauss-Newton on the manifold, given the
+//!    calibration (Eq. 18–21);
 //! 4. the recursive least-squares post-filter of each sensor's θ over every frame
 //!    so far at its optimized pose (Eq. 22–25), in information form.
 //!
@@ -338,9 +337,8 @@ impl Roslac {
     /// optimized pose.
     fn post_filter(&mut self, readings: &[Option<Vector3<f64>>], degenerate: bool) {
         let pose = self.pose;
-        for i in 0..self.extrinsics.len() {
-            let Some(raw) = readings[i] else { continue };
-            let (r_m, p_m) = self.extrinsics[i];
+        for (i, (reading, &(r_m, p_m))) in readings.iter().zip(&self.extrinsics).enumerate() {
+            let Some(raw) = *reading else { continue };
             let s = Sample {
                 r_in_base: r_m,
                 p_in_base: p_m,

@@ -316,7 +316,37 @@ fn route_pictures(
         &shade,
     )?;
     pictures.push("route_information.png".to_string());
+    let excitation = calibration_picture(args, map, route, &poses)?;
+    pictures.push("calibration_excitation.png".to_string());
+    Ok(RouteSummary {
+        log: route.log.display().to_string(),
+        distance_m: travelled,
+        degenerate_fraction: degenerate as f64 / on_map as f64,
+        sensor: excitation.sensor,
+        uniform_field_eigenvalues: excitation.uniform_field_eigenvalues,
+        map_field_eigenvalues: excitation.map_field_eigenvalues,
+        uniform_field_unobservable: excitation.uniform_field_unobservable,
+        map_field_unobservable: excitation.map_field_unobservable,
+    })
+}
 
+/// What the calibration-excitation picture shows.
+struct Excitation {
+    sensor: String,
+    uniform_field_eigenvalues: Vec<f64>,
+    map_field_eigenvalues: Vec<f64>,
+    uniform_field_unobservable: Vec<String>,
+    map_field_unobservable: Vec<String>,
+}
+
+/// `calibration_excitation.png`: one sensor's calibration information along the
+/// route's poses, in a uniform field and in the map's.
+fn calibration_picture(
+    args: &Settings,
+    map: &estimator::map::GridMap,
+    route: &Route,
+    poses: &[Planar],
+) -> Result<Excitation> {
     // Calibration excitation of one sensor: the route's rotations in a uniform field
     // (the map's mean) against the map's own field. Readings are the environment
     // field in the sensor frame (an ideal sensor: θ's information barely depends
@@ -327,8 +357,8 @@ fn route_pictures(
         .fold(Vector3::zeros(), |a, v| a + Vector3::from(*v))
         / map.values_ut.len() as f64;
     let extrinsic = &route.extrinsics[args.sensor];
-    let uniform = calibration_along_route(map, extrinsic, route.z0, &poses, Some(mean));
-    let anomalous = calibration_along_route(map, extrinsic, route.z0, &poses, None);
+    let uniform = calibration_along_route(map, extrinsic, route.z0, poses, Some(mean));
+    let anomalous = calibration_along_route(map, extrinsic, route.z0, poses, None);
     let (u_values, _) = uniform.spectrum();
     let (a_values, _) = anomalous.spectrum();
     let describe = |info: &CalibrationInformation| -> Vec<String> {
@@ -372,11 +402,7 @@ fn route_pictures(
         1e-9,
         &notes,
     )?;
-    pictures.push("calibration_excitation.png".to_string());
-    Ok(RouteSummary {
-        log: route.log.display().to_string(),
-        distance_m: travelled,
-        degenerate_fraction: degenerate as f64 / on_map as f64,
+    Ok(Excitation {
         sensor,
         uniform_field_eigenvalues: u_values.to_vec(),
         map_field_eigenvalues: a_values.to_vec(),

@@ -55,7 +55,8 @@ impl Calibration {
     pub fn checked(c: Matrix3<f64>, b_ut: Vector3<f64>) -> Result<Self> {
         let svd = c.svd(false, false);
         let (max, min) = (svd.singular_values.max(), svd.singular_values.min());
-        if !(min > 0.0 && max / min < MAX_CONDITION) || !b_ut.iter().all(|v| v.is_finite()) {
+        let well_conditioned = min > 0.0 && max / min < MAX_CONDITION;
+        if !well_conditioned || !b_ut.iter().all(|v| v.is_finite()) {
             return Err(Error::Invalid {
                 path: None,
                 what: format!("calibration matrix C is singular or ill-conditioned: {c}"),

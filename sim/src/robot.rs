@@ -144,7 +144,10 @@ impl Robot {
                 )));
             }
             let axis = Vector3::from(joint.axis.xyz.0);
-            if (axis.normalize() - Vector3::y()).norm() > 1e-6 || !(radius_m > 0.0) {
+            if (axis.normalize() - Vector3::y()).norm() > 1e-6
+                || radius_m.is_nan()
+                || radius_m <= 0.0
+            {
                 return Err(invalid(format!(
                     "wheel joint '{}' must turn about +y with a positive radius",
                     joint.name

@@ -22,19 +22,11 @@ pub fn magsim(args: &[&str]) -> (bool, String, String) {
     )
 }
 
-pub fn warehouse() -> (sim::world::World, String) {
-    (
-        sim::world::World::warehouse(),
-        sim::world::WAREHOUSE_TOML.to_string(),
-    )
-}
-
 /// Generate a warehouse run into `dir/name`.
 pub fn generate(dir: &Path, name: &str, config: &RunConfig) -> (PathBuf, RunSummary) {
-    let (world, text) = warehouse();
-    let robot = sim::robot::Robot::scout_mini();
     let out = dir.join(name);
-    let summary = sim::run::generate(&world, &text, &robot, config, &out, &mut |_, _| {})
+    let summary = lab::recipe::Scene::warehouse()
+        .generate(config, &out)
         .expect("generation succeeds");
     (out, summary)
 }
