@@ -377,3 +377,37 @@ fn observability_writes_readable_pictures_and_refuses_bad_input() {
         "negative step refused: {err}"
     );
 }
+
+/// A route at 1e-9 m/s made `generate` run on with no end (it would have needed
+/// ~10¹¹ s of simulation); a run that cannot finish within `MAX_RUN_S` is now
+/// refused before any work, with the estimate in the message, and so is a
+/// `--duration` past it.
+#[test]
+fn a_run_that_cannot_finish_is_refused_up_front() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out.mcap");
+    let out_s = out.to_str().unwrap();
+    let slow = dir.path().join("slow.toml");
+    let text = std::fs::read_to_string(world_path()).unwrap();
+    assert!(text.contains("speed_mps = 1.0"));
+    std::fs::write(&slow, text.replace("speed_mps = 1.0", "speed_mps = 1e-9")).unwrap();
+    let started = std::time::Instant::now();
+    fails(
+        &[
+            "generate",
+            "--world",
+            slow.to_str().unwrap(),
+            "--out",
+            out_s,
+        ],
+        &["route 'aisles'", "to drive once", "at most 86400 s"],
+        &out,
+    );
+    fails(
+        &["generate", "--duration", "1e9", "--out", out_s],
+        &["1000000000 s is too long", "at most 86400 s"],
+        &out,
+    );
+    // Refused before the field or the physics are built (seconds, not hours).
+    assert!(started.elapsed().as_secs() < 30, "{:?}", started.elapsed());
+}

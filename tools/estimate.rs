@@ -34,6 +34,13 @@ pub fn run(args: EstimateArgs) -> Result<()> {
     let start_noise = config.start_noise;
     let outcome = estimate_files(&args.log, &args.map, args.precalibration.as_deref(), config)?;
     crate::warn_about_input(&args.log, &outcome.input);
+    for w in &outcome.run.warnings {
+        eprintln!(
+            "magsim: warning: {}: {}: {w}",
+            args.log.display(),
+            outcome.method
+        );
+    }
     write_estimate_log(
         &args.out,
         &outcome,

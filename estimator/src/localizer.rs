@@ -153,6 +153,10 @@ pub trait Localizer {
     fn name(&self) -> &'static str;
     /// One frame: the odometry pose at its instant and the raw readings (µT).
     fn step(&mut self, odom: Planar, readings_ut: &[Option<Vector3<f64>>]) -> Estimate;
+    /// What went wrong during the run that the user should know (none by default).
+    fn warnings(&self) -> Vec<String> {
+        Vec::new()
+    }
 }
 
 /// Result of driving a localizer over a log.
@@ -163,6 +167,8 @@ pub struct Run {
     pub frame_ms: Vec<f64>,
     /// Frames with missing readings (a sensor absent or not finite).
     pub skipped_readings: u64,
+    /// The localizer's warnings at the end of the run.
+    pub warnings: Vec<String>,
 }
 
 /// Odometry at `t` by linear interpolation (yaw unwrapped between samples).
@@ -197,6 +203,7 @@ pub fn drive(localizer: &mut dyn Localizer, input: &RobotInput) -> Run {
         run.t_ns.push(frame.t_ns);
         run.estimates.push(estimate);
     }
+    run.warnings = localizer.warnings();
     run
 }
 

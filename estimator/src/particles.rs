@@ -72,6 +72,10 @@ pub struct ParticleSet {
     since_update: (f64, f64, Planar),
     /// The current estimate: the weighted mean after an update, odometry in between.
     pub estimate: Planar,
+    /// Updates after which no particle had a finite, positive weight.
+    pub collapses: u64,
+    /// The last update collapsed.
+    collapsed: bool,
 }
 
 /// Normal(0, σ) for a σ that the settings guarantee is finite and ≥ 0.
@@ -99,6 +103,8 @@ impl ParticleSet {
             last_odom: None,
             since_update: (0.0, 0.0, Planar::default()),
             estimate: start,
+            collapses: 0,
+            collapsed: false,
             config,
         }
     }
@@ -155,15 +161,30 @@ impl ParticleSet {
     /// Add per-particle log-likelihoods; resample when the effective sample size
     /// falls below n/2. Returns the resampled indices, if it resampled, so a caller
     /// with per-particle state (RBPF) can follow.
+    ///
+    /// A likelihood that is not a number gives its particle zero weight. When no
+    /// particle keeps a weight (the set has collapsed), the update is dropped: the
+    /// weights are reset to uniform, the estimate stays where it was, and the
+    /// collapse is counted, so the filter never reports a NaN pose.
     pub fn reweight(&mut self, log_likelihoods: &[f64]) -> Option<Vec<usize>> {
         for (w, l) in self.log_weights.iter_mut().zip(log_likelihoods) {
-            *w += l;
+            *w = if l.is_nan() {
+                f64::NEG_INFINITY
+            } else {
+                *w + l
+            };
         }
         let max = self
             .log_weights
             .iter()
             .copied()
             .fold(f64::NEG_INFINITY, f64::max);
+        self.collapsed = !max.is_finite();
+        if self.collapsed {
+            self.collapses += 1;
+            self.log_weights.iter_mut().for_each(|w| *w = 0.0);
+            return None;
+        }
         for w in &mut self.log_weights {
             *w -= max;
         }
@@ -193,8 +214,19 @@ impl ParticleSet {
         picks
     }
 
-    /// The weighted mean pose (circular mean of the yaw); it becomes the estimate.
-    pub fn update_estimate(&mut self) {
+    /// After an update by `increment`: the weighted mean becomes the estimate, or,
+    /// if the update collapsed, the estimate follows odometry.
+    pub fn finish_update(&mut self, increment: &Planar) {
+        if self.collapsed {
+            self.estimate = self.estimate.compose(increment);
+        } else {
+            self.update_estimate();
+        }
+    }
+
+    /// The weighted mean pose (circular mean of the yaw); it becomes the estimate
+    /// (unless it is not finite).
+    fn update_estimate(&mut self) {
         let (mut x, mut y, mut s, mut c, mut total) = (0.0, 0.0, 0.0, 0.0, 0.0);
         for (p, w) in self.poses.iter().zip(self.relative_weights()) {
             x += w * p.x;
@@ -203,6 +235,59 @@ impl ParticleSet {
             c += w * p.yaw.cos();
             total += w;
         }
-        self.estimate = Planar::new(x / total, y / total, s.atan2(c));
+        let mean = Planar::new(x / total, y / total, s.atan2(c));
+        if mean.x.is_finite() && mean.y.is_finite() && mean.yaw.is_finite() {
+            self.estimate = mean;
+        }
+    }
+
+    /// What the user should know after a run.
+    pub fn warnings(&self) -> Vec<String> {
+        if self.collapses == 0 {
+            return Vec::new();
+        }
+        vec![format!(
+            "the particle set collapsed in {} updates (no particle kept a finite weight); those updates were dropped and the estimate kept its pose",
+            self.collapses
+        )]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A likelihood of NaN everywhere once made the weighted mean, and so the pose,
+    /// NaN.
+    #[test]
+    fn a_collapsed_set_keeps_its_pose_and_is_counted() {
+        let start = Planar::new(3.0, 4.0, 0.5);
+        let mut set = ParticleSet::new(
+            ParticleConfig {
+                particles: 200,
+                ..Default::default()
+            },
+            start,
+        );
+        set.predict(&Planar::new(0.1, 0.0, 0.0));
+        assert!(set.reweight(&vec![f64::NAN; 200]).is_none());
+        set.finish_update(&Planar::new(0.1, 0.0, 0.0));
+        assert_eq!(set.collapses, 1);
+        assert!(set.estimate.x.is_finite() && set.estimate.y.is_finite());
+        let odometry = start.compose(&Planar::new(0.1, 0.0, 0.0));
+        assert!(
+            (set.estimate.x - odometry.x).abs() < 1e-12
+                && (set.estimate.y - odometry.y).abs() < 1e-12,
+            "follows odometry: {:?}",
+            set.estimate
+        );
+        assert_eq!(set.warnings().len(), 1);
+        // A partial NaN only removes those particles.
+        let mut l = vec![0.0; 200];
+        l[..100].iter_mut().for_each(|v| *v = f64::NAN);
+        set.reweight(&l);
+        set.finish_update(&Planar::default());
+        assert_eq!(set.collapses, 1);
+        assert!(set.estimate.x.is_finite());
     }
 }

@@ -69,11 +69,15 @@ impl Localizer for ParticleFilter {
         "pf"
     }
 
+    fn warnings(&self) -> Vec<String> {
+        self.set.warnings()
+    }
+
     fn step(&mut self, odom: Planar, readings_ut: &[Option<Vector3<f64>>]) -> Estimate {
         if let Some(increment) = self.set.advance(odom) {
             self.set.predict(&increment);
             self.update(readings_ut);
-            self.set.update_estimate();
+            self.set.finish_update(&increment);
         }
         Estimate {
             pose: self.set.estimate,

@@ -148,11 +148,15 @@ impl Localizer for Rbpf {
         "rbpf"
     }
 
+    fn warnings(&self) -> Vec<String> {
+        self.set.warnings()
+    }
+
     fn step(&mut self, odom: Planar, readings_ut: &[Option<Vector3<f64>>]) -> Estimate {
         if let Some(increment) = self.set.advance(odom) {
             self.set.predict(&increment);
             self.update(readings_ut);
-            self.set.update_estimate();
+            self.set.finish_update(&increment);
             self.calibration = self.mean_calibration();
         }
         Estimate {

@@ -213,6 +213,7 @@ pub fn estimate(
         )),
     };
     let mut run = drive(localizer.as_mut(), &input);
+    run.warnings.extend(odometry_gaps(&input));
     if let Some(pre) = &config.precalibration {
         for e in &mut run.estimates {
             for (c, p) in e.calibration.iter_mut().zip(pre) {
@@ -226,6 +227,45 @@ pub fn estimate(
         input,
         start,
         z0,
+    })
+}
+
+/// A gap in odometry is longer than this many of the odometry's own median periods
+/// (a recorder that drops a message or two is not a gap; odometry that stops for
+/// seconds while readings go on is).
+const ODOMETRY_GAP_PERIODS: f64 = 10.0;
+
+/// Readings where odometry is missing: the estimate holds the last odometry pose
+/// there (the robot seems to stand still), so the user is told how much of the run
+/// that is.
+fn odometry_gaps(input: &RobotInput) -> Option<String> {
+    let odom = &input.odometry;
+    let mut periods: Vec<u64> = odom.windows(2).map(|w| w[1].t_ns - w[0].t_ns).collect();
+    if periods.is_empty() {
+        return None;
+    }
+    let mid = periods.len() / 2;
+    let median = *periods.select_nth_unstable(mid).1 as f64;
+    let gap_ns = (median * ODOMETRY_GAP_PERIODS).max(1.0);
+    let far = |t: u64| {
+        let i = odom.partition_point(|o| o.t_ns <= t);
+        let before = i.checked_sub(1).map(|k| t - odom[k].t_ns);
+        let after = odom.get(i).map(|o| o.t_ns - t);
+        // Inside a gap: the samples either side are more than a gap apart.
+        match (before, after) {
+            (Some(b), Some(a)) => (a + b) as f64 > gap_ns,
+            (Some(b), None) => b as f64 > gap_ns,
+            (None, Some(a)) => a as f64 > gap_ns,
+            (None, None) => true,
+        }
+    };
+    let frames = input.frames.iter().filter(|f| far(f.t_ns)).count();
+    (frames > 0).then(|| {
+        format!(
+            "{frames} of {} frames fall in gaps of the odometry (no /odom for more than {:.2} s): the estimate holds the last odometry pose there",
+            input.frames.len(),
+            gap_ns * 1e-9
+        )
     })
 }
 
@@ -277,4 +317,56 @@ pub fn estimate_files(
         },
         other => other,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::log::{Frame, OdomSample, ReadReport};
+
+    /// An unknown method name once fell through to RoSLAC.
+    #[test]
+    fn an_unknown_method_is_refused() {
+        let e = "ekf".parse::<Method>().unwrap_err().to_string();
+        assert!(
+            e.contains("unknown method 'ekf'") && e.contains("roslac"),
+            "{e}"
+        );
+        for m in Method::ALL {
+            assert_eq!(m.name().parse::<Method>().unwrap(), m);
+        }
+    }
+
+    /// Readings with no odometry for minutes were used silently with a robot that
+    /// seemed to stand still.
+    #[test]
+    fn readings_without_odometry_are_counted() {
+        let odom = |t_s: f64| OdomSample {
+            t_ns: (t_s * 1e9) as u64,
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+        };
+        let input = |odometry: Vec<OdomSample>| RobotInput {
+            sensors: Vec::new(),
+            frames: (0..1000)
+                .map(|k| Frame {
+                    t_ns: k * 10_000_000,
+                    readings_ut: Vec::new(),
+                })
+                .collect(),
+            odometry,
+            report: ReadReport::default(),
+            non_finite: 0,
+        };
+        // 50 Hz odometry for the first 4 s of 10 s of readings: the gap is ten
+        // periods (0.2 s) past the last sample at 3.98 s, so frames from 4.19 s on.
+        let stops = input((0..200).map(|k| odom(k as f64 * 0.02)).collect());
+        let w = odometry_gaps(&stops).expect("a warning");
+        assert!(w.starts_with("581 of 1000 frames"), "{w}");
+        // One dropped message is not a gap.
+        let mut steady: Vec<OdomSample> = (0..500).map(|k| odom(k as f64 * 0.02)).collect();
+        steady.remove(100);
+        assert_eq!(odometry_gaps(&input(steady)), None);
+    }
 }

@@ -101,6 +101,10 @@ const LIMIT_LAPS: f64 = 3.0;
 const LIMIT_MARGIN_S: f64 = 60.0;
 /// Slack when comparing the simulated time, a sum of steps, with a duration, s.
 const DURATION_SLACK_S: f64 = 1e-9;
+/// The most a run may simulate, s (24 h): about 7 GB of log, and 4–7 minutes of
+/// generation at the generator's 200–400× real time. A longer run, whether asked
+/// for or implied by a route too slow to finish, is refused before any work.
+pub const MAX_RUN_S: f64 = 86_400.0;
 /// Frames the physics thread may run ahead of the sensor stage.
 const FRAME_QUEUE: usize = 512;
 /// The tile prefetch samples the route every this many metres, on the route and
@@ -127,17 +131,19 @@ pub fn generate(
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(config.seed);
     let distortions = config.distortion.resolve(robot.sensors.len(), &mut rng)?;
 
-    // The building's field; the robot in physics at the route's start, settled.
-    let dipoles = crate::steel::world_dipoles(world);
-    let field = crate::steel::world_field(world, &dipoles);
+    // How long the run lasts: refused up front if it could not finish.
     let follower = Follower::new(
         route,
         FollowerConfig::default(),
         config.duration_s.is_some(),
     );
     let physics_config = PhysicsConfig::default();
+    let schedule = Schedule::new(config, physics_config.dt, &follower, route)?;
+
+    // The building's field; the robot in physics at the route's start, settled.
+    let dipoles = crate::steel::world_dipoles(world);
+    let field = crate::steel::world_field(world, &dipoles);
     let mut physics = Physics::new(world, robot, follower.start_pose(), physics_config)?;
-    let schedule = Schedule::new(config, physics_config.dt, &follower, route);
     for _ in 0..schedule.steps_in(SETTLE_S) {
         physics.step();
     }
@@ -237,9 +243,31 @@ struct Schedule {
 }
 
 impl Schedule {
-    fn new(config: &RunConfig, dt_s: f64, follower: &Follower, route: &Route) -> Self {
+    /// The schedule of a run, or an error saying how long it would take when that
+    /// is more than [`MAX_RUN_S`].
+    fn new(config: &RunConfig, dt_s: f64, follower: &Follower, route: &Route) -> Result<Self> {
         let lap_s = follower.lap_length_m() / route.speed_mps;
-        Self {
+        let too_long = |what: String| Error::Invalid {
+            what: format!(
+                "{what}; a run may simulate at most {MAX_RUN_S} s ({} h)",
+                MAX_RUN_S / 3600.0
+            ),
+        };
+        match config.duration_s {
+            Some(d) if d > MAX_RUN_S => {
+                return Err(too_long(format!("a duration of {d} s is too long")));
+            }
+            None if !(lap_s * LIMIT_LAPS + LIMIT_MARGIN_S <= MAX_RUN_S) => {
+                return Err(too_long(format!(
+                    "route '{}' ({:.0} m at {} m/s) takes {lap_s:.3e} s to drive once",
+                    route.name,
+                    follower.lap_length_m(),
+                    route.speed_mps
+                )));
+            }
+            _ => {}
+        }
+        Ok(Self {
             dt_s,
             duration_s: config.duration_s,
             total_s: config
@@ -249,7 +277,7 @@ impl Schedule {
                 .duration_s
                 .unwrap_or(lap_s * LIMIT_LAPS + LIMIT_MARGIN_S),
             odom_every: config.odom_every,
-        }
+        })
     }
 
     /// Simulated time at a step, s.
