@@ -147,15 +147,7 @@ impl RobotInput {
     pub fn extrinsics(&self) -> Vec<crate::sensor_model::Extrinsic> {
         self.sensors
             .iter()
-            .map(|s| {
-                (
-                    s.base_from_sensor
-                        .rotation
-                        .to_rotation_matrix()
-                        .into_inner(),
-                    s.base_from_sensor.translation.vector,
-                )
-            })
+            .map(|s| crate::sensor_model::extrinsic_of(&s.base_from_sensor))
             .collect()
     }
 }

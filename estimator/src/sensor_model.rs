@@ -58,6 +58,14 @@ pub fn predict(
     }
 }
 
+/// A mounting `base_from_sensor` in the form the model takes.
+pub fn extrinsic_of(base_from_sensor: &Isometry3<f64>) -> Extrinsic {
+    (
+        base_from_sensor.rotation.to_rotation_matrix().into_inner(),
+        base_from_sensor.translation.vector,
+    )
+}
+
 /// The map's field in the sensor frame at a planar base pose, and the map's σ there,
 /// without the Jacobian (the particle filters' likelihood needs no derivative).
 pub fn field_only(

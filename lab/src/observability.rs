@@ -417,15 +417,7 @@ pub fn robot_extrinsics(robot: &sim::robot::Robot) -> (Vec<Extrinsic>, f64) {
     let extrinsics = robot
         .sensors
         .iter()
-        .map(|s| {
-            (
-                s.base_from_sensor
-                    .rotation
-                    .to_rotation_matrix()
-                    .into_inner(),
-                s.base_from_sensor.translation.vector,
-            )
-        })
+        .map(|s| estimator::sensor_model::extrinsic_of(&s.base_from_sensor))
         .collect();
     (extrinsics, robot.wheel_radius_m)
 }
