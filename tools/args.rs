@@ -3,6 +3,9 @@
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
+use lab::dataset::Shard;
+
+use crate::dataset::{parse_jobs, parse_shard};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -38,7 +41,7 @@ pub enum Command {
     /// map, run, every method, the comparison table, pictures and a Foxglove view.
     Demo(DemoArgs),
     /// Generate a dataset: one log per run of a spec, and a manifest.
-    Dataset(crate::dataset::DatasetArgs),
+    Dataset(DatasetArgs),
 }
 
 #[derive(Args, Debug)]
@@ -235,4 +238,56 @@ pub struct DemoArgs {
     /// World file. Default: the embedded warehouse.
     #[arg(long)]
     pub world: Option<PathBuf>,
+}
+
+/// `magsim dataset --spec FILE --out DIR …`, or `magsim dataset merge …`.
+#[derive(Args, Debug)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+pub struct DatasetArgs {
+    #[command(subcommand)]
+    pub command: Option<DatasetCommand>,
+    #[command(flatten)]
+    pub generate: GenerateDatasetArgs,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum DatasetCommand {
+    /// Join shard manifests into the full manifest (the bytes an unsharded run writes).
+    Merge(MergeArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct GenerateDatasetArgs {
+    /// Dataset spec (TOML); see docs/datasets.md.
+    #[arg(long, required = true)]
+    pub spec: Option<PathBuf>,
+    /// Output folder (created if missing): one .mcap per run and the manifest.
+    #[arg(long, required_unless_present = "list")]
+    pub out: Option<PathBuf>,
+    /// Runs generated at once. Default: the available parallelism.
+    #[arg(long, value_parser = parse_jobs)]
+    pub jobs: Option<usize>,
+    /// Only the runs with index % N == I − 1 (I is 1-based, 1 ≤ I ≤ N); the manifest
+    /// is then manifest-shard-I-of-N.json.
+    #[arg(long, value_name = "I/N", value_parser = parse_shard)]
+    pub shard: Option<Shard>,
+    /// Print the ids of the (shard's) runs, one a line, and write nothing.
+    #[arg(long)]
+    pub list: bool,
+    /// No line per finished run.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct MergeArgs {
+    /// The merged manifest to write, e.g. DIR/manifest.json.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Re-hash every run's file (beside --out, or else beside its shard manifest).
+    #[arg(long)]
+    pub check: bool,
+    /// The shard manifests (manifest-shard-I-of-N.json), one per shard.
+    #[arg(required = true, value_name = "SHARD_MANIFEST")]
+    pub manifests: Vec<PathBuf>,
 }

@@ -41,22 +41,10 @@ fn main() -> std::process::ExitCode {
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("magsim: error: {}", one_line(&e));
+            eprintln!("magsim: error: {}", lab::error::one_line(e.as_ref()));
             std::process::ExitCode::FAILURE
         }
     }
-}
-
-/// An error and its causes on one line, outermost first, without causes whose text
-/// an outer message already contains.
-pub fn one_line(e: &anyhow::Error) -> String {
-    let mut out: Vec<String> = Vec::new();
-    for c in e.chain().map(|c| c.to_string()) {
-        if !out.iter().any(|o| o.contains(c.as_str())) {
-            out.push(c);
-        }
-    }
-    out.join(": ")
 }
 
 /// Warn (once each) about what reading a log skipped or could not read.

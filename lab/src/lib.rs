@@ -7,13 +7,15 @@
 //!     compare::compare ─> every estimator::session::Method on raw and p-cal input
 //!                        ─> estimator::score ─> rows, the paper's tables
 //!     demo::run ─> the same on one run, with plot, observability pictures and view
-//!     dataset ─> one generated log per run of a spec, with a manifest
+//!     dataset::generate ─> one generated log per run of a spec, with a manifest;
+//!     dataset::merge ─> shards' manifests into one
 //! truth_map ─> a map of the world's true field
 //! ```
 //!
 //! Settings are plain structs; the program (`tools/`) turns its arguments into them.
 
 pub mod compare;
+pub mod dataset;
 pub mod demo;
 pub mod error;
 pub mod observability;

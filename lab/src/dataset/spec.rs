@@ -5,12 +5,13 @@ use std::collections::BTreeSet;
 use std::ops::Range;
 use std::path::Path;
 
-use anyhow::{bail, ensure, Context, Result};
 use serde::Deserialize;
 use sha2::{Digest, Sha256};
 use toml::Spanned;
 
 use sim::sensors::DistortionSpec;
+
+use crate::error::{Error, Result};
 
 /// The spec file as written.
 #[derive(Deserialize)]
@@ -110,17 +111,17 @@ impl Run<'_> {
 }
 
 /// `path:line: message`, the way sim reports file errors.
-fn spec_error(path: &Path, text: &str, span: Option<Range<usize>>, message: &str) -> anyhow::Error {
-    match span {
-        Some(span) => {
-            let line = text.as_bytes()[..span.start.min(text.len())]
+fn spec_error(path: &Path, text: &str, span: Option<Range<usize>>, message: &str) -> Error {
+    Error::Input {
+        path: path.into(),
+        line: span.map(|span| {
+            text.as_bytes()[..span.start.min(text.len())]
                 .iter()
                 .filter(|&&c| c == b'\n')
                 .count()
-                + 1;
-            anyhow::anyhow!("{}:{line}: {message}", path.display())
-        }
-        None => anyhow::anyhow!("{}: {message}", path.display()),
+                + 1
+        }),
+        message: message.into(),
     }
 }
 
@@ -154,10 +155,9 @@ fn file_safe(s: &str) -> String {
 
 impl Spec {
     pub fn from_file(path: &Path, sensors: usize) -> Result<Self> {
-        let bytes =
-            std::fs::read(path).with_context(|| format!("cannot read spec {}", path.display()))?;
-        let text = String::from_utf8(bytes)
-            .map_err(|_| anyhow::anyhow!("{}: not UTF-8 text", path.display()))?;
+        let bytes = std::fs::read(path).map_err(Error::file("read spec", path))?;
+        let text =
+            String::from_utf8(bytes).map_err(|_| spec_error(path, "", None, "not UTF-8 text"))?;
         let parsed: SpecFile = toml::from_str(&text)
             .map_err(|e| spec_error(path, &text, e.span(), e.message().trim()))?;
         let dir = path.parent().unwrap_or(Path::new(""));
@@ -169,26 +169,24 @@ impl Spec {
             list: &'a Spanned<Vec<Spanned<T>>>,
             what: &str,
             key: impl Fn(&T) -> K,
-            err: &dyn Fn(Range<usize>, String) -> anyhow::Error,
+            err: &dyn Fn(Range<usize>, String) -> Error,
         ) -> Result<&'a [Spanned<T>]> {
-            ensure!(
-                !list.get_ref().is_empty(),
-                err(list.span(), format!("{what}: empty list"))
-            );
+            if !(!list.get_ref().is_empty()) {
+                return Err(err(list.span(), format!("{what}: empty list")));
+            }
             if let Some(dup) = first_duplicate(list.get_ref(), |v| key(v.get_ref())) {
-                bail!(err(
+                return Err(err(
                     dup.span(),
-                    format!("{what}: '{}' appears twice", key(dup.get_ref()))
+                    format!("{what}: '{}' appears twice", key(dup.get_ref())),
                 ));
             }
             Ok(list.get_ref())
         }
 
         let name = parsed.name.get_ref().trim().to_string();
-        ensure!(
-            !name.is_empty(),
-            err(parsed.name.span(), "name: empty".into())
-        );
+        if !(!name.is_empty()) {
+            return Err(err(parsed.name.span(), "name: empty".into()));
+        }
 
         let mut worlds = Vec::new();
         for entry in checked(&parsed.worlds, "worlds", |s: &String| s.clone(), &err)? {
@@ -220,14 +218,14 @@ impl Spec {
                 }
             };
             if let Some(other) = worlds.iter().find(|w: &&SpecWorld| w.label == world.label) {
-                bail!(err(
+                return Err(err(
                     entry.span(),
                     format!(
                         "worlds: '{}' and '{}' would both be called '{}' in run ids",
                         other.file.as_deref().unwrap_or("warehouse"),
                         entry.get_ref(),
                         world.label
-                    )
+                    ),
                 ));
             }
             worlds.push(world);
@@ -257,31 +255,28 @@ impl Spec {
 
         let seeds: Vec<u64> = match parsed.seeds.get_ref() {
             Seeds::List(list) => {
-                ensure!(
-                    !list.is_empty(),
-                    err(parsed.seeds.span(), "seeds: empty list".into())
-                );
+                if !(!list.is_empty()) {
+                    return Err(err(parsed.seeds.span(), "seeds: empty list".into()));
+                }
                 if let Some(dup) = first_duplicate(list, |&s| s) {
-                    bail!(err(
+                    return Err(err(
                         parsed.seeds.span(),
-                        format!("seeds: {dup} appears twice")
+                        format!("seeds: {dup} appears twice"),
                     ));
                 }
                 list.clone()
             }
             Seeds::Range(SeedRange { first, count }) => {
                 let span = parsed.seeds.span();
-                ensure!(
-                    *count >= 1,
-                    err(span, "seeds: count must be at least 1".into())
-                );
-                ensure!(
-                    *count as u128 <= MAX_RUNS as u128,
-                    err(
+                if !(*count >= 1) {
+                    return Err(err(span, "seeds: count must be at least 1".into()));
+                }
+                if !(*count as u128 <= MAX_RUNS as u128) {
+                    return Err(err(
                         span.clone(),
-                        format!("seeds: count {count} is more than {MAX_RUNS} runs")
-                    )
-                );
+                        format!("seeds: count {count} is more than {MAX_RUNS} runs"),
+                    ));
+                }
                 let last = first.checked_add(count - 1).ok_or_else(|| {
                     err(
                         span,
@@ -328,12 +323,12 @@ impl Spec {
                 }
             };
             if let Some(other) = distortions.iter().find(|o| o.label == d.label) {
-                bail!(err(
+                return Err(err(
                     entry.span(),
                     format!(
                         "distortions: '{}' and '{}' would both be called '{}' in run ids",
                         other.entry, d.entry, d.label
-                    )
+                    ),
                 ));
             }
             distortions.push(d);
@@ -343,29 +338,27 @@ impl Spec {
         let noise_list = parsed.noise_ut.as_ref().unwrap_or(&default_noise);
         let noise_ut = checked(noise_list, "noise_ut", |v: &f64| OrdF64::of(*v), &err)?;
         for v in noise_ut {
-            ensure!(
-                v.get_ref().is_finite() && *v.get_ref() >= 0.0,
-                err(
+            if !(v.get_ref().is_finite() && *v.get_ref() >= 0.0) {
+                return Err(err(
                     v.span(),
-                    format!("noise_ut: σ must be finite and ≥ 0 µT, got {}", v.get_ref())
-                )
-            );
+                    format!("noise_ut: σ must be finite and ≥ 0 µT, got {}", v.get_ref()),
+                ));
+            }
         }
         let durations_s = match &parsed.duration_s {
             None => vec![None],
             Some(list) => {
                 let list = checked(list, "duration_s", |v: &f64| OrdF64::of(*v), &err)?;
                 for v in list {
-                    ensure!(
-                        v.get_ref().is_finite() && *v.get_ref() > 0.0,
-                        err(
+                    if !(v.get_ref().is_finite() && *v.get_ref() > 0.0) {
+                        return Err(err(
                             v.span(),
                             format!(
                                 "duration_s: must be a positive number of seconds, got {}",
                                 v.get_ref()
-                            )
-                        )
-                    );
+                            ),
+                        ));
+                    }
                 }
                 list.iter().map(|v| Some(*v.get_ref())).collect()
             }
@@ -393,14 +386,22 @@ impl Spec {
         .iter()
         .try_fold(1usize, |acc, &n| acc.checked_mul(n))
         .filter(|&n| n <= MAX_RUNS);
-        ensure!(
-            count.is_some(),
-            "{}: more than {MAX_RUNS} runs; is a list or count mistyped?",
-            path.display()
-        );
+        if count.is_none() {
+            return Err(spec_error(
+                path,
+                &text,
+                None,
+                &format!("more than {MAX_RUNS} runs; is a list or count mistyped?"),
+            ));
+        }
         let runs = spec.runs();
         if let Some(dup) = first_duplicate(&runs, |r| r.id.clone()) {
-            bail!("{}: two runs would be called '{}'", path.display(), dup.id);
+            return Err(spec_error(
+                path,
+                &text,
+                None,
+                &format!("two runs would be called '{}'", dup.id),
+            ));
         }
         Ok(spec)
     }

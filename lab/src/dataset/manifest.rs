@@ -3,12 +3,12 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
-use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use super::spec::Run;
-use super::Shard;
+use super::{Shard, MAGSIM_VERSION};
+use crate::error::{Error, Result};
 
 /// `manifest.json`, or `manifest-shard-I-of-N.json`: the finished runs in run-list
 /// order. Nothing in it depends on the machine, the clock or the output folder.
@@ -136,32 +136,26 @@ pub fn manifest_name(shard: Option<Shard>) -> String {
 }
 
 pub fn read_manifest(path: &Path) -> Result<Manifest> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("cannot read manifest {}", path.display()))?;
-    serde_json::from_str(&text).map_err(|e| {
-        anyhow::anyhow!(
-            "{}:{}: not a dataset manifest: {e}",
-            path.display(),
-            e.line()
-        )
+    let text = std::fs::read_to_string(path).map_err(Error::file("read manifest", path))?;
+    serde_json::from_str(&text).map_err(|e| Error::Input {
+        path: path.into(),
+        line: Some(e.line()),
+        message: format!("not a dataset manifest: {e}"),
     })
 }
 
-/// Pretty JSON, temporary file + rename: a reader never sees half a manifest.
+/// Pretty JSON, synced temporary file + rename: a reader never sees half a manifest.
 pub fn write_manifest(path: &Path, manifest: &Manifest) -> Result<()> {
-    let mut text = serde_json::to_string_pretty(manifest).context("manifest serializes")?;
+    let mut text = serde_json::to_string_pretty(manifest)
+        .map_err(|e| Error::invalid(format!("manifest serializes: {e}")))?;
     text.push('\n');
-    let tmp = magsim_msgs::atomic::temporary_path(path);
-    let write = || -> std::io::Result<()> {
-        use std::io::Write;
-        let mut file = std::fs::File::create(&tmp)?;
-        file.write_all(text.as_bytes())?;
-        file.sync_all()?;
-        std::fs::rename(&tmp, path)
-    };
-    write().map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        anyhow::anyhow!("cannot write manifest {}: {e}", path.display())
+    magsim_msgs::atomic::write_atomic(path, text.as_bytes()).map_err(|e| match e {
+        magsim_msgs::Error::Io { path, source } => Error::File {
+            what: "write manifest",
+            path,
+            source,
+        },
+        other => Error::Files(other),
     })
 }
 
@@ -174,8 +168,9 @@ pub fn hash_file(path: &Path) -> std::io::Result<(String, u64)> {
 }
 
 /// Entries of every manifest in `dir` (the full one and any shard's) written by this
-/// magsim version, by run id: the runs that may already be done.
-pub fn entries_on_disk(dir: &Path) -> BTreeMap<String, RunEntry> {
+/// magsim version, by run id: the runs that may already be done. A manifest that
+/// cannot be read is skipped with a warning line.
+pub fn entries_on_disk(dir: &Path, warn: &dyn Fn(&str)) -> BTreeMap<String, RunEntry> {
     let mut found = BTreeMap::new();
     let Ok(listing) = std::fs::read_dir(dir) else {
         return found;
@@ -190,13 +185,13 @@ pub fn entries_on_disk(dir: &Path) -> BTreeMap<String, RunEntry> {
     names.sort();
     for name in names {
         match read_manifest(&dir.join(&name)) {
-            Ok(m) if m.magsim_version == env!("CARGO_PKG_VERSION") => {
+            Ok(m) if m.magsim_version == MAGSIM_VERSION => {
                 for e in m.runs {
                     found.entry(e.id.clone()).or_insert(e);
                 }
             }
             Ok(_) => {} // another version's runs may differ: redo them
-            Err(e) => eprintln!("magsim: warning: ignoring {name}: {e:#}"),
+            Err(e) => warn(&format!("magsim: warning: ignoring {name}: {e}")),
         }
     }
     found
