@@ -3,13 +3,14 @@
 
 use std::collections::BTreeSet;
 use std::ops::Range;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 use sha2::{Digest, Sha256};
 use toml::Spanned;
 
 use sim::sensors::DistortionSpec;
+use sim::world::World;
 
 use crate::error::{Error, Result};
 
@@ -110,18 +111,55 @@ impl Run<'_> {
     }
 }
 
-/// `path:line: message`, the way sim reports file errors.
-fn spec_error(path: &Path, text: &str, span: Option<Range<usize>>, message: &str) -> Error {
-    Error::Input {
-        path: path.into(),
-        line: span.map(|span| {
-            text.as_bytes()[..span.start.min(text.len())]
-                .iter()
-                .filter(|&&c| c == b'\n')
-                .count()
-                + 1
-        }),
-        message: message.into(),
+/// The spec file being read: where its errors point, where its files are.
+struct Source<'a> {
+    path: &'a Path,
+    text: &'a str,
+}
+
+impl Source<'_> {
+    /// `path:line: message`, the way sim reports file errors; `span: None` for the
+    /// spec as a whole (`path: message`).
+    fn error(&self, span: Option<Range<usize>>, message: impl Into<String>) -> Error {
+        Error::Input {
+            path: self.path.into(),
+            line: span.map(|span| {
+                self.text.as_bytes()[..span.start.min(self.text.len())]
+                    .iter()
+                    .filter(|&&c| c == b'\n')
+                    .count()
+                    + 1
+            }),
+            message: message.into(),
+        }
+    }
+
+    fn error_at(&self, span: Range<usize>, message: impl Into<String>) -> Error {
+        self.error(Some(span), message)
+    }
+
+    /// A file the spec names: relative to the spec's folder.
+    fn beside(&self, entry: &str) -> PathBuf {
+        self.path.parent().unwrap_or(Path::new("")).join(entry)
+    }
+
+    /// A list that must not be empty or repeat an entry.
+    fn checked<'l, T, K: Ord + std::fmt::Display>(
+        &self,
+        list: &'l Spanned<Vec<Spanned<T>>>,
+        what: &str,
+        key: impl Fn(&T) -> K,
+    ) -> Result<&'l [Spanned<T>]> {
+        if list.get_ref().is_empty() {
+            return Err(self.error_at(list.span(), format!("{what}: empty list")));
+        }
+        if let Some(dup) = first_duplicate(list.get_ref(), |v| key(v.get_ref())) {
+            return Err(self.error_at(
+                dup.span(),
+                format!("{what}: '{}' appears twice", key(dup.get_ref())),
+            ));
+        }
+        Ok(list.get_ref())
     }
 }
 
@@ -153,257 +191,78 @@ fn file_safe(s: &str) -> String {
     out
 }
 
+/// In run ids: a file's stem, made file-safe.
+fn stem_label(file: &Path) -> String {
+    let stem = file.file_stem().map(|s| s.to_string_lossy().into_owned());
+    file_safe(&stem.unwrap_or_default())
+}
+
 impl Spec {
+    /// Read and validate a spec; `sensors` is the robot's magnetometer count (a
+    /// distortion file must calibrate each).
     pub fn from_file(path: &Path, sensors: usize) -> Result<Self> {
         let bytes = std::fs::read(path).map_err(Error::file("read spec", path))?;
-        let text =
-            String::from_utf8(bytes).map_err(|_| spec_error(path, "", None, "not UTF-8 text"))?;
-        let parsed: SpecFile = toml::from_str(&text)
-            .map_err(|e| spec_error(path, &text, e.span(), e.message().trim()))?;
-        let dir = path.parent().unwrap_or(Path::new(""));
-        let err =
-            |span: Range<usize>, message: String| spec_error(path, &text, Some(span), &message);
+        let text = String::from_utf8(bytes)
+            .map_err(|_| Source { path, text: "" }.error(None, "not UTF-8 text"))?;
+        Self::from_str(&text, path, sensors)
+    }
 
-        /// A list that must not be empty or repeat an entry.
-        fn checked<'a, T, K: Ord + std::fmt::Display>(
-            list: &'a Spanned<Vec<Spanned<T>>>,
-            what: &str,
-            key: impl Fn(&T) -> K,
-            err: &dyn Fn(Range<usize>, String) -> Error,
-        ) -> Result<&'a [Spanned<T>]> {
-            if !(!list.get_ref().is_empty()) {
-                return Err(err(list.span(), format!("{what}: empty list")));
-            }
-            if let Some(dup) = first_duplicate(list.get_ref(), |v| key(v.get_ref())) {
-                return Err(err(
-                    dup.span(),
-                    format!("{what}: '{}' appears twice", key(dup.get_ref())),
-                ));
-            }
-            Ok(list.get_ref())
-        }
+    /// A spec's `text`, read from `path` (which errors name and relative world and
+    /// distortion files are found beside).
+    pub fn from_str(text: &str, path: &Path, sensors: usize) -> Result<Self> {
+        let src = Source { path, text };
+        let parsed: SpecFile =
+            toml::from_str(text).map_err(|e| src.error(e.span(), e.message().trim()))?;
+        Self::from_parsed(&parsed, &src, sensors)
+    }
 
+    /// Every key checked in the file's order, then the run list as a whole.
+    fn from_parsed(parsed: &SpecFile, src: &Source, sensors: usize) -> Result<Self> {
         let name = parsed.name.get_ref().trim().to_string();
-        if !(!name.is_empty()) {
-            return Err(err(parsed.name.span(), "name: empty".into()));
+        if name.is_empty() {
+            return Err(src.error_at(parsed.name.span(), "name: empty"));
         }
-
-        let mut worlds = Vec::new();
-        for entry in checked(&parsed.worlds, "worlds", |s: &String| s.clone(), &err)? {
-            let world = if entry.get_ref() == "warehouse" {
-                SpecWorld {
-                    label: "warehouse".into(),
-                    file: None,
-                    world: sim::world::World::warehouse(),
-                    text: sim::world::WAREHOUSE_TOML.into(),
-                    sha256: sha256_hex(sim::world::WAREHOUSE_TOML.as_bytes()),
-                }
-            } else {
-                let file = dir.join(entry.get_ref());
-                let text = std::fs::read_to_string(&file).map_err(|e| {
-                    err(
-                        entry.span(),
-                        format!("cannot read world file {}: {e}", file.display()),
-                    )
-                })?;
-                let world = sim::world::World::from_str(&text)
-                    .map_err(|e| err(entry.span(), e.in_file(&file).to_string()))?;
-                let stem = file.file_stem().map(|s| s.to_string_lossy().into_owned());
-                SpecWorld {
-                    label: file_safe(&stem.unwrap_or_default()),
-                    file: Some(entry.get_ref().clone()),
-                    sha256: sha256_hex(text.as_bytes()),
-                    world,
-                    text,
-                }
-            };
-            if let Some(other) = worlds.iter().find(|w: &&SpecWorld| w.label == world.label) {
-                return Err(err(
-                    entry.span(),
-                    format!(
-                        "worlds: '{}' and '{}' would both be called '{}' in run ids",
-                        other.file.as_deref().unwrap_or("warehouse"),
-                        entry.get_ref(),
-                        world.label
-                    ),
-                ));
-            }
-            worlds.push(world);
-        }
-
-        let routes = match &parsed.routes {
-            None => {
-                for w in &worlds {
-                    w.world
-                        .default_route()
-                        .map_err(|e| err(parsed.worlds.span(), format!("{}: {e}", w.label)))?;
-                }
-                None
-            }
-            Some(list) => {
-                let routes = checked(list, "routes", |s: &String| s.clone(), &err)?;
-                for route in routes {
-                    for w in &worlds {
-                        w.world
-                            .route(route.get_ref())
-                            .map_err(|e| err(route.span(), format!("world '{}': {e}", w.label)))?;
-                    }
-                }
-                Some(routes.iter().map(|r| r.get_ref().clone()).collect())
-            }
-        };
-
-        let seeds: Vec<u64> = match parsed.seeds.get_ref() {
-            Seeds::List(list) => {
-                if !(!list.is_empty()) {
-                    return Err(err(parsed.seeds.span(), "seeds: empty list".into()));
-                }
-                if let Some(dup) = first_duplicate(list, |&s| s) {
-                    return Err(err(
-                        parsed.seeds.span(),
-                        format!("seeds: {dup} appears twice"),
-                    ));
-                }
-                list.clone()
-            }
-            Seeds::Range(SeedRange { first, count }) => {
-                let span = parsed.seeds.span();
-                if !(*count >= 1) {
-                    return Err(err(span, "seeds: count must be at least 1".into()));
-                }
-                if !(*count as u128 <= MAX_RUNS as u128) {
-                    return Err(err(
-                        span.clone(),
-                        format!("seeds: count {count} is more than {MAX_RUNS} runs"),
-                    ));
-                }
-                let last = first.checked_add(count - 1).ok_or_else(|| {
-                    err(
-                        span,
-                        format!("seeds: {first} + {count} passes the largest seed"),
-                    )
-                })?;
-                (*first..=last).collect()
-            }
-        };
-
-        let default_distortions = Spanned::new(0..0, vec![Spanned::new(0..0, "default".into())]);
-        let mut distortions: Vec<SpecDistortion> = Vec::new();
-        for entry in checked(
-            parsed.distortions.as_ref().unwrap_or(&default_distortions),
-            "distortions",
-            |s: &String| s.clone(),
-            &err,
-        )? {
-            let d = match entry.get_ref().as_str() {
-                builtin @ ("default" | "random" | "identity") => SpecDistortion {
-                    label: builtin.into(),
-                    entry: builtin.into(),
-                    spec: builtin.parse().unwrap_or(DistortionSpec::Default),
-                    sha256: None,
-                },
-                file_entry => {
-                    let file = dir.join(file_entry);
-                    let bytes = std::fs::read(&file).map_err(|e| {
-                        err(
-                            entry.span(),
-                            format!("cannot read distortion file {}: {e}", file.display()),
-                        )
-                    })?;
-                    let frames: Vec<String> = (0..sensors).map(magsim_msgs::mag_frame).collect();
-                    magsim_msgs::calibration::read_file(&file, &frames)
-                        .map_err(|e| err(entry.span(), e.to_string()))?;
-                    let stem = file.file_stem().map(|s| s.to_string_lossy().into_owned());
-                    SpecDistortion {
-                        label: file_safe(&stem.unwrap_or_default()),
-                        entry: file_entry.into(),
-                        spec: DistortionSpec::File(file),
-                        sha256: Some(sha256_hex(&bytes)),
-                    }
-                }
-            };
-            if let Some(other) = distortions.iter().find(|o| o.label == d.label) {
-                return Err(err(
-                    entry.span(),
-                    format!(
-                        "distortions: '{}' and '{}' would both be called '{}' in run ids",
-                        other.entry, d.entry, d.label
-                    ),
-                ));
-            }
-            distortions.push(d);
-        }
-
-        let default_noise = Spanned::new(0..0, vec![Spanned::new(0..0, 0.2)]);
-        let noise_list = parsed.noise_ut.as_ref().unwrap_or(&default_noise);
-        let noise_ut = checked(noise_list, "noise_ut", |v: &f64| OrdF64::of(*v), &err)?;
-        for v in noise_ut {
-            if !(v.get_ref().is_finite() && *v.get_ref() >= 0.0) {
-                return Err(err(
-                    v.span(),
-                    format!("noise_ut: σ must be finite and ≥ 0 µT, got {}", v.get_ref()),
-                ));
-            }
-        }
-        let durations_s = match &parsed.duration_s {
-            None => vec![None],
-            Some(list) => {
-                let list = checked(list, "duration_s", |v: &f64| OrdF64::of(*v), &err)?;
-                for v in list {
-                    if !(v.get_ref().is_finite() && *v.get_ref() > 0.0) {
-                        return Err(err(
-                            v.span(),
-                            format!(
-                                "duration_s: must be a positive number of seconds, got {}",
-                                v.get_ref()
-                            ),
-                        ));
-                    }
-                }
-                list.iter().map(|v| Some(*v.get_ref())).collect()
-            }
-        };
-
+        let worlds = worlds(&parsed.worlds, src)?;
+        let routes = routes(parsed.routes.as_ref(), &parsed.worlds, &worlds, src)?;
         let spec = Spec {
             name,
-            sha256: sha256_hex(text.as_bytes()),
+            sha256: sha256_hex(src.text.as_bytes()),
             routes,
-            seeds,
-            distortions,
-            noise_ut: noise_ut.iter().map(|v| *v.get_ref() + 0.0).collect(),
-            durations_s,
+            seeds: seeds(&parsed.seeds, src)?,
+            distortions: distortions(parsed.distortions.as_ref(), sensors, src)?,
+            noise_ut: noise_levels(parsed.noise_ut.as_ref(), src)?,
+            durations_s: durations(parsed.duration_s.as_ref(), src)?,
             worlds,
         };
-        let routes_per_world = spec.routes.as_ref().map_or(1, Vec::len);
+        spec.check_run_list(src)?;
+        Ok(spec)
+    }
+
+    /// At most [`MAX_RUNS`] runs, no two with one id.
+    fn check_run_list(&self, src: &Source) -> Result<()> {
+        let routes_per_world = self.routes.as_ref().map_or(1, Vec::len);
         let count = [
-            spec.worlds.len(),
+            self.worlds.len(),
             routes_per_world,
-            spec.seeds.len(),
-            spec.distortions.len(),
-            spec.noise_ut.len(),
-            spec.durations_s.len(),
+            self.seeds.len(),
+            self.distortions.len(),
+            self.noise_ut.len(),
+            self.durations_s.len(),
         ]
         .iter()
         .try_fold(1usize, |acc, &n| acc.checked_mul(n))
         .filter(|&n| n <= MAX_RUNS);
         if count.is_none() {
-            return Err(spec_error(
-                path,
-                &text,
+            return Err(src.error(
                 None,
-                &format!("more than {MAX_RUNS} runs; is a list or count mistyped?"),
+                format!("more than {MAX_RUNS} runs; is a list or count mistyped?"),
             ));
         }
-        let runs = spec.runs();
+        let runs = self.runs();
         if let Some(dup) = first_duplicate(&runs, |r| r.id.clone()) {
-            return Err(spec_error(
-                path,
-                &text,
-                None,
-                &format!("two runs would be called '{}'", dup.id),
-            ));
+            return Err(src.error(None, format!("two runs would be called '{}'", dup.id)));
         }
-        Ok(spec)
+        Ok(())
     }
 
     /// The run list: worlds × routes × seeds × distortions × noise × durations, nested
@@ -452,6 +311,212 @@ impl Spec {
         }
         runs
     }
+}
+
+/// `worlds`: "warehouse" (the embedded one) or world files; no two with one label.
+fn worlds(list: &Spanned<Vec<Spanned<String>>>, src: &Source) -> Result<Vec<SpecWorld>> {
+    let mut worlds: Vec<SpecWorld> = Vec::new();
+    for entry in src.checked(list, "worlds", |s: &String| s.clone())? {
+        let world = world(entry, src)?;
+        if let Some(other) = worlds.iter().find(|w| w.label == world.label) {
+            return Err(src.error_at(
+                entry.span(),
+                format!(
+                    "worlds: '{}' and '{}' would both be called '{}' in run ids",
+                    other.file.as_deref().unwrap_or("warehouse"),
+                    entry.get_ref(),
+                    world.label
+                ),
+            ));
+        }
+        worlds.push(world);
+    }
+    Ok(worlds)
+}
+
+/// One `worlds` entry, loaded.
+fn world(entry: &Spanned<String>, src: &Source) -> Result<SpecWorld> {
+    let at = |message: String| src.error_at(entry.span(), message);
+    if entry.get_ref() == "warehouse" {
+        let (world, text) = World::load(None).map_err(|e| at(e.to_string()))?;
+        return Ok(SpecWorld {
+            label: "warehouse".into(),
+            file: None,
+            sha256: sha256_hex(text.as_bytes()),
+            world,
+            text,
+        });
+    }
+    let file = src.beside(entry.get_ref());
+    let (world, text) = World::load(Some(&file)).map_err(|e| match e {
+        sim::Error::Io { source, .. } => at(format!(
+            "cannot read world file {}: {source}",
+            file.display()
+        )),
+        e => at(e.to_string()),
+    })?;
+    Ok(SpecWorld {
+        label: stem_label(&file),
+        file: Some(entry.get_ref().clone()),
+        sha256: sha256_hex(text.as_bytes()),
+        world,
+        text,
+    })
+}
+
+/// `routes`, each in every world; without it, every world's default route must exist
+/// (an error then points at `worlds`).
+fn routes(
+    list: Option<&Spanned<Vec<Spanned<String>>>>,
+    worlds_entry: &Spanned<Vec<Spanned<String>>>,
+    worlds: &[SpecWorld],
+    src: &Source,
+) -> Result<Option<Vec<String>>> {
+    let Some(list) = list else {
+        for w in worlds {
+            w.world
+                .default_route()
+                .map_err(|e| src.error_at(worlds_entry.span(), format!("{}: {e}", w.label)))?;
+        }
+        return Ok(None);
+    };
+    let routes = src.checked(list, "routes", |s: &String| s.clone())?;
+    for route in routes {
+        for w in worlds {
+            w.world
+                .route(route.get_ref())
+                .map_err(|e| src.error_at(route.span(), format!("world '{}': {e}", w.label)))?;
+        }
+    }
+    Ok(Some(routes.iter().map(|r| r.get_ref().clone()).collect()))
+}
+
+/// `seeds`: a list without repeats, or `{ first, count }` within u64 and [`MAX_RUNS`].
+fn seeds(seeds: &Spanned<Seeds>, src: &Source) -> Result<Vec<u64>> {
+    let span = seeds.span();
+    match seeds.get_ref() {
+        Seeds::List(list) => {
+            if list.is_empty() {
+                return Err(src.error_at(span, "seeds: empty list"));
+            }
+            if let Some(dup) = first_duplicate(list, |&s| s) {
+                return Err(src.error_at(span, format!("seeds: {dup} appears twice")));
+            }
+            Ok(list.clone())
+        }
+        &Seeds::Range(SeedRange { first, count }) => {
+            if count < 1 {
+                return Err(src.error_at(span, "seeds: count must be at least 1"));
+            }
+            if count as u128 > MAX_RUNS as u128 {
+                return Err(src.error_at(
+                    span,
+                    format!("seeds: count {count} is more than {MAX_RUNS} runs"),
+                ));
+            }
+            let last = first.checked_add(count - 1).ok_or_else(|| {
+                src.error_at(
+                    span,
+                    format!("seeds: {first} + {count} passes the largest seed"),
+                )
+            })?;
+            Ok((first..=last).collect())
+        }
+    }
+}
+
+/// `distortions` (default: `["default"]`): built-in names or distortion files; no two
+/// with one label.
+fn distortions(
+    list: Option<&Spanned<Vec<Spanned<String>>>>,
+    sensors: usize,
+    src: &Source,
+) -> Result<Vec<SpecDistortion>> {
+    let default = Spanned::new(0..0, vec![Spanned::new(0..0, "default".into())]);
+    let mut distortions: Vec<SpecDistortion> = Vec::new();
+    for entry in src.checked(list.unwrap_or(&default), "distortions", |s: &String| {
+        s.clone()
+    })? {
+        let d = distortion(entry, sensors, src)?;
+        if let Some(other) = distortions.iter().find(|o| o.label == d.label) {
+            return Err(src.error_at(
+                entry.span(),
+                format!(
+                    "distortions: '{}' and '{}' would both be called '{}' in run ids",
+                    other.entry, d.entry, d.label
+                ),
+            ));
+        }
+        distortions.push(d);
+    }
+    Ok(distortions)
+}
+
+/// One `distortions` entry; a file must calibrate each of the `sensors`.
+fn distortion(entry: &Spanned<String>, sensors: usize, src: &Source) -> Result<SpecDistortion> {
+    let file_entry = match entry.get_ref().as_str() {
+        builtin @ ("default" | "random" | "identity") => {
+            return Ok(SpecDistortion {
+                label: builtin.into(),
+                entry: builtin.into(),
+                spec: builtin.parse().unwrap_or(DistortionSpec::Default),
+                sha256: None,
+            })
+        }
+        file_entry => file_entry,
+    };
+    let file = src.beside(file_entry);
+    let bytes = std::fs::read(&file).map_err(|e| {
+        src.error_at(
+            entry.span(),
+            format!("cannot read distortion file {}: {e}", file.display()),
+        )
+    })?;
+    let frames: Vec<String> = (0..sensors).map(magsim_msgs::mag_frame).collect();
+    magsim_msgs::calibration::read_file(&file, &frames)
+        .map_err(|e| src.error_at(entry.span(), e.to_string()))?;
+    Ok(SpecDistortion {
+        label: stem_label(&file),
+        entry: file_entry.into(),
+        spec: DistortionSpec::File(file),
+        sha256: Some(sha256_hex(&bytes)),
+    })
+}
+
+/// `noise_ut` (default: `[0.2]`): finite σ ≥ 0 µT, no repeats; −0 is 0.
+fn noise_levels(list: Option<&Spanned<Vec<Spanned<f64>>>>, src: &Source) -> Result<Vec<f64>> {
+    let default = Spanned::new(0..0, vec![Spanned::new(0..0, 0.2)]);
+    let noise_ut = src.checked(list.unwrap_or(&default), "noise_ut", |v: &f64| {
+        OrdF64::of(*v)
+    })?;
+    for v in noise_ut {
+        let sigma_ut = *v.get_ref();
+        if !(sigma_ut.is_finite() && sigma_ut >= 0.0) {
+            return Err(src.error_at(
+                v.span(),
+                format!("noise_ut: σ must be finite and ≥ 0 µT, got {sigma_ut}"),
+            ));
+        }
+    }
+    Ok(noise_ut.iter().map(|v| *v.get_ref() + 0.0).collect())
+}
+
+/// `duration_s` (default: the route once, `None`): positive seconds, no repeats.
+fn durations(list: Option<&Spanned<Vec<Spanned<f64>>>>, src: &Source) -> Result<Vec<Option<f64>>> {
+    let Some(list) = list else {
+        return Ok(vec![None]);
+    };
+    let list = src.checked(list, "duration_s", |v: &f64| OrdF64::of(*v))?;
+    for v in list {
+        let d = *v.get_ref();
+        if !(d.is_finite() && d > 0.0) {
+            return Err(src.error_at(
+                v.span(),
+                format!("duration_s: must be a positive number of seconds, got {d}"),
+            ));
+        }
+    }
+    Ok(list.iter().map(|v| Some(*v.get_ref())).collect())
 }
 
 /// An f64 ordered by its bits, to find duplicates (the values are finite or rejected).
