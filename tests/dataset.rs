@@ -197,6 +197,18 @@ fn shards_merge_to_the_unsharded_manifest() {
         s(&shard_manifests[1]),
     ]);
     assert!(!success && stderr.contains("shard count"), "{stderr}");
+    // A shard manifest edited to an impossible shard (N = 0 once divided by zero).
+    let zero = dir.path().join("zero.json");
+    let mut m = manifest(&five[0]);
+    m["shard"]["count"] = 0.into();
+    std::fs::write(&zero, serde_json::to_string_pretty(&m).unwrap()).unwrap();
+    let (success, _, stderr) = magsim(&["dataset", "merge", "--out", s(&out), s(&zero)]);
+    assert!(
+        !success
+            && stderr.contains("zero.json: shard 1/0 is not a shard")
+            && !stderr.contains("panicked"),
+        "{stderr}"
+    );
     // An interrupted shard (a run missing from its manifest) is not merged.
     let mut m = manifest(&shard_manifests[0]);
     m["runs"].as_array_mut().unwrap().pop();

@@ -97,6 +97,15 @@ fn read_shards(paths: &[PathBuf]) -> Result<Vec<ShardFile>> {
         let shard = m
             .shard
             .ok_or_else(|| Error::invalid(format!("{} is not a shard manifest", path.display())))?;
+        // A hand-edited manifest may name any shard: N = 0 once divided by zero.
+        if shard.count == 0 || shard.index == 0 || shard.index > shard.count {
+            return Err(Error::invalid(format!(
+                "{}: shard {}/{} is not a shard (1 ≤ I ≤ N)",
+                path.display(),
+                shard.index,
+                shard.count
+            )));
+        }
         if let Some((first_path, first, _)) = shards.first() {
             let same = |what: &str, ok: bool| {
                 if ok {
