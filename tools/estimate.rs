@@ -31,7 +31,6 @@ pub fn run(args: EstimateArgs) -> Result<()> {
         },
         ..Default::default()
     };
-    let start_noise = config.start_noise;
     let outcome = estimate_files(&args.log, &args.map, args.precalibration.as_deref(), config)?;
     crate::warn_about_input(&args.log, &outcome.input);
     for w in &outcome.run.warnings {
@@ -48,8 +47,6 @@ pub fn run(args: EstimateArgs) -> Result<()> {
             log: &args.log,
             map: &args.map,
             precalibration: args.precalibration.as_deref(),
-            seed: args.seed,
-            start_noise,
         },
     )?;
     let (mean, p99) = estimator::score::mean_p99(&outcome.run.frame_ms);

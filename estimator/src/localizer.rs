@@ -169,6 +169,10 @@ pub struct Run {
     pub skipped_readings: u64,
     /// The localizer's warnings at the end of the run.
     pub warnings: Vec<String>,
+    /// Resets of the localizer to ground truth (the paper's protocol uses them). The
+    /// driver has no ground truth to reset to, so this stays 0; it is carried so the
+    /// estimate log and the score report it from the run, not from a constant.
+    pub resets: u64,
 }
 
 /// Odometry at `t` by linear interpolation (yaw unwrapped between samples).

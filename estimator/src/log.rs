@@ -144,10 +144,10 @@ impl RobotInput {
 
     /// Each sensor's mounting as (rotation, position) in `base_link`, the form the
     /// localizers and the observability analysis take.
-    pub fn extrinsics(&self) -> Vec<crate::sensor_model::Extrinsic> {
+    pub fn extrinsics(&self) -> Vec<crate::sensor_model::Mounting> {
         self.sensors
             .iter()
-            .map(|s| crate::sensor_model::extrinsic_of(&s.base_from_sensor))
+            .map(|s| crate::sensor_model::mounting_of(&s.base_from_sensor))
             .collect()
     }
 }

@@ -29,7 +29,7 @@ use magsim_msgs::calibration::{regressor, M12, V12};
 
 use crate::localizer::{rot_z, Planar};
 use crate::map::GridMap;
-use crate::sensor_model::{predict, Extrinsic};
+use crate::sensor_model::{predict, Mounting};
 
 /// Nominal field that scales C's entries in the calibration information, µT.
 pub const FIELD_SCALE_UT: f64 = 50.0;
@@ -97,13 +97,13 @@ impl PoseInformation {
 /// One frame's pose information for the whole array at `pose`.
 pub fn array_pose_information(
     map: &GridMap,
-    extrinsics: &[Extrinsic],
+    extrinsics: &[Mounting],
     z0: f64,
     pose: &Planar,
 ) -> PoseInformation {
     let mut info = PoseInformation::default();
-    for (r, p) in extrinsics {
-        info.add(&predict(map, pose, z0, r, p).jacobian);
+    for m in extrinsics {
+        info.add(&predict(map, pose, z0, m).jacobian);
     }
     info
 }
@@ -122,7 +122,7 @@ pub struct LocalizabilityGrid {
 
 pub fn localizability_grid(
     map: &GridMap,
-    extrinsics: &[Extrinsic],
+    extrinsics: &[Mounting],
     z0: f64,
     yaw: f64,
     step_m: f64,
@@ -162,7 +162,7 @@ pub fn localizability_grid(
 /// map, with the distance travelled to it (m).
 pub fn along_route(
     map: &GridMap,
-    extrinsics: &[Extrinsic],
+    extrinsics: &[Mounting],
     z0: f64,
     poses: &[Planar],
 ) -> Vec<(f64, XyConditioning)> {
@@ -190,17 +190,17 @@ pub fn along_route(
 /// constant field (µT, map frame) under the same rotations.
 pub fn calibration_along_route(
     map: &GridMap,
-    extrinsic: &Extrinsic,
+    extrinsic: &Mounting,
     z0: f64,
     poses: &[Planar],
     uniform: Option<Vector3<f64>>,
 ) -> CalibrationInformation {
-    let (r_m, p_m) = extrinsic;
+    let (r_m, _) = extrinsic;
     let mut info = CalibrationInformation::default();
     for p in poses.iter().filter(|p| map.contains(p.x, p.y)) {
         let field = match uniform {
             Some(b) => (rot_z(p.yaw) * r_m).transpose() * b,
-            None => predict(map, p, z0, r_m, p_m).field_ut,
+            None => predict(map, p, z0, extrinsic).field_ut,
         };
         info.add(&field);
     }
@@ -301,7 +301,7 @@ mod tests {
         )
     }
 
-    fn ring() -> Vec<Extrinsic> {
+    fn ring() -> Vec<Mounting> {
         (0..8)
             .map(|k| {
                 let a = k as f64 * std::f64::consts::TAU / 8.0;

@@ -10,18 +10,17 @@ use magsim_msgs as msgs;
 
 use crate::error::Result;
 use crate::localizer::Estimate;
-use crate::session::{Outcome, StartNoise};
+use crate::session::Outcome;
 
 /// Calibration messages every this many frames (1 s at 100 Hz), and at the end.
 const CALIBRATION_EVERY_FRAMES: usize = 100;
 
-/// Where an estimate came from, for its metadata.
+/// The files an estimate came from, for its metadata (the seed and start noise come
+/// from the session's outcome).
 pub struct Provenance<'a> {
     pub log: &'a Path,
     pub map: &'a Path,
     pub precalibration: Option<&'a Path>,
-    pub seed: u64,
-    pub start_noise: StartNoise,
 }
 
 /// One frame's `magsim_msgs/msg/EstimatorDiagnostics` (NaN and false where the
@@ -100,11 +99,10 @@ pub fn write_estimate_log(out: &Path, outcome: &Outcome, from: &Provenance) -> R
             "start_pose_noise".into(),
             format!(
                 "sigma_xy_m={} sigma_yaw_rad={} seed={}",
-                from.start_noise.sigma_m, from.start_noise.sigma_rad, from.seed
+                outcome.start_noise.sigma_m, outcome.start_noise.sigma_rad, outcome.seed
             ),
         ),
-        // Resets of the estimate to ground truth: magsim's estimators never do.
-        ("resets".into(), "0".into()),
+        ("resets".into(), run.resets.to_string()),
         ("version".into(), env!("CARGO_PKG_VERSION").into()),
     ]);
     log.metadata("magsim_estimate", meta)?;

@@ -214,6 +214,11 @@ impl ParticleSet {
         picks
     }
 
+    /// The last update collapsed (and was dropped).
+    pub fn collapsed(&self) -> bool {
+        self.collapsed
+    }
+
     /// After an update by `increment`: the weighted mean becomes the estimate, or,
     /// if the update collapsed, the estimate follows odometry.
     pub fn finish_update(&mut self, increment: &Planar) {

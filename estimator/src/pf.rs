@@ -11,12 +11,12 @@ use rayon::prelude::*;
 use crate::localizer::{Estimate, Localizer, Planar};
 use crate::map::GridMap;
 use crate::particles::{ParticleConfig, ParticleSet};
-use crate::sensor_model::{field_only, Extrinsic};
+use crate::sensor_model::{field_only, Mounting};
 
 pub struct ParticleFilter {
     set: ParticleSet,
     map: GridMap,
-    extrinsics: Vec<Extrinsic>,
+    extrinsics: Vec<Mounting>,
     z0: f64,
     /// The calibration applied to the readings (not estimated).
     calibration: Vec<Calibration>,
@@ -26,7 +26,7 @@ impl ParticleFilter {
     pub fn new(
         config: ParticleConfig,
         map: GridMap,
-        extrinsics: Vec<Extrinsic>,
+        extrinsics: Vec<Mounting>,
         start: Planar,
         z0: f64,
     ) -> Self {

@@ -14,7 +14,7 @@ use rayon::prelude::*;
 use crate::localizer::{Estimate, Localizer, Planar};
 use crate::map::GridMap;
 use crate::particles::{ParticleConfig, ParticleSet};
-use crate::sensor_model::{field_only, Extrinsic};
+use crate::sensor_model::{field_only, Mounting};
 
 /// RBPF settings: the particle set's and the calibration prior.
 #[derive(Clone, Debug)]
@@ -44,7 +44,7 @@ type Gain = (SMatrix<f64, 3, 12>, SMatrix<f64, 12, 3>, Matrix3<f64>);
 pub struct Rbpf {
     set: ParticleSet,
     map: GridMap,
-    extrinsics: Vec<Extrinsic>,
+    extrinsics: Vec<Mounting>,
     z0: f64,
     /// Per particle, per sensor: θ's mean.
     means: Vec<Vec<V12>>,
@@ -58,7 +58,7 @@ impl Rbpf {
     pub fn new(
         config: RbpfConfig,
         map: GridMap,
-        extrinsics: Vec<Extrinsic>,
+        extrinsics: Vec<Mounting>,
         start: Planar,
         z0: f64,
     ) -> Self {
@@ -115,29 +115,40 @@ impl Rbpf {
             })
             .collect();
         let (log_ls, means): (Vec<f64>, Vec<Vec<V12>>) = updates.into_iter().unzip();
+        let picks = self.set.reweight(&log_ls);
+        if self.set.collapsed() {
+            // The update is dropped whole: θ keeps what it had, as the pose does.
+            return;
+        }
         self.means = means;
         for (i, g) in gains.iter().enumerate() {
             if let Some((h, gain, _)) = g {
                 self.covariances[i] = (M12::identity() - gain * h) * self.covariances[i];
             }
         }
-        if let Some(picks) = self.set.reweight(&log_ls) {
+        if let Some(picks) = picks {
             self.means = picks.iter().map(|&k| self.means[k].clone()).collect();
         }
     }
 
+    /// The weighted mean θ per sensor, over the particles that carry weight (a
+    /// particle whose likelihood was not a number has none, and its θ may be NaN).
     fn mean_calibration(&self) -> Vec<Calibration> {
         let ws = self.set.relative_weights();
-        let total: f64 = ws.iter().sum();
         (0..self.extrinsics.len())
             .map(|i| {
-                let mean = self
+                let (sum, total) = self
                     .means
                     .iter()
                     .zip(&ws)
-                    .fold(V12::zeros(), |acc, (m, w)| acc + m[i] * *w)
-                    / total;
-                Calibration::from_vector(&mean)
+                    .filter(|(m, w)| **w > 0.0 && m[i].iter().all(|v| v.is_finite()))
+                    .fold((V12::zeros(), 0.0), |(acc, t), (m, w)| {
+                        (acc + m[i] * *w, t + w)
+                    });
+                match total > 0.0 {
+                    true => Calibration::from_vector(&(sum / total)),
+                    false => self.calibration[i],
+                }
             })
             .collect()
     }

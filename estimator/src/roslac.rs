@@ -230,7 +230,7 @@ impl Roslac {
     /// Predicted field in the sensor frame for a window sample at pose `x`, its
     /// Jacobian with respect to (x, y, yaw), and the map's σ there (µT).
     fn predict(&self, x: &Planar, s: &Sample) -> SensorPrediction {
-        predict(&self.map, x, self.z0, &s.r_in_base, &s.p_in_base)
+        predict(&self.map, x, self.z0, &(s.r_in_base, s.p_in_base))
     }
 
     /// Eq. 15–17: preconditioned mini-batch descent of one sensor's θ on the window.

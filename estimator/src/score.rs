@@ -81,7 +81,7 @@ impl EstimateTrack {
             calibration: outcome.final_calibration(),
             frame_ms: run.frame_ms.clone(),
             skipped: run.skipped_readings,
-            resets: 0,
+            resets: run.resets,
         }
     }
 
@@ -129,7 +129,7 @@ impl EstimateTrack {
 }
 
 /// Score `estimate` against `truth`. Fails when they share no stamp (not the
-/// estimate of this log) or a sensor of the estimate has no true θ.
+/// estimate of this log) or the log has true θ but not for a sensor of the estimate.
 pub fn score(truth: &Truth, estimate: &EstimateTrack) -> Result<Score> {
     let pairs: Vec<(Vector3<f64>, Vector3<f64>)> = estimate
         .poses
@@ -145,9 +145,13 @@ pub fn score(truth: &Truth, estimate: &EstimateTrack) -> Result<Score> {
         });
     }
     let (ate_m, ate_aligned_m, max_error_m) = ate(&pairs);
+    // e_θ needs both sides: a method that estimates θ, and a log that knows the
+    // true θ (a real robot's log with mocap poses has none: its e_θ is null).
     let errors = match &estimate.calibration {
-        Some(c) => Some(calibration_errors(c, &truth.calibration)?),
-        None => None,
+        Some(c) if !truth.calibration.is_empty() => {
+            Some(calibration_errors(c, &truth.calibration)?)
+        }
+        _ => None,
     };
     let (frame_ms_mean, frame_ms_p99) = mean_p99(&estimate.frame_ms);
     let column = |f: fn(&msgs::calibration::ThetaError) -> f64| {

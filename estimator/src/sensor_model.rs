@@ -12,8 +12,17 @@ use nalgebra::{Isometry3, Matrix3, Vector3};
 use crate::localizer::{rot_z, Planar};
 use crate::map::GridMap;
 
-/// A sensor's mounting: rotation and position in `base_link`.
-pub type Extrinsic = (Matrix3<f64>, Vector3<f64>);
+/// A sensor's mounting: rotation and position in `base_link` (the form of
+/// `base_from_sensor` the model takes; see [`mounting_of`]).
+pub type Mounting = (Matrix3<f64>, Vector3<f64>);
+
+/// A mounting `base_from_sensor` in the form the model takes.
+pub fn mounting_of(base_from_sensor: &Isometry3<f64>) -> Mounting {
+    (
+        base_from_sensor.rotation.to_rotation_matrix().into_inner(),
+        base_from_sensor.translation.vector,
+    )
+}
 
 /// A sensor's predicted reading from the map at a pose, and its Jacobian.
 #[derive(Clone, Copy, Debug)]
@@ -26,27 +35,45 @@ pub struct SensorPrediction {
     pub map_sigma_ut: f64,
 }
 
-/// The map's field in a sensor mounted at (`r_in_base`, `p_in_base`) on a base
-/// at planar pose `x` and height `z0`, with its pose Jacobian (Eq. 20).
-pub fn predict(
-    map: &GridMap,
-    x: &Planar,
-    z0: f64,
-    r_in_base: &Matrix3<f64>,
-    p_in_base: &Vector3<f64>,
-) -> SensorPrediction {
+/// Where a sensor mounted at `(r_in_base, p_in_base)` is when the base is at the
+/// planar pose `x` and height `z0`, and what the map says there.
+struct Placed {
+    r_yaw: Matrix3<f64>,
+    /// The lever arm `R_z p_in_base`, m.
+    p_rot: Vector3<f64>,
+    /// `R_map_from_sensor`.
+    r_sensor: Matrix3<f64>,
+    sample: crate::map::MapSample,
+}
+
+fn place(map: &GridMap, x: &Planar, z0: f64, (r_in_base, p_in_base): &Mounting) -> Placed {
     let r_yaw = rot_z(x.yaw);
     let p_rot = r_yaw * p_in_base;
     let p = Vector3::new(x.x, x.y, z0) + p_rot;
-    let r_sensor = r_yaw * r_in_base;
-    let m = map.sample_at([p.x, p.y, p.z]);
+    Placed {
+        r_yaw,
+        p_rot,
+        r_sensor: r_yaw * r_in_base,
+        sample: map.sample_at([p.x, p.y, p.z]),
+    }
+}
+
+/// The map's field in a sensor with `mounting` on a base at planar pose `x` and
+/// height `z0`, with its pose Jacobian (Eq. 20).
+pub fn predict(map: &GridMap, x: &Planar, z0: f64, mounting: &Mounting) -> SensorPrediction {
+    let Placed {
+        r_yaw,
+        p_rot,
+        r_sensor,
+        sample: m,
+    } = place(map, x, z0, mounting);
     let field_ut = r_sensor.transpose() * m.b_ut;
     let rt_grad = r_sensor.transpose() * m.grad;
     // ∂p/∂ψ = e_z × R_z p, and ∂/∂ψ R_z(ψ)ᵀ v = −[e_z]× R_z(ψ)ᵀ v.
     let dpsi_p = Vector3::new(-p_rot.y, p_rot.x, 0.0);
     let rt_b = r_yaw.transpose() * m.b_ut;
     let d_rt = Vector3::new(rt_b.y, -rt_b.x, 0.0);
-    let dg_dpsi = rt_grad * dpsi_p + r_in_base.transpose() * d_rt;
+    let dg_dpsi = rt_grad * dpsi_p + mounting.0.transpose() * d_rt;
     SensorPrediction {
         field_ut,
         jacobian: Matrix3::from_columns(&[
@@ -58,26 +85,14 @@ pub fn predict(
     }
 }
 
-/// A mounting `base_from_sensor` in the form the model takes.
-pub fn extrinsic_of(base_from_sensor: &Isometry3<f64>) -> Extrinsic {
-    (
-        base_from_sensor.rotation.to_rotation_matrix().into_inner(),
-        base_from_sensor.translation.vector,
-    )
-}
-
 /// The map's field in the sensor frame at a planar base pose, and the map's σ there,
 /// without the Jacobian (the particle filters' likelihood needs no derivative).
-pub fn field_only(
-    map: &GridMap,
-    x: &Planar,
-    z0: f64,
-    (r_in_base, p_in_base): &Extrinsic,
-) -> (Vector3<f64>, f64) {
-    let r_yaw = rot_z(x.yaw);
-    let p = Vector3::new(x.x, x.y, z0) + r_yaw * p_in_base;
-    let m = map.sample_at([p.x, p.y, p.z]);
-    ((r_yaw * r_in_base).transpose() * m.b_ut, m.sigma_ut)
+pub fn field_only(map: &GridMap, x: &Planar, z0: f64, mounting: &Mounting) -> (Vector3<f64>, f64) {
+    let placed = place(map, x, z0, mounting);
+    (
+        placed.r_sensor.transpose() * placed.sample.b_ut,
+        placed.sample.sigma_ut,
+    )
 }
 
 /// The map's field in the frame of a sensor at a full 3-D pose, and the map's σ.
@@ -118,15 +133,15 @@ mod tests {
             Vector3::new(0.3, -0.12, 0.2),
         );
         let x = Planar::new(2.1, 2.4, 0.7);
-        let j = predict(&map, &x, 0.0, &r, &p).jacobian;
+        let j = predict(&map, &x, 0.0, &(r, p)).jacobian;
         let h = 1e-5;
         for k in 0..3 {
             let mut d = [0.0; 3];
             d[k] = h;
             let xp = Planar::new(x.x + d[0], x.y + d[1], x.yaw + d[2]);
             let xm = Planar::new(x.x - d[0], x.y - d[1], x.yaw - d[2]);
-            let numeric = (predict(&map, &xp, 0.0, &r, &p).field_ut
-                - predict(&map, &xm, 0.0, &r, &p).field_ut)
+            let numeric = (predict(&map, &xp, 0.0, &(r, p)).field_ut
+                - predict(&map, &xm, 0.0, &(r, p)).field_ut)
                 / (2.0 * h);
             assert!(
                 (numeric - j.column(k)).norm() < 1e-3 * (1.0 + numeric.norm()),
@@ -139,9 +154,9 @@ mod tests {
     #[test]
     fn the_three_entry_points_agree() {
         let map = ramp_map();
-        let e: Extrinsic = (rot_z(-0.3), Vector3::new(0.25, 0.1, 0.2));
+        let e: Mounting = (rot_z(-0.3), Vector3::new(0.25, 0.1, 0.2));
         let x = Planar::new(1.7, 3.1, 2.2);
-        let full = predict(&map, &x, 0.0, &e.0, &e.1);
+        let full = predict(&map, &x, 0.0, &e);
         let (field, sigma) = field_only(&map, &x, 0.0, &e);
         assert_eq!(field, full.field_ut);
         assert_eq!(sigma, full.map_sigma_ut);

@@ -111,6 +111,9 @@ pub struct Outcome {
     pub start: Planar,
     /// The base's height, kept from the start pose (the floor is flat).
     pub z0: f64,
+    /// The seed and start-pose noise the session ran with.
+    pub seed: u64,
+    pub start_noise: StartNoise,
 }
 
 impl Outcome {
@@ -227,6 +230,8 @@ pub fn estimate(
         input,
         start,
         z0,
+        seed: config.seed,
+        start_noise: config.start_noise,
     })
 }
 
@@ -271,7 +276,11 @@ fn odometry_gaps(input: &RobotInput) -> Option<String> {
 
 /// The start pose and the dead-reckoned route from it must lie on the map.
 fn check_coverage(input: &RobotInput, map: &GridMap, start: &Planar) -> Result<()> {
-    let o0 = input.odometry[0];
+    let Some(&o0) = input.odometry.first() else {
+        return Err(Error::Invalid {
+            what: "no wheel odometry: the estimators need it between readings".into(),
+        });
+    };
     let origin = Planar::new(o0.x, o0.y, o0.yaw);
     let outside = input
         .odometry

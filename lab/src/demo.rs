@@ -117,10 +117,9 @@ pub fn run(
                     log: &files.log,
                     map: &surveyed.map_path,
                     precalibration: (input == "pcal").then_some(files.pcal_path.as_path()),
-                    seed: settings.seed,
-                    start_noise: Default::default(),
                 },
             )?;
+            (clock.progress)(&crate::compare::row_line(&row));
             rows.push(row);
             if input == "raw" {
                 raw.insert(method, outcome);

@@ -19,7 +19,7 @@ use estimator::observability::{
     along_route, calibration_along_route, describe_direction, localizability_grid,
     CalibrationInformation,
 };
-use estimator::sensor_model::Extrinsic;
+use estimator::sensor_model::Mounting;
 
 use crate::error::{Error, Result};
 use nalgebra::Vector3;
@@ -113,7 +113,7 @@ const UNOBSERVABLE: f64 = 1e-6;
 pub struct Route {
     pub log: PathBuf,
     pub poses: Vec<Planar>,
-    pub extrinsics: Vec<Extrinsic>,
+    pub extrinsics: Vec<Mounting>,
     pub z0: f64,
 }
 
@@ -148,7 +148,7 @@ pub fn write_pictures(
     args: &Settings,
     map: &estimator::map::GridMap,
     outlines: &[plot::Outline],
-    extrinsics: &[Extrinsic],
+    extrinsics: &[Mounting],
     z0: f64,
     route: Option<&Route>,
 ) -> Result<Summary> {
@@ -413,11 +413,11 @@ fn calibration_picture(
 
 /// A robot's sensor mountings as the analysis takes them, and the base's height
 /// (its wheel radius: the base frame sits on the wheel axles).
-pub fn robot_extrinsics(robot: &sim::robot::Robot) -> (Vec<Extrinsic>, f64) {
+pub fn robot_extrinsics(robot: &sim::robot::Robot) -> (Vec<Mounting>, f64) {
     let extrinsics = robot
         .sensors
         .iter()
-        .map(|s| estimator::sensor_model::extrinsic_of(&s.base_from_sensor))
+        .map(|s| estimator::sensor_model::mounting_of(&s.base_from_sensor))
         .collect();
     (extrinsics, robot.wheel_radius_m)
 }

@@ -56,10 +56,16 @@ impl Calibration {
         let svd = c.svd(false, false);
         let (max, min) = (svd.singular_values.max(), svd.singular_values.min());
         let well_conditioned = min > 0.0 && max / min < MAX_CONDITION;
-        if !well_conditioned || !b_ut.iter().all(|v| v.is_finite()) {
+        if !well_conditioned {
             return Err(Error::Invalid {
                 path: None,
                 what: format!("calibration matrix C is singular or ill-conditioned: {c}"),
+            });
+        }
+        if !b_ut.iter().all(|v| v.is_finite()) {
+            return Err(Error::Invalid {
+                path: None,
+                what: format!("calibration offset b is not finite: {:?}", b_ut.as_slice()),
             });
         }
         Ok(Self { c, b_ut })
@@ -71,10 +77,13 @@ impl Calibration {
     }
 
     /// The noiseless raw reading for a true field in the sensor frame (µT):
-    /// `C⁻¹ (B_env − b)`. Needs an invertible C ([`Calibration::checked`]).
+    /// `C⁻¹ (B_env − b)`. Needs an invertible C ([`Calibration::checked`] makes
+    /// sure); a singular one gives NaN readings, which every reader skips.
     pub fn distort(&self, b_env_ut: &Vector3<f64>) -> Vector3<f64> {
-        let c_inv = self.c.try_inverse().unwrap_or_else(Matrix3::zeros);
-        c_inv * (b_env_ut - self.b_ut)
+        match self.c.try_inverse() {
+            Some(c_inv) => c_inv * (b_env_ut - self.b_ut),
+            None => Vector3::repeat(f64::NAN),
+        }
     }
 
     /// θ after a pre-calibration `first`: applying `first`, then `self`, is
