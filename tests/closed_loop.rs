@@ -388,7 +388,11 @@ fn nan_and_missing_readings_are_skipped_and_counted() {
         nans + dropped,
         "every gap counted"
     );
-    assert!(s["ate_m"].as_f64().unwrap() < 0.15);
+    // Measured 0.064 m (20 s from identity, seed 26, with the gaps); bound 1.5× as
+    // above.
+    let ate = s["ate_m"].as_f64().unwrap();
+    eprintln!("gaps: ATE {ate:.4} m");
+    assert!(ate <= 1.5 * 0.064, "ATE {ate}");
 }
 
 /// Every localizer on the same scenario, raw and pre-calibrated, through the

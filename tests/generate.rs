@@ -195,6 +195,22 @@ fn same_seed_same_bytes_other_seed_other_bytes() {
     assert!(a != c, "another seed, other bytes");
 }
 
+/// The bytes of a reference run are pinned: a change that alters what `generate`
+/// writes for a seed (for every existing dataset) must say so and update this. The
+/// digest is the one the generator wrote before the library restructure (issue 10).
+#[test]
+fn a_reference_run_keeps_its_bytes() {
+    use sha2::Digest;
+    let dir = tempfile::tempdir().unwrap();
+    let (path, _) = common::generate(dir.path(), "reference.mcap", &short(0, 2.0));
+    let digest = sha2::Sha256::digest(std::fs::read(path).unwrap());
+    let hex: String = digest.iter().map(|b| format!("{b:02x}")).collect();
+    assert_eq!(
+        hex, "fa6d6faacdf7d66ed88a7115a6206eccea301b8d47103d750f7f70ab3b9abea0",
+        "seed 0, 2 s, default distortions: generate's bytes changed"
+    );
+}
+
 #[test]
 fn robot_drives_its_routes_on_the_floor_without_touching_anything() {
     let dir = tempfile::tempdir().unwrap();

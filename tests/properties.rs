@@ -3,7 +3,7 @@
 //! - RoSLAC from identity: for random C and b per sensor in the documented ranges
 //!   (C's diagonal 1 ± 0.15, off-diagonal ± 0.1, b ± 30 µT per axis, as
 //!   `--distortion random` draws them), on a two-minute warehouse lap with the true
-//!   map: ATE ≤ 0.15 m; mean C-diagonal error ≤ 0.02 (the paper's Table III reports
+//!   map: ATE ≤ 0.08 m; mean C-diagonal error ≤ 0.02 (the paper's Table III reports
 //!   below 0.02); calibrated-field error ≤ 0.5 µT (RMS over the run of
 //!   ‖θ_est(B_raw) − θ_true(B_raw)‖: the calibration error the readings can see);
 //!   and mean e_θ ≤ 3 µT. e_θ is bounded far more loosely than the field error on
@@ -30,7 +30,8 @@ mod common;
 use std::path::PathBuf;
 use std::sync::{Mutex, OnceLock};
 
-use estimator::localizer::{drive, Planar};
+use estimator::score::{score, EstimateTrack};
+use estimator::session::{estimate, SessionConfig, StartNoise};
 use magsim_msgs as msgs;
 use nalgebra::{Matrix3, Vector3};
 use proptest::prelude::*;
@@ -62,8 +63,8 @@ struct Base {
     truth_ut: Vec<Vec<Vector3<f64>>>,
     truth: estimator::log::Truth,
     map: estimator::map::GridMap,
-    start: Planar,
-    z0: f64,
+    /// The first true pose: the session starts there, without noise.
+    first: nalgebra::Isometry3<f64>,
 }
 
 fn base() -> &'static Base {
@@ -105,15 +106,13 @@ fn base() -> &'static Base {
             &lab::recipe::MapSettings::default(),
             [[2.0, 44.0], [7.0, 23.0]],
         );
-        let first = truth.poses.values().next().unwrap();
-        let t = first.translation.vector;
+        let first = *truth.poses.values().next().unwrap();
         Base {
             _dir: dir,
             input,
             truth_ut,
             map,
-            start: Planar::new(t.x, t.y, first.rotation.euler_angles().2),
-            z0: t.z,
+            first,
             truth,
         }
     })
@@ -154,34 +153,35 @@ fn roslac_case(distortions: &[magsim_msgs::Calibration], noise_seed: u64) -> (f6
             *r = Some(d.distort(b) + noise.sample(&mut rng));
         }
     }
-    let extrinsics = input.extrinsics();
-    let mut roslac = estimator::roslac::Roslac::new(
-        Default::default(),
-        base.map.clone(),
-        extrinsics,
-        base.start,
-        base.z0,
-    );
-    let run = drive(&mut roslac, &input);
-    let pairs: Vec<_> = run
-        .t_ns
-        .iter()
-        .zip(&run.estimates)
-        .filter_map(|(t, e)| {
-            let g = base.truth.poses.get(t)?.translation.vector;
-            Some((Vector3::new(e.pose.x, e.pose.y, g.z), g))
-        })
+    // The session and the scoring `magsim estimate` and `score` run, from the exact
+    // start pose, against a truth whose θ is this case's distortion.
+    let config = SessionConfig {
+        start_noise: StartNoise {
+            sigma_m: 0.0,
+            sigma_rad: 0.0,
+        },
+        ..Default::default()
+    };
+    let outcome = estimate(input.clone(), base.map.clone(), &base.first, &config).unwrap();
+    let mut truth = base.truth.clone();
+    truth.calibration = input
+        .frame_ids()
+        .into_iter()
+        .zip(distortions.iter().copied())
         .collect();
-    let (ate, _, _) = estimator::score::ate(&pairs);
-    let last = run.estimates.last().unwrap();
-    let mut e_theta = 0.0;
-    let mut c_diag = 0.0;
-    for (est, truth) in last.calibration.iter().zip(distortions) {
-        let dc = est.c - truth.c;
-        let db = est.b_ut - truth.b_ut;
-        e_theta += (dc.norm_squared() + db.norm_squared()).sqrt();
-        c_diag += (0..3).map(|k| dc[(k, k)].abs()).sum::<f64>() / 3.0;
-    }
+    let score = score(&truth, &EstimateTrack::from_outcome(&outcome)).unwrap();
+    let last = outcome.run.estimates.last().unwrap();
+    let c_diag = last
+        .calibration
+        .iter()
+        .zip(distortions)
+        .map(|(est, truth)| {
+            (0..3)
+                .map(|k| (est.c[(k, k)] - truth.c[(k, k)]).abs())
+                .sum::<f64>()
+                / 3.0
+        })
+        .sum::<f64>();
     let (mut se, mut count) = (0.0, 0.0);
     for frame in &input.frames {
         for ((r, est), truth) in frame
@@ -197,7 +197,12 @@ fn roslac_case(distortions: &[magsim_msgs::Calibration], noise_seed: u64) -> (f6
         }
     }
     let n = distortions.len() as f64;
-    (ate, e_theta / n, c_diag / n, (se / count).sqrt())
+    (
+        score.ate_m,
+        score.calib_error_ut.unwrap(),
+        c_diag / n,
+        (se / count).sqrt(),
+    )
 }
 
 proptest! {
@@ -223,7 +228,10 @@ proptest! {
                 w.0, w.1, w.2, w.3
             );
         }
-        prop_assert!(ate <= 0.15, "ATE {ate:.3} m");
+        // Bounds: ATE at 2× and the field error at 2× the worst of the 32 CI cases
+        // (0.041 m, 0.258 µT; wider searches reach further into the tails); the
+        // C diagonal at the paper's 0.02 (worst 0.010); e_θ as the module says.
+        prop_assert!(ate <= 0.08, "ATE {ate:.3} m");
         prop_assert!(e_theta <= 3.0, "e_θ {e_theta:.2} µT");
         prop_assert!(field <= 0.5, "calibrated-field error {field:.3} µT");
         prop_assert!(c_diag <= 0.02, "C-diagonal error {c_diag:.4}");

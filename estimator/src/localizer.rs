@@ -165,7 +165,7 @@ pub struct Run {
     pub t_ns: Vec<u64>,
     pub estimates: Vec<Estimate>,
     pub frame_ms: Vec<f64>,
-    /// Frames with missing readings (a sensor absent or not finite).
+    /// Readings missing or not finite, over all frames and sensors.
     pub skipped_readings: u64,
     /// The localizer's warnings at the end of the run.
     pub warnings: Vec<String>,

@@ -7,10 +7,10 @@
 //!
 //! [`read_robot_input`] takes what a real robot has: raw readings, wheel odometry,
 //! the extrinsics. `/ground_truth/*` and `/truth/*` are not touched there.
-//! [`read_truth`] reads them for two kinds of reader, and for nothing else:
-//! scoring, and the offline steps that stand for a LiDAR-localised robot (the
-//! survey map and the p-cal take the true poses plus LiDAR-like noise, see
-//! [`crate::gp::LidarNoise`]). The estimators never call it; a session gets only
+//! [`read_truth`] reads them for three kinds of reader, and for nothing else:
+//! scoring; the offline steps that stand for a LiDAR-localised robot (the survey
+//! map and the p-cal take the true poses plus LiDAR-like noise, see
+//! [`crate::gp::LidarNoise`]); and analysis pictures of the true route. The estimators never call it; a session gets only
 //! its start pose from the truth ([`read_first_pose`]).
 
 use std::collections::BTreeMap;

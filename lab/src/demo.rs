@@ -135,12 +135,20 @@ pub fn run(
 
     let outlines = plot::outlines(&scene.world);
     let errors = error_series(&raw, &truth);
-    pictures(&report, &surveyed.map, &outlines, &raw, &truth, &errors)?;
+    let route = crate::observability::read_route(&files.log)?;
+    let sensor_height_m = route.sensor_height_m();
+    pictures(
+        &report,
+        (&surveyed.map, sensor_height_m),
+        &outlines,
+        &raw,
+        &truth,
+        &errors,
+    )?;
     let observability = crate::observability::Settings::new(
         report.clone(),
         surveyed.map_path.display().to_string(),
     );
-    let route = crate::observability::read_route(&files.log)?;
     let summary = crate::observability::write_pictures(
         &observability,
         &surveyed.map,
@@ -183,7 +191,7 @@ fn error_series(
                 .t_ns
                 .iter()
                 .zip(&o.run.estimates)
-                .step_by(10)
+                .step_by(PLOT_EVERY_FRAMES)
                 .filter_map(|(t, e)| {
                     let g = truth.poses.get(t)?.translation.vector;
                     Some((
@@ -197,38 +205,44 @@ fn error_series(
         .collect()
 }
 
-const LABELS: [(Method, &str); 3] = [
-    (Method::Roslac, "RoSLAC"),
-    (Method::Rbpf, "RBPF"),
-    (Method::Pf, "PF"),
+/// Each method's label and colour (an index into the palette; 0 is the truth's).
+const LABELS: [(Method, &str, usize); 3] = [
+    (Method::Roslac, "RoSLAC", 5),
+    (Method::Rbpf, "RBPF", 2),
+    (Method::Pf, "PF", 3),
 ];
+
+/// The pictures draw one frame in this many (10 Hz at the readings' 100 Hz): finer
+/// than a line's width at the pictures' scale.
+const PLOT_EVERY_FRAMES: usize = 10;
 
 fn pictures(
     report: &Path,
-    map: &estimator::map::GridMap,
+    (map, height_m): (&estimator::map::GridMap, f64),
     outlines: &[plot::Outline],
     raw: &BTreeMap<Method, Outcome>,
     truth: &estimator::log::Truth,
     errors: &BTreeMap<String, Vec<(f64, f64)>>,
 ) -> Result<()> {
     // The map's |B| at sensor height, with the trajectories.
-    let (magnitude, lo, hi) = field_magnitude(map);
+    let (magnitude, lo, hi) = field_magnitude(map, height_m);
     let truth_track: Vec<(f64, f64)> = truth
         .poses
         .values()
-        .step_by(10)
+        .step_by(PLOT_EVERY_FRAMES)
         .map(|p| (p.translation.vector.x, p.translation.vector.y))
         .collect();
-    let tracks_xy: Vec<(String, Vec<(f64, f64)>)> = LABELS
+    let tracks_xy: Vec<(String, usize, Vec<(f64, f64)>)> = LABELS
         .iter()
-        .filter_map(|(m, label)| {
+        .filter_map(|(m, label, colour)| {
             let o = raw.get(m)?;
             Some((
                 format!("{label} (raw readings)"),
+                *colour,
                 o.run
                     .estimates
                     .iter()
-                    .step_by(10)
+                    .step_by(PLOT_EVERY_FRAMES)
                     .map(|e| (e.pose.x, e.pose.y))
                     .collect(),
             ))
@@ -239,17 +253,17 @@ fn pictures(
         colour: plot::PALETTE[0],
         points: &truth_track,
     }];
-    for (k, (label, points)) in tracks_xy.iter().enumerate() {
+    for (label, colour, points) in &tracks_xy {
         tracks.push(plot::Track {
             label,
-            colour: plot::PALETTE[[5, 2, 3][k % 3]],
+            colour: plot::PALETTE[*colour],
             points,
         });
     }
     let r = map.resolution_m;
     plot::heat_map(
         &report.join("trajectories.png"),
-        "Magnetic map |B| at 0.2 m (GP from the survey) with the true and estimated trajectories",
+        &format!("Magnetic map |B| at {height_m:.2} m (GP from the survey) with the true and estimated trajectories"),
         &plot::Grid {
             origin: [map.origin_m[0] - r / 2.0, map.origin_m[1] - r / 2.0],
             step: r,
@@ -271,7 +285,7 @@ fn pictures(
                     .t_ns
                     .iter()
                     .zip(&o.run.estimates)
-                    .step_by(10)
+                    .step_by(PLOT_EVERY_FRAMES)
                     .filter_map(|(t, e)| {
                         let g = truth.calibration.get(&o.input.sensors[i].frame_id)?;
                         let error = e.calibration.get(i)?.error_to(g);
@@ -303,11 +317,10 @@ fn pictures(
 
     let series: Vec<plot::Series> = LABELS
         .iter()
-        .enumerate()
-        .filter_map(|(k, (m, label))| {
+        .filter_map(|(m, label, colour)| {
             Some(plot::Series {
                 label: format!("{label} (raw readings)"),
-                colour: plot::PALETTE[[5, 2, 3][k]],
+                colour: plot::PALETTE[*colour],
                 points: errors.get(m.name())?,
             })
         })
@@ -325,13 +338,13 @@ fn pictures(
     Ok(())
 }
 
-/// |B| of the map's layer nearest 0.2 m, and its 1st and 99th percentiles.
-pub fn field_magnitude(map: &estimator::map::GridMap) -> (Vec<f64>, f64, f64) {
+/// |B| of the map's layer nearest `height_m`, and its 1st and 99th percentiles.
+pub fn field_magnitude(map: &estimator::map::GridMap, height_m: f64) -> (Vec<f64>, f64, f64) {
     let layer = map
         .heights_m
         .iter()
         .enumerate()
-        .min_by(|a, b| (a.1 - 0.2).abs().total_cmp(&(b.1 - 0.2).abs()))
+        .min_by(|a, b| (a.1 - height_m).abs().total_cmp(&(b.1 - height_m).abs()))
         .map(|(k, _)| k)
         .unwrap_or(0);
     let n = map.nx * map.ny;

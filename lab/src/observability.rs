@@ -117,6 +117,14 @@ pub struct Route {
     pub z0: f64,
 }
 
+impl Route {
+    /// The sensors' mean height above the floor, m.
+    pub fn sensor_height_m(&self) -> f64 {
+        let n = self.extrinsics.len().max(1) as f64;
+        self.z0 + self.extrinsics.iter().map(|(_, p)| p.z).sum::<f64>() / n
+    }
+}
+
 pub fn read_route(log: &Path) -> Result<Route> {
     let input = estimator::log::read_robot_input(log)?;
     let truth = estimator::log::read_truth(log)?;

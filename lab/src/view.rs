@@ -27,7 +27,16 @@ fn planar_pose(x: f64, y: f64, z: f64, yaw: f64) -> msgs::Pose {
     ))
 }
 
-/// Write the view of the demo's raw-input estimates.
+/// Messages every this many frames (10 Hz at the readings' 100 Hz): smooth enough
+/// to scrub through, a tenth of the run log's size.
+const VIEW_EVERY_FRAMES: usize = 10;
+/// A path gains a pose every this many frames (2 Hz) and is republished every
+/// [`PATH_EVERY_FRAMES`] (1 Hz): a path message carries the whole path so far.
+const PATH_POINT_EVERY_FRAMES: usize = 50;
+const PATH_EVERY_FRAMES: usize = 100;
+
+/// Write the view of the demo's raw-input estimates; the map picture is the map's
+/// layer nearest the route's sensors.
 pub fn write_view(
     path: &Path,
     map: &estimator::map::GridMap,
@@ -47,12 +56,12 @@ pub fn write_view(
         ]),
     )?;
     let t0 = truth.poses.keys().next().copied().unwrap_or(0);
-    write_map_and_mounts(&mut log, map, route, t0)?;
+    write_map_and_mounts(&mut log, (map, route.sensor_height_m()), route, t0)?;
     // Messages in time order: every 10th frame (10 Hz), paths at 1 Hz.
     let mut truth_path = Vec::new();
     let mut paths: BTreeMap<Method, Vec<msgs::PoseStamped>> = BTreeMap::new();
     let z0 = route.z0;
-    for (k, (t, g)) in truth.poses.iter().enumerate().step_by(10) {
+    for (k, (t, g)) in truth.poses.iter().enumerate().step_by(VIEW_EVERY_FRAMES) {
         let (x, y, yaw) = (
             g.translation.vector.x,
             g.translation.vector.y,
@@ -77,7 +86,7 @@ pub fn write_view(
                 }],
             },
         )?;
-        if k % 50 == 0 {
+        if k % PATH_POINT_EVERY_FRAMES == 0 {
             truth_path.push(truth_pose.clone());
         }
         let mut error = msgs::TrajectoryError {
@@ -96,7 +105,7 @@ pub fn write_view(
                 pose: planar_pose(e.pose.x, e.pose.y, z0, e.pose.yaw),
             };
             log.write(&format!("/estimate/{m}/pose"), *t, &pose)?;
-            if k % 50 == 0 {
+            if k % PATH_POINT_EVERY_FRAMES == 0 {
                 paths.entry(*m).or_default().push(pose);
             }
             let err = ((e.pose.x - x).powi(2) + (e.pose.y - y).powi(2)).sqrt();
@@ -117,7 +126,7 @@ pub fn write_view(
             }
         }
         log.write("/score/error", *t, &error)?;
-        if k % 100 == 0 {
+        if k % PATH_EVERY_FRAMES == 0 {
             log.write(
                 "/ground_truth/path",
                 *t,
@@ -145,12 +154,12 @@ pub fn write_view(
 /// The map picture (|B| at sensor height scaled to 0–100) and the sensor mountings.
 fn write_map_and_mounts(
     log: &mut msgs::LogWriter,
-    map: &estimator::map::GridMap,
+    (map, height_m): (&estimator::map::GridMap, f64),
     route: &Route,
     t0: u64,
 ) -> Result<()> {
-    // The map as a picture: |B| at 0.2 m scaled to 0–100.
-    let (magnitude, lo, hi) = crate::demo::field_magnitude(map);
+    // The map as a picture: |B| at sensor height scaled to 0–100.
+    let (magnitude, lo, hi) = crate::demo::field_magnitude(map, height_m);
     log.write(
         "/map/field",
         t0,

@@ -1,5 +1,9 @@
-//! The magsim log contract, defined once for the writer (`sim`) and the readers
-//! (`estimator`, scoring, tests).
+//! The magsim log contract, defined once for the writers (`sim`, the estimator's
+//! output, `lab`) and the readers (`estimator`, scoring, tests): topic names, the
+//! ROS 2 message types and their schemas, CDR coding; the one calibration type θ and
+//! its file ([`calibration`]); the MCAP writer ([`writer`]) and the
+//! temporary-file-then-rename every file goes through ([`atomic`]). See
+//! docs/log-contract.md.
 //!
 //! A magsim log is an MCAP file in ROS 2 encoding: every channel has a `ros2msg`
 //! schema (the ROS `.msg` text with its dependencies, as `ros2 bag` writes it) and
@@ -142,7 +146,6 @@ pub struct Pose {
     pub orientation: Quaternion,
 }
 
-/// `geometry_msgs/msg/PoseStamped`.
 impl Pose {
     /// From a rigid transform (e.g. `map_from_base`).
     pub fn from_isometry(iso: &nalgebra::Isometry3<f64>) -> Self {
@@ -175,6 +178,7 @@ impl Pose {
     }
 }
 
+/// `geometry_msgs/msg/PoseStamped`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct PoseStamped {
     pub header: Header,

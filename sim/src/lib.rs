@@ -9,11 +9,11 @@
 //! robot.urdf ──> Robot ─────────────┴─> physics::Physics ──> poses ────┤
 //!                                        (skid steer, route follower)   │
 //!        sensors: B_raw = C⁻¹ (Rᵀ M(p) − b) + n, wheel odometry <──────┘
-//!                                   └──> log::LogWriter (MCAP, ROS 2)
+//!                                   └──> magsim_msgs::LogWriter (MCAP, ROS 2)
 //! ```
 //!
 //! Pure math (field, steel, sensors, follower) has no I/O; loading and writing sit
-//! at the edges (`from_file`, [`log`]).
+//! at the edges (`from_file`, [`run`] through `magsim_msgs::LogWriter`).
 
 pub mod drive;
 pub mod error;
