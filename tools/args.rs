@@ -113,7 +113,7 @@ pub struct EstimateArgs {
     #[arg(long)]
     pub map: PathBuf,
     /// Method: roslac, pf (pure localization, n = 3000) or rbpf (joint calibration, n = 3000).
-    #[arg(long, default_value = "roslac", value_parser = ["roslac", "pf", "rbpf"])]
+    #[arg(long, default_value = "roslac", value_parser = method_names())]
     pub method: String,
     /// Pre-calibration (TOML from `magsim calibrate`), applied to the raw readings.
     #[arg(long)]
@@ -211,10 +211,10 @@ pub struct ObservabilityArgs {
     )]
     pub heading_deg: f64,
     /// Cell of the floor map, m.
-    #[arg(long = "step-m", default_value_t = 0.2, allow_negative_numbers = true)]
+    #[arg(long = "step-m", default_value_t = lab::observability::Settings::DEFAULT_STEP_M, allow_negative_numbers = true)]
     pub step_m: f64,
     /// Degeneracy threshold on the weakest gradient, µT/m (RoSLAC's default).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = lab::observability::Settings::DEFAULT_THRESHOLD_UT_PER_M)]
     pub threshold: f64,
     /// Sensor whose calibration excitation is drawn.
     #[arg(long, default_value_t = 0)]
@@ -290,4 +290,9 @@ pub struct MergeArgs {
     /// The shard manifests (manifest-shard-I-of-N.json), one per shard.
     #[arg(required = true, value_name = "SHARD_MANIFEST")]
     pub manifests: Vec<PathBuf>,
+}
+
+/// The estimators' names, from the library's list.
+fn method_names() -> clap::builder::PossibleValuesParser {
+    estimator::session::Method::ALL.map(|m| m.name()).into()
 }

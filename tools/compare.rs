@@ -34,7 +34,7 @@ pub fn run(args: CompareArgs) -> Result<()> {
         args.seeds,
         args.duration,
         &dir,
-        &mut |line| eprintln!("{line}"),
+        &|line| eprintln!("{line}"),
     );
     if temporary {
         let _ = std::fs::remove_dir_all(&dir);

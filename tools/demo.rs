@@ -13,7 +13,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         seed: args.seed,
         duration_s: args.duration,
     };
-    let report = lab::demo::run(&scene, &settings, &mut |line| eprintln!("{line}"))?;
+    let report = lab::demo::run(&scene, &settings, &|line| eprintln!("{line}"))?;
     println!();
     print!("{}", report.tables);
     println!();

@@ -1,24 +1,11 @@
 //! `magsim estimate`: run a localizer over a log and write the estimate log
 //! (`estimator::session` runs it, `estimator::output` writes it).
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use estimator::output::{write_estimate_log, Provenance};
 use estimator::session::{estimate_files, SessionConfig};
 
 use crate::args::EstimateArgs;
-
-/// Read RoSLAC settings from a TOML file (unknown keys are errors).
-fn read_roslac_config(path: &std::path::Path) -> Result<estimator::roslac::RoslacConfig> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    toml::from_str(&text).map_err(|e| {
-        let line = e
-            .span()
-            .map(|s| format!(":{}", magsim_msgs::error::line_of(&text, s.start)))
-            .unwrap_or_default();
-        anyhow::anyhow!("{}{line}: {}", path.display(), e.message())
-    })
-}
 
 pub fn run(args: EstimateArgs) -> Result<()> {
     magsim_msgs::atomic::check_writable(&args.out)?;
@@ -26,7 +13,7 @@ pub fn run(args: EstimateArgs) -> Result<()> {
         method: args.method.parse()?,
         seed: args.seed,
         roslac: match &args.roslac_config {
-            Some(path) => read_roslac_config(path)?,
+            Some(path) => estimator::roslac::RoslacConfig::from_file(path)?,
             None => Default::default(),
         },
         ..Default::default()

@@ -38,6 +38,11 @@ use crate::map::GridMap;
 use crate::observability::PoseInformation;
 use crate::sensor_model::{predict, SensorPrediction};
 
+/// The default degeneracy threshold on a floor direction's RMS field gradient,
+/// µT/m: below it, a residual bias of a few tenths of a µT (map error, calibration
+/// error) moves the estimate by tens of centimetres or more.
+pub const DEGENERATE_GRADIENT_UT_PER_M: f64 = 1.0;
+
 /// RoSLAC settings.
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -90,6 +95,26 @@ pub struct RoslacConfig {
     pub degenerate_gradient_ut_per_m: f64,
 }
 
+impl RoslacConfig {
+    /// Settings from a TOML file with any of the fields (the rest keep their
+    /// defaults; an unknown key is an error naming the file and line).
+    pub fn from_file(path: &std::path::Path) -> crate::Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|source| crate::Error::Io {
+            path: path.into(),
+            source,
+        })?;
+        toml::from_str(&text).map_err(|e| {
+            let line = e
+                .span()
+                .map(|s| format!(":{}", magsim_msgs::error::line_of(&text, s.start)))
+                .unwrap_or_default();
+            crate::Error::Invalid {
+                what: format!("{}{line}: {}", path.display(), e.message()),
+            }
+        })
+    }
+}
+
 impl Default for RoslacConfig {
     fn default() -> Self {
         Self {
@@ -108,7 +133,7 @@ impl Default for RoslacConfig {
             rls_prior: 1.0,
             huber_k: 2.0,
             rls_forgetting: 0.9998,
-            degenerate_gradient_ut_per_m: 1.0,
+            degenerate_gradient_ut_per_m: DEGENERATE_GRADIENT_UT_PER_M,
         }
     }
 }

@@ -112,8 +112,7 @@ impl<'a> Evaluation<'a> {
     }
 }
 
-/// Progress lines of a long experiment (to standard error in the program).
-pub type Progress<'a> = &'a mut dyn FnMut(&str);
+use crate::Progress;
 
 /// Every method on both inputs of `seeds` runs (seeds 1 … N), files in `dir`.
 pub fn compare(

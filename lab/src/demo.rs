@@ -44,7 +44,7 @@ pub struct DemoReport {
 struct Clock<'a> {
     started: Instant,
     step: Instant,
-    progress: crate::compare::Progress<'a>,
+    progress: crate::Progress<'a>,
 }
 
 impl Clock<'_> {
@@ -63,7 +63,7 @@ impl Clock<'_> {
 pub fn run(
     scene: &Scene,
     settings: &DemoSettings,
-    progress: crate::compare::Progress,
+    progress: crate::Progress,
 ) -> Result<DemoReport> {
     if let Some(d) = settings.duration_s {
         if !(d.is_finite() && d > 0.0) {

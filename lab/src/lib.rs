@@ -25,3 +25,7 @@ pub mod truth_map;
 pub mod view;
 
 pub use error::{Error, Result};
+
+/// Progress lines of a long experiment (the program prints them to standard
+/// error); called from worker threads too.
+pub type Progress<'a> = &'a (dyn Fn(&str) + Sync);

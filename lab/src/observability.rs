@@ -44,13 +44,18 @@ pub struct Settings {
 }
 
 impl Settings {
-    /// Defaults: heading 0°, 0.2 m cells, RoSLAC's 1 µT/m threshold, sensor 0.
+    /// Default cell of the floor map, m: twice the map's usual 0.1 m grid, fine
+    /// against the array's 0.6 m size.
+    pub const DEFAULT_STEP_M: f64 = 0.2;
+    /// Default degeneracy threshold, µT/m: RoSLAC's.
+    pub const DEFAULT_THRESHOLD_UT_PER_M: f64 = estimator::roslac::DEGENERATE_GRADIENT_UT_PER_M;
+
+    /// Defaults: heading 0°, [`Self::DEFAULT_STEP_M`], RoSLAC's threshold, sensor 0.
     pub fn new(out: PathBuf, map_name: String) -> Self {
         Self {
             heading_deg: 0.0,
-            step_m: 0.2,
-            threshold_ut_per_m: estimator::roslac::RoslacConfig::default()
-                .degenerate_gradient_ut_per_m,
+            step_m: Self::DEFAULT_STEP_M,
+            threshold_ut_per_m: Self::DEFAULT_THRESHOLD_UT_PER_M,
             sensor: 0,
             out,
             map_name,

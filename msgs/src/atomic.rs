@@ -66,14 +66,19 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     })
 }
 
+/// The folder a file is in (`.` for a bare file name).
+pub fn folder_of(file: &Path) -> PathBuf {
+    match file.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    }
+}
+
 /// Fail before any work if `out` cannot be written (its folder missing or
 /// read-only, or the name taken by a folder), naming the file.
 pub fn check_writable(out: &Path) -> Result<()> {
     let invalid = |what: String| Error::Invalid { path: None, what };
-    let dir = match out.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
+    let dir = folder_of(out);
     if !dir.is_dir() {
         return Err(invalid(format!(
             "cannot write {}: folder {} does not exist",

@@ -70,7 +70,7 @@ pub fn merge(settings: &MergeSettings) -> Result<Merged> {
     }
     let runs = join_runs(&shards, n, total)?;
     if settings.check {
-        check_files(&runs, &folder_of(&settings.out))?;
+        check_files(&runs, &magsim_msgs::atomic::folder_of(&settings.out))?;
     }
     magsim_msgs::atomic::check_writable(&settings.out)?;
     let merged = Manifest {
@@ -207,12 +207,4 @@ fn check_files(runs: &BTreeMap<usize, (RunEntry, &Path)>, out_dir: &Path) -> Res
         }
     }
     Ok(())
-}
-
-/// The folder of `file` ("." for a bare name).
-fn folder_of(file: &Path) -> PathBuf {
-    match file.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => PathBuf::from("."),
-    }
 }

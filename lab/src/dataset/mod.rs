@@ -29,8 +29,7 @@ pub use merge::{merge, MergeSettings, Merged};
 /// this crate shares with the `magsim` program.
 pub const MAGSIM_VERSION: &str = env!("CARGO_PKG_VERSION");
 
-/// Progress lines (to standard error in the program); called from worker threads.
-pub type Progress<'a> = &'a (dyn Fn(&str) + Sync);
+pub use crate::Progress;
 
 /// Shard `index` (1-based) of `count`; the program checks 1 ≤ index ≤ count.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -46,7 +45,8 @@ impl Shard {
 
     /// How many of `runs` runs this shard takes.
     fn size(&self, runs: usize) -> usize {
-        (runs + self.count - self.index) / self.count
+        // `runs` may come from a hand-edited manifest: no overflow on a huge one.
+        runs.saturating_add(self.count - self.index) / self.count
     }
 }
 

@@ -123,13 +123,7 @@ impl Source<'_> {
     fn error(&self, span: Option<Range<usize>>, message: impl Into<String>) -> Error {
         Error::Input {
             path: self.path.into(),
-            line: span.map(|span| {
-                self.text.as_bytes()[..span.start.min(self.text.len())]
-                    .iter()
-                    .filter(|&&c| c == b'\n')
-                    .count()
-                    + 1
-            }),
+            line: span.map(|span| magsim_msgs::error::line_of(self.text, span.start)),
             message: message.into(),
         }
     }
