@@ -232,7 +232,9 @@ fn pictures(
         .step_by(PLOT_EVERY_FRAMES)
         .map(|p| (p.translation.vector.x, p.translation.vector.y))
         .collect();
-    let tracks_xy: Vec<(String, usize, Vec<(f64, f64)>)> = LABELS
+    // Per method: label, colour, points.
+    type Path2 = Vec<(f64, f64)>;
+    let tracks_xy: Vec<(String, usize, Path2)> = LABELS
         .iter()
         .filter_map(|(m, label, colour)| {
             let o = raw.get(m)?;

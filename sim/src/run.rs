@@ -257,7 +257,8 @@ impl Schedule {
             Some(d) if d > MAX_RUN_S => {
                 return Err(too_long(format!("a duration of {d} s is too long")));
             }
-            None if !(lap_s * LIMIT_LAPS + LIMIT_MARGIN_S <= MAX_RUN_S) => {
+            // A lap time that is not a number is refused too.
+            None if lap_s.is_nan() || lap_s * LIMIT_LAPS + LIMIT_MARGIN_S > MAX_RUN_S => {
                 return Err(too_long(format!(
                     "route '{}' ({:.0} m at {} m/s) takes {lap_s:.3e} s to drive once",
                     route.name,
