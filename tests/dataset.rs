@@ -453,6 +453,7 @@ fn bad_specs_fail_with_one_line_naming_the_file() {
             &["spec.toml:4", "'1' appears twice"],
         ),
         ("duration_s = [-1.0]\n", &["spec.toml:4", "positive"]),
+        ("duration_s = [1e9]\n", &["spec.toml:4", "at most 86400 s"]),
         ("noise_ut = [\"x\"]\n", &["spec.toml:4", "f64"]),
         (
             "routes = [\"nowhere\"]\n",

@@ -509,6 +509,16 @@ fn durations(list: Option<&Spanned<Vec<Spanned<f64>>>>, src: &Source) -> Result<
                 format!("duration_s: must be a positive number of seconds, got {d}"),
             ));
         }
+        // Refused here, with its line, rather than run by run at generation.
+        if d > sim::run::MAX_RUN_S {
+            return Err(src.error_at(
+                v.span(),
+                format!(
+                    "duration_s: a run may simulate at most {} s (24 h), got {d}",
+                    sim::run::MAX_RUN_S
+                ),
+            ));
+        }
     }
     Ok(list.iter().map(|v| Some(*v.get_ref())).collect())
 }
