@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 
 pub mod atomic;
 pub mod calibration;
+mod cdr_read;
 pub mod error;
 mod schemas;
 pub mod writer;
@@ -417,8 +418,10 @@ pub fn encode_into<M: RosMessage>(msg: &M, out: &mut Vec<u8>) {
 }
 
 /// Decode a CDR message (either endianness, as the encapsulation header says).
+/// Lengths are checked against the bytes before anything is allocated
+/// ([`cdr_read`]).
 pub fn decode<M: RosMessage>(bytes: &[u8]) -> Result<M, DecodeError> {
-    cdr::deserialize(bytes).map_err(|source| DecodeError {
+    cdr_read::from_bytes(bytes).map_err(|source| DecodeError {
         type_name: M::SCHEMA.name,
         source,
     })
@@ -465,6 +468,45 @@ mod tests {
     fn truncated_message_is_an_error() {
         let bytes = encode(&PoseStamped::default());
         assert!(decode::<PoseStamped>(&bytes[..bytes.len() - 3]).is_err());
+    }
+
+    /// A message declaring a 4 GiB string once made decoding reserve and zero 4 GiB
+    /// (the `cdr` crate allocates a length before reading it; found by the fuzz
+    /// `log` harness): now it is an error.
+    #[test]
+    fn a_string_longer_than_its_message_is_an_error_not_an_allocation() {
+        let mut bytes = encode(&PoseStamped::default());
+        // Encapsulation (4), stamp (8), then frame_id's length.
+        bytes[12..16].copy_from_slice(&0xffff_fff0u32.to_le_bytes());
+        let e = decode::<PoseStamped>(&bytes).unwrap_err().to_string();
+        assert!(e.contains("runs past the message"), "{e}");
+        let mut tf = encode(&TfMessage::default());
+        tf[4..8].copy_from_slice(&u32::MAX.to_le_bytes());
+        assert!(decode::<TfMessage>(&tf).is_err());
+    }
+
+    /// The bounded reader decodes what `cdr` encodes, in both byte orders.
+    #[test]
+    fn decoding_agrees_with_the_cdr_crate() {
+        let mut odom = Odometry {
+            child_frame_id: "base_link".into(),
+            ..Default::default()
+        };
+        odom.header.frame_id = "odom".into();
+        odom.pose.covariance.0[7] = 0.5;
+        odom.twist.twist.linear.x = 1.25;
+        let joints = JointState {
+            name: vec!["a".into(), "bb".into()],
+            position: vec![1.0, 2.0],
+            ..Default::default()
+        };
+        let le = encode(&odom);
+        assert_eq!(decode::<Odometry>(&le).unwrap(), odom);
+        assert_eq!(decode::<JointState>(&encode(&joints)).unwrap(), joints);
+        let be = cdr::serialize::<_, _, cdr::CdrBe>(&joints, cdr::Infinite).unwrap();
+        assert_eq!(decode::<JointState>(&be).unwrap(), joints);
+        let be = cdr::serialize::<_, _, cdr::CdrBe>(&odom, cdr::Infinite).unwrap();
+        assert_eq!(decode::<Odometry>(&be).unwrap(), odom);
     }
 
     #[test]
