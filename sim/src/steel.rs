@@ -52,6 +52,55 @@ pub fn world_field(world: &World, dipoles: &[Dipole]) -> crate::field::TiledFiel
     )
 }
 
+/// Most dipoles a world may expand into: 5·10⁶ (240 MB, a hundred times the
+/// warehouse's 41 000). Every field sample sums over them, so a world past it is a
+/// slip in a spacing or a count, refused by validation before anything is built.
+pub const MAX_DIPOLES: usize = 5_000_000;
+
+/// An upper bound on the dipoles [`world_dipoles`] makes, computed from the counts
+/// and lengths alone (nothing is allocated): a member of length L expands into at
+/// most L / spacing + its remanence patches + 1 pieces. Infinite where the counts
+/// or lengths are.
+pub fn dipole_bound(world: &World) -> f64 {
+    let spacing = world.magnetics.spacing_m;
+    let member = |length: f64, material: &str| {
+        let patch = world
+            .materials
+            .get(material)
+            .map_or(1.0, |m| m.remanence_patch_m);
+        length.abs() / spacing + (length.abs() / patch).ceil().max(1.0) + 1.0
+    };
+    let mut total = 0.0;
+    for b in &world.racks {
+        let (rows, bays) = (b.rows as f64, b.bays as f64);
+        let uprights = rows * (bays + 1.0) * 3.0;
+        let beams = rows * bays * 2.0 * b.beam_levels_m.len() as f64;
+        total += uprights * member(b.height_m, &b.material)
+            + beams * member(b.bay_length_m, &b.material);
+    }
+    for p in &world.pillars {
+        let bars = p.positions_m.len() as f64 * p.bars as f64;
+        total += bars * member(p.height_m - p.rebar_base_z_m, &p.material);
+    }
+    for c in &world.conveyors {
+        let len = (c.end_m[0] - c.start_m[0]).hypot(c.end_m[1] - c.start_m[1]);
+        let legs = 2.0 * ((len / c.leg_spacing_m).floor() + 1.0);
+        total += 2.0 * member(len, &c.material)
+            + legs * member(c.height_m, &c.material)
+            + c.motors.len() as f64;
+    }
+    for m in &world.floor_mesh {
+        let [[x0, x1], [y0, y1]] = m.region_m;
+        let cells = |a: f64, b: f64| ((b - a) / m.cell_m).round().max(1.0);
+        total += cells(x0, x1) * cells(y0, y1);
+    }
+    if total.is_nan() {
+        f64::INFINITY
+    } else {
+        total
+    }
+}
+
 /// All of a world's dipoles, in a fixed order (racks, pillars, conveyors, each in
 /// file order), so the same world gives the same list on every machine.
 pub fn world_dipoles(world: &World) -> Vec<Dipole> {

@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 
-mod validate;
+pub mod validate;
 
 /// A whole world file.
 #[derive(Clone, Debug, Serialize, Deserialize)]

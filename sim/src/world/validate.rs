@@ -1,6 +1,12 @@
 //! Checks of a parsed world, one function per part of the file, run in the file's
 //! order; the first failure is returned as [`Error::Invalid`] naming the part, its
 //! name and the field.
+//!
+//! Every number is checked for being finite and in a stated range (the limits
+//! below), and every count for what it multiplies into ([`MAX_DIPOLES`]) before the
+//! routes' clearance check builds the obstacles: a value that passes here cannot make
+//! the steel expansion, the physics or the route follower panic, loop or allocate
+//! without bound (the fuzz `world` harness holds them to that).
 
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -9,6 +15,27 @@ use super::{
     ROUTE_CLEARANCE_M, ROUTE_MAX_SPEED_MPS,
 };
 use crate::error::{Error, Result};
+use crate::steel::{dipole_bound, MAX_DIPOLES};
+
+/// Largest coordinate or length anywhere in a world, m: 10 km, more than any
+/// building, small enough that products of lengths stay far from overflow.
+pub const MAX_EXTENT_M: f64 = 1e4;
+/// Largest Earth's-field component, µT (Earth's is at most 65 µT).
+pub const MAX_EARTH_UT: f64 = 1e3;
+/// Largest susceptibility χ (mu-metal reaches 10⁵).
+pub const MAX_SUSCEPTIBILITY: f64 = 1e6;
+/// Largest remanent magnetization, A/m (a neodymium magnet has about 10⁶).
+pub const MAX_REMANENCE_A_PER_M: f64 = 1e7;
+/// Largest σ of the remanence's logarithm.
+pub const MAX_REMANENCE_LOG_SIGMA: f64 = 10.0;
+/// Largest steel cross-section, cm² (1 m²).
+pub const MAX_SECTION_CM2: f64 = 1e4;
+/// Largest bar diameter, mm.
+pub const MAX_BAR_DIAMETER_MM: f64 = 1e3;
+/// Largest motor dipole moment, A·m².
+pub const MAX_MOMENT_AM2: f64 = 1e6;
+/// Largest growth of the dipole spacing per metre from the sensor plane.
+pub const MAX_SPACING_GROWTH: f64 = 100.0;
 
 /// Most cells one floor mesh may be lumped into: each is a dipole, so a slip in
 /// `cell_m` must be an error, not a run that never finishes building the field.
@@ -20,7 +47,7 @@ const MAX_CLEARANCE_SAMPLES: usize = 10_000;
 
 impl World {
     pub(super) fn validate(&self) -> Result<()> {
-        check_floor(self.size_m)?;
+        check_floor(self)?;
         check_magnetics(self)?;
         check_materials(&self.materials)?;
         for r in &self.racks {
@@ -35,6 +62,7 @@ impl World {
         for f in &self.floor_mesh {
             check_floor_mesh(f, &self.materials)?;
         }
+        check_dipoles(self)?;
         check_routes(self)
     }
 }
@@ -43,12 +71,38 @@ fn invalid(what: String) -> Result<()> {
     Err(Error::Invalid { what })
 }
 
+/// A length: positive and at most [`MAX_EXTENT_M`].
 fn positive(name: &str, v: f64) -> Result<()> {
-    if v.is_finite() && v > 0.0 {
+    positive_at_most(name, v, MAX_EXTENT_M)
+}
+
+fn positive_at_most(name: &str, v: f64, max: f64) -> Result<()> {
+    if v > 0.0 && v <= max {
         Ok(())
     } else {
-        invalid(format!("{name} must be a positive number, got {v}"))
+        invalid(format!(
+            "{name} must be a positive number up to {max}, got {v}"
+        ))
     }
+}
+
+/// A finite number in [min, max] (NaN is in no range).
+fn in_range(name: &str, v: f64, min: f64, max: f64) -> Result<()> {
+    if (min..=max).contains(&v) {
+        Ok(())
+    } else {
+        invalid(format!("{name} must be in [{min}, {max}], got {v}"))
+    }
+}
+
+/// A coordinate, m: within ±[`MAX_EXTENT_M`].
+fn coordinate(name: &str, v: f64) -> Result<()> {
+    in_range(name, v, -MAX_EXTENT_M, MAX_EXTENT_M)
+}
+
+fn point(name: &str, p: [f64; 2]) -> Result<()> {
+    coordinate(&format!("{name}[0]"), p[0])?;
+    coordinate(&format!("{name}[1]"), p[1])
 }
 
 fn known_material(materials: &BTreeMap<String, Material>, owner: &str, name: &str) -> Result<()> {
@@ -59,54 +113,105 @@ fn known_material(materials: &BTreeMap<String, Material>, owner: &str, name: &st
     }
 }
 
-fn check_floor(size_m: [f64; 2]) -> Result<()> {
-    positive("size_m[0]", size_m[0])?;
-    positive("size_m[1]", size_m[1])
+fn check_floor(world: &World) -> Result<()> {
+    positive("size_m[0]", world.size_m[0])?;
+    positive("size_m[1]", world.size_m[1])?;
+    in_range("wall_height_m", world.wall_height_m, 0.0, MAX_EXTENT_M)
 }
 
 /// Earth's field and the dipole spacing.
 fn check_magnetics(world: &World) -> Result<()> {
-    if !world.earth.field_ut.iter().all(|v| v.is_finite()) {
-        return invalid("earth.field_ut must be finite".into());
+    if !world
+        .earth
+        .field_ut
+        .iter()
+        .all(|v| (-MAX_EARTH_UT..=MAX_EARTH_UT).contains(v))
+    {
+        return invalid(format!(
+            "earth.field_ut must be finite, each component within ±{MAX_EARTH_UT} µT"
+        ));
     }
-    positive("magnetics.spacing_m", world.magnetics.spacing_m)?;
-    let growth = world.magnetics.spacing_growth;
-    if growth.is_nan() || growth < 0.0 {
-        return invalid("magnetics.spacing_growth must be ≥ 0".into());
-    }
-    Ok(())
+    let m = &world.magnetics;
+    positive("magnetics.spacing_m", m.spacing_m)?;
+    in_range(
+        "magnetics.spacing_growth",
+        m.spacing_growth,
+        0.0,
+        MAX_SPACING_GROWTH,
+    )?;
+    coordinate("magnetics.sensor_height_m", m.sensor_height_m)
 }
 
 fn check_materials(materials: &BTreeMap<String, Material>) -> Result<()> {
     for (name, m) in materials {
-        if !(m.susceptibility >= 0.0 && m.remanence_a_per_m >= 0.0 && m.remanence_log_sigma >= 0.0)
-        {
-            return invalid(format!(
-                "material '{name}': susceptibility and remanence must be ≥ 0"
-            ));
-        }
-        positive(
-            &format!("material '{name}' remanence_patch_m"),
-            m.remanence_patch_m,
+        let field = |k: &str| format!("material '{name}' {k}");
+        in_range(
+            &field("susceptibility"),
+            m.susceptibility,
+            0.0,
+            MAX_SUSCEPTIBILITY,
         )?;
+        in_range(
+            &field("remanence_a_per_m"),
+            m.remanence_a_per_m,
+            0.0,
+            MAX_REMANENCE_A_PER_M,
+        )?;
+        in_range(
+            &field("remanence_log_sigma"),
+            m.remanence_log_sigma,
+            0.0,
+            MAX_REMANENCE_LOG_SIGMA,
+        )?;
+        positive(&field("remanence_patch_m"), m.remanence_patch_m)?;
     }
     Ok(())
 }
 
+/// The steel's counts and lengths multiplied out, before anything is built.
+fn check_dipoles(world: &World) -> Result<()> {
+    let bound = dipole_bound(world);
+    if bound <= MAX_DIPOLES as f64 {
+        Ok(())
+    } else {
+        invalid(format!(
+            "the steel would expand into up to {bound:.3e} dipoles, more than the {MAX_DIPOLES} a world may hold; use a coarser magnetics.spacing_m or fewer members"
+        ))
+    }
+}
+
 fn check_racks(r: &RackBlock, materials: &BTreeMap<String, Material>) -> Result<()> {
     known_material(materials, &format!("racks '{}'", r.name), &r.material)?;
+    let field = |k: &str| format!("racks '{}' {k}", r.name);
+    point(&field("origin_m"), r.origin_m)?;
     for (k, v) in [
         ("row_pitch_m", r.row_pitch_m),
         ("bay_length_m", r.bay_length_m),
         ("depth_m", r.depth_m),
         ("height_m", r.height_m),
-        ("upright_section_cm2", r.upright_section_cm2),
         ("upright_width_m", r.upright_width_m),
-        ("beam_section_cm2", r.beam_section_cm2),
         ("beam_width_m", r.beam_width_m),
     ] {
-        positive(&format!("racks '{}' {k}", r.name), v)?;
+        positive(&field(k), v)?;
     }
+    for (k, v) in [
+        ("upright_section_cm2", r.upright_section_cm2),
+        ("beam_section_cm2", r.beam_section_cm2),
+    ] {
+        positive_at_most(&field(k), v, MAX_SECTION_CM2)?;
+    }
+    for &z in &r.beam_levels_m {
+        coordinate(&field("beam_levels_m"), z)?;
+    }
+    // The blocks' far corner must stay in range too.
+    coordinate(
+        &field("origin_m[0] + bays × bay_length_m"),
+        r.origin_m[0] + r.bays as f64 * r.bay_length_m,
+    )?;
+    coordinate(
+        &field("origin_m[1] + rows × row_pitch_m"),
+        r.origin_m[1] + r.rows as f64 * r.row_pitch_m,
+    )?;
     if r.rows == 0 || r.bays == 0 {
         return invalid(format!(
             "racks '{}' needs at least one row and one bay",
@@ -118,13 +223,20 @@ fn check_racks(r: &RackBlock, materials: &BTreeMap<String, Material>) -> Result<
 
 fn check_pillars(p: &Pillars, materials: &BTreeMap<String, Material>) -> Result<()> {
     known_material(materials, &format!("pillars '{}'", p.name), &p.material)?;
-    for (k, v) in [
-        ("size_m", p.size_m),
-        ("height_m", p.height_m),
-        ("bar_diameter_mm", p.bar_diameter_mm),
-    ] {
-        positive(&format!("pillars '{}' {k}", p.name), v)?;
+    let field = |k: &str| format!("pillars '{}' {k}", p.name);
+    for (k, v) in [("size_m", p.size_m), ("height_m", p.height_m)] {
+        positive(&field(k), v)?;
     }
+    positive_at_most(
+        &field("bar_diameter_mm"),
+        p.bar_diameter_mm,
+        MAX_BAR_DIAMETER_MM,
+    )?;
+    for &c in &p.positions_m {
+        point(&field("positions_m"), c)?;
+    }
+    coordinate(&field("rebar_base_z_m"), p.rebar_base_z_m)?;
+    in_range(&field("cover_m"), p.cover_m, 0.0, MAX_EXTENT_M)?;
     if p.bars < 4 || 2.0 * p.cover_m >= p.size_m || p.rebar_base_z_m >= p.height_m {
         return invalid(format!(
             "pillars '{}': need ≥ 4 bars, cover < size/2, rebar base below the top",
@@ -136,16 +248,32 @@ fn check_pillars(p: &Pillars, materials: &BTreeMap<String, Material>) -> Result<
 
 fn check_conveyor(c: &Conveyor, materials: &BTreeMap<String, Material>) -> Result<()> {
     known_material(materials, &format!("conveyor '{}'", c.name), &c.material)?;
+    let field = |k: &str| format!("conveyor '{}' {k}", c.name);
+    point(&field("start_m"), c.start_m)?;
+    point(&field("end_m"), c.end_m)?;
     for (k, v) in [
         ("width_m", c.width_m),
         ("height_m", c.height_m),
-        ("rail_section_cm2", c.rail_section_cm2),
         ("rail_width_m", c.rail_width_m),
         ("leg_spacing_m", c.leg_spacing_m),
-        ("leg_section_cm2", c.leg_section_cm2),
         ("leg_width_m", c.leg_width_m),
     ] {
-        positive(&format!("conveyor '{}' {k}", c.name), v)?;
+        positive(&field(k), v)?;
+    }
+    for (k, v) in [
+        ("rail_section_cm2", c.rail_section_cm2),
+        ("leg_section_cm2", c.leg_section_cm2),
+    ] {
+        positive_at_most(&field(k), v, MAX_SECTION_CM2)?;
+    }
+    for m in &c.motors {
+        coordinate(&field("motor z_m"), m.z_m)?;
+        in_range(
+            &field("motor moment_am2"),
+            m.moment_am2,
+            -MAX_MOMENT_AM2,
+            MAX_MOMENT_AM2,
+        )?;
     }
     let (dx, dy) = (c.end_m[0] - c.start_m[0], c.end_m[1] - c.start_m[1]);
     if (dx != 0.0) == (dy != 0.0) {
@@ -165,14 +293,21 @@ fn check_conveyor(c: &Conveyor, materials: &BTreeMap<String, Material>) -> Resul
 
 fn check_floor_mesh(f: &FloorMesh, materials: &BTreeMap<String, Material>) -> Result<()> {
     known_material(materials, &format!("floor_mesh '{}'", f.name), &f.material)?;
+    let field = |k: &str| format!("floor_mesh '{}' {k}", f.name);
     for (k, v) in [
         ("depth_m", f.depth_m),
         ("cell_m", f.cell_m),
-        ("bar_diameter_mm", f.bar_diameter_mm),
         ("bar_pitch_m", f.bar_pitch_m),
     ] {
-        positive(&format!("floor_mesh '{}' {k}", f.name), v)?;
+        positive(&field(k), v)?;
     }
+    positive_at_most(
+        &field("bar_diameter_mm"),
+        f.bar_diameter_mm,
+        MAX_BAR_DIAMETER_MM,
+    )?;
+    point(&field("region_m[0]"), f.region_m[0])?;
+    point(&field("region_m[1]"), f.region_m[1])?;
     let [[x0, x1], [y0, y1]] = f.region_m;
     let cells = ((x1 - x0) / f.cell_m) * ((y1 - y0) / f.cell_m);
     if !(x1 > x0 && y1 > y0) || cells > MAX_FLOOR_MESH_CELLS {
@@ -209,6 +344,16 @@ fn check_route(route: &Route, obstacles: &[Obstacle], size_m: [f64; 2]) -> Resul
     if route.waypoints_m.len() < 2 {
         return invalid(format!(
             "route '{}' needs at least two waypoints",
+            route.name
+        ));
+    }
+    // Before the comparisons below, which NaN passes.
+    for (i, &w) in route.waypoints_m.iter().enumerate() {
+        point(&format!("route '{}' waypoint {i}", route.name), w)?;
+    }
+    if route.length_m() <= 0.0 {
+        return invalid(format!(
+            "route '{}' has no length: its waypoints all coincide",
             route.name
         ));
     }
@@ -283,6 +428,65 @@ mod tests {
             Err(Error::Invalid { what }) => what,
             other => panic!("expected Error::Invalid, got {other:?}"),
         }
+    }
+
+    const ROUTE: &str = "[[routes]]\nname = \"r\"\nkind = \"survey\"\n";
+
+    /// A `nan` waypoint passed validation (NaN fails no `<` test) and panicked in
+    /// `sim::drive::Follower::point_at` ("min > max, or either was NaN").
+    #[test]
+    fn a_nan_waypoint_is_refused() {
+        let e = message(&format!(
+            "{ROUTE}waypoints_m = [[1.0, 1.0], [nan, 2.0], [3.0, 3.0]]\n"
+        ));
+        assert_eq!(
+            e,
+            "route 'r' waypoint 1[0] must be in [-10000, 10000], got NaN"
+        );
+        let e = message(&format!("{ROUTE}waypoints_m = [[2.0, 2.0], [2.0, 2.0]]\n"));
+        assert!(e.contains("has no length"), "{e}");
+    }
+
+    /// Numbers that are finite but absurd overflowed the steel expansion to ±inf
+    /// moments (fuzz `world`: `remanence_log_sigma = 1e300`); NaN covers and
+    /// sections went through the `>=` checks.
+    #[test]
+    fn absurd_or_nan_numbers_are_refused_with_their_field() {
+        let hall = HALL.replace(
+            "remanence_a_per_m = 1000.0",
+            "remanence_a_per_m = 1000.0\nremanence_log_sigma = 1e300",
+        );
+        let e = match World::from_str(&hall) {
+            Err(Error::Invalid { what }) => what,
+            other => panic!("{other:?}"),
+        };
+        assert!(e.contains("remanence_log_sigma must be in [0, 10]"), "{e}");
+        let pillars = "[[pillars]]\nname = \"p\"\npositions_m = [[5.0, 5.0]]\nsize_m = 0.4\n\
+                       height_m = 3.0\nrebar_base_z_m = -0.5\nbars = 4\nbar_diameter_mm = 16.0\n\
+                       cover_m = nan\nmaterial = \"steel\"\n";
+        assert!(message(pillars).contains("cover_m must be in"));
+        let e = message(
+            &pillars
+                .replace("cover_m = nan", "cover_m = 0.05")
+                .replace("16.0", "inf"),
+        );
+        assert!(
+            e.contains("bar_diameter_mm must be a positive number up to 1000"),
+            "{e}"
+        );
+    }
+
+    /// Counts that multiply into more dipoles than [`MAX_DIPOLES`] are refused from
+    /// the counts alone: `rows = 10¹⁵` once sent the route check's obstacle list
+    /// (one box per row) into an allocation without end (fuzz `world`, out of memory).
+    #[test]
+    fn counts_past_the_dipole_limit_are_refused_before_anything_is_built() {
+        let racks = "[[racks]]\nname = \"r\"\norigin_m = [2.0, 2.0]\nrows = 1000000000000000\n\
+                     row_pitch_m = 1e-12\nbays = 2\nbay_length_m = 1.0\ndepth_m = 1.0\nheight_m = 2.0\n\
+                     beam_levels_m = [1.0]\nupright_section_cm2 = 5.0\nupright_width_m = 0.09\n\
+                     beam_section_cm2 = 4.0\nbeam_width_m = 0.1\nmaterial = \"steel\"\n";
+        let e = message(racks);
+        assert!(e.contains("more than the 5000000 a world may hold"), "{e}");
     }
 
     #[test]
