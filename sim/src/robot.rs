@@ -10,6 +10,8 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 use crate::error::{Error, Result};
 
+mod validate;
+
 /// A magnetometer: its frame and extrinsic.
 #[derive(Clone, Debug)]
 pub struct Magnetometer {
@@ -85,6 +87,7 @@ impl Robot {
     }
 
     pub fn from_parsed(urdf: urdf_rs::Robot, urdf_text: String) -> Result<Self> {
+        validate::check(&urdf, &urdf_text)?;
         let invalid = |what: String| Error::Invalid { what };
         if !urdf.links.iter().any(|l| l.name == "base_link") {
             return Err(invalid("the URDF has no link 'base_link'".into()));
