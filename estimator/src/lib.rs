@@ -22,6 +22,7 @@ pub mod gp;
 pub mod localizer;
 pub mod log;
 pub mod map;
+mod mcap_check;
 pub mod observability;
 pub mod output;
 pub mod particles;

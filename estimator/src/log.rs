@@ -22,7 +22,7 @@ use magsim_msgs::Calibration;
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use nalgebra::{Isometry3, Vector3};
 
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, IN_MEMORY};
 
 /// What a walk through a log found.
 #[derive(Clone, Debug, Default)]
@@ -37,15 +37,56 @@ pub struct ReadReport {
 }
 
 /// Call `visit(topic, log_time_ns, payload)` for every message, in file order.
-pub fn read_messages(path: &Path, mut visit: impl FnMut(&str, u64, &[u8])) -> Result<ReadReport> {
-    let mut file = std::fs::File::open(path).map_err(|source| Error::Io {
+pub fn read_messages(path: &Path, visit: impl FnMut(&str, u64, &[u8])) -> Result<ReadReport> {
+    let (file, len) = open(path)?;
+    read_messages_from(file, len, visit).map_err(|e| e.in_file(path))
+}
+
+/// [`read_messages`] on a log's bytes in memory.
+pub fn read_messages_bytes(
+    bytes: &[u8],
+    visit: impl FnMut(&str, u64, &[u8]),
+) -> Result<ReadReport> {
+    read_messages_from(bytes, bytes.len() as u64, visit)
+}
+
+/// A log file and its length.
+fn open(path: &Path) -> Result<(std::fs::File, u64)> {
+    let io = |source| Error::Io {
         path: path.into(),
         source,
-    })?;
+    };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let len = file.metadata().map_err(io)?.len();
+    Ok((file, len))
+}
+
+/// Longest record the reader accepts, for a file of `len` bytes: no record is longer
+/// than the file, and a chunk's uncompressed records may be at most 64 MiB more
+/// (zstd packs a chunk of mcap's default 768 KiB far smaller than that). A
+/// damaged length is refused at once instead of being read for (a limit of 1 GiB
+/// let a 16 KB file cost a second and a gigabyte of memory).
+fn record_length_limit(len: u64) -> usize {
+    const CHUNK_SLACK: u64 = 64 << 20;
+    const MOST: u64 = 1 << 30;
+    len.saturating_add(CHUNK_SLACK).min(MOST) as usize
+}
+
+/// Most bytes read from the file at once, 1 MiB.
+const READ_BLOCK: usize = 1 << 20;
+
+/// [`read_messages`] over a reader of `len` bytes, a file or bytes in memory
+/// (errors name the input as [`IN_MEMORY`]; the path readers replace it).
+fn read_messages_from(
+    mut file: impl Read,
+    len: u64,
+    mut visit: impl FnMut(&str, u64, &[u8]),
+) -> Result<ReadReport> {
+    let path = Path::new(IN_MEMORY);
     let mut reader = LinearReader::new_with_options(
         LinearReaderOptions::default()
             .with_validate_chunk_crcs(true)
-            .with_record_length_limit(1 << 30),
+            .with_record_length_limit(record_length_limit(len)),
     );
     let mut channels: BTreeMap<u16, String> = BTreeMap::new();
     let mut report = ReadReport::default();
@@ -66,10 +107,15 @@ pub fn read_messages(path: &Path, mut visit: impl FnMut(&str, u64, &[u8])) -> Re
         };
         match event {
             LinearReadEvent::ReadRequest(need) => {
-                let n = file.read(reader.insert(need)).map_err(|source| Error::Io {
-                    path: path.into(),
-                    source,
-                })?;
+                // Read in blocks: the reader zero-fills what it is asked to insert,
+                // and a damaged length can ask for up to the record length limit.
+                let block = need.min(READ_BLOCK);
+                let n = file
+                    .read(reader.insert(block))
+                    .map_err(|source| Error::Io {
+                        path: path.into(),
+                        source,
+                    })?;
                 reader.notify_read(n);
                 if n == 0 {
                     // End of file before the reader was done: the log is cut short.
@@ -81,6 +127,10 @@ pub fn read_messages(path: &Path, mut visit: impl FnMut(&str, u64, &[u8])) -> Re
             }
             LinearReadEvent::Record { opcode, data } => {
                 seen_any_record = true;
+                if let Err(e) = crate::mcap_check::record(opcode, data) {
+                    report.damage = Some(e);
+                    break;
+                }
                 match mcap::parse_record(opcode, data) {
                     Ok(mcap::records::Record::Channel(c)) => {
                         channels.insert(c.id, c.topic);
@@ -173,11 +223,24 @@ pub struct RobotInput {
 
 /// Read raw readings, odometry and extrinsics.
 pub fn read_robot_input(path: &Path) -> Result<RobotInput> {
+    let (file, len) = open(path)?;
+    robot_input_from(file, len).map_err(|e| e.in_file(path))
+}
+
+/// [`read_robot_input`] on a log's bytes in memory.
+pub fn read_robot_input_bytes(bytes: &[u8]) -> Result<RobotInput> {
+    robot_input_from(bytes, bytes.len() as u64)
+}
+
+/// Both readers stream: a file is never held whole in memory.
+fn robot_input_from(reader: impl Read, len: u64) -> Result<RobotInput> {
+    let path = Path::new(IN_MEMORY);
     let mut sensors: Vec<Extrinsic> = Vec::new();
     let mut by_time: BTreeMap<u64, BTreeMap<usize, Option<Vector3<f64>>>> = BTreeMap::new();
     let mut odometry = Vec::new();
     let (mut undecodable, mut non_finite) = (0, 0);
-    let mut report = read_messages(path, |topic, t, data| {
+    let mut bad_extrinsic = None;
+    let mut report = read_messages_from(reader, len, |topic, t, data| {
         if let Some(index) = topic
             .strip_prefix(msgs::topics::MAG_PREFIX)
             .and_then(|s| s.parse::<usize>().ok())
@@ -225,10 +288,13 @@ pub fn read_robot_input(path: &Path) -> Result<RobotInput> {
                                 position: t.transform.translation,
                                 orientation: t.transform.rotation,
                             };
-                            sensors.push(Extrinsic {
-                                frame_id: t.child_frame_id.clone(),
-                                base_from_sensor: pose.to_isometry(),
-                            });
+                            match rigid(&pose) {
+                                Some(base_from_sensor) => sensors.push(Extrinsic {
+                                    frame_id: t.child_frame_id.clone(),
+                                    base_from_sensor,
+                                }),
+                                None => bad_extrinsic = Some(t.child_frame_id.clone()),
+                            }
                         }
                     }
                 }
@@ -237,6 +303,14 @@ pub fn read_robot_input(path: &Path) -> Result<RobotInput> {
         }
     })?;
     report.undecodable = undecodable;
+    if let Some(frame) = bad_extrinsic {
+        return Err(Error::Missing {
+            path: path.into(),
+            what: format!(
+                "the extrinsic base_link → {frame} on /tf_static is not a rigid transform (non-finite, or a zero quaternion)"
+            ),
+        });
+    }
     sensors.sort_by_key(|s| msgs::parse_mag_index(&s.frame_id));
     sensors.dedup_by(|a, b| a.frame_id == b.frame_id);
     if sensors.is_empty() {
@@ -287,14 +361,26 @@ pub fn read_robot_input(path: &Path) -> Result<RobotInput> {
     })
 }
 
+/// A pose as a rigid transform, if it is one: finite, with a quaternion that can
+/// be normalised (a zero or non-finite one would give NaN rotations).
+fn rigid(pose: &msgs::Pose) -> Option<Isometry3<f64>> {
+    let (p, q) = (pose.position, pose.orientation);
+    let norm = (q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w).sqrt();
+    let finite = [p.x, p.y, p.z].iter().all(|v| v.is_finite());
+    (finite && norm.is_finite() && norm > 1e-9).then(|| pose.to_isometry())
+}
+
 /// The first ground-truth pose: a start pose, the one piece of truth an estimate
 /// may be given (as a robot is placed at a known spot). Read by the program, noised.
 pub fn read_first_pose(path: &Path) -> Result<(u64, Isometry3<f64>)> {
     let mut first = None;
     read_messages(path, |topic, t, data| {
         if first.is_none() && topic == msgs::topics::GROUND_TRUTH_POSE {
-            if let Ok(p) = msgs::decode::<msgs::PoseStamped>(data) {
-                first = Some((t, p.pose.to_isometry()));
+            if let Some(pose) = msgs::decode::<msgs::PoseStamped>(data)
+                .ok()
+                .and_then(|p| rigid(&p.pose))
+            {
+                first = Some((t, pose));
             }
         }
     })?;
@@ -311,20 +397,44 @@ pub struct Truth {
     /// Each sensor's true θ, by frame id.
     pub calibration: BTreeMap<String, Calibration>,
     pub report: ReadReport,
+    /// Poses and θ that were not finite (a NaN, a zero quaternion): dropped, counted.
+    pub non_finite: u64,
 }
 
 pub fn read_truth(path: &Path) -> Result<Truth> {
+    let (file, len) = open(path)?;
+    truth_from(file, len).map_err(|e| e.in_file(path))
+}
+
+/// [`read_truth`] on a log's bytes in memory.
+pub fn read_truth_bytes(bytes: &[u8]) -> Result<Truth> {
+    truth_from(bytes, bytes.len() as u64)
+}
+
+fn truth_from(reader: impl Read, len: u64) -> Result<Truth> {
+    let path = Path::new(IN_MEMORY);
     let mut truth = Truth::default();
     let mut poses = BTreeMap::new();
     let mut calibration = BTreeMap::new();
-    let report = read_messages(path, |topic, t, data| {
+    let mut non_finite = 0;
+    let report = read_messages_from(reader, len, |topic, t, data| {
         if topic == msgs::topics::GROUND_TRUTH_POSE {
             if let Ok(p) = msgs::decode::<msgs::PoseStamped>(data) {
-                poses.insert(t, p.pose.to_isometry());
+                match rigid(&p.pose) {
+                    Some(pose) => {
+                        poses.insert(t, pose);
+                    }
+                    None => non_finite += 1,
+                }
             }
         } else if topic == msgs::topics::TRUTH_CALIBRATION {
             if let Ok(c) = msgs::decode::<msgs::MagnetometerCalibration>(data) {
-                calibration.insert(c.frame_id.clone(), Calibration::from_msg(&c));
+                let theta = Calibration::from_msg(&c);
+                if theta.theta().iter().all(|v| v.is_finite()) {
+                    calibration.insert(c.frame_id.clone(), theta);
+                } else {
+                    non_finite += 1;
+                }
             }
         }
     })?;
@@ -337,5 +447,86 @@ pub fn read_truth(path: &Path) -> Result<Truth> {
     truth.poses = poses;
     truth.calibration = calibration;
     truth.report = report;
+    truth.non_finite = non_finite;
     Ok(truth)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn log_with_extrinsic(rotation: msgs::Quaternion) -> Vec<u8> {
+        let mut w = mcap::WriteOptions::new()
+            .compression(None)
+            .create(std::io::Cursor::new(Vec::new()))
+            .unwrap();
+        let schema = w
+            .add_schema("tf2_msgs/msg/TFMessage", "ros2msg", b"")
+            .unwrap();
+        let tf = w
+            .add_channel(schema, msgs::topics::TF_STATIC, "cdr", &BTreeMap::new())
+            .unwrap();
+        let message = msgs::TfMessage {
+            transforms: vec![msgs::TransformStamped {
+                header: msgs::Header {
+                    frame_id: "base_link".into(),
+                    ..Default::default()
+                },
+                child_frame_id: "mag_0".into(),
+                transform: msgs::Transform {
+                    rotation,
+                    ..Default::default()
+                },
+            }],
+        };
+        let header = mcap::records::MessageHeader {
+            channel_id: tf,
+            sequence: 0,
+            log_time: 0,
+            publish_time: 0,
+        };
+        w.write_to_known_channel(&header, &msgs::encode(&message))
+            .unwrap();
+        w.finish().unwrap();
+        w.into_inner().into_inner()
+    }
+
+    /// A zero quaternion on /tf_static gave a NaN extrinsic that went on into the
+    /// localizers (fuzz `log`): it is now one clear error naming the frame.
+    #[test]
+    fn a_zero_quaternion_extrinsic_is_an_error_naming_the_frame() {
+        let zero = msgs::Quaternion {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            w: 0.0,
+        };
+        let e = read_robot_input_bytes(&log_with_extrinsic(zero))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("<input>: the extrinsic base_link → mag_0") && e.contains("not a rigid"),
+            "{e}"
+        );
+        // A valid one gets past the extrinsics to the next thing missing.
+        let e = read_robot_input_bytes(&log_with_extrinsic(msgs::Quaternion::default()))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("no wheel odometry"), "{e}");
+    }
+
+    /// A record declaring close to 1 GiB made the reader zero-fill that much before
+    /// finding the 16 KB file's end: a second and a gigabyte per input (fuzz `log`,
+    /// a hang). The limit now follows the input's size and reads go in 1 MiB blocks.
+    #[test]
+    fn a_record_longer_than_the_log_fails_without_reading_for_it() {
+        assert!(record_length_limit(16_000) < (65 << 20));
+        let mut bytes = log_with_extrinsic(msgs::Quaternion::default());
+        // Rewrite the header record's length (after the 8-byte magic and opcode).
+        bytes[9..17].copy_from_slice(&((1u64 << 30) - 1).to_le_bytes());
+        let start = std::time::Instant::now();
+        let peak_before = start.elapsed();
+        assert!(read_robot_input_bytes(&bytes).is_err());
+        assert!(start.elapsed() - peak_before < std::time::Duration::from_secs(1));
+    }
 }

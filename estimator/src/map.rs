@@ -12,7 +12,7 @@ use std::path::Path;
 
 use nalgebra::{Matrix3, Vector3};
 
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, IN_MEMORY};
 
 /// Name of the map's metadata record and attachment.
 pub const MAP_METADATA: &str = "magsim_map";
@@ -271,15 +271,21 @@ impl GridMap {
 
     /// Load and validate a map file.
     pub fn read(path: &Path) -> Result<Self> {
-        let bad = |what: String| Error::Map {
-            path: path.into(),
-            what,
-        };
         let bytes = std::fs::read(path).map_err(|source| Error::Io {
             path: path.into(),
             source,
         })?;
-        let summary = mcap::Summary::read(&bytes)
+        Self::from_bytes(&bytes).map_err(|e| e.in_file(path))
+    }
+
+    /// Validate a map file's bytes (errors name the file as [`IN_MEMORY`]).
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self> {
+        let bad = |what: String| Error::Map {
+            path: IN_MEMORY.into(),
+            what,
+        };
+        crate::mcap_check::summary(bytes).map_err(bad)?;
+        let summary = mcap::Summary::read(bytes)
             .map_err(|e| bad(e.to_string()))?
             .ok_or_else(|| bad("no summary section (truncated?)".into()))?;
         let meta_index = summary
@@ -287,7 +293,8 @@ impl GridMap {
             .iter()
             .find(|m| m.name == MAP_METADATA)
             .ok_or_else(|| bad(format!("no '{MAP_METADATA}' metadata record")))?;
-        let meta = mcap::read::metadata(&bytes, meta_index)
+        crate::mcap_check::record_at(bytes, meta_index.offset).map_err(bad)?;
+        let meta = mcap::read::metadata(bytes, meta_index)
             .map_err(|e| bad(e.to_string()))?
             .metadata;
         let header = Header::parse(&meta).map_err(bad)?;
@@ -296,7 +303,8 @@ impl GridMap {
             let Some(index) = summary.attachment_indexes.iter().find(|a| a.name == name) else {
                 return Ok(None);
             };
-            let att = mcap::read::attachment(&bytes, index).map_err(|e| bad(e.to_string()))?;
+            crate::mcap_check::record_at(bytes, index.offset).map_err(bad)?;
+            let att = mcap::read::attachment(bytes, index).map_err(|e| bad(e.to_string()))?;
             let expected = nodes * per_node * 8;
             if att.data.len() != expected {
                 return Err(bad(format!(
