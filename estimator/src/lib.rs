@@ -23,6 +23,7 @@ pub mod localizer;
 pub mod log;
 pub mod map;
 mod mcap_check;
+mod mcap_chunk;
 pub mod observability;
 pub mod output;
 pub mod particles;

@@ -83,10 +83,11 @@ fn read_messages_from(
     mut visit: impl FnMut(&str, u64, &[u8]),
 ) -> Result<ReadReport> {
     let path = Path::new(IN_MEMORY);
+    let limit = record_length_limit(len);
     let mut reader = LinearReader::new_with_options(
         LinearReaderOptions::default()
-            .with_validate_chunk_crcs(true)
-            .with_record_length_limit(record_length_limit(len)),
+            .with_emit_chunks(true)
+            .with_record_length_limit(limit),
     );
     let mut channels: BTreeMap<u16, String> = BTreeMap::new();
     let mut report = ReadReport::default();
@@ -127,28 +128,21 @@ fn read_messages_from(
             }
             LinearReadEvent::Record { opcode, data } => {
                 seen_any_record = true;
-                if let Err(e) = crate::mcap_check::record(opcode, data) {
+                let mut record = |opcode: u8, data: &[u8]| {
+                    on_record(opcode, data, &mut channels, &mut report, &mut visit)
+                };
+                // Chunks are unpacked here, not by the reader: its walk through an
+                // uncompressed chunk underflows on a record longer than the chunk
+                // (found by the fuzz `log` harness), and every record inside must
+                // pass the same length checks as those outside.
+                let result = if opcode == mcap::records::op::CHUNK {
+                    crate::mcap_chunk::records(data, limit, &mut record)
+                } else {
+                    record(opcode, data)
+                };
+                if let Err(e) = result {
                     report.damage = Some(e);
                     break;
-                }
-                match mcap::parse_record(opcode, data) {
-                    Ok(mcap::records::Record::Channel(c)) => {
-                        channels.insert(c.id, c.topic);
-                    }
-                    Ok(mcap::records::Record::Message { header, data }) => {
-                        if let Some(topic) = channels.get(&header.channel_id) {
-                            report.messages += 1;
-                            visit(topic, header.log_time, &data);
-                        }
-                    }
-                    Ok(mcap::records::Record::Metadata(m)) => {
-                        report.metadata.insert(m.name, m.metadata);
-                    }
-                    Ok(_) => {}
-                    Err(e) => {
-                        report.damage = Some(e.to_string());
-                        break;
-                    }
                 }
             }
         }
@@ -160,6 +154,34 @@ fn read_messages_from(
         });
     }
     Ok(report)
+}
+
+/// One record of a log (outside or inside a chunk): channels are remembered,
+/// messages visited, metadata kept; `Err` is damage, which ends the walk.
+fn on_record(
+    opcode: u8,
+    data: &[u8],
+    channels: &mut BTreeMap<u16, String>,
+    report: &mut ReadReport,
+    visit: &mut impl FnMut(&str, u64, &[u8]),
+) -> std::result::Result<(), String> {
+    crate::mcap_check::record(opcode, data)?;
+    match mcap::parse_record(opcode, data).map_err(|e| e.to_string())? {
+        mcap::records::Record::Channel(c) => {
+            channels.insert(c.id, c.topic);
+        }
+        mcap::records::Record::Message { header, data } => {
+            if let Some(topic) = channels.get(&header.channel_id) {
+                report.messages += 1;
+                visit(topic, header.log_time, &data);
+            }
+        }
+        mcap::records::Record::Metadata(m) => {
+            report.metadata.insert(m.name, m.metadata);
+        }
+        _ => {}
+    }
+    Ok(())
 }
 
 /// One magnetometer's extrinsic, from `/tf_static`.
