@@ -293,31 +293,45 @@ impl GridMap {
             .iter()
             .find(|m| m.name == MAP_METADATA)
             .ok_or_else(|| bad(format!("no '{MAP_METADATA}' metadata record")))?;
-        crate::mcap_check::record_at(bytes, meta_index.offset).map_err(bad)?;
-        let meta = mcap::read::metadata(bytes, meta_index)
-            .map_err(|e| bad(e.to_string()))?
-            .metadata;
+        // The indexed records are read here, checked, not through
+        // `mcap::read::{metadata, attachment}`, which overflow on a damaged index
+        // (found by the fuzz `map` harness).
+        let indexed = |offset: u64| -> Result<mcap::records::Record<'_>> {
+            let (opcode, body) = crate::mcap_check::record_at(bytes, offset).map_err(bad)?;
+            mcap::parse_record(opcode, body).map_err(|e| bad(e.to_string()))
+        };
+        let meta = match indexed(meta_index.offset)? {
+            mcap::records::Record::Metadata(m) if m.name == MAP_METADATA => m.metadata,
+            _ => {
+                return Err(bad(format!(
+                    "the '{MAP_METADATA}' index points at another record"
+                )))
+            }
+        };
         let header = Header::parse(&meta).map_err(bad)?;
         let nodes = header.nx * header.ny * header.heights_m.len();
         let attachment = |name: &str, per_node: usize| -> Result<Option<Vec<f64>>> {
             let Some(index) = summary.attachment_indexes.iter().find(|a| a.name == name) else {
                 return Ok(None);
             };
-            crate::mcap_check::record_at(bytes, index.offset).map_err(bad)?;
-            let att = mcap::read::attachment(bytes, index).map_err(|e| bad(e.to_string()))?;
+            let data = match indexed(index.offset)? {
+                mcap::records::Record::Attachment { header, data, .. } if header.name == name => {
+                    data
+                }
+                _ => return Err(bad(format!("the '{name}' index points at another record"))),
+            };
             let expected = nodes * per_node * 8;
-            if att.data.len() != expected {
+            if data.len() != expected {
                 return Err(bad(format!(
                     "{name} holds {} bytes, {} × {} × {} nodes need {expected}",
-                    att.data.len(),
+                    data.len(),
                     header.nx,
                     header.ny,
                     header.heights_m.len()
                 )));
             }
             Ok(Some(
-                att.data
-                    .chunks_exact(8)
+                data.chunks_exact(8)
                     .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
                     .collect(),
             ))
@@ -508,6 +522,30 @@ mod tests {
         let e = GridMap::read(&path).unwrap_err().to_string();
         assert!(e.contains("'odom'") && e.contains("m.mcap"), "{e}");
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// A metadata index whose offset and length add past 2⁶⁴ panicked inside
+    /// `mcap::read::metadata` (found by the fuzz `map` harness's CI smoke).
+    #[test]
+    fn a_damaged_index_is_an_error_not_a_panic() {
+        let dir = std::env::temp_dir().join(format!("magsim-map-index-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("m.mcap");
+        GridMap::sample([0.0, 0.0], 0.5, 3, 3, vec![0.2], "truth", field)
+            .write(&path, BTreeMap::new())
+            .unwrap();
+        let mut bytes = std::fs::read(&path).unwrap();
+        std::fs::remove_dir_all(&dir).ok();
+        // The index (offset u64, length u64, name) is the last "magsim_map" in the file.
+        let name = b"\x0a\x00\x00\x00magsim_map";
+        let at = (0..bytes.len() - name.len())
+            .rev()
+            .find(|&i| &bytes[i..i + name.len()] == name)
+            .unwrap();
+        bytes[at - 16..at - 8].copy_from_slice(&(u64::MAX - 4).to_le_bytes());
+        bytes[at - 8..at].copy_from_slice(&10u64.to_le_bytes());
+        let e = GridMap::from_bytes(&bytes).unwrap_err().to_string();
+        assert!(e.starts_with("<input>: not a valid magsim map"), "{e}");
     }
 
     /// Sizes read from a file are whole numbers and bounded before anything is

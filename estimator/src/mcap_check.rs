@@ -105,8 +105,10 @@ pub fn record(opcode: u8, body: &[u8]) -> Result<(), String> {
     Ok(())
 }
 
-/// Check the record at `offset` (opcode, u64 length, body) of a whole file.
-pub fn record_at(bytes: &[u8], offset: u64) -> Result<(), String> {
+/// The record at `offset` of a whole file, checked, as (opcode, body): what an
+/// index points at. (`mcap::read::metadata` and `attachment` add the index's
+/// offset and length unchecked, which panics on a damaged index.)
+pub fn record_at(bytes: &[u8], offset: u64) -> Result<(u8, &[u8]), String> {
     let start = usize::try_from(offset).map_err(|_| "record offset out of range".to_string())?;
     let body = length(bytes, start.saturating_add(1), 8)
         .and_then(|n| usize::try_from(n).ok())
@@ -115,7 +117,8 @@ pub fn record_at(bytes: &[u8], offset: u64) -> Result<(), String> {
             bytes.get(from..from.checked_add(n)?)
         })
         .ok_or_else(|| format!("the record at byte {offset} runs past the end of the file"))?;
-    record(bytes[start], body)
+    record(bytes[start], body)?;
+    Ok((bytes[start], body))
 }
 
 /// Check every record of the summary section (from the footer's `summary_start` to
