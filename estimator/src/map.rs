@@ -338,15 +338,20 @@ impl GridMap {
         };
         let values = attachment(GRID_ATTACHMENT, 3)?
             .ok_or_else(|| bad(format!("no '{GRID_ATTACHMENT}' attachment")))?;
-        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-            return Err(bad(format!("grid value {i} is not finite")));
+        if let Some(i) = values.iter().position(|v| !(v.abs() <= MAX_MAP_FIELD_UT)) {
+            return Err(bad(format!(
+                "grid value {i} is {:e}, not a field within ±{MAX_MAP_FIELD_UT} µT",
+                values[i]
+            )));
         }
         let sigma_ut = attachment(SIGMA_ATTACHMENT, 1)?;
         if sigma_ut
             .as_ref()
-            .is_some_and(|s| s.iter().any(|v| !(v.is_finite() && *v >= 0.0)))
+            .is_some_and(|s| s.iter().any(|v| !(0.0..=MAX_MAP_FIELD_UT).contains(v)))
         {
-            return Err(bad("sigma values must be finite and ≥ 0".into()));
+            return Err(bad(format!(
+                "sigma values must be in [0, {MAX_MAP_FIELD_UT}] µT"
+            )));
         }
         Ok(Self {
             origin_m: header.origin_m,
@@ -364,6 +369,16 @@ impl GridMap {
 /// Most nodes a map file may declare (all layers): 10⁹ nodes are 24 GB of field
 /// values, more than any floor at any sensible resolution needs.
 pub const MAX_MAP_NODES: usize = 1_000_000_000;
+
+/// Largest field value or σ a map may hold, µT (1 T: Earth's is 65 µT, and a
+/// value near f64::MAX overflows the interpolation to infinity).
+pub const MAX_MAP_FIELD_UT: f64 = 1e6;
+/// Largest coordinate in a map (origin, heights), m.
+pub const MAX_MAP_COORD_M: f64 = 1e6;
+/// Node spacing range, m, and the least gap between layers: the interpolant's
+/// gradient divides by both.
+pub const MIN_MAP_RESOLUTION_M: f64 = 1e-6;
+pub const MAX_MAP_RESOLUTION_M: f64 = 1e3;
 
 /// The grid a map file's metadata declares, validated.
 #[derive(Debug)]
@@ -403,21 +418,29 @@ impl Header {
             .parse::<f64>()
             .map_err(|_| "'resolution_m' is not a number".to_string())?;
         let (nx, ny) = (count("nx")?, count("ny")?);
+        let coordinate = |v: &f64| v.abs() <= MAX_MAP_COORD_M;
         if origin.len() != 2
-            || !origin.iter().all(|v| v.is_finite())
-            || !(resolution_m > 0.0 && resolution_m.is_finite())
+            || !origin.iter().all(coordinate)
+            || !(MIN_MAP_RESOLUTION_M..=MAX_MAP_RESOLUTION_M).contains(&resolution_m)
             || nx < 2
             || ny < 2
         {
-            return Err("origin, resolution and size must be finite and positive, with at least 2 × 2 nodes".into());
+            return Err(format!("origin must be within ±{MAX_MAP_COORD_M} m, resolution in [{MIN_MAP_RESOLUTION_M}, {MAX_MAP_RESOLUTION_M}] m, with at least 2 × 2 nodes"));
         }
         if heights_m.is_empty()
             || heights_m
                 .windows(2)
-                .any(|w| w[1].partial_cmp(&w[0]) != Some(std::cmp::Ordering::Greater))
-            || !heights_m.iter().all(|h| h.is_finite())
+                .any(|w| !(w[1] - w[0] >= MIN_MAP_RESOLUTION_M))
+            || !heights_m.iter().all(coordinate)
         {
-            return Err("heights must be finite and increasing".into());
+            return Err(format!(
+                "heights must be within ±{MAX_MAP_COORD_M} m and increasing by at least {MIN_MAP_RESOLUTION_M} m"
+            ));
+        }
+        // The far corner too: origin + (n − 1) · resolution.
+        let far = |o: f64, n: usize| o + (n - 1) as f64 * resolution_m;
+        if !coordinate(&far(origin[0], nx)) || !coordinate(&far(origin[1], ny)) {
+            return Err(format!("the grid reaches past ±{MAX_MAP_COORD_M} m"));
         }
         nx.checked_mul(ny)
             .and_then(|n| n.checked_mul(heights_m.len()))
@@ -572,6 +595,43 @@ mod tests {
         let e = Header::parse(&meta("1000000", "1000000")).unwrap_err();
         assert!(e.contains("more than a map may hold"), "{e}");
         let e = Header::parse(&meta("18446744073709551615", "3")).unwrap_err();
-        assert!(e.contains("more than a map may hold"), "{e}");
+        assert!(
+            e.contains("more than a map may hold") || e.contains("reaches past"),
+            "{e}"
+        );
+    }
+
+    /// Values that are finite but absurd overflowed the interpolation or its
+    /// gradient to infinity: a node spacing of 1e-300, layers 1e-300 apart, a field
+    /// of 1e308 µT. Each is now refused with the range it must be in.
+    #[test]
+    fn absurd_spacings_and_values_are_refused() {
+        let meta = |res: &str, heights: &str| -> BTreeMap<String, String> {
+            [
+                ("frame_id", "map"),
+                ("units", "uT"),
+                ("origin_m", "0,0"),
+                ("resolution_m", res),
+                ("nx", "3"),
+                ("ny", "3"),
+                ("heights_m", heights),
+            ]
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect()
+        };
+        let e = Header::parse(&meta("1e-300", "0.1")).unwrap_err();
+        assert!(e.contains("resolution in [0.000001, 1000] m"), "{e}");
+        let e = Header::parse(&meta("0.1", "0.1,0.1000000000000001")).unwrap_err();
+        assert!(e.contains("increasing by at least"), "{e}");
+        let dir = std::env::temp_dir().join(format!("magsim-map-big-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("m.mcap");
+        let mut map = GridMap::sample([0.0, 0.0], 0.5, 2, 2, vec![0.2], "truth", field);
+        map.values_ut[3][1] = 1e308;
+        map.write(&path, BTreeMap::new()).unwrap();
+        let e = GridMap::read(&path).unwrap_err().to_string();
+        std::fs::remove_dir_all(&dir).ok();
+        assert!(e.contains("grid value 10 is 1e308"), "{e}");
     }
 }
