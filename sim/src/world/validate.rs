@@ -40,10 +40,9 @@ pub const MAX_SPACING_GROWTH: f64 = 100.0;
 /// Most cells one floor mesh may be lumped into: each is a dipole, so a slip in
 /// `cell_m` must be an error, not a run that never finishes building the field.
 const MAX_FLOOR_MESH_CELLS: f64 = 4e6;
-/// Spacing of the samples along a route segment in the clearance check, m, and the
-/// most samples per segment.
-const CLEARANCE_SAMPLE_M: f64 = 0.02;
-const MAX_CLEARANCE_SAMPLES: usize = 10_000;
+/// Most obstacle boxes a world may have (rack rows, pillars, conveyors): each
+/// route segment is checked against each, and physics holds one collider each.
+pub const MAX_OBSTACLES: usize = 10_000;
 
 impl World {
     pub(super) fn validate(&self) -> Result<()> {
@@ -63,6 +62,7 @@ impl World {
             check_floor_mesh(f, &self.materials)?;
         }
         check_dipoles(self)?;
+        check_obstacle_count(self)?;
         check_routes(self)
     }
 }
@@ -320,6 +320,23 @@ fn check_floor_mesh(f: &FloorMesh, materials: &BTreeMap<String, Material>) -> Re
     Ok(())
 }
 
+fn check_obstacle_count(world: &World) -> Result<()> {
+    let count = world.racks.iter().map(|r| r.rows as f64).sum::<f64>()
+        + world
+            .pillars
+            .iter()
+            .map(|p| p.positions_m.len() as f64)
+            .sum::<f64>()
+        + world.conveyors.len() as f64;
+    if count <= MAX_OBSTACLES as f64 {
+        Ok(())
+    } else {
+        invalid(format!(
+            "the world has {count} obstacles (rack rows, pillars, conveyors), more than the {MAX_OBSTACLES} it may hold"
+        ))
+    }
+}
+
 /// Unique names, a drivable speed, and every segment clear of the obstacles and
 /// the walls.
 fn check_routes(world: &World) -> Result<()> {
@@ -388,25 +405,68 @@ fn check_route(route: &Route, obstacles: &[Obstacle], size_m: [f64; 2]) -> Resul
     Ok(())
 }
 
-/// Shortest distance in the floor plane between a segment and a box's footprint.
+/// Shortest distance in the floor plane between a segment and a box's footprint:
+/// zero where the segment enters the box, else the least distance from a vertex of
+/// one to the other (two disjoint convex shapes are closest at a vertex). Exact and
+/// O(1); sampling the segment every 2 cm cost a route of long segments past a
+/// thousand obstacles minutes of validation.
 fn segment_box_distance(a: [f64; 2], b: [f64; 2], o: &Obstacle) -> f64 {
     let (cx, cy) = (o.center_m[0], o.center_m[1]);
     let (hx, hy) = (o.half_extents_m[0], o.half_extents_m[1]);
     let point_box = |p: [f64; 2]| {
         let dx = ((p[0] - cx).abs() - hx).max(0.0);
         let dy = ((p[1] - cy).abs() - hy).max(0.0);
-        (dx * dx + dy * dy).sqrt()
+        dx.hypot(dy)
     };
-    // The distance along the segment is convex, so a fine sampling plus a golden
-    // search would do; samples every 2 cm are exact enough for a clearance check.
-    let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
-    let n = ((len / CLEARANCE_SAMPLE_M).ceil() as usize).clamp(1, MAX_CLEARANCE_SAMPLES);
-    (0..=n)
-        .map(|k| {
-            let t = k as f64 / n as f64;
-            point_box([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])])
-        })
+    if enters_box(a, b, [cx - hx, cx + hx], [cy - hy, cy + hy]) {
+        return 0.0;
+    }
+    let corners = [
+        [cx - hx, cy - hy],
+        [cx + hx, cy - hy],
+        [cx - hx, cy + hy],
+        [cx + hx, cy + hy],
+    ];
+    corners
+        .iter()
+        .map(|&c| point_segment_distance(c, a, b))
+        .chain([point_box(a), point_box(b)])
         .fold(f64::INFINITY, f64::min)
+}
+
+/// Whether the segment a → b meets the rectangle [x0, x1] × [y0, y1]
+/// (Liang–Barsky clipping).
+fn enters_box(a: [f64; 2], b: [f64; 2], xs: [f64; 2], ys: [f64; 2]) -> bool {
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for (p, d, [lo, hi]) in [(a[0], b[0] - a[0], xs), (a[1], b[1] - a[1], ys)] {
+        if d == 0.0 {
+            if p < lo || p > hi {
+                return false;
+            }
+            continue;
+        }
+        let (mut u, mut v) = ((lo - p) / d, (hi - p) / d);
+        if u > v {
+            std::mem::swap(&mut u, &mut v);
+        }
+        t0 = t0.max(u);
+        t1 = t1.min(v);
+        if t0 > t1 {
+            return false;
+        }
+    }
+    true
+}
+
+fn point_segment_distance(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+    let len2 = dx * dx + dy * dy;
+    let t = if len2 > 0.0 {
+        (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (p[0] - (a[0] + t * dx)).hypot(p[1] - (a[1] + t * dy))
 }
 
 #[cfg(test)]
@@ -487,6 +547,46 @@ mod tests {
                      beam_section_cm2 = 4.0\nbeam_width_m = 0.1\nmaterial = \"steel\"\n";
         let e = message(racks);
         assert!(e.contains("more than the 5000000 a world may hold"), "{e}");
+    }
+
+    /// The exact clearance agrees with a fine sampling of the segment (the check it
+    /// replaced), which is never below it.
+    #[test]
+    fn segment_box_distance_is_exact() {
+        let o = Obstacle {
+            center_m: [5.0, 5.0, 1.0],
+            half_extents_m: [2.0, 0.5, 1.0],
+            kind: ObstacleKind::Rack,
+        };
+        let sampled = |a: [f64; 2], b: [f64; 2]| {
+            (0..=20_000)
+                .map(|k| {
+                    let t = k as f64 / 20_000.0;
+                    let p = [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])];
+                    let dx = ((p[0] - 5.0f64).abs() - 2.0).max(0.0);
+                    let dy = ((p[1] - 5.0f64).abs() - 0.5).max(0.0);
+                    dx.hypot(dy)
+                })
+                .fold(f64::INFINITY, f64::min)
+        };
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 12.0 - 1.0
+        };
+        for _ in 0..500 {
+            let (a, b) = ([next(), next()], [next(), next()]);
+            let exact = segment_box_distance(a, b, &o);
+            let s = sampled(a, b);
+            assert!(
+                exact <= s + 1e-12 && s - exact < 1e-3,
+                "{a:?} {b:?}: {exact} vs {s}"
+            );
+        }
+        assert_eq!(segment_box_distance([0.0, 5.0], [10.0, 5.0], &o), 0.0);
+        assert_eq!(segment_box_distance([5.0, 5.2], [5.0, 5.2], &o), 0.0);
     }
 
     #[test]
