@@ -53,6 +53,12 @@ impl Calibration {
 
     /// θ that a real sensor can have: finite, C invertible and well-conditioned.
     pub fn checked(c: Matrix3<f64>, b_ut: Vector3<f64>) -> Result<Self> {
+        if !c.iter().chain(b_ut.iter()).all(|v| v.is_finite()) {
+            return Err(Error::Invalid {
+                path: None,
+                what: "calibration θ must be finite (C and b_ut)".into(),
+            });
+        }
         let svd = c.svd(false, false);
         let (max, min) = (svd.singular_values.max(), svd.singular_values.min());
         let well_conditioned = min > 0.0 && max / min < MAX_CONDITION;
@@ -208,7 +214,15 @@ pub fn from_str(text: &str, frames: &[String]) -> Result<Vec<Calibration>> {
                     frames.join(", ")
                 ))
             })?;
-        let theta = Calibration::checked(Matrix3::from_row_slice(&s.c), Vector3::from(s.b_ut))?;
+        let theta = Calibration::checked(Matrix3::from_row_slice(&s.c), Vector3::from(s.b_ut))
+            .map_err(|e| {
+                // Name the sensor, and its line where the text shows it.
+                let line = text
+                    .find(&format!("\"{}\"", s.frame_id))
+                    .map(|i| format!("line {}: ", line_of(text, i)))
+                    .unwrap_or_default();
+                invalid(format!("{line}sensor {}: {e}", s.frame_id))
+            })?;
         if out[index].replace(theta).is_some() {
             return Err(invalid(format!("sensor '{}' appears twice", s.frame_id)));
         }
@@ -306,6 +320,20 @@ mod tests {
         assert!(Calibration::checked(Matrix3::zeros(), Vector3::zeros()).is_err());
         assert!(
             Calibration::checked(Matrix3::identity(), Vector3::new(f64::NAN, 0.0, 0.0)).is_err()
+        );
+    }
+
+    /// A `nan` in C was reported as "singular or ill-conditioned", naming no sensor
+    /// or line (seen in the fuzz `calibration` harness's outcomes).
+    #[test]
+    fn a_non_finite_theta_names_its_sensor_and_line() {
+        let frames = vec!["mag_0".to_string(), "mag_1".to_string()];
+        let text = "[[sensor]]\nframe_id = \"mag_0\"\nc = [1, 0, 0, 0, 1, 0, 0, 0, 1]\nb_ut = [0, 0, 0]\n\
+                    [[sensor]]\nframe_id = \"mag_1\"\nc = [nan, 0, 0, 0, 1, 0, 0, 0, 1]\nb_ut = [0, 0, 0]\n";
+        let e = from_str(text, &frames).unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "line 6: sensor mag_1: calibration θ must be finite (C and b_ut)"
         );
     }
 }
