@@ -20,8 +20,10 @@ enum Field {
     Bytes64,
     /// u32 byte length, then string → string pairs.
     StringMap,
-    /// u32 byte length, then fixed-size entries (read one at a time: no reservation).
-    Array32,
+    /// u32 byte length, then entries of this many bytes. The crate reads whole
+    /// entries while it is short of the length, so a length that is not a multiple
+    /// of the entry reads past it: refused.
+    Array32(usize),
 }
 
 use Field::*;
@@ -37,16 +39,16 @@ fn layout(opcode: u8) -> &'static [Field] {
         // Chunk: times, uncompressed size and CRC, compression, records.
         0x06 => &[Fixed(28), Bytes32, Bytes64],
         // Message index: channel id, (time, offset) pairs.
-        0x07 => &[Fixed(2), Array32],
+        0x07 => &[Fixed(2), Array32(16)],
         // Chunk index: times, offset, length, index offsets, index length,
         // compression, sizes.
-        0x08 => &[Fixed(32), Array32, Fixed(8), Bytes32, Fixed(16)],
+        0x08 => &[Fixed(32), Array32(10), Fixed(8), Bytes32, Fixed(16)],
         // Attachment: times, name, media type, data, CRC.
         0x09 => &[Fixed(16), Bytes32, Bytes32, Bytes64, Fixed(4)],
         // Attachment index: offset, length, times, size, name, media type.
         0x0A => &[Fixed(40), Bytes32, Bytes32],
         // Statistics: counts and times, per-channel counts.
-        0x0B => &[Fixed(42), Array32],
+        0x0B => &[Fixed(42), Array32(10)],
         // Metadata: name, entries.
         0x0C => &[Bytes32, StringMap],
         // Metadata index: offset, length, name.
@@ -79,7 +81,10 @@ pub fn record(opcode: u8, body: &[u8]) -> Result<(), String> {
     for (i, field) in layout(opcode).iter().enumerate() {
         let end = match *field {
             Fixed(n) => at.checked_add(n).filter(|&e| e <= body.len()),
-            Bytes32 | Array32 => prefixed(body, at, 4, &all),
+            Bytes32 => prefixed(body, at, 4, &all),
+            Array32(entry) => {
+                prefixed(body, at, 4, &all).filter(|&end| (end - at - 4) % entry == 0)
+            }
             Bytes64 => prefixed(body, at, 8, &all),
             StringMap => prefixed(body, at, 4, &all).filter(|&end| {
                 let entries = at + 4..end;
@@ -174,5 +179,25 @@ mod tests {
         let n = body.len();
         body[n - 5..n - 1].copy_from_slice(&2u32.to_le_bytes());
         assert!(record(0x0c, &body).is_err());
+    }
+
+    /// A chunk index whose offsets map declared 1 byte: the crate reads a whole
+    /// 10-byte entry, so the compression string it then read was not the one this
+    /// check had looked at, and declared 4 GiB (found by AFL++ on the `map` harness).
+    #[test]
+    fn an_array_length_that_splits_an_entry_is_refused() {
+        let mut body = vec![0u8; 32];
+        body.extend_from_slice(&1u32.to_le_bytes());
+        body.push(0x5e);
+        body.extend_from_slice(&[0; 8]);
+        body.extend_from_slice(&0u32.to_le_bytes());
+        body.extend_from_slice(&[0; 16]);
+        body.extend_from_slice(&[0xff; 16]);
+        let e = record(0x08, &body).unwrap_err();
+        assert!(e.contains("field 1 does not fit"), "{e}");
+        let mut good = vec![0u8; 32];
+        good.extend_from_slice(&10u32.to_le_bytes());
+        good.extend_from_slice(&[0; 10 + 8 + 4 + 16]);
+        assert_eq!(record(0x08, &good), Ok(()));
     }
 }
