@@ -338,7 +338,10 @@ impl GridMap {
         };
         let values = attachment(GRID_ATTACHMENT, 3)?
             .ok_or_else(|| bad(format!("no '{GRID_ATTACHMENT}' attachment")))?;
-        if let Some(i) = values.iter().position(|v| !(v.abs() <= MAX_MAP_FIELD_UT)) {
+        if let Some(i) = values
+            .iter()
+            .position(|v| !(-MAX_MAP_FIELD_UT..=MAX_MAP_FIELD_UT).contains(v))
+        {
             return Err(bad(format!(
                 "grid value {i} is {:e}, not a field within ±{MAX_MAP_FIELD_UT} µT",
                 values[i]
@@ -430,7 +433,7 @@ impl Header {
         if heights_m.is_empty()
             || heights_m
                 .windows(2)
-                .any(|w| !(w[1] - w[0] >= MIN_MAP_RESOLUTION_M))
+                .any(|w| !(MIN_MAP_RESOLUTION_M..=f64::INFINITY).contains(&(w[1] - w[0])))
             || !heights_m.iter().all(coordinate)
         {
             return Err(format!(
