@@ -22,6 +22,8 @@ pub mod gp;
 pub mod localizer;
 pub mod log;
 pub mod map;
+mod mcap_check;
+mod mcap_chunk;
 pub mod observability;
 pub mod output;
 pub mod particles;

@@ -12,7 +12,14 @@ use std::path::Path;
 
 use nalgebra::{Matrix3, Vector3};
 
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, IN_MEMORY};
+
+mod header;
+
+use header::Header;
+pub use header::{
+    MAX_MAP_COORD_M, MAX_MAP_FIELD_UT, MAX_MAP_NODES, MAX_MAP_RESOLUTION_M, MIN_MAP_RESOLUTION_M,
+};
 
 /// Name of the map's metadata record and attachment.
 pub const MAP_METADATA: &str = "magsim_map";
@@ -271,15 +278,21 @@ impl GridMap {
 
     /// Load and validate a map file.
     pub fn read(path: &Path) -> Result<Self> {
-        let bad = |what: String| Error::Map {
-            path: path.into(),
-            what,
-        };
         let bytes = std::fs::read(path).map_err(|source| Error::Io {
             path: path.into(),
             source,
         })?;
-        let summary = mcap::Summary::read(&bytes)
+        Self::from_bytes(&bytes).map_err(|e| e.in_file(path))
+    }
+
+    /// Validate a map file's bytes (errors name the file as [`IN_MEMORY`]).
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self> {
+        let bad = |what: String| Error::Map {
+            path: IN_MEMORY.into(),
+            what,
+        };
+        crate::mcap_check::summary(bytes).map_err(bad)?;
+        let summary = mcap::Summary::read(bytes)
             .map_err(|e| bad(e.to_string()))?
             .ok_or_else(|| bad("no summary section (truncated?)".into()))?;
         let meta_index = summary
@@ -287,44 +300,68 @@ impl GridMap {
             .iter()
             .find(|m| m.name == MAP_METADATA)
             .ok_or_else(|| bad(format!("no '{MAP_METADATA}' metadata record")))?;
-        let meta = mcap::read::metadata(&bytes, meta_index)
-            .map_err(|e| bad(e.to_string()))?
-            .metadata;
+        // The indexed records are read here, checked, not through
+        // `mcap::read::{metadata, attachment}`, which overflow on a damaged index
+        // (found by the fuzz `map` harness).
+        let indexed = |offset: u64| -> Result<mcap::records::Record<'_>> {
+            let (opcode, body) = crate::mcap_check::record_at(bytes, offset).map_err(bad)?;
+            mcap::parse_record(opcode, body).map_err(|e| bad(e.to_string()))
+        };
+        let meta = match indexed(meta_index.offset)? {
+            mcap::records::Record::Metadata(m) if m.name == MAP_METADATA => m.metadata,
+            _ => {
+                return Err(bad(format!(
+                    "the '{MAP_METADATA}' index points at another record"
+                )))
+            }
+        };
         let header = Header::parse(&meta).map_err(bad)?;
         let nodes = header.nx * header.ny * header.heights_m.len();
         let attachment = |name: &str, per_node: usize| -> Result<Option<Vec<f64>>> {
             let Some(index) = summary.attachment_indexes.iter().find(|a| a.name == name) else {
                 return Ok(None);
             };
-            let att = mcap::read::attachment(&bytes, index).map_err(|e| bad(e.to_string()))?;
+            let data = match indexed(index.offset)? {
+                mcap::records::Record::Attachment { header, data, .. } if header.name == name => {
+                    data
+                }
+                _ => return Err(bad(format!("the '{name}' index points at another record"))),
+            };
             let expected = nodes * per_node * 8;
-            if att.data.len() != expected {
+            if data.len() != expected {
                 return Err(bad(format!(
                     "{name} holds {} bytes, {} × {} × {} nodes need {expected}",
-                    att.data.len(),
+                    data.len(),
                     header.nx,
                     header.ny,
                     header.heights_m.len()
                 )));
             }
             Ok(Some(
-                att.data
-                    .chunks_exact(8)
+                data.chunks_exact(8)
                     .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
                     .collect(),
             ))
         };
         let values = attachment(GRID_ATTACHMENT, 3)?
             .ok_or_else(|| bad(format!("no '{GRID_ATTACHMENT}' attachment")))?;
-        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-            return Err(bad(format!("grid value {i} is not finite")));
+        if let Some(i) = values
+            .iter()
+            .position(|v| !(-MAX_MAP_FIELD_UT..=MAX_MAP_FIELD_UT).contains(v))
+        {
+            return Err(bad(format!(
+                "grid value {i} is {:e}, not a field within ±{MAX_MAP_FIELD_UT} µT",
+                values[i]
+            )));
         }
         let sigma_ut = attachment(SIGMA_ATTACHMENT, 1)?;
         if sigma_ut
             .as_ref()
-            .is_some_and(|s| s.iter().any(|v| !(v.is_finite() && *v >= 0.0)))
+            .is_some_and(|s| s.iter().any(|v| !(0.0..=MAX_MAP_FIELD_UT).contains(v)))
         {
-            return Err(bad("sigma values must be finite and ≥ 0".into()));
+            return Err(bad(format!(
+                "sigma values must be in [0, {MAX_MAP_FIELD_UT}] µT"
+            )));
         }
         Ok(Self {
             origin_m: header.origin_m,
@@ -335,83 +372,6 @@ impl GridMap {
             values_ut: values.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
             source: meta.get("source").cloned().unwrap_or_default(),
             sigma_ut,
-        })
-    }
-}
-
-/// Most nodes a map file may declare (all layers): 10⁹ nodes are 24 GB of field
-/// values, more than any floor at any sensible resolution needs.
-pub const MAX_MAP_NODES: usize = 1_000_000_000;
-
-/// The grid a map file's metadata declares, validated.
-#[derive(Debug)]
-struct Header {
-    origin_m: [f64; 2],
-    resolution_m: f64,
-    nx: usize,
-    ny: usize,
-    heights_m: Vec<f64>,
-}
-
-impl Header {
-    fn parse(meta: &BTreeMap<String, String>) -> std::result::Result<Self, String> {
-        let get = |k: &str| meta.get(k).ok_or_else(|| format!("metadata lacks '{k}'"));
-        if get("frame_id")? != "map" || get("units")? != "uT" {
-            return Err(format!(
-                "map is in frame '{}' with units '{}'; expected 'map' and 'uT'",
-                get("frame_id")?,
-                get("units")?
-            ));
-        }
-        let list = |k: &str| -> std::result::Result<Vec<f64>, String> {
-            get(k)?
-                .split(',')
-                .map(|s| s.trim().parse::<f64>())
-                .collect::<std::result::Result<_, _>>()
-                .map_err(|_| format!("bad {k}"))
-        };
-        let count = |k: &str| -> std::result::Result<usize, String> {
-            get(k)?
-                .trim()
-                .parse::<usize>()
-                .map_err(|_| format!("'{k}' is not a whole number of nodes"))
-        };
-        let (origin, heights_m) = (list("origin_m")?, list("heights_m")?);
-        let resolution_m = get("resolution_m")?
-            .parse::<f64>()
-            .map_err(|_| "'resolution_m' is not a number".to_string())?;
-        let (nx, ny) = (count("nx")?, count("ny")?);
-        if origin.len() != 2
-            || !origin.iter().all(|v| v.is_finite())
-            || !(resolution_m > 0.0 && resolution_m.is_finite())
-            || nx < 2
-            || ny < 2
-        {
-            return Err("origin, resolution and size must be finite and positive, with at least 2 × 2 nodes".into());
-        }
-        if heights_m.is_empty()
-            || heights_m
-                .windows(2)
-                .any(|w| w[1].partial_cmp(&w[0]) != Some(std::cmp::Ordering::Greater))
-            || !heights_m.iter().all(|h| h.is_finite())
-        {
-            return Err("heights must be finite and increasing".into());
-        }
-        nx.checked_mul(ny)
-            .and_then(|n| n.checked_mul(heights_m.len()))
-            .filter(|&n| n <= MAX_MAP_NODES)
-            .ok_or_else(|| {
-                format!(
-                    "{nx} × {ny} × {} nodes is more than a map may hold ({MAX_MAP_NODES})",
-                    heights_m.len()
-                )
-            })?;
-        Ok(Self {
-            origin_m: [origin[0], origin[1]],
-            resolution_m,
-            nx,
-            ny,
-            heights_m,
         })
     }
 }
@@ -502,6 +462,30 @@ mod tests {
         std::fs::remove_dir_all(&dir).ok();
     }
 
+    /// A metadata index whose offset and length add past 2⁶⁴ panicked inside
+    /// `mcap::read::metadata` (found by the fuzz `map` harness's CI smoke).
+    #[test]
+    fn a_damaged_index_is_an_error_not_a_panic() {
+        let dir = std::env::temp_dir().join(format!("magsim-map-index-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("m.mcap");
+        GridMap::sample([0.0, 0.0], 0.5, 3, 3, vec![0.2], "truth", field)
+            .write(&path, BTreeMap::new())
+            .unwrap();
+        let mut bytes = std::fs::read(&path).unwrap();
+        std::fs::remove_dir_all(&dir).ok();
+        // The index (offset u64, length u64, name) is the last "magsim_map" in the file.
+        let name = b"\x0a\x00\x00\x00magsim_map";
+        let at = (0..bytes.len() - name.len())
+            .rev()
+            .find(|&i| &bytes[i..i + name.len()] == name)
+            .unwrap();
+        bytes[at - 16..at - 8].copy_from_slice(&(u64::MAX - 4).to_le_bytes());
+        bytes[at - 8..at].copy_from_slice(&10u64.to_le_bytes());
+        let e = GridMap::from_bytes(&bytes).unwrap_err().to_string();
+        assert!(e.starts_with("<input>: not a valid magsim map"), "{e}");
+    }
+
     /// Sizes read from a file are whole numbers and bounded before anything is
     /// allocated (a map declaring 1.5 or 10¹² nodes once went through `as usize`).
     #[test]
@@ -526,6 +510,43 @@ mod tests {
         let e = Header::parse(&meta("1000000", "1000000")).unwrap_err();
         assert!(e.contains("more than a map may hold"), "{e}");
         let e = Header::parse(&meta("18446744073709551615", "3")).unwrap_err();
-        assert!(e.contains("more than a map may hold"), "{e}");
+        assert!(
+            e.contains("more than a map may hold") || e.contains("reaches past"),
+            "{e}"
+        );
+    }
+
+    /// Values that are finite but absurd overflowed the interpolation or its
+    /// gradient to infinity: a node spacing of 1e-300, layers 1e-300 apart, a field
+    /// of 1e308 µT. Each is now refused with the range it must be in.
+    #[test]
+    fn absurd_spacings_and_values_are_refused() {
+        let meta = |res: &str, heights: &str| -> BTreeMap<String, String> {
+            [
+                ("frame_id", "map"),
+                ("units", "uT"),
+                ("origin_m", "0,0"),
+                ("resolution_m", res),
+                ("nx", "3"),
+                ("ny", "3"),
+                ("heights_m", heights),
+            ]
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect()
+        };
+        let e = Header::parse(&meta("1e-300", "0.1")).unwrap_err();
+        assert!(e.contains("resolution in [0.000001, 1000] m"), "{e}");
+        let e = Header::parse(&meta("0.1", "0.1,0.1000000000000001")).unwrap_err();
+        assert!(e.contains("increasing by at least"), "{e}");
+        let dir = std::env::temp_dir().join(format!("magsim-map-big-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("m.mcap");
+        let mut map = GridMap::sample([0.0, 0.0], 0.5, 2, 2, vec![0.2], "truth", field);
+        map.values_ut[3][1] = 1e308;
+        map.write(&path, BTreeMap::new()).unwrap();
+        let e = GridMap::read(&path).unwrap_err().to_string();
+        std::fs::remove_dir_all(&dir).ok();
+        assert!(e.contains("grid value 10 is 1e308"), "{e}");
     }
 }
