@@ -56,6 +56,9 @@ pub fn warn_about_input(log: &std::path::Path, input: &estimator::log::RobotInpu
             input.report.messages
         );
     }
+    if let Some(anomalies) = input.report.anomalies() {
+        eprintln!("magsim: warning: {}: {anomalies}", log.display());
+    }
     if input.non_finite > 0 || input.report.undecodable > 0 {
         eprintln!(
             "magsim: warning: {}: skipped {} non-finite and {} undecodable messages",

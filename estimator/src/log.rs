@@ -34,6 +34,41 @@ pub struct ReadReport {
     pub damage: Option<String>,
     /// The metadata records met on the way (name → entries).
     pub metadata: BTreeMap<String, BTreeMap<String, String>>,
+    /// Messages on a topic of the contract whose channel has another message type
+    /// (skipped, counted).
+    pub wrong_schema: u64,
+    /// Messages whose log time is earlier than the one before on the same topic
+    /// (used in time order, counted).
+    pub out_of_order: u64,
+    /// Readings or odometry with the same log time as one before on the same topic
+    /// (the first is kept, the others counted).
+    pub duplicated: u64,
+}
+
+impl ReadReport {
+    /// What the walk skipped or reordered, for a warning (`None` if nothing).
+    pub fn anomalies(&self) -> Option<String> {
+        let parts: Vec<String> = [
+            (
+                self.wrong_schema,
+                "of the wrong message type on a contract topic (skipped)",
+            ),
+            (self.out_of_order, "out of time order (used in time order)"),
+            (self.duplicated, "duplicated at one time (the first kept)"),
+        ]
+        .iter()
+        .filter(|(n, _)| *n > 0)
+        .map(|(n, what)| format!("{n} messages {what}"))
+        .collect();
+        (!parts.is_empty()).then(|| parts.join("; "))
+    }
+}
+
+/// A channel as the walk knows it: its topic and its schema's name.
+struct Channel {
+    topic: String,
+    schema: String,
+    last_log_time: Option<u64>,
 }
 
 /// Call `visit(topic, log_time_ns, payload)` for every message, in file order.
@@ -89,7 +124,8 @@ fn read_messages_from(
             .with_emit_chunks(true)
             .with_record_length_limit(limit),
     );
-    let mut channels: BTreeMap<u16, String> = BTreeMap::new();
+    let mut channels: BTreeMap<u16, Channel> = BTreeMap::new();
+    let mut schemas: BTreeMap<u16, String> = BTreeMap::new();
     let mut report = ReadReport::default();
     let mut seen_any_record = false;
     while let Some(event) = reader.next_event() {
@@ -129,7 +165,13 @@ fn read_messages_from(
             LinearReadEvent::Record { opcode, data } => {
                 seen_any_record = true;
                 let mut record = |opcode: u8, data: &[u8]| {
-                    on_record(opcode, data, &mut channels, &mut report, &mut visit)
+                    on_record(
+                        opcode,
+                        data,
+                        (&mut schemas, &mut channels),
+                        &mut report,
+                        &mut visit,
+                    )
                 };
                 // Chunks are unpacked here, not by the reader: its walk through an
                 // uncompressed chunk underflows on a record longer than the chunk
@@ -161,19 +203,42 @@ fn read_messages_from(
 fn on_record(
     opcode: u8,
     data: &[u8],
-    channels: &mut BTreeMap<u16, String>,
+    (schemas, channels): (&mut BTreeMap<u16, String>, &mut BTreeMap<u16, Channel>),
     report: &mut ReadReport,
     visit: &mut impl FnMut(&str, u64, &[u8]),
 ) -> std::result::Result<(), String> {
     crate::mcap_check::record(opcode, data)?;
     match mcap::parse_record(opcode, data).map_err(|e| e.to_string())? {
+        mcap::records::Record::Schema { header, .. } => {
+            schemas.insert(header.id, header.name);
+        }
         mcap::records::Record::Channel(c) => {
-            channels.insert(c.id, c.topic);
+            let schema = schemas.get(&c.schema_id).cloned().unwrap_or_default();
+            channels.insert(
+                c.id,
+                Channel {
+                    topic: c.topic,
+                    schema,
+                    last_log_time: None,
+                },
+            );
         }
         mcap::records::Record::Message { header, data } => {
-            if let Some(topic) = channels.get(&header.channel_id) {
+            if let Some(channel) = channels.get_mut(&header.channel_id) {
                 report.messages += 1;
-                visit(topic, header.log_time, &data);
+                let expected = msgs::contract_schema(&channel.topic);
+                if expected.is_some_and(|e| e != channel.schema) {
+                    report.wrong_schema += 1;
+                    return Ok(());
+                }
+                if channel
+                    .last_log_time
+                    .is_some_and(|last| header.log_time < last)
+                {
+                    report.out_of_order += 1;
+                }
+                channel.last_log_time = Some(header.log_time);
+                visit(&channel.topic, header.log_time, &data);
             }
         }
         mcap::records::Record::Metadata(m) => {
@@ -252,7 +317,7 @@ fn robot_input_from(reader: impl Read, len: u64) -> Result<RobotInput> {
     let mut sensors: Vec<Extrinsic> = Vec::new();
     let mut by_time: BTreeMap<u64, BTreeMap<usize, Option<Vector3<f64>>>> = BTreeMap::new();
     let mut odometry = Vec::new();
-    let (mut undecodable, mut non_finite) = (0, 0);
+    let (mut undecodable, mut non_finite, mut duplicated) = (0, 0, 0u64);
     let mut bad_extrinsic = None;
     let mut report = read_messages_from(reader, len, |topic, t, data| {
         if let Some(index) = topic
@@ -268,10 +333,12 @@ fn robot_input_from(reader: impl Read, len: u64) -> Result<RobotInput> {
                     if !finite {
                         non_finite += 1;
                     }
-                    by_time
-                        .entry(t)
-                        .or_default()
-                        .insert(index, finite.then_some(b));
+                    let at = by_time.entry(t).or_default();
+                    if at.contains_key(&index) {
+                        duplicated += 1;
+                    } else {
+                        at.insert(index, finite.then_some(b));
+                    }
                 }
                 Err(_) => undecodable += 1,
             }
@@ -365,7 +432,12 @@ fn robot_input_from(reader: impl Read, len: u64) -> Result<RobotInput> {
             what: "no magnetometer readings on /mag/<i>".into(),
         });
     }
+    // Time order (a stable sort keeps the first of equal stamps first), then one
+    // sample per instant.
     odometry.sort_by_key(|o| o.t_ns);
+    let before = odometry.len();
+    odometry.dedup_by_key(|o| o.t_ns);
+    report.duplicated += duplicated + (before - odometry.len()) as u64;
     Ok(RobotInput {
         sensors,
         frames,
@@ -542,5 +614,73 @@ mod tests {
         let peak_before = start.elapsed();
         assert!(read_robot_input_bytes(&bytes).is_err());
         assert!(start.elapsed() - peak_before < std::time::Duration::from_secs(1));
+    }
+
+    /// A message of the wrong type on an expected topic was decoded as the contract's
+    /// type (garbage, or counted as undecodable at best); readings going back in
+    /// time and duplicated stamps were silently reordered and overwritten. Each is
+    /// now counted in the report, and the reading kept is the first.
+    #[test]
+    fn wrong_types_time_going_back_and_duplicates_are_counted() {
+        let path =
+            std::env::temp_dir().join(format!("magsim-log-anomalies-{}.mcap", std::process::id()));
+        let mut w = msgs::LogWriter::create(&path).unwrap();
+        let tf = msgs::TfMessage {
+            transforms: ["mag_0", "mag_1"]
+                .iter()
+                .map(|f| msgs::TransformStamped {
+                    header: msgs::Header {
+                        frame_id: "base_link".into(),
+                        ..Default::default()
+                    },
+                    child_frame_id: (*f).into(),
+                    transform: msgs::Transform::default(),
+                })
+                .collect(),
+        };
+        w.write(msgs::topics::TF_STATIC, 0, &tf).unwrap();
+        let reading = |x: f64| msgs::MagneticField {
+            magnetic_field: msgs::Vector3 {
+                x,
+                y: 0.0,
+                z: -4e-5,
+            },
+            ..Default::default()
+        };
+        let ms = 1_000_000u64;
+        for (t, x) in [(10, 1e-5), (20, 2e-5), (20, 9e-5), (15, 1.5e-5), (30, 3e-5)] {
+            w.write("/mag/0", t * ms, &reading(x)).unwrap();
+        }
+        // mag_1's readings arrive as odometry messages: the wrong type.
+        for t in [10, 20, 30] {
+            w.write("/mag/1", t * ms, &msgs::Odometry::default())
+                .unwrap();
+        }
+        for t in [0, 20, 20, 40] {
+            w.write(msgs::topics::ODOM, t * ms, &msgs::Odometry::default())
+                .unwrap();
+        }
+        w.finish().unwrap();
+        let input = read_robot_input(&path).unwrap();
+        std::fs::remove_file(&path).ok();
+        let r = &input.report;
+        assert_eq!(
+            (r.wrong_schema, r.out_of_order, r.duplicated),
+            (3, 1, 2),
+            "{r:?}"
+        );
+        let t: Vec<u64> = input.frames.iter().map(|f| f.t_ns / ms).collect();
+        assert_eq!(t, [10, 15, 20, 30], "readings in time order");
+        let at_20 = input.frames[2].readings_ut[0].unwrap();
+        assert!(
+            (at_20.x - 20.0).abs() < 1e-9,
+            "the first reading at 20 ms kept: {at_20}"
+        );
+        assert!(input.frames.iter().all(|f| f.readings_ut[1].is_none()));
+        assert_eq!(input.odometry.len(), 3);
+        assert!(r
+            .anomalies()
+            .unwrap()
+            .contains("3 messages of the wrong message type"));
     }
 }

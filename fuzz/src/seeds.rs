@@ -35,6 +35,7 @@ pub fn seeds(harness: &str) -> Vec<Vec<u8>> {
     match harness {
         "world" => files(repo.join("worlds"), "toml"),
         "urdf" => files(repo.join("robots"), "urdf"),
+        "dataset_spec" => files(repo.join("docs"), "toml"),
         _ => {}
     }
     let committed = crate_dir().join("corpus").join(harness);
@@ -45,6 +46,9 @@ pub fn seeds(harness: &str) -> Vec<Vec<u8>> {
         "world" => out.push(SMALL_WORLD.as_bytes().to_vec()),
         "urdf" => out.push(SMALL_URDF.as_bytes().to_vec()),
         "calibration" => out.push(calibration_file().into_bytes()),
+        "dataset_spec" => out.push(
+            b"name = \"seed\"\nworlds = [\"warehouse\"]\nroutes = [\"aisles\", \"survey\"]\nseeds = { first = 0, count = 3 }\ndistortions = [\"default\", \"random\", \"identity\"]\nnoise_ut = [0.2, 0.0]\nduration_s = [1.0, 30.0]\n".to_vec(),
+        ),
         "map" => {
             let reencoded: Vec<Vec<u8>> = out.iter().filter_map(|b| reencode(b, true)).collect();
             out.extend(reencoded);

@@ -7,6 +7,7 @@
 //! passed validation must not make later code panic or return NaN.
 
 mod calibration;
+mod dataset_spec;
 mod log;
 mod map;
 mod urdf;
@@ -44,8 +45,7 @@ pub struct Harness {
     pub run: fn(&[u8]) -> Outcome,
 }
 
-/// Every harness. The dataset spec's harness goes here once its parser lives in
-/// `lab` (slot `dataset_spec`, see docs/fuzzing.md "Adding a harness").
+/// Every harness.
 pub const HARNESSES: &[Harness] = &[
     Harness {
         name: "world",
@@ -88,6 +88,14 @@ pub const HARNESSES: &[Harness] = &[
         run: calibration::run,
     },
     // dataset_spec: the dataset spec parser (moving into `lab`); add it here.
+    Harness {
+        name: "dataset_spec",
+        parser: "lab::dataset::spec::Spec::from_str, then the run list",
+        format: Format::Text {
+            dictionary: dataset_spec::DICTIONARY,
+        },
+        run: dataset_spec::run,
+    },
 ];
 
 /// The harness called `name`.

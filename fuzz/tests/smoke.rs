@@ -12,6 +12,8 @@ fn executions(harness: &str) -> u64 {
         // The world harness expands steel and steps a follower: the slowest.
         "world" => 10_000,
         "urdf" | "log" => 20_000,
+        // A spec that parses loads its worlds (the embedded warehouse).
+        "dataset_spec" => 3_000,
         _ => 30_000,
     }
 }

@@ -47,6 +47,25 @@ pub mod topics {
     pub const METADATA_NAME: &str = "magsim";
 }
 
+/// The message type the log contract puts on `topic` (`None` for a topic the
+/// contract does not name), so a reader can tell a message of the wrong type on an
+/// expected topic from one that merely fails to decode.
+pub fn contract_schema(topic: &str) -> Option<&'static str> {
+    use topics::*;
+    if topic.starts_with(MAG_PREFIX) || topic.starts_with(TRUTH_MAG_PREFIX) {
+        return Some(MagneticField::SCHEMA.name);
+    }
+    Some(match topic {
+        ODOM => Odometry::SCHEMA.name,
+        JOINT_STATES => JointState::SCHEMA.name,
+        TF_STATIC => TfMessage::SCHEMA.name,
+        GROUND_TRUTH_POSE | ESTIMATE_POSE => PoseStamped::SCHEMA.name,
+        TRUTH_CALIBRATION | ESTIMATE_CALIBRATION => MagnetometerCalibration::SCHEMA.name,
+        ESTIMATE_DIAGNOSTICS => EstimatorDiagnostics::SCHEMA.name,
+        _ => return None,
+    })
+}
+
 /// `/mag/<i>`.
 pub fn mag_topic(i: usize) -> String {
     format!("{}{i}", topics::MAG_PREFIX)
