@@ -333,11 +333,11 @@ fn robot_input_from(reader: impl Read, len: u64) -> Result<RobotInput> {
                     if !finite {
                         non_finite += 1;
                     }
-                    let at = by_time.entry(t).or_default();
-                    if at.contains_key(&index) {
-                        duplicated += 1;
-                    } else {
-                        at.insert(index, finite.then_some(b));
+                    match by_time.entry(t).or_default().entry(index) {
+                        std::collections::btree_map::Entry::Occupied(_) => duplicated += 1,
+                        std::collections::btree_map::Entry::Vacant(v) => {
+                            v.insert(finite.then_some(b));
+                        }
                     }
                 }
                 Err(_) => undecodable += 1,
