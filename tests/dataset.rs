@@ -519,7 +519,7 @@ fn fails_on(dir: &Path, spec_text: &str, needles: &[&str], out: &Path) {
 fn an_interrupted_dataset_keeps_its_finished_runs() {
     let dir = tempfile::tempdir().unwrap();
     let head = "name = \"long\"\nworlds = [\"warehouse\"]\nseeds = [0]\n";
-    let spec = write_spec(dir.path(), &format!("{head}duration_s = [1.0, 100000.0]\n"));
+    let spec = write_spec(dir.path(), &format!("{head}duration_s = [1.0, 80000.0]\n"));
     let out = dir.path().join("d");
     let mut child = Command::new(env!("CARGO_BIN_EXE_magsim"))
         .args([
@@ -544,7 +544,7 @@ fn an_interrupted_dataset_keeps_its_finished_runs() {
                     .collect()
             })
             .unwrap_or_default();
-        names.iter().any(|n| n.contains("d100000.mcap.partial"))
+        names.iter().any(|n| n.contains("d80000.mcap.partial"))
     };
     while !under_way() && started.elapsed().as_secs() < 60 {
         std::thread::sleep(std::time::Duration::from_millis(20));
