@@ -41,6 +41,9 @@ enum Command {
         /// Folder for findings (a subfolder per harness).
         #[arg(long, default_value = "fuzz/out")]
         out: PathBuf,
+        /// Print every outcome reached (which errors the inputs ended in).
+        #[arg(long)]
+        outcomes: bool,
     },
     /// Run files through a harness and print each outcome and time.
     Replay {
@@ -73,6 +76,7 @@ fn main() -> anyhow::Result<()> {
             seconds,
             timeout_ms,
             out,
+            outcomes,
         } => {
             let harnesses: Vec<&'static fuzz::Harness> = if name == "all" {
                 fuzz::HARNESSES.iter().collect()
@@ -88,6 +92,11 @@ fn main() -> anyhow::Result<()> {
                 campaign.progress_every = 100_000;
                 let stats = fuzz::engine::run(&campaign);
                 println!("{stats}");
+                if outcomes {
+                    for o in &stats.outcomes {
+                        println!("  {o}");
+                    }
+                }
                 found += stats.findings.len();
             }
             if found > 0 {
