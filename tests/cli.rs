@@ -244,7 +244,7 @@ fn an_interrupted_run_leaves_no_file() {
         .args([
             "generate",
             "--duration",
-            "100000",
+            "80000",
             "--quiet",
             "--out",
             out.to_str().unwrap(),
@@ -257,6 +257,12 @@ fn an_interrupted_run_leaves_no_file() {
     while std::fs::read_dir(dir.path()).unwrap().count() == 0 && started.elapsed().as_secs() < 60 {
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
+    // The run was under way (a refused run would leave nothing to find either).
+    assert_eq!(
+        std::fs::read_dir(dir.path()).unwrap().count(),
+        1,
+        "the temporary log appeared"
+    );
     std::thread::sleep(std::time::Duration::from_millis(300));
     let status = Command::new("kill")
         .args(["-INT", &child.id().to_string()])
@@ -264,7 +270,7 @@ fn an_interrupted_run_leaves_no_file() {
         .unwrap();
     assert!(status.success());
     let exit = child.wait().unwrap();
-    assert!(!exit.success());
+    assert_eq!(exit.code(), Some(130), "stopped by the interrupt");
     assert_eq!(
         std::fs::read_dir(dir.path()).unwrap().count(),
         0,
