@@ -5,6 +5,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use estimator::localizer::Planar;
 use estimator::output::{diagnostics, map_header, skipped_in_frame};
 use estimator::session::{Method, Outcome};
 use magsim_msgs as msgs;
@@ -20,11 +21,9 @@ fn header(t_ns: u64, frame: &str) -> msgs::Header {
     }
 }
 
+/// A level pose at height `z`: `Planar::at_height` as a message.
 fn planar_pose(x: f64, y: f64, z: f64, yaw: f64) -> msgs::Pose {
-    msgs::Pose::from_isometry(&Isometry3::from_parts(
-        Translation3::new(x, y, z),
-        UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
-    ))
+    msgs::Pose::from_isometry(&Planar::new(x, y, yaw).at_height(z))
 }
 
 /// Messages every this many frames (10 Hz at the readings' 100 Hz): smooth enough
