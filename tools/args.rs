@@ -174,6 +174,10 @@ pub struct GenerateArgs {
         allow_negative_numbers = true
     )]
     pub noise_ut: f64,
+    /// Magnetometer readout: ideal (Gaussian `--noise-ut`, no quantisation), rm3100,
+    /// mmc5983ma, lis3mdl, bmm150, or a sensor-model TOML file (README "Sensor models").
+    #[arg(long = "sensor-model", default_value = "ideal")]
+    pub sensor_model: String,
     /// Output log (.mcap); written under a temporary name and renamed when complete.
     #[arg(long)]
     pub out: PathBuf,

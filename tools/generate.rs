@@ -31,6 +31,7 @@ pub fn run(args: GenerateArgs) -> Result<()> {
             .parse()
             .unwrap_or(sim::sensors::DistortionSpec::Default),
         noise_ut: args.noise_ut,
+        sensor_model: sim::sensor_model::SensorModel::resolve(&args.sensor_model)?,
         ..Default::default()
     };
     // Resolve the route early so a typo fails before any work.

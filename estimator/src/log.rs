@@ -480,11 +480,31 @@ pub fn read_first_pose(path: &Path) -> Result<(u64, Isometry3<f64>)> {
 #[derive(Clone, Debug, Default)]
 pub struct Truth {
     pub poses: BTreeMap<u64, Isometry3<f64>>,
-    /// Each sensor's true θ, by frame id.
+    /// Each sensor's true θ, by frame id: the last one the log gives.
     pub calibration: BTreeMap<String, Calibration>,
+    /// Each sensor's true θ over time (log time ns): one entry, or one a second
+    /// while a sensor model's offsets drift (docs/log-contract.md).
+    pub calibration_history: BTreeMap<String, BTreeMap<u64, Calibration>>,
     pub report: ReadReport,
     /// Poses and θ that were not finite (a NaN, a zero quaternion): dropped, counted.
     pub non_finite: u64,
+}
+
+impl Truth {
+    /// Each sensor's true θ at `t_ns`: the last one written at or before it (the
+    /// first, if all are later).
+    pub fn calibration_at(&self, t_ns: u64) -> BTreeMap<String, Calibration> {
+        self.calibration_history
+            .iter()
+            .filter_map(|(frame, history)| {
+                let theta = history
+                    .range(..=t_ns)
+                    .next_back()
+                    .or_else(|| history.iter().next())?;
+                Some((frame.clone(), *theta.1))
+            })
+            .collect()
+    }
 }
 
 pub fn read_truth(path: &Path) -> Result<Truth> {
@@ -502,6 +522,7 @@ fn truth_from(reader: impl Read, len: u64) -> Result<Truth> {
     let mut truth = Truth::default();
     let mut poses = BTreeMap::new();
     let mut calibration = BTreeMap::new();
+    let mut history: BTreeMap<String, BTreeMap<u64, Calibration>> = BTreeMap::new();
     let mut non_finite = 0;
     let report = read_messages_from(reader, len, |topic, t, data| {
         if topic == msgs::topics::GROUND_TRUTH_POSE {
@@ -517,6 +538,10 @@ fn truth_from(reader: impl Read, len: u64) -> Result<Truth> {
             if let Ok(c) = msgs::decode::<msgs::MagnetometerCalibration>(data) {
                 let theta = Calibration::from_msg(&c);
                 if theta.theta().iter().all(|v| v.is_finite()) {
+                    history
+                        .entry(c.frame_id.clone())
+                        .or_insert_with(BTreeMap::new)
+                        .insert(t, theta);
                     calibration.insert(c.frame_id.clone(), theta);
                 } else {
                     non_finite += 1;
@@ -532,6 +557,7 @@ fn truth_from(reader: impl Read, len: u64) -> Result<Truth> {
     }
     truth.poses = poses;
     truth.calibration = calibration;
+    truth.calibration_history = history;
     truth.report = report;
     truth.non_finite = non_finite;
     Ok(truth)

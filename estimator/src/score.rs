@@ -61,6 +61,9 @@ pub struct EstimateTrack {
     /// The final θ per sensor, in the estimate's sensor order (`None`: the method
     /// does not estimate calibration).
     pub calibration: Option<Vec<(String, Calibration)>>,
+    /// The stamp the final θ is the estimate at, ns: scored against the true θ of
+    /// that instant when θ drifts. `None`: against the log's last true θ.
+    pub calibration_t_ns: Option<u64>,
     pub frame_ms: Vec<f64>,
     pub skipped: u64,
     pub resets: u64,
@@ -79,6 +82,7 @@ impl EstimateTrack {
                 .map(|(t, e)| (*t, e.pose.at_height(outcome.z0)))
                 .collect(),
             calibration: outcome.final_calibration(),
+            calibration_t_ns: run.t_ns.last().copied(),
             frame_ms: run.frame_ms.clone(),
             skipped: run.skipped_readings,
             resets: run.resets,
@@ -97,6 +101,7 @@ impl EstimateTrack {
             } else if topic == msgs::topics::ESTIMATE_CALIBRATION {
                 if let Ok(c) = msgs::decode::<msgs::MagnetometerCalibration>(data) {
                     let theta = Calibration::from_msg(&c);
+                    track.calibration_t_ns = Some(t);
                     match calibration.iter_mut().find(|(f, _)| *f == c.frame_id) {
                         Some(entry) => entry.1 = theta,
                         None => calibration.push((c.frame_id, theta)),
@@ -149,7 +154,12 @@ pub fn score(truth: &Truth, estimate: &EstimateTrack) -> Result<Score> {
     // true θ (a real robot's log with mocap poses has none: its e_θ is null).
     let errors = match &estimate.calibration {
         Some(c) if !truth.calibration.is_empty() => {
-            Some(calibration_errors(c, &truth.calibration)?)
+            // A drifting θ is scored against its truth at the estimate's instant.
+            let truth_then = match estimate.calibration_t_ns {
+                Some(t) if !truth.calibration_history.is_empty() => truth.calibration_at(t),
+                _ => truth.calibration.clone(),
+            };
+            Some(calibration_errors(c, &truth_then)?)
         }
         _ => None,
     };
@@ -317,6 +327,35 @@ mod tests {
         let expected = (3.0f64 * 0.01 + 25.0).sqrt();
         assert!((e[0].total_ut - expected).abs() < 1e-12, "{:?}", e[0]);
         assert!(calibration_errors(&[("mag_7".into(), Calibration::identity())], &truth).is_err());
+    }
+
+    #[test]
+    fn a_drifting_theta_is_scored_against_its_truth_at_the_estimate_instant() {
+        let mut truth = Truth::default();
+        truth.poses.insert(5, Isometry3::identity());
+        let at = |b: f64| Calibration {
+            c: Matrix3::identity(),
+            b_ut: Vector3::new(b, 0.0, 0.0),
+        };
+        // θ's b moves 1 µT a second; the estimate is of t = 1.5 s.
+        let history: BTreeMap<u64, Calibration> =
+            (0..4).map(|s| (s * 1_000_000_000, at(s as f64))).collect();
+        truth.calibration_history.insert("mag_0".into(), history);
+        truth.calibration.insert("mag_0".into(), at(3.0));
+        let mut track = EstimateTrack {
+            poses: [(5, Isometry3::identity())].into(),
+            calibration: Some(vec![("mag_0".into(), at(1.0))]),
+            calibration_t_ns: Some(1_500_000_000),
+            ..Default::default()
+        };
+        let s = score(&truth, &track).unwrap();
+        assert!(s.calib_error_ut.unwrap().abs() < 1e-12, "truth of t = 1 s");
+        // Without an instant (a single-θ log's case): the last truth.
+        track.calibration_t_ns = None;
+        let s = score(&truth, &track).unwrap();
+        assert!((s.calib_error_ut.unwrap() - 2.0).abs() < 1e-12);
+        // Before the first truth: the first.
+        assert_eq!(truth.calibration_at(0)["mag_0"], at(0.0));
     }
 
     #[test]

@@ -21,6 +21,7 @@ pub mod field;
 pub mod physics;
 pub mod robot;
 pub mod run;
+pub mod sensor_model;
 pub mod sensors;
 pub mod steel;
 pub mod world;

@@ -46,6 +46,9 @@ pub struct RunConfig {
     /// Skid-steer effective track as a multiple of the geometric track, for the
     /// drive's mixing and the odometry. Default [`SKID_TRACK_SCALE`].
     pub track_scale: f64,
+    /// The magnetometers' readout ([`crate::sensor_model`]); `None` is `ideal`:
+    /// Gaussian noise of `noise_ut` and no quantisation, today's bytes.
+    pub sensor_model: Option<crate::sensor_model::SensorModel>,
 }
 
 /// A skid steer's effective track over its geometric track, as a user calibrates
@@ -65,6 +68,7 @@ impl Default for RunConfig {
             noise_ut: 0.2,
             odom_every: 2,
             track_scale: SKID_TRACK_SCALE,
+            sensor_model: None,
         }
     }
 }
@@ -127,7 +131,11 @@ pub fn generate(
     // Check the settings; resolve the route, the noise and (the seed's first draws)
     // the distortions.
     let route = resolve_route(world, config)?;
-    let noise = Noise::new(config.noise_ut)?;
+    // A sensor model brings its own noise, from its own RNG stream.
+    let noise = Noise::new(match config.sensor_model {
+        Some(_) => 0.0,
+        None => config.noise_ut,
+    })?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(config.seed);
     let distortions = config.distortion.resolve(robot.sensors.len(), &mut rng)?;
 

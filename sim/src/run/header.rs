@@ -76,6 +76,12 @@ impl Header<'_> {
             (robot.track_m * config.track_scale).to_string(),
         );
         set("units", "SI: tesla, metres, radians, seconds".into());
+        if let Some(model) = &config.sensor_model {
+            set("sensor_model", model.name.clone());
+            if let Some(rate) = model.rate_hz {
+                set("sensor_rate_hz", rate.to_string());
+            }
+        }
         settings
     }
 

@@ -14,6 +14,7 @@ use super::RunConfig;
 use crate::error::Result;
 use crate::field::TiledField;
 use crate::robot::Robot;
+use crate::sensor_model::Readout;
 use crate::sensors::{Calibration, Noise, WheelOdometry};
 use magsim_msgs::LogWriter;
 
@@ -58,6 +59,8 @@ pub(super) struct SensorStage<'a> {
     odometry: WheelOdometry,
     map_from_odom: Isometry3<f64>,
     wheel_joints: Vec<String>,
+    /// The sensor model's readout; `None` is `ideal`.
+    readout: Option<Readout>,
 }
 
 /// What the sensor stage reports back for the run's summary.
@@ -91,6 +94,10 @@ impl<'a> SensorStage<'a> {
             odometry: WheelOdometry::new(robot.wheel_radius_m, robot.track_m * config.track_scale),
             map_from_odom: planar(map_from_base),
             wheel_joints: robot.wheels.iter().map(|w| w.joint.clone()).collect(),
+            readout: config
+                .sensor_model
+                .clone()
+                .map(|m| Readout::new(m, robot.sensors.len(), config.seed, step_s)),
         }
     }
 
@@ -166,17 +173,41 @@ impl<'a> SensorStage<'a> {
         let t_ns = frame.step * self.step_ns;
         let stamp = msgs::Time::from_nanos(t_ns);
         let map_from_base = frame.map_from_base;
-        let n = self.robot.sensors.len();
-        for ((sensor, distortion), ((raw_topic, truth_topic), b_map)) in self
+        let t_s = frame.step as f64 * self.step_s;
+        let mut messages = 0;
+        if let Some(readout) = &mut self.readout {
+            readout.begin_step(t_s);
+            messages += write_drifting_calibration(
+                readout,
+                self.robot,
+                self.distortions,
+                frame.step,
+                self.step_s,
+                t_ns,
+                log,
+            )?;
+        }
+        for (i, ((sensor, distortion), ((raw_topic, truth_topic), b_map))) in self
             .robot
             .sensors
             .iter()
             .zip(self.distortions)
             .zip(topics.iter().zip(b_in_map_t))
+            .enumerate()
         {
             let map_from_sensor = map_from_base * sensor.base_from_sensor;
             let b_sensor_ut = map_from_sensor.rotation.inverse() * Vector3::from(*b_map) * 1e6;
-            let raw_ut = distortion.distort(&b_sensor_ut) + self.noise.sample(rng);
+            let (raw_ut, variance_t2) = match &mut self.readout {
+                None => (
+                    distortion.distort(&b_sensor_ut) + self.noise.sample(rng),
+                    [(self.noise_ut * 1e-6).powi(2); 3],
+                ),
+                // Between a slower sensor's samples nothing is published.
+                Some(readout) => match readout.read(i, t_s, distortion.distort(&b_sensor_ut)) {
+                    Some(raw) => (raw, readout.model().variance_t2()),
+                    None => continue,
+                },
+            };
             let header = msgs::Header {
                 stamp,
                 frame_id: sensor.frame_id.clone(),
@@ -184,9 +215,14 @@ impl<'a> SensorStage<'a> {
             log.write(
                 raw_topic,
                 t_ns,
-                &magnetic_field(header.clone(), raw_ut, self.noise_ut),
+                &magnetic_field(header.clone(), raw_ut, variance_t2),
             )?;
-            log.write(truth_topic, t_ns, &magnetic_field(header, b_sensor_ut, 0.0))?;
+            log.write(
+                truth_topic,
+                t_ns,
+                &magnetic_field(header, b_sensor_ut, [0.0; 3]),
+            )?;
+            messages += 2;
         }
         log.write(
             topics::GROUND_TRUTH_POSE,
@@ -199,7 +235,7 @@ impl<'a> SensorStage<'a> {
                 pose: msgs::Pose::from_isometry(&map_from_base),
             },
         )?;
-        let mut messages = 2 * n as u64 + 1;
+        messages += 1;
         if let Some(wheels) = frame.wheels {
             let (left, right) = wheels.side_angles_rad;
             self.odometry
@@ -211,8 +247,35 @@ impl<'a> SensorStage<'a> {
     }
 }
 
-fn magnetic_field(header: msgs::Header, b_ut: Vector3<f64>, sigma_ut: f64) -> msgs::MagneticField {
-    let var = (sigma_ut * 1e-6).powi(2);
+/// `/truth/calibration` at 1 Hz while the sensors' offsets drift: each sensor's θ
+/// at this instant (`sensor_model` module docs). Returns the messages written.
+fn write_drifting_calibration(
+    readout: &Readout,
+    robot: &Robot,
+    distortions: &[Calibration],
+    step: u64,
+    step_s: f64,
+    t_ns: u64,
+    log: &mut LogWriter,
+) -> Result<u64> {
+    let steps_per_s = (1.0 / step_s).round() as u64;
+    if !readout.drifts() || step == 0 || step % steps_per_s.max(1) != 0 {
+        return Ok(0);
+    }
+    let t_s = step as f64 * step_s;
+    for (i, (sensor, distortion)) in robot.sensors.iter().zip(distortions).enumerate() {
+        let theta = readout.calibration_at(i, t_s, distortion);
+        log.write(
+            topics::TRUTH_CALIBRATION,
+            t_ns,
+            &theta.to_msg(&sensor.frame_id),
+        )?;
+    }
+    Ok(robot.sensors.len() as u64)
+}
+
+/// A `MagneticField` message with a diagonal covariance of these variances, T².
+fn magnetic_field(header: msgs::Header, b_ut: Vector3<f64>, var: [f64; 3]) -> msgs::MagneticField {
     msgs::MagneticField {
         header,
         magnetic_field: msgs::Vector3 {
@@ -220,7 +283,9 @@ fn magnetic_field(header: msgs::Header, b_ut: Vector3<f64>, sigma_ut: f64) -> ms
             y: b_ut.y * 1e-6,
             z: b_ut.z * 1e-6,
         },
-        magnetic_field_covariance: msgs::FixedF64([var, 0.0, 0.0, 0.0, var, 0.0, 0.0, 0.0, var]),
+        magnetic_field_covariance: msgs::FixedF64([
+            var[0], 0.0, 0.0, 0.0, var[1], 0.0, 0.0, 0.0, var[2],
+        ]),
     }
 }
 

@@ -1,0 +1,91 @@
+//! Closed-loop tests of `--sensor-model` on the warehouse: real readouts publish
+//! whole counts at their own rate, and a drifting sensor's `/truth/calibration`,
+//! written at 1 Hz, calibrates its readings exactly at each instant.
+
+mod common;
+
+use magsim_msgs as msgs;
+use msgs::topics;
+use sim::run::RunConfig;
+use sim::sensor_model::SensorModel;
+
+fn with_model(model: SensorModel, duration_s: f64) -> RunConfig {
+    RunConfig {
+        seed: 4,
+        duration_s: Some(duration_s),
+        sensor_model: Some(model),
+        ..Default::default()
+    }
+}
+
+#[test]
+fn an_rm3100_publishes_whole_counts_every_step() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = SensorModel::resolve("rm3100").unwrap().unwrap();
+    let lsb_t = model.lsb_ut * 1e-6;
+    let (path, summary) = common::generate(dir.path(), "rm.mcap", &with_model(model, 2.0));
+    let log = common::read_log(&path);
+    assert_eq!(log.metadata["magsim"]["sensor_model"], "rm3100");
+    for i in 0..8 {
+        let raw = common::decode_all::<msgs::MagneticField>(&log, &msgs::mag_topic(i));
+        assert_eq!(
+            raw.len() as u64,
+            summary.frames,
+            "147 Hz: a sample every 100 Hz step"
+        );
+        for (_, r) in &raw {
+            let v = common::vec3(&r.magnetic_field);
+            for k in 0..3 {
+                let counts = v[k] / lsb_t;
+                assert!((counts - counts.round()).abs() < 1e-6, "{counts}");
+            }
+        }
+    }
+    // No drift: θ is written once, at the start.
+    assert_eq!(log.topics[topics::TRUTH_CALIBRATION].len(), 8);
+}
+
+#[test]
+fn a_drifting_sensor_has_its_true_calibration_at_each_second() {
+    let dir = tempfile::tempdir().unwrap();
+    // An 80 Hz sensor without noise or quantisation, its offset ramping with
+    // temperature: readings calibrated with the time's θ give the truth exactly.
+    let model = sim::sensor_model::from_str(
+        "base = \"lis3mdl\"\nnoise_rms_ut = 0\nlsb_ut = 0\n[drift]\nrandom_walk_ut_per_sqrt_s = 0\ntempco_ut_per_c = [0.5, -0.3, 0.2]\n[temperature]\nramp_c_per_h = 3600\n",
+        "drifting",
+    )
+    .unwrap();
+    let (path, summary) = common::generate(dir.path(), "drift.mcap", &with_model(model, 4.0));
+    let log = common::read_log(&path);
+    let thetas =
+        common::decode_all::<msgs::MagnetometerCalibration>(&log, topics::TRUTH_CALIBRATION);
+    assert_eq!(thetas.len(), 8 * 5, "t = 0, 1, 2, 3, 4 s");
+    for i in 0..8 {
+        let frame = msgs::mag_frame(i);
+        let raw = common::decode_all::<msgs::MagneticField>(&log, &msgs::mag_topic(i));
+        let truth = common::decode_all::<msgs::MagneticField>(&log, &msgs::truth_mag_topic(i));
+        // 80 Hz of 100 Hz steps.
+        assert_eq!(raw.len() as u64, (summary.frames - 1) * 8 / 10 + 1);
+        let mut checked = 0;
+        for (t_ns, theta) in thetas.iter().filter(|(_, c)| c.frame_id == frame) {
+            let theta = msgs::Calibration::from_msg(theta);
+            let Some(k) = raw.iter().position(|(t, _)| t == t_ns) else {
+                continue;
+            };
+            let b_raw_ut = common::vec3(&raw[k].1.magnetic_field) * 1e6;
+            let b_true_ut = common::vec3(&truth[k].1.magnetic_field) * 1e6;
+            let e = (theta.apply(&b_raw_ut) - b_true_ut).norm();
+            assert!(e < 1e-6, "sensor {i} at {t_ns} ns: {e} µT");
+            // And the first θ does not: the offset moved by µT.
+            if *t_ns > 0 {
+                let first = msgs::Calibration::from_msg(&thetas[i].1);
+                assert!((first.apply(&b_raw_ut) - b_true_ut).norm() > 0.1);
+            }
+            checked += 1;
+        }
+        assert!(
+            checked >= 4,
+            "sensor {i}: {checked} instants with a reading"
+        );
+    }
+}
