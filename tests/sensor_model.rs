@@ -89,3 +89,42 @@ fn a_drifting_sensor_has_its_true_calibration_at_each_second() {
         );
     }
 }
+
+#[test]
+fn a_bad_sensor_model_is_one_line_naming_the_file_and_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run.mcap");
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, "base = \"rm3100\"\nnoise_rms_ut = [0.1, -0.2, 0.1]\n").unwrap();
+    for (model, want) in [
+        (
+            bad.to_str().unwrap(),
+            "bad.toml:2: noise_rms_ut must be finite and ≥ 0",
+        ),
+        ("rm3101", "unknown sensor model 'rm3101'"),
+    ] {
+        let (ok, _, err) = common::magsim(&[
+            "generate",
+            "--duration",
+            "1",
+            "--sensor-model",
+            model,
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(!ok, "{model} refused");
+        assert!(err.contains(want), "{err}");
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+        assert!(!err.contains("panicked"));
+        assert!(!out.exists(), "no log for a refused run");
+    }
+    // The example file in the repository loads.
+    let example = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/worlds/sensors/lis3mdl-warming.toml"
+    );
+    let m = SensorModel::resolve(example).unwrap().unwrap();
+    assert_eq!(m.name, "lis3mdl-warming");
+    assert!(m.drift.is_active(&m.temperature));
+}
