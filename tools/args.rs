@@ -178,6 +178,10 @@ pub struct GenerateArgs {
     /// mmc5983ma, lis3mdl, bmm150, or a sensor-model TOML file (README "Sensor models").
     #[arg(long = "sensor-model", default_value = "ideal")]
     pub sensor_model: String,
+    /// The robot's own field: a side file of hub-motor dipoles (README "The robot's
+    /// own field"). Default: a non-magnetic robot.
+    #[arg(long = "robot-field")]
+    pub robot_field: Option<PathBuf>,
     /// Output log (.mcap); written under a temporary name and renamed when complete.
     #[arg(long)]
     pub out: PathBuf,

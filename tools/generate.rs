@@ -32,6 +32,11 @@ pub fn run(args: GenerateArgs) -> Result<()> {
             .unwrap_or(sim::sensors::DistortionSpec::Default),
         noise_ut: args.noise_ut,
         sensor_model: sim::sensor_model::SensorModel::resolve(&args.sensor_model)?,
+        robot_field: args
+            .robot_field
+            .as_deref()
+            .map(|p| sim::robot_field::RobotField::from_file(p, &robot))
+            .transpose()?,
         ..Default::default()
     };
     // Resolve the route early so a typo fails before any work.

@@ -20,6 +20,7 @@ pub mod error;
 pub mod field;
 pub mod physics;
 pub mod robot;
+pub mod robot_field;
 pub mod run;
 pub mod sensor_model;
 pub mod sensors;

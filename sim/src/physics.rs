@@ -261,6 +261,28 @@ impl Physics {
             .collect()
     }
 
+    /// Each wheel motor's torque, N·m, in the URDF's wheel order: the force-based
+    /// velocity motor's law `τ = d · (ω_target − ω)` clamped to its limit, at the
+    /// joint's current rate (what the motor demands of its windings now).
+    pub fn wheel_torques_nm(&self) -> Vec<f64> {
+        let rates = self.wheel_rates();
+        self.wheels
+            .iter()
+            .zip(rates)
+            .map(|(w, rate)| {
+                let Some(motor) = self
+                    .impulse_joints
+                    .get(w.handle)
+                    .and_then(|j| j.data.motor(JointAxis::AngX))
+                else {
+                    return 0.0;
+                };
+                let max = f64::from(motor.max_force);
+                (f64::from(motor.damping) * (f64::from(motor.target_vel) - rate)).clamp(-max, max)
+            })
+            .collect()
+    }
+
     /// Whether any part of the robot penetrates an obstacle (not merely comes within
     /// the contact prediction distance).
     pub fn touching_obstacle(&self) -> bool {

@@ -49,6 +49,8 @@ pub struct RunConfig {
     /// The magnetometers' readout ([`crate::sensor_model`]); `None` is `ideal`:
     /// Gaussian noise of `noise_ut` and no quantisation, today's bytes.
     pub sensor_model: Option<crate::sensor_model::SensorModel>,
+    /// The robot's own field ([`crate::robot_field`]); `None`: a non-magnetic robot.
+    pub robot_field: Option<crate::robot_field::RobotField>,
 }
 
 /// A skid steer's effective track over its geometric track, as a user calibrates
@@ -69,6 +71,7 @@ impl Default for RunConfig {
             odom_every: 2,
             track_scale: SKID_TRACK_SCALE,
             sensor_model: None,
+            robot_field: None,
         }
     }
 }

@@ -78,6 +78,7 @@ impl PhysicsStage<'_> {
             step,
             map_from_base,
             wheels,
+            motor_torques_nm: self.physics.wheel_torques_nm(),
         }
     }
 

@@ -34,6 +34,8 @@ pub(super) struct Frame {
     pub(super) map_from_base: Isometry3<f64>,
     /// Present on odometry steps.
     pub(super) wheels: Option<Encoders>,
+    /// Each wheel motor's torque, N·m (for the robot's own field).
+    pub(super) motor_torques_nm: Vec<f64>,
 }
 
 /// The wheels' encoders at one step.
@@ -61,6 +63,7 @@ pub(super) struct SensorStage<'a> {
     wheel_joints: Vec<String>,
     /// The sensor model's readout; `None` is `ideal`.
     readout: Option<Readout>,
+    robot_field: Option<crate::robot_field::RobotField>,
 }
 
 /// What the sensor stage reports back for the run's summary.
@@ -98,6 +101,7 @@ impl<'a> SensorStage<'a> {
                 .sensor_model
                 .clone()
                 .map(|m| Readout::new(m, robot.sensors.len(), config.seed, step_s)),
+            robot_field: config.robot_field.clone(),
         }
     }
 
@@ -197,13 +201,23 @@ impl<'a> SensorStage<'a> {
         {
             let map_from_sensor = map_from_base * sensor.base_from_sensor;
             let b_sensor_ut = map_from_sensor.rotation.inverse() * Vector3::from(*b_map) * 1e6;
+            // The sensor reads the building's field and the robot's own.
+            let b_robot_ut = self.robot_field.as_ref().map(|field| {
+                sensor.base_from_sensor.rotation.inverse()
+                    * field.field_in_base_t(
+                        sensor.base_from_sensor.translation.vector,
+                        &frame.motor_torques_nm,
+                    )
+                    * 1e6
+            });
+            let b_read_ut = b_sensor_ut + b_robot_ut.unwrap_or_else(Vector3::zeros);
             let (raw_ut, variance_t2) = match &mut self.readout {
                 None => (
-                    distortion.distort(&b_sensor_ut) + self.noise.sample(rng),
+                    distortion.distort(&b_read_ut) + self.noise.sample(rng),
                     [(self.noise_ut * 1e-6).powi(2); 3],
                 ),
                 // Between a slower sensor's samples nothing is published.
-                Some(readout) => match readout.read(i, t_s, distortion.distort(&b_sensor_ut)) {
+                Some(readout) => match readout.read(i, t_s, distortion.distort(&b_read_ut)) {
                     Some(raw) => (raw, readout.model().variance_t2()),
                     None => continue,
                 },
@@ -220,9 +234,14 @@ impl<'a> SensorStage<'a> {
             log.write(
                 truth_topic,
                 t_ns,
-                &magnetic_field(header, b_sensor_ut, [0.0; 3]),
+                &magnetic_field(header.clone(), b_sensor_ut, [0.0; 3]),
             )?;
             messages += 2;
+            if let Some(b_robot_ut) = b_robot_ut {
+                let topic = crate::robot_field::truth_topic(sensor.index);
+                log.write(&topic, t_ns, &magnetic_field(header, b_robot_ut, [0.0; 3]))?;
+                messages += 1;
+            }
         }
         log.write(
             topics::GROUND_TRUTH_POSE,
