@@ -66,3 +66,56 @@ fn python_tools_decode_the_log_and_magpylib_agrees_with_the_truth_field() {
     assert!(out.status.success(), "check_log.py failed");
     assert!(stdout.contains("decoded all") && stdout.contains("magpylib"));
 }
+
+/// The movers' and the mains' field (`/truth/disturbance/<i>`) against magpylib at
+/// sampled instants (tests/python/check_disturbance.py re-implements the movers'
+/// kinematics from their documentation).
+#[test]
+fn magpylib_agrees_with_the_disturbance_truth() {
+    if std::env::var_os("MAGSIM_SKIP_PYTHON").is_some() {
+        eprintln!("MAGSIM_SKIP_PYTHON set: skipped");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("busy.mcap");
+    let world = concat!(env!("CARGO_MANIFEST_DIR"), "/worlds/warehouse-busy.toml");
+    let out = Command::new(env!("CARGO_BIN_EXE_magsim"))
+        .args([
+            "generate",
+            "--world",
+            world,
+            "--duration",
+            "12",
+            "--seed",
+            "3",
+            "--quiet",
+        ])
+        .arg("--out")
+        .arg(&log)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/python/check_disturbance.py"
+    );
+    let out = Command::new("python3")
+        .arg(script)
+        .arg(&log)
+        .arg(world)
+        .args(["--every", "25"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    eprintln!("{stdout}");
+    assert!(
+        out.status.success(),
+        "check_disturbance.py: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("magpylib agrees"));
+}

@@ -177,6 +177,7 @@ pub fn generate(
     // sensor stage turns it into readings and log records, in step order; a third
     // builds the field's tiles ahead of the robot.
     let sensor_stage = SensorStage::new(
+        world,
         robot,
         &field,
         &distortions,

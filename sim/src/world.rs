@@ -43,6 +43,12 @@ pub struct World {
     pub floor_mesh: Vec<FloorMesh>,
     #[serde(default)]
     pub routes: Vec<Route>,
+    /// Moving magnetic bodies ([`crate::disturbance`]); none by default.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub movers: Vec<crate::disturbance::Mover>,
+    /// A mains field ([`crate::disturbance`]); none by default.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mains: Option<crate::disturbance::Mains>,
 }
 
 fn default_wall_height() -> f64 {
@@ -294,12 +300,15 @@ impl World {
             line: e.span().map(|s| magsim_msgs::error::line_of(text, s.start)),
             message: e.message().to_string(),
         })?;
+        // The disturbances first, so that their errors name their line.
+        crate::disturbance::check(&parsed, text)?;
         Self::from_parsed(parsed)
     }
 
     /// Validate a world built in code.
     pub fn from_parsed(world: World) -> Result<Self> {
         world.validate()?;
+        crate::disturbance::check(&world, "")?;
         Ok(world)
     }
 

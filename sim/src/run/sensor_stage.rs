@@ -64,6 +64,8 @@ pub(super) struct SensorStage<'a> {
     /// The sensor model's readout; `None` is `ideal`.
     readout: Option<Readout>,
     robot_field: Option<crate::robot_field::RobotField>,
+    /// The world, when it has movers or a mains field ([`crate::disturbance`]).
+    disturbed: Option<&'a crate::world::World>,
 }
 
 /// What the sensor stage reports back for the run's summary.
@@ -76,7 +78,9 @@ pub(super) struct SensorOutcome {
 impl<'a> SensorStage<'a> {
     /// `map_from_base` is the robot's pose at the first frame: the `odom` frame
     /// starts there.
+    #[allow(clippy::too_many_arguments)]
     pub(super) fn new(
+        world: &'a crate::world::World,
         robot: &'a Robot,
         field: &'a TiledField,
         distortions: &'a [Calibration],
@@ -102,6 +106,7 @@ impl<'a> SensorStage<'a> {
                 .clone()
                 .map(|m| Readout::new(m, robot.sensors.len(), config.seed, step_s)),
             robot_field: config.robot_field.clone(),
+            disturbed: crate::disturbance::any(world).then_some(world),
         }
     }
 
@@ -210,7 +215,14 @@ impl<'a> SensorStage<'a> {
                     )
                     * 1e6
             });
-            let b_read_ut = b_sensor_ut + b_robot_ut.unwrap_or_else(Vector3::zeros);
+            let b_disturbance_ut = self.disturbed.map(|world| {
+                let p = map_from_sensor.translation.vector;
+                let b = crate::disturbance::field_t(world, [p.x, p.y, p.z], t_s);
+                map_from_sensor.rotation.inverse() * Vector3::from(b) * 1e6
+            });
+            let b_read_ut = b_sensor_ut
+                + b_robot_ut.unwrap_or_else(Vector3::zeros)
+                + b_disturbance_ut.unwrap_or_else(Vector3::zeros);
             let (raw_ut, variance_t2) = match &mut self.readout {
                 None => (
                     distortion.distort(&b_read_ut) + self.noise.sample(rng),
@@ -237,10 +249,21 @@ impl<'a> SensorStage<'a> {
                 &magnetic_field(header.clone(), b_sensor_ut, [0.0; 3]),
             )?;
             messages += 2;
-            if let Some(b_robot_ut) = b_robot_ut {
-                let topic = crate::robot_field::truth_topic(sensor.index);
-                log.write(&topic, t_ns, &magnetic_field(header, b_robot_ut, [0.0; 3]))?;
-                messages += 1;
+            for (topic, b_ut) in [
+                (crate::robot_field::truth_topic(sensor.index), b_robot_ut),
+                (
+                    crate::disturbance::truth_topic(sensor.index),
+                    b_disturbance_ut,
+                ),
+            ] {
+                if let Some(b_ut) = b_ut {
+                    log.write(
+                        &topic,
+                        t_ns,
+                        &magnetic_field(header.clone(), b_ut, [0.0; 3]),
+                    )?;
+                    messages += 1;
+                }
             }
         }
         log.write(

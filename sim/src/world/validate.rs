@@ -410,7 +410,7 @@ fn check_route(route: &Route, obstacles: &[Obstacle], size_m: [f64; 2]) -> Resul
 /// one to the other (two disjoint convex shapes are closest at a vertex). Exact and
 /// O(1); sampling the segment every 2 cm cost a route of long segments past a
 /// thousand obstacles minutes of validation.
-fn segment_box_distance(a: [f64; 2], b: [f64; 2], o: &Obstacle) -> f64 {
+pub(crate) fn segment_box_distance(a: [f64; 2], b: [f64; 2], o: &Obstacle) -> f64 {
     let (cx, cy) = (o.center_m[0], o.center_m[1]);
     let (hx, hy) = (o.half_extents_m[0], o.half_extents_m[1]);
     let point_box = |p: [f64; 2]| {

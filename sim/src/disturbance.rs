@@ -1,0 +1,292 @@
+//! A changing building: moving magnetic bodies on routes of their own (`[[movers]]`
+//! in the world file) and a mains field (`[mains]`). Their field at a sensor is
+//! added to what it reads and written alone to `/truth/disturbance/<i>` (in
+//! `mag_<i>`); `/truth/mag/<i>` stays the static building's, as a survey maps it.
+//!
+//! ```toml
+//! [[movers]]
+//! name = "forklift"
+//! route_m = [[6.0, 2.0], [40.0, 2.0]]  # a polyline, driven there and back from start_s
+//! speed_mps = 1.5
+//! start_s = 20.0                       # parked at the first point until then
+//! height_m = 0.6                       # its dipole's height above the floor
+//! moment_per_field_am2_per_ut = 0.7    # steel magnetised by Earth's field: m = k · B_earth
+//! motor_moment_am2 = [0.0, 0.0, 2.0]   # its motor and battery, fixed in map
+//!
+//! [mains]
+//! amplitude_ut = 0.1                   # peak
+//! frequency_hz = 50.0
+//! phase_rad = 0.3
+//! direction = [0.0, 0.0, 1.0]          # a uniform field along this ...
+//! # cable_xy_m = [20.0, 10.0]          # ... or a vertical cable: azimuthal, amplitude at 1 m, ∝ 1/r
+//! ```
+//!
+//! A steel sphere of volume V in a field B has m = 3 V B / µ₀ (χ ≫ 1): a forklift's
+//! 0.3 m³ of steel gives k ≈ 0.7 A·m² per µT, about 35 A·m² in a 50 µT field.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::field::{dipole_field, Dipole};
+use crate::world::World;
+
+/// `/truth/disturbance/<i>`: the movers' and the mains' field at sensor i, in `mag_<i>`.
+pub fn truth_topic(index: usize) -> String {
+    format!("/truth/disturbance/{index}")
+}
+
+/// A moving magnetic body.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Mover {
+    pub name: String,
+    pub route_m: Vec<[f64; 2]>,
+    pub speed_mps: f64,
+    #[serde(default)]
+    pub start_s: f64,
+    pub height_m: f64,
+    /// Induced moment per µT of Earth's field, A·m²/µT.
+    #[serde(default)]
+    pub moment_per_field_am2_per_ut: f64,
+    #[serde(default)]
+    pub motor_moment_am2: [f64; 3],
+}
+
+/// A mains (AC) field.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Mains {
+    /// Peak amplitude, µT (uniform), or at 1 m from the cable.
+    pub amplitude_ut: f64,
+    pub frequency_hz: f64,
+    #[serde(default)]
+    pub phase_rad: f64,
+    /// The uniform field's direction (normalised here); ignored with a cable.
+    #[serde(default = "vertical")]
+    pub direction: [f64; 3],
+    /// A vertical cable at this floor position instead of a uniform field.
+    #[serde(default)]
+    pub cable_xy_m: Option<[f64; 2]>,
+}
+
+fn vertical() -> [f64; 3] {
+    [0.0, 0.0, 1.0]
+}
+
+impl Mover {
+    fn length_m(&self) -> f64 {
+        self.route_m
+            .windows(2)
+            .map(|w| ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt())
+            .sum()
+    }
+
+    /// Where the mover is at `t_s`, m: parked at the route's start until `start_s`,
+    /// then back and forth along it at `speed_mps`.
+    pub fn position_m(&self, t_s: f64) -> [f64; 3] {
+        let length = self.length_m();
+        let travelled = (t_s - self.start_s).max(0.0) * self.speed_mps;
+        let mut s = if length > 0.0 {
+            travelled % (2.0 * length)
+        } else {
+            0.0
+        };
+        if s > length {
+            s = 2.0 * length - s;
+        }
+        for w in self.route_m.windows(2) {
+            let seg = ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt();
+            if s <= seg && seg > 0.0 {
+                let f = s / seg;
+                return [
+                    w[0][0] + f * (w[1][0] - w[0][0]),
+                    w[0][1] + f * (w[1][1] - w[0][1]),
+                    self.height_m,
+                ];
+            }
+            s -= seg;
+        }
+        let last = self.route_m.last().copied().unwrap_or([0.0; 2]);
+        [last[0], last[1], self.height_m]
+    }
+
+    /// The mover's moment, A·m²: induced by Earth's field plus its motor's.
+    pub fn moment_am2(&self, earth_ut: [f64; 3]) -> [f64; 3] {
+        std::array::from_fn(|k| {
+            self.moment_per_field_am2_per_ut * earth_ut[k] + self.motor_moment_am2[k]
+        })
+    }
+}
+
+impl Mains {
+    /// The mains field at `p_in_map_m` and `t_s`, T in `map`.
+    pub fn field_t(&self, p_in_map_m: [f64; 3], t_s: f64) -> [f64; 3] {
+        let wave = (std::f64::consts::TAU * self.frequency_hz * t_s + self.phase_rad).sin()
+            * self.amplitude_ut
+            * 1e-6;
+        match self.cable_xy_m {
+            // Biot–Savart of a long straight current: azimuthal, ∝ 1/r.
+            Some([cx, cy]) => {
+                let (dx, dy) = (p_in_map_m[0] - cx, p_in_map_m[1] - cy);
+                let r2 = (dx * dx + dy * dy).max(1e-6);
+                [-dy / r2 * wave, dx / r2 * wave, 0.0]
+            }
+            None => {
+                let d = self.direction;
+                let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                d.map(|c| c / n * wave)
+            }
+        }
+    }
+}
+
+/// The disturbance field of a world at a point and time, T in `map`.
+pub fn field_t(world: &World, p_in_map_m: [f64; 3], t_s: f64) -> [f64; 3] {
+    let mut b = world
+        .mains
+        .as_ref()
+        .map(|m| m.field_t(p_in_map_m, t_s))
+        .unwrap_or([0.0; 3]);
+    for mover in &world.movers {
+        let d = Dipole {
+            position: mover.position_m(t_s),
+            moment: mover.moment_am2(world.earth.field_ut),
+        };
+        let f = dipole_field(&d, p_in_map_m);
+        for k in 0..3 {
+            b[k] += f[k];
+        }
+    }
+    b
+}
+
+/// Whether a world has any disturbance.
+pub fn any(world: &World) -> bool {
+    world.mains.is_some() || !world.movers.is_empty()
+}
+
+/// Check the movers and the mains; `text` (the world file, when there is one)
+/// places the error on the line of the mover's `name`.
+pub fn check(world: &World, text: &str) -> Result<()> {
+    let obstacles = world.obstacles();
+    for mover in &world.movers {
+        let at = |what: String| {
+            let needle = format!("\"{}\"", mover.name);
+            let line = text
+                .lines()
+                .position(|l| l.trim_start().starts_with("name") && l.contains(&needle))
+                .map(|i| i + 1);
+            Error::Parse {
+                path: None,
+                line,
+                message: format!("mover '{}': {what}", mover.name),
+            }
+        };
+        let finite = mover.route_m.iter().flatten().all(|v| v.is_finite())
+            && [
+                mover.speed_mps,
+                mover.start_s,
+                mover.height_m,
+                mover.moment_per_field_am2_per_ut,
+            ]
+            .iter()
+            .chain(&mover.motor_moment_am2)
+            .all(|v| v.is_finite());
+        if !finite || mover.route_m.len() < 2 || mover.speed_mps <= 0.0 || mover.start_s < 0.0 {
+            return Err(at(
+                "needs two or more finite route points, speed_mps > 0, start_s ≥ 0 and finite moments"
+                    .into(),
+            ));
+        }
+        for (i, w) in mover.route_m.windows(2).enumerate() {
+            for o in obstacles
+                .iter()
+                .filter(|o| o.kind != crate::world::ObstacleKind::Wall)
+            {
+                if crate::world::validate::segment_box_distance(w[0], w[1], o) <= 0.0 {
+                    return Err(at(format!(
+                        "route segment {i} ({:?} → {:?}) crosses a {:?} at ({:.2}, {:.2})",
+                        w[0], w[1], o.kind, o.center_m[0], o.center_m[1]
+                    )));
+                }
+            }
+        }
+    }
+    if let Some(m) = &world.mains {
+        let d = m.direction;
+        let ok = m.amplitude_ut.is_finite()
+            && m.amplitude_ut >= 0.0
+            && m.frequency_hz.is_finite()
+            && m.frequency_hz > 0.0
+            && m.phase_rad.is_finite()
+            && d.iter().all(|v| v.is_finite())
+            && d.iter().map(|v| v * v).sum::<f64>() > 0.0
+            && m.cable_xy_m.is_none_or(|c| c.iter().all(|v| v.is_finite()));
+        if !ok {
+            let line = text
+                .lines()
+                .position(|l| l.trim() == "[mains]")
+                .map(|i| i + 1);
+            return Err(Error::Parse {
+                path: None,
+                line,
+                message:
+                    "[mains]: amplitude_ut ≥ 0, frequency_hz > 0, a non-zero direction, all finite"
+                        .into(),
+            });
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn forklift() -> Mover {
+        Mover {
+            name: "forklift".into(),
+            route_m: vec![[0.0, 0.0], [10.0, 0.0], [10.0, 5.0]],
+            speed_mps: 2.0,
+            start_s: 3.0,
+            height_m: 0.5,
+            moment_per_field_am2_per_ut: 0.5,
+            motor_moment_am2: [0.0, 0.0, 1.0],
+        }
+    }
+
+    #[test]
+    fn a_mover_parks_then_drives_there_and_back() {
+        let m = forklift();
+        assert_eq!(m.position_m(0.0), [0.0, 0.0, 0.5]);
+        assert_eq!(m.position_m(5.0), [4.0, 0.0, 0.5]);
+        assert_eq!(m.position_m(3.0 + 6.0), [10.0, 2.0, 0.5]);
+        // 15 m of route: at 20 m travelled it is 5 m back from the end.
+        assert_eq!(m.position_m(13.0), [10.0, 0.0, 0.5]);
+        assert_eq!(m.moment_am2([20.0, 0.0, -40.0]), [10.0, 0.0, -19.0]);
+    }
+
+    #[test]
+    fn mains_is_a_sine_and_a_cable_falls_as_one_over_r() {
+        let uniform = Mains {
+            amplitude_ut: 0.1,
+            frequency_hz: 50.0,
+            phase_rad: std::f64::consts::FRAC_PI_2,
+            direction: [0.0, 3.0, 4.0],
+            cable_xy_m: None,
+        };
+        let b = uniform.field_t([1.0, 2.0, 3.0], 0.0);
+        assert!((b[1] - 0.06e-6).abs() < 1e-18 && (b[2] - 0.08e-6).abs() < 1e-18);
+        let cable = Mains {
+            cable_xy_m: Some([0.0, 0.0]),
+            ..uniform
+        };
+        let near = cable.field_t([1.0, 0.0, 0.0], 0.0);
+        let far = cable.field_t([0.0, 2.0, 0.0], 0.0);
+        assert!((near[1] - 0.1e-6).abs() < 1e-18, "{near:?}");
+        assert!(
+            (far[0] + 0.05e-6).abs() < 1e-18,
+            "{far:?}: azimuthal, half at 2 m"
+        );
+    }
+}
