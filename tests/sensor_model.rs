@@ -128,3 +128,54 @@ fn a_bad_sensor_model_is_one_line_naming_the_file_and_line() {
     assert_eq!(m.name, "lis3mdl-warming");
     assert!(m.drift.is_active(&m.temperature));
 }
+
+#[test]
+fn profiles_name_the_effects_and_flags_override_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let profiles = concat!(env!("CARGO_MANIFEST_DIR"), "/worlds/profiles");
+    let run = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(format!("{name}-{}.mcap", extra.len()));
+        let profile = format!("{profiles}/{name}.toml");
+        let mut args = vec![
+            "generate",
+            "--duration",
+            "2",
+            "--quiet",
+            "--profile",
+            &profile,
+        ];
+        args.extend_from_slice(extra);
+        let out_s = out.to_str().unwrap().to_string();
+        args.extend(["--out", &out_s]);
+        let (ok, _, err) = common::magsim(&args);
+        assert!(ok, "{name}: {err}");
+        out
+    };
+    // The ideal profile is no profile: the same bytes.
+    let plain = dir.path().join("plain.mcap");
+    let (ok, _, err) = common::magsim(&[
+        "generate",
+        "--duration",
+        "2",
+        "--quiet",
+        "--out",
+        plain.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let ideal = run("ideal", &[]);
+    assert_eq!(
+        std::fs::read(&plain).unwrap(),
+        std::fs::read(&ideal).unwrap()
+    );
+
+    // busy-floor: its sensor model, the robot's field and the world's disturbances.
+    let busy = common::read_log(&run("busy-floor", &[]));
+    assert_eq!(busy.metadata["magsim"]["sensor_model"], "lis3mdl-warming");
+    assert_eq!(busy.metadata["magsim"]["world"], "warehouse-busy");
+    assert!(busy.topics.contains_key("/truth/robot_field/0"));
+    assert!(busy.topics.contains_key("/truth/disturbance/0"));
+    // A flag overrides the profile's value, and only that one.
+    let over = common::read_log(&run("busy-floor", &["--sensor-model", "ideal"]));
+    assert!(!over.metadata["magsim"].contains_key("sensor_model"));
+    assert!(over.topics.contains_key("/truth/disturbance/0"));
+}

@@ -164,20 +164,21 @@ pub struct GenerateArgs {
     /// Simulated seconds. Default: drive the route once.
     #[arg(long, allow_negative_numbers = true)]
     pub duration: Option<f64>,
-    /// Sensor distortions: default, random, identity, or a TOML file.
-    #[arg(long, default_value = "default")]
-    pub distortion: String,
-    /// Reading noise σ per axis, µT.
-    #[arg(
-        long = "noise-ut",
-        default_value_t = 0.2,
-        allow_negative_numbers = true
-    )]
-    pub noise_ut: f64,
+    /// Sensor distortions: default, random, identity, or a TOML file. [default: default]
+    #[arg(long)]
+    pub distortion: Option<String>,
+    /// Reading noise σ per axis of the ideal sensor, µT. [default: 0.2]
+    #[arg(long = "noise-ut", allow_negative_numbers = true)]
+    pub noise_ut: Option<f64>,
     /// Magnetometer readout: ideal (Gaussian `--noise-ut`, no quantisation), rm3100,
-    /// mmc5983ma, lis3mdl, bmm150, or a sensor-model TOML file (README "Sensor models").
-    #[arg(long = "sensor-model", default_value = "ideal")]
-    pub sensor_model: String,
+    /// mmc5983ma, lis3mdl, bmm150, or a sensor-model TOML file (README "Sensor
+    /// models"). [default: ideal]
+    #[arg(long = "sensor-model")]
+    pub sensor_model: Option<String>,
+    /// A realism profile (worlds/profiles/*.toml) naming the sensor model, the robot
+    /// field, the world; the flags here override it.
+    #[arg(long)]
+    pub profile: Option<PathBuf>,
     /// The robot's own field: a side file of hub-motor dipoles (README "The robot's
     /// own field"). Default: a non-magnetic robot.
     #[arg(long = "robot-field")]

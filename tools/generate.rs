@@ -11,13 +11,30 @@ pub fn run(args: GenerateArgs) -> Result<()> {
             "--duration must be a positive number of seconds, got {d}"
         );
     }
+    // A profile fills what the flags leave unset.
+    let profile = match &args.profile {
+        Some(path) => sim::profile::Profile::from_file(path)?,
+        None => Default::default(),
+    };
+    let noise_ut = args.noise_ut.or(profile.noise_ut).unwrap_or(0.2);
     anyhow::ensure!(
-        args.noise_ut.is_finite() && args.noise_ut >= 0.0,
-        "--noise-ut must be a finite σ ≥ 0 µT, got {}",
-        args.noise_ut
+        noise_ut.is_finite() && noise_ut >= 0.0,
+        "--noise-ut must be a finite σ ≥ 0 µT, got {noise_ut}"
     );
+    let sensor_model = args
+        .sensor_model
+        .clone()
+        .or(profile.sensor_model)
+        .unwrap_or_else(|| "ideal".into());
+    let distortion = args
+        .distortion
+        .clone()
+        .or(profile.distortion)
+        .unwrap_or_else(|| "default".into());
+    let world_path = args.world.clone().or(profile.world);
+    let robot_field_path = args.robot_field.clone().or(profile.robot_field);
     magsim_msgs::atomic::check_writable(&args.out)?;
-    let (world, world_text) = sim::world::World::load(args.world.as_deref())?;
+    let (world, world_text) = sim::world::World::load(world_path.as_deref())?;
     let robot = match &args.robot {
         Some(path) => sim::robot::Robot::from_file(path)?,
         None => sim::robot::Robot::scout_mini(),
@@ -26,14 +43,12 @@ pub fn run(args: GenerateArgs) -> Result<()> {
         route: args.route.clone(),
         seed: args.seed,
         duration_s: args.duration,
-        distortion: args
-            .distortion
+        distortion: distortion
             .parse()
             .unwrap_or(sim::sensors::DistortionSpec::Default),
-        noise_ut: args.noise_ut,
-        sensor_model: sim::sensor_model::SensorModel::resolve(&args.sensor_model)?,
-        robot_field: args
-            .robot_field
+        noise_ut,
+        sensor_model: sim::sensor_model::SensorModel::resolve(&sensor_model)?,
+        robot_field: robot_field_path
             .as_deref()
             .map(|p| sim::robot_field::RobotField::from_file(p, &robot))
             .transpose()?,

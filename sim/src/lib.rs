@@ -20,6 +20,7 @@ pub mod drive;
 pub mod error;
 pub mod field;
 pub mod physics;
+pub mod profile;
 pub mod robot;
 pub mod robot_field;
 pub mod run;

@@ -205,4 +205,4 @@ impl SensorModel {
     }
 }
 
-pub use file::from_str;
+pub use file::{from_str, line_of_key};

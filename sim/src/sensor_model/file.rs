@@ -198,7 +198,7 @@ fn set<T>(slot: &mut T, value: Option<T>) {
 }
 
 /// The 1-based line where `key = …` is set, for errors about its value.
-pub(crate) fn line_of_key(text: &str, key: &str) -> Option<usize> {
+pub fn line_of_key(text: &str, key: &str) -> Option<usize> {
     text.lines()
         .position(|line| {
             line.trim_start()
