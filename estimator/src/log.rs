@@ -540,7 +540,7 @@ fn truth_from(reader: impl Read, len: u64) -> Result<Truth> {
                 if theta.theta().iter().all(|v| v.is_finite()) {
                     history
                         .entry(c.frame_id.clone())
-                        .or_insert_with(BTreeMap::new)
+                        .or_default()
                         .insert(t, theta);
                     calibration.insert(c.frame_id.clone(), theta);
                 } else {

@@ -73,7 +73,7 @@ fn the_noise_is_white_with_the_configured_sigma_per_axis() {
     let sigma = [0.015, 0.32, 0.41];
     let mut r = Readout::new(white(sigma), 1, 11, 0.01);
     let n = 1 << 17;
-    let mut axes = vec![Vec::with_capacity(n); 3];
+    let mut axes: Vec<Vec<f64>> = (0..3).map(|_| Vec::with_capacity(n)).collect();
     for step in 0..n {
         let t = step as f64 * 0.01;
         r.begin_step(t);
@@ -118,8 +118,8 @@ fn the_offset_random_walk_grows_as_configured() {
             *l = o;
         }
     }
-    for k in 0..3 {
-        let var = sums[k] / (windows * sensors) as f64;
+    for (k, sum) in sums.iter().enumerate() {
+        let var = sum / (windows * sensors) as f64;
         let want = model.drift.random_walk_ut_per_sqrt_s[k].powi(2);
         assert!((var / want - 1.0).abs() < 0.05, "axis {k}: {var} vs {want}");
     }
