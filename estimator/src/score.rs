@@ -154,9 +154,12 @@ pub fn score(truth: &Truth, estimate: &EstimateTrack) -> Result<Score> {
     // true θ (a real robot's log with mocap poses has none: its e_θ is null).
     let errors = match &estimate.calibration {
         Some(c) if !truth.calibration.is_empty() => {
-            // A drifting θ is scored against its truth at the estimate's instant.
+            // A drifting θ (more than one true θ of a sensor over the log) is scored
+            // against its truth at the estimate's instant; a single θ per sensor is
+            // `truth.calibration`, as before (which a caller may also set itself).
+            let drifts = truth.calibration_history.values().any(|h| h.len() > 1);
             let truth_then = match estimate.calibration_t_ns {
-                Some(t) if !truth.calibration_history.is_empty() => truth.calibration_at(t),
+                Some(t) if drifts => truth.calibration_at(t),
                 _ => truth.calibration.clone(),
             };
             Some(calibration_errors(c, &truth_then)?)
