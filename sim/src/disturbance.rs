@@ -168,7 +168,11 @@ pub fn any(world: &World) -> bool {
 /// Check the movers and the mains; `text` (the world file, when there is one)
 /// places the error on the line of the mover's `name`.
 pub fn check(world: &World, text: &str) -> Result<()> {
-    let obstacles = world.obstacles();
+    let obstacles = if world.movers.is_empty() {
+        Vec::new()
+    } else {
+        world.obstacles()
+    };
     for mover in &world.movers {
         let at = |what: String| {
             let needle = format!("\"{}\"", mover.name);

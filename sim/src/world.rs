@@ -300,9 +300,11 @@ impl World {
             line: e.span().map(|s| magsim_msgs::error::line_of(text, s.start)),
             message: e.message().to_string(),
         })?;
-        // The disturbances first, so that their errors name their line.
+        // The world first (it bounds the obstacles the movers are checked against),
+        // then the disturbances with the text, so that their errors name their line.
+        parsed.validate()?;
         crate::disturbance::check(&parsed, text)?;
-        Self::from_parsed(parsed)
+        Ok(parsed)
     }
 
     /// Validate a world built in code.
