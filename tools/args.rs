@@ -126,6 +126,10 @@ pub struct EstimateArgs {
     /// defaults.
     #[arg(long = "roslac-config")]
     pub roslac_config: Option<PathBuf>,
+    /// Readings whose header stamps lie within this of a frame's first reading
+    /// form one frame, ms (default: half the reading period, from the stamps).
+    #[arg(long = "frame-tolerance-ms")]
+    pub frame_tolerance_ms: Option<f64>,
     /// Output estimate log (.mcap).
     #[arg(long)]
     pub out: PathBuf,

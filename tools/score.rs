@@ -25,11 +25,16 @@ pub fn run(args: ScoreArgs) -> Result<()> {
     if let Some(dir) = &args.tum_dir {
         std::fs::create_dir_all(dir)
             .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
-        let shared = truth
+        // Truth at the estimate's stamps, as it was scored.
+        let at_estimates: Vec<_> = track
             .poses
-            .iter()
-            .filter(|(t, _)| track.poses.contains_key(t));
-        write_tum(&dir.join("groundtruth.tum"), shared.map(|(t, p)| (*t, p)))?;
+            .keys()
+            .filter_map(|&t| Some((t, truth.pose_at(t)?)))
+            .collect();
+        write_tum(
+            &dir.join("groundtruth.tum"),
+            at_estimates.iter().map(|(t, p)| (*t, p)),
+        )?;
         write_tum(
             &dir.join("estimate.tum"),
             track.poses.iter().map(|(t, p)| (*t, p)),
@@ -40,6 +45,12 @@ pub fn run(args: ScoreArgs) -> Result<()> {
         return Ok(());
     }
     println!("method {}: {} frames", track.method, score.frames);
+    if score.outside_truth > 0 {
+        println!(
+            "  {} estimates outside the ground truth's time span (not scored)",
+            score.outside_truth
+        );
+    }
     println!(
         "  ATE {:.4} m (aligned {:.4} m, max {:.3} m)",
         score.ate_m, score.ate_aligned_m, score.max_error_m

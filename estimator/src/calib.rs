@@ -41,14 +41,14 @@ pub fn precalibrate(
     let mut b = vec![V12::zeros(); n];
     let mut used = 0;
     for frame in input.frames.iter().step_by(FRAME_STRIDE) {
-        let Some(pose) = truth.poses.get(&frame.t_ns) else {
+        let Some(pose) = truth.pose_at(frame.t_ns) else {
             continue;
         };
         let p = pose.translation.vector;
         if !map.contains(p.x, p.y) {
             continue;
         }
-        let lidar = lidar_noise.perturb(pose);
+        let lidar = lidar_noise.perturb(&pose);
         for (i, s) in input.sensors.iter().enumerate() {
             let Some(raw) = frame.readings_ut[i] else {
                 continue;

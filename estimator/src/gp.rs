@@ -140,7 +140,7 @@ pub fn survey_samples(path: &Path, config: &GpConfig, seed: u64) -> Result<Surve
     let (mut positions, mut fields) = (Vec::new(), Vec::new());
     let mut last: Option<Vector3<f64>> = None;
     for frame in &input.frames {
-        let Some(pose) = truth.poses.get(&frame.t_ns) else {
+        let Some(pose) = truth.pose_at(frame.t_ns) else {
             continue;
         };
         let p = pose.translation.vector;
@@ -148,7 +148,7 @@ pub fn survey_samples(path: &Path, config: &GpConfig, seed: u64) -> Result<Surve
             continue;
         }
         last = Some(p);
-        let lidar_pose = lidar.perturb(pose);
+        let lidar_pose = lidar.perturb(&pose);
         for (i, s) in input.sensors.iter().enumerate() {
             let Some(raw) = frame.readings_ut[i] else {
                 continue;

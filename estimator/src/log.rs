@@ -24,6 +24,9 @@ use nalgebra::{Isometry3, Vector3};
 
 use crate::error::{Error, Result, IN_MEMORY};
 
+pub mod stamps;
+pub use stamps::ReadOptions;
+
 /// What a walk through a log found.
 #[derive(Clone, Debug, Default)]
 pub struct ReadReport {
@@ -38,11 +41,16 @@ pub struct ReadReport {
     /// (skipped, counted).
     pub wrong_schema: u64,
     /// Messages whose log time is earlier than the one before on the same topic
-    /// (used in time order, counted).
+    /// (used in time order, counted); for robot input, readings and odometry whose
+    /// header stamp is earlier than the one before on their topic.
     pub out_of_order: u64,
-    /// Readings or odometry with the same log time as one before on the same topic
+    /// Readings or odometry with the same stamp as one before on the same topic
     /// (the first is kept, the others counted).
     pub duplicated: u64,
+    /// Sensor slots of the frames with no reading (a dropped or late message).
+    pub missing_readings: u64,
+    /// The tolerance readings were grouped into frames with, ns (robot input).
+    pub frame_tolerance_ns: u64,
 }
 
 impl ReadReport {
@@ -59,6 +67,12 @@ impl ReadReport {
         .iter()
         .filter(|(n, _)| *n > 0)
         .map(|(n, what)| format!("{n} messages {what}"))
+        .chain((self.missing_readings > 0).then(|| {
+            format!(
+                "{} readings missing from their frames (dropped or late)",
+                self.missing_readings
+            )
+        }))
         .collect();
         (!parts.is_empty()).then(|| parts.join("; "))
     }
@@ -256,8 +270,8 @@ pub struct Extrinsic {
     pub base_from_sensor: Isometry3<f64>,
 }
 
-/// One 100 Hz instant: every sensor's raw reading (µT, `None` if missing or not
-/// finite).
+/// One sampling instant: every sensor's raw reading (µT, `None` if missing or not
+/// finite), stamped with the mean header stamp of its readings.
 #[derive(Clone, Debug)]
 pub struct Frame {
     pub t_ns: u64,
@@ -300,24 +314,35 @@ pub struct RobotInput {
     pub non_finite: u64,
 }
 
-/// Read raw readings, odometry and extrinsics.
+/// Read raw readings, odometry and extrinsics, frames grouped by the default
+/// [`ReadOptions`].
 pub fn read_robot_input(path: &Path) -> Result<RobotInput> {
+    read_robot_input_with(path, &ReadOptions::default())
+}
+
+/// [`read_robot_input`] with frames grouped by `options`.
+pub fn read_robot_input_with(path: &Path, options: &ReadOptions) -> Result<RobotInput> {
     let (file, len) = open(path)?;
-    robot_input_from(file, len).map_err(|e| e.in_file(path))
+    robot_input_from(file, len, options).map_err(|e| e.in_file(path))
 }
 
 /// [`read_robot_input`] on a log's bytes in memory.
 pub fn read_robot_input_bytes(bytes: &[u8]) -> Result<RobotInput> {
-    robot_input_from(bytes, bytes.len() as u64)
+    robot_input_from(bytes, bytes.len() as u64, &ReadOptions::default())
 }
 
-/// Both readers stream: a file is never held whole in memory.
-fn robot_input_from(reader: impl Read, len: u64) -> Result<RobotInput> {
+/// Key of `/odom` in the stamp-order count (readings use their sensor index).
+const ODOM_KEY: usize = usize::MAX;
+
+/// Both readers stream: a file is never held whole in memory. Readings and
+/// odometry are placed by their header stamps (see [`stamps`]).
+fn robot_input_from(reader: impl Read, len: u64, options: &ReadOptions) -> Result<RobotInput> {
     let path = Path::new(IN_MEMORY);
     let mut sensors: Vec<Extrinsic> = Vec::new();
-    let mut by_time: BTreeMap<u64, BTreeMap<usize, Option<Vector3<f64>>>> = BTreeMap::new();
+    let mut readings: Vec<stamps::Reading> = Vec::new();
     let mut odometry = Vec::new();
-    let (mut undecodable, mut non_finite, mut duplicated) = (0, 0, 0u64);
+    let mut order = stamps::StampOrder::default();
+    let (mut undecodable, mut non_finite) = (0, 0);
     let mut bad_extrinsic = None;
     let mut report = read_messages_from(reader, len, |topic, t, data| {
         if let Some(index) = topic
@@ -333,12 +358,13 @@ fn robot_input_from(reader: impl Read, len: u64) -> Result<RobotInput> {
                     if !finite {
                         non_finite += 1;
                     }
-                    match by_time.entry(t).or_default().entry(index) {
-                        std::collections::btree_map::Entry::Occupied(_) => duplicated += 1,
-                        std::collections::btree_map::Entry::Vacant(v) => {
-                            v.insert(finite.then_some(b));
-                        }
-                    }
+                    let t_ns = stamps::stamp_or_log_time(m.header.stamp, t);
+                    order.see(index, t_ns);
+                    readings.push(stamps::Reading {
+                        t_ns,
+                        sensor: index,
+                        value_ut: finite.then_some(b),
+                    });
                 }
                 Err(_) => undecodable += 1,
             }
@@ -349,8 +375,10 @@ fn robot_input_from(reader: impl Read, len: u64) -> Result<RobotInput> {
                     let yaw =
                         (2.0 * (q.w * q.z + q.x * q.y)).atan2(1.0 - 2.0 * (q.y * q.y + q.z * q.z));
                     let (x, y) = (o.pose.pose.position.x, o.pose.pose.position.y);
+                    let t_ns = stamps::stamp_or_log_time(o.header.stamp, t);
+                    order.see(ODOM_KEY, t_ns);
                     if x.is_finite() && y.is_finite() && yaw.is_finite() {
-                        odometry.push(OdomSample { t_ns: t, x, y, yaw });
+                        odometry.push(OdomSample { t_ns, x, y, yaw });
                     } else {
                         non_finite += 1;
                     }
@@ -384,6 +412,9 @@ fn robot_input_from(reader: impl Read, len: u64) -> Result<RobotInput> {
         }
     })?;
     report.undecodable = undecodable;
+    // Readings and odometry are used in stamp order: going back is counted by
+    // stamp (the log-time count of the walk is replaced).
+    report.out_of_order = order.out_of_order;
     if let Some(frame) = bad_extrinsic {
         return Err(Error::Missing {
             path: path.into(),
@@ -417,27 +448,21 @@ fn robot_input_from(reader: impl Read, len: u64) -> Result<RobotInput> {
         });
     }
     let n = sensors.len();
-    let frames: Vec<Frame> = by_time
-        .into_iter()
-        .map(|(t_ns, readings)| Frame {
-            t_ns,
-            readings_ut: (0..n)
-                .map(|i| readings.get(&i).copied().flatten())
-                .collect(),
-        })
-        .collect();
+    // Readings of a sensor without an extrinsic have no place in a frame.
+    readings.retain(|r| r.sensor < n);
+    let frames = stamps::group(readings, n, options, &mut report);
     if frames.is_empty() {
         return Err(Error::Missing {
             path: path.into(),
             what: "no magnetometer readings on /mag/<i>".into(),
         });
     }
-    // Time order (a stable sort keeps the first of equal stamps first), then one
+    // Stamp order (a stable sort keeps the first of equal stamps first), then one
     // sample per instant.
     odometry.sort_by_key(|o| o.t_ns);
     let before = odometry.len();
     odometry.dedup_by_key(|o| o.t_ns);
-    report.duplicated += duplicated + (before - odometry.len()) as u64;
+    report.duplicated += (before - odometry.len()) as u64;
     Ok(RobotInput {
         sensors,
         frames,
@@ -462,11 +487,10 @@ pub fn read_first_pose(path: &Path) -> Result<(u64, Isometry3<f64>)> {
     let mut first = None;
     read_messages(path, |topic, t, data| {
         if first.is_none() && topic == msgs::topics::GROUND_TRUTH_POSE {
-            if let Some(pose) = msgs::decode::<msgs::PoseStamped>(data)
-                .ok()
-                .and_then(|p| rigid(&p.pose))
-            {
-                first = Some((t, pose));
+            if let Some(pose) = msgs::decode::<msgs::PoseStamped>(data).ok().and_then(|p| {
+                rigid(&p.pose).map(|pose| (stamps::stamp_or_log_time(p.header.stamp, t), pose))
+            }) {
+                first = Some(pose);
             }
         }
     })?;
@@ -479,6 +503,7 @@ pub fn read_first_pose(path: &Path) -> Result<(u64, Isometry3<f64>)> {
 /// Ground truth: for scoring, and for the LiDAR stand-in of the survey and p-cal.
 #[derive(Clone, Debug, Default)]
 pub struct Truth {
+    /// By header stamp, ns ([`Truth::pose_at`] interpolates between them).
     pub poses: BTreeMap<u64, Isometry3<f64>>,
     /// Each sensor's true θ, by frame id.
     pub calibration: BTreeMap<String, Calibration>,
@@ -508,7 +533,7 @@ fn truth_from(reader: impl Read, len: u64) -> Result<Truth> {
             if let Ok(p) = msgs::decode::<msgs::PoseStamped>(data) {
                 match rigid(&p.pose) {
                     Some(pose) => {
-                        poses.insert(t, pose);
+                        poses.insert(stamps::stamp_or_log_time(p.header.stamp, t), pose);
                     }
                     None => non_finite += 1,
                 }

@@ -41,8 +41,11 @@ pub struct Score {
     pub calib_error_b_ut_per_sensor: Option<Vec<f64>>,
     pub frame_ms_mean: f64,
     pub frame_ms_p99: f64,
-    /// Frames scored (estimate stamps with a ground-truth pose).
+    /// Frames scored (estimate stamps within the ground truth's time span).
     pub frames: usize,
+    /// Estimates stamped before the first or after the last ground-truth pose
+    /// (not scored, counted).
+    pub outside_truth: u64,
     /// Readings missing or not finite, skipped by the estimator.
     pub skipped: u64,
     /// Resets of the estimate to ground truth, as the estimate declares them (its
@@ -56,7 +59,8 @@ pub struct Score {
 #[derive(Clone, Debug, Default)]
 pub struct EstimateTrack {
     pub method: String,
-    /// Estimated `base_link` pose in `map`, by stamp (ns).
+    /// Estimated `base_link` pose in `map`, by the stamp of the readings it
+    /// estimates (ns).
     pub poses: BTreeMap<u64, Isometry3<f64>>,
     /// The final θ per sensor, in the estimate's sensor order (`None`: the method
     /// does not estimate calibration).
@@ -92,7 +96,8 @@ impl EstimateTrack {
         let report = crate::log::read_messages(path, |topic, t, data| {
             if topic == msgs::topics::ESTIMATE_POSE {
                 if let Ok(p) = msgs::decode::<msgs::PoseStamped>(data) {
-                    track.poses.insert(t, p.pose.to_isometry());
+                    let stamp = crate::log::stamps::stamp_or_log_time(p.header.stamp, t);
+                    track.poses.insert(stamp, p.pose.to_isometry());
                 }
             } else if topic == msgs::topics::ESTIMATE_CALIBRATION {
                 if let Ok(c) = msgs::decode::<msgs::MagnetometerCalibration>(data) {
@@ -131,17 +136,24 @@ impl EstimateTrack {
 /// Score `estimate` against `truth`. Fails when they share no stamp (not the
 /// estimate of this log) or the log has true θ but not for a sensor of the estimate.
 pub fn score(truth: &Truth, estimate: &EstimateTrack) -> Result<Score> {
+    // Truth is interpolated to each estimate's stamp (a recorder's truth and
+    // estimate stamps need not coincide); estimates outside its span are counted.
+    let mut outside_truth = 0;
     let pairs: Vec<(Vector3<f64>, Vector3<f64>)> = estimate
         .poses
         .iter()
         .filter_map(|(t, e)| {
-            let g = truth.poses.get(t)?;
-            Some((e.translation.vector, g.translation.vector))
+            let g = truth.pose_at(*t);
+            outside_truth += u64::from(g.is_none());
+            Some((e.translation.vector, g?.translation.vector))
         })
         .collect();
     if pairs.is_empty() {
         return Err(Error::Invalid {
-            what: "the estimate and the log share no stamps: is the estimate of this log?".into(),
+            what: format!(
+                "none of the estimate's {} stamps lies within the log's ground truth: is the estimate of this log?",
+                estimate.poses.len()
+            ),
         });
     }
     let (ate_m, ate_aligned_m, max_error_m) = ate(&pairs);
@@ -172,6 +184,7 @@ pub fn score(truth: &Truth, estimate: &EstimateTrack) -> Result<Score> {
         frame_ms_mean,
         frame_ms_p99,
         frames: pairs.len(),
+        outside_truth,
         skipped: estimate.skipped,
         resets: estimate.resets,
         max_error_m,

@@ -100,6 +100,8 @@ pub struct SessionConfig {
     /// θ applied to the raw readings before the method sees them.
     pub precalibration: Option<Vec<Calibration>>,
     pub start_noise: StartNoise,
+    /// How the log's readings are grouped into frames ([`estimate_files`]).
+    pub read: crate::log::ReadOptions,
 }
 
 /// A method run over a log.
@@ -311,7 +313,7 @@ pub fn estimate_files(
     precalibration: Option<&Path>,
     mut config: SessionConfig,
 ) -> Result<Outcome> {
-    let input = crate::log::read_robot_input(log)?;
+    let input = crate::log::read_robot_input_with(log, &config.read)?;
     let map = GridMap::read(map_path)?;
     if let Some(path) = precalibration {
         config.precalibration = Some(magsim_msgs::calibration::read_file(

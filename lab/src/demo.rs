@@ -193,7 +193,7 @@ fn error_series(
                 .zip(&o.run.estimates)
                 .step_by(PLOT_EVERY_FRAMES)
                 .filter_map(|(t, e)| {
-                    let g = truth.poses.get(t)?.translation.vector;
+                    let g = truth.pose_at(*t)?.translation.vector;
                     Some((
                         *t as f64 * 1e-9,
                         ((e.pose.x - g.x).powi(2) + (e.pose.y - g.y).powi(2)).sqrt(),

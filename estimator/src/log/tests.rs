@@ -142,3 +142,115 @@ fn wrong_types_time_going_back_and_duplicates_are_counted() {
         .unwrap()
         .contains("3 messages of the wrong message type"));
 }
+
+/// Frames were grouped by exact log time: a recorder's latency (log time =
+/// stamp + 0–3 ms) and sensors sampled 0.5 ms apart split every instant into one
+/// frame per sensor. Readings are now placed by header stamp, grouped within half
+/// the period, and a dropped reading is one missing slot, not a split frame.
+#[test]
+fn readings_are_grouped_by_stamp_within_half_a_period() {
+    let path = std::env::temp_dir().join(format!("magsim-log-stamps-{}.mcap", std::process::id()));
+    let mut w = msgs::LogWriter::create(&path).unwrap();
+    let frames = ["mag_0", "mag_1", "mag_2"];
+    let tf = msgs::TfMessage {
+        transforms: frames
+            .iter()
+            .map(|f| msgs::TransformStamped {
+                header: msgs::Header {
+                    frame_id: "base_link".into(),
+                    ..Default::default()
+                },
+                child_frame_id: (*f).into(),
+                transform: msgs::Transform::default(),
+            })
+            .collect(),
+    };
+    w.write(msgs::topics::TF_STATIC, 0, &tf).unwrap();
+    let (period, skew, ms) = (10_000_000u64, 500_000u64, 1_000_000u64);
+    let dropped = (4usize, 1usize);
+    for k in 1..=20usize {
+        for i in 0..3usize {
+            if (k, i) == dropped {
+                continue;
+            }
+            let stamp = k as u64 * period + i as u64 * skew;
+            let m = msgs::MagneticField {
+                header: msgs::Header {
+                    stamp: msgs::Time::from_nanos(stamp),
+                    frame_id: frames[i].into(),
+                },
+                magnetic_field: msgs::Vector3 {
+                    x: k as f64 * 1e-6,
+                    y: 0.0,
+                    z: 0.0,
+                },
+                ..Default::default()
+            };
+            // Latency differing per message (0–3 ms), written in log-time order.
+            let latency = ((k * 7 + i * 3) % 4) as u64 * ms;
+            w.write(&format!("/mag/{i}"), stamp + latency, &m).unwrap();
+        }
+    }
+    for k in 0..12u64 {
+        let mut o = msgs::Odometry::default();
+        o.header.stamp = msgs::Time::from_nanos(k * 2 * period + 3 * ms);
+        o.pose.pose.position.x = k as f64;
+        w.write(msgs::topics::ODOM, k * 2 * period + 5 * ms, &o)
+            .unwrap();
+    }
+    w.finish().unwrap();
+    let input = read_robot_input(&path).unwrap();
+    // A tolerance below the skew splits the frames again, as asked.
+    let narrow = ReadOptions {
+        frame_tolerance_ns: Some(skew / 2),
+    };
+    let split = read_robot_input_with(&path, &narrow).unwrap();
+    std::fs::remove_file(&path).ok();
+    assert_eq!(split.frames.len(), 59);
+    let r = &input.report;
+    assert_eq!(input.frames.len(), 20, "one frame per instant");
+    assert_eq!(r.frame_tolerance_ns, period / 2);
+    assert_eq!(
+        (r.missing_readings, r.duplicated, r.out_of_order),
+        (1, 0, 0)
+    );
+    for (k, f) in input.frames.iter().enumerate() {
+        let k = k + 1;
+        let present = f.readings_ut.iter().flatten().count();
+        // The mean stamp; with sensor 1 dropped, the mean of sensors 0 and 2.
+        let expected_t = k as u64 * period + skew;
+        assert_eq!(f.t_ns, expected_t, "frame {k} at its readings' mean stamp");
+        assert_eq!(present, if k == dropped.0 { 2 } else { 3 });
+        assert!(f
+            .readings_ut
+            .iter()
+            .flatten()
+            .all(|b| (b.x - k as f64).abs() < 1e-9));
+    }
+    assert_eq!(
+        input.odometry[1].t_ns,
+        2 * period + 3 * ms,
+        "odometry by stamp"
+    );
+}
+
+/// Truth was matched by exact stamp: it is interpolated between its stamps, and
+/// nothing is made up outside them.
+#[test]
+fn truth_is_interpolated_inside_its_span_only() {
+    let mut truth = Truth::default();
+    let yaw = |a: f64| nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, a);
+    truth.poses.insert(
+        100,
+        Isometry3::from_parts(nalgebra::Translation3::new(0.0, 0.0, 0.0), yaw(0.0)),
+    );
+    truth.poses.insert(
+        200,
+        Isometry3::from_parts(nalgebra::Translation3::new(2.0, 0.0, 0.0), yaw(1.0)),
+    );
+    let mid = truth.pose_at(150).unwrap();
+    assert!((mid.translation.x - 1.0).abs() < 1e-12);
+    assert!((mid.rotation.euler_angles().2 - 0.5).abs() < 1e-12);
+    assert_eq!(truth.pose_at(200).unwrap().translation.x, 2.0);
+    assert!(truth.pose_at(99).is_none() && truth.pose_at(201).is_none());
+}
