@@ -3,7 +3,7 @@
 //! libraries (lab, estimator::session, estimator::score), with bounds near what each
 //! scenario measures. Through the program (its command surface): magsim's ATE equals
 //! evo's from `score --tum-dir`, bad input to the estimator (cut logs, corrupt
-//! chunks, NaN and missing readings, a map that does not cover the route), and
+//! chunks, NaN and missing readings; a map that does not cover the route is a warning), and
 //! compare's tables and rows. Also the GP map's error against the true field on a
 //! run's sensor positions.
 
@@ -317,8 +317,15 @@ fn estimator_survives_damaged_and_incomplete_input() {
     })
     .write(&small, Default::default())
     .unwrap();
-    let e = estimate(&log, &small, &out, &[]).unwrap_err();
-    assert!(e.contains("does not cover"), "{e}");
+    // Not a refusal (issue 12): the readings off the map carry no information,
+    // the estimate follows odometry, and the user is told once.
+    let text = estimate(&log, &small, &out, &[]).expect("a map off the route is no refusal");
+    assert_eq!(
+        text.matches("lie off the map's extent").count(),
+        1,
+        "{text}"
+    );
+    assert!(text.contains("carry no information"), "{text}");
 }
 
 #[test]
@@ -575,4 +582,58 @@ fn compare_writes_the_tables_and_rows() {
         assert_eq!(r["calib_error_ut"].is_null(), r["method"] == "pf");
     }
     assert_eq!(std::fs::read_to_string(&csv).unwrap().lines().count(), 7);
+}
+
+/// A recorder's timing (issue 12): log time = stamp + 0–3 ms, sensor i stamped
+/// i × 0.5 ms late with jitter, 1 % of readings and odometry dropped, odometry at
+/// its own phase. Frames were grouped by exact log time (two thirds of the
+/// readings skipped, ATE 0.026 → 0.063 m) and `score` refused ("share no
+/// stamps"). RoSLAC on the recorder log of the same seed is now within 10 % of the
+/// ideal log's ATE, and the readings skipped are the dropped ones.
+#[test]
+fn recorder_timing_keeps_the_ate_and_skips_only_dropped_readings() {
+    let (dir, map) = gp_map();
+    let run = |timing: &str| {
+        let log = dir.path().join(format!("timing-{timing}.mcap"));
+        let out = magsim(&[
+            "generate",
+            "--seed",
+            "31",
+            "--duration",
+            "40",
+            "--quiet",
+            "--timing",
+            timing,
+            "--out",
+            log.to_str().unwrap(),
+        ])
+        .expect("generate");
+        let est = dir.path().join(format!("timing-{timing}-estimate.mcap"));
+        estimate(&log, map, &est, &[]).expect("estimate");
+        (out, score_cli(&log, &est, &[]))
+    };
+    let (_, ideal) = run("ideal");
+    let (said, recorder) = run("recorder");
+    let ate = |s: &serde_json::Value| s["ate_m"].as_f64().unwrap();
+    eprintln!("ideal {ideal}\nrecorder {recorder}\n{said}");
+    let dropped: u64 = said
+        .split("messages, ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .expect("generate reports the dropped readings");
+    assert!(dropped > 0, "1 % of the readings dropped");
+    assert_eq!(ideal["skipped"].as_u64(), Some(0));
+    assert_eq!(recorder["skipped"].as_u64(), Some(dropped));
+    // Every frame is there; only the last may be stamped after the last truth pose
+    // (its readings are up to 3.5 ms later than the step): counted, not scored.
+    let frames = |s: &serde_json::Value| s["frames"].as_u64().unwrap();
+    let outside = recorder["outside_truth"].as_u64().unwrap();
+    assert!(outside <= 1, "{outside} estimates outside the truth");
+    assert_eq!(frames(&recorder) + outside, frames(&ideal));
+    let (a, b) = (ate(&ideal), ate(&recorder));
+    assert!(
+        (b - a).abs() <= 0.10 * a,
+        "ATE ideal {a:.4} m, recorder {b:.4} m"
+    );
 }

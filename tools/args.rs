@@ -184,6 +184,12 @@ pub struct GenerateArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Message timing: ideal (log time = stamp, every message of a step at its
+    /// instant), recorder (latency, per-sensor skew and jitter, drops, odometry at
+    /// its own phase: sim::timing's documented defaults) or a TOML file of
+    /// sim::timing::RecorderTiming fields.
+    #[arg(long, default_value = "ideal")]
+    pub timing: String,
 }
 
 #[derive(Args, Debug)]

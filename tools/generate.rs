@@ -17,6 +17,17 @@ pub fn run(args: GenerateArgs) -> Result<()> {
         args.noise_ut
     );
     magsim_msgs::atomic::check_writable(&args.out)?;
+    let timing = sim::timing::Timing::parse(&args.timing)?;
+    // Recorder timing rewrites the ideal log: it is generated next to the output
+    // first (the ideal bytes stay those of the same seed).
+    let ideal_out = match timing {
+        sim::timing::Timing::Ideal => args.out.clone(),
+        sim::timing::Timing::Recorder(_) => {
+            let mut name = args.out.as_os_str().to_owned();
+            name.push(".ideal-timing");
+            name.into()
+        }
+    };
     let (world, world_text) = sim::world::World::load(args.world.as_deref())?;
     let robot = match &args.robot {
         Some(path) => sim::robot::Robot::from_file(path)?,
@@ -45,13 +56,22 @@ pub fn run(args: GenerateArgs) -> Result<()> {
         &world_text,
         &robot,
         &config,
-        &args.out,
+        &ideal_out,
         &mut |t, total| {
             bar.set_length(total.ceil() as u64);
             bar.set_position(t.floor() as u64);
         },
     )?;
     bar.finish_and_clear();
+    if let sim::timing::Timing::Recorder(recorder) = &timing {
+        let retimed = sim::timing::retime(&ideal_out, &args.out, recorder, args.seed);
+        std::fs::remove_file(&ideal_out).ok();
+        let r = retimed?;
+        eprintln!(
+            "recorder timing: {} messages, {} readings and {} odometry messages dropped",
+            r.messages, r.dropped_readings, r.dropped_odometry
+        );
+    }
     let wall = started.elapsed().as_secs_f64();
     eprintln!(
         "wrote {}: route '{}', {:.1} s simulated ({:.0}× real time), {:.1} m driven, {} messages, {} dipoles; odometry drift {:.2} m per 100 m{}",

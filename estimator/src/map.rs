@@ -27,6 +27,11 @@ const GRID_ATTACHMENT: &str = "grid";
 /// Optional: the per-node σ (µT), f64 little-endian, index (z * ny + y) * nx + x.
 const SIGMA_ATTACHMENT: &str = "sigma";
 
+/// The map's σ off its extent, µT: the largest field a map may hold, so a
+/// reading's weight there (σ_reading² / σ², 2.5·10⁻¹³ for 0.5 µT) is nil and an
+/// estimator off the map follows odometry.
+pub const OFF_MAP_SIGMA_UT: f64 = MAX_MAP_FIELD_UT;
+
 /// A dense grid map.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GridMap {
@@ -124,7 +129,8 @@ impl GridMap {
         Vector3::from(self.values_ut[(iz * self.ny + iy) * self.nx + ix])
     }
 
-    /// B and gradient at `p` (clamped into the grid; check [`GridMap::contains`]).
+    /// B and gradient at `p`; off the grid's extent, the nearest edge value with no
+    /// gradient and σ [`OFF_MAP_SIGMA_UT`] (a reading there carries no information).
     pub fn sample_at(&self, p: [f64; 3]) -> MapSample {
         let r = self.resolution_m;
         let fx = ((p[0] - self.origin_m[0]) / r).clamp(0.0, (self.nx - 1) as f64);
@@ -197,6 +203,16 @@ impl GridMap {
             }
             None => 0.0,
         };
+        if !self.contains(p[0], p[1]) {
+            // Off the map the field is unknown: the clamped edge value stays, with
+            // no gradient (no pose information) and σ = OFF_MAP_SIGMA_UT, so every
+            // estimator weighs such a reading at nothing.
+            return MapSample {
+                b_ut: b,
+                grad: Matrix3::zeros(),
+                sigma_ut: OFF_MAP_SIGMA_UT,
+            };
+        }
         MapSample {
             b_ut: b,
             grad: Matrix3::from_columns(&[dx, dy, dz]),

@@ -155,10 +155,6 @@ pub fn start_pose(first: &Isometry3<f64>, noise: &StartNoise, seed: u64) -> Resu
     Ok((start, t.z))
 }
 
-/// Odometry poses whose dead-reckoned position from the start lies off the map may
-/// be at most this fraction: beyond it the map does not cover the route.
-pub const MAX_OFF_MAP_FRACTION: f64 = 0.1;
-
 /// Run `config.method` over `input` with `map`, starting near `first_pose`.
 pub fn estimate(
     mut input: RobotInput,
@@ -183,7 +179,7 @@ pub fn estimate(
         }
     }
     let (start, z0) = start_pose(first_pose, &config.start_noise, config.seed)?;
-    check_coverage(&input, &map, &start)?;
+    let coverage = coverage(&input, &map, &start)?;
     let extrinsics = input.extrinsics();
     let mut localizer: Box<dyn Localizer> = match config.method {
         Method::Roslac => Box::new(crate::roslac::Roslac::new(
@@ -219,6 +215,7 @@ pub fn estimate(
     };
     let mut run = drive(localizer.as_mut(), &input);
     run.warnings.extend(odometry_gaps(&input));
+    run.warnings.extend(coverage);
     if let Some(pre) = &config.precalibration {
         for e in &mut run.estimates {
             for (c, p) in e.calibration.iter_mut().zip(pre) {
@@ -276,8 +273,11 @@ fn odometry_gaps(input: &RobotInput) -> Option<String> {
     })
 }
 
-/// The start pose and the dead-reckoned route from it must lie on the map.
-fn check_coverage(input: &RobotInput, map: &GridMap, start: &Planar) -> Result<()> {
+/// How much of the dead-reckoned route from the start lies off the map, as one
+/// warning (`None` if none does). Not a refusal: off the map the readings carry no
+/// information ([`crate::map::OFF_MAP_SIGMA_UT`]) and the estimate follows
+/// odometry there.
+fn coverage(input: &RobotInput, map: &GridMap, start: &Planar) -> Result<Option<String>> {
     let Some(&o0) = input.odometry.first() else {
         return Err(Error::Invalid {
             what: "no wheel odometry: the estimators need it between readings".into(),
@@ -292,17 +292,15 @@ fn check_coverage(input: &RobotInput, map: &GridMap, start: &Planar) -> Result<(
             !map.contains(p.x, p.y)
         })
         .count();
-    let too_many = outside as f64 >= input.odometry.len() as f64 * MAX_OFF_MAP_FRACTION;
-    if !map.contains(start.x, start.y) || too_many {
-        return Err(Error::Invalid {
-            what: format!(
-                "the map does not cover the route: the start pose or {outside} of {} odometry poses lie off its extent {:?}",
-                input.odometry.len(),
-                map.extent()
-            ),
-        });
-    }
-    Ok(())
+    Ok((outside > 0 || !map.contains(start.x, start.y)).then(|| {
+        format!(
+            "{outside} of {} odometry poses (dead-reckoned from the start{}) lie off the map's extent {:?}: readings there carry no information (map σ {} µT) and the estimate follows odometry",
+            input.odometry.len(),
+            if map.contains(start.x, start.y) { "" } else { ", which is itself off the map" },
+            map.extent(),
+            crate::map::OFF_MAP_SIGMA_UT
+        )
+    }))
 }
 
 /// [`estimate`] from files: the log (readings, odometry, extrinsics, and its first

@@ -23,6 +23,7 @@ pub mod robot;
 pub mod run;
 pub mod sensors;
 pub mod steel;
+pub mod timing;
 pub mod world;
 
 pub use error::{Error, Result};
