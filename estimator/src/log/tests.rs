@@ -169,7 +169,7 @@ fn readings_are_grouped_by_stamp_within_half_a_period() {
     let (period, skew, ms) = (10_000_000u64, 500_000u64, 1_000_000u64);
     let dropped = (4usize, 1usize);
     for k in 1..=20usize {
-        for i in 0..3usize {
+        for (i, frame_id) in frames.iter().enumerate() {
             if (k, i) == dropped {
                 continue;
             }
@@ -177,7 +177,7 @@ fn readings_are_grouped_by_stamp_within_half_a_period() {
             let m = msgs::MagneticField {
                 header: msgs::Header {
                     stamp: msgs::Time::from_nanos(stamp),
-                    frame_id: frames[i].into(),
+                    frame_id: (*frame_id).into(),
                 },
                 magnetic_field: msgs::Vector3 {
                     x: k as f64 * 1e-6,
