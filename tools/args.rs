@@ -126,6 +126,10 @@ pub struct EstimateArgs {
     /// defaults.
     #[arg(long = "roslac-config")]
     pub roslac_config: Option<PathBuf>,
+    /// Readings whose header stamps lie within this of a frame's first reading
+    /// form one frame, ms (default: half the reading period, from the stamps).
+    #[arg(long = "frame-tolerance-ms")]
+    pub frame_tolerance_ms: Option<f64>,
     /// Output estimate log (.mcap).
     #[arg(long)]
     pub out: PathBuf,
@@ -189,6 +193,12 @@ pub struct GenerateArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Message timing: ideal (log time = stamp, every message of a step at its
+    /// instant), recorder (latency, per-sensor skew and jitter, drops, odometry at
+    /// its own phase: sim::timing's documented defaults) or a TOML file of
+    /// sim::timing::RecorderTiming fields.
+    #[arg(long, default_value = "ideal")]
+    pub timing: String,
 }
 
 #[derive(Args, Debug)]

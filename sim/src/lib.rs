@@ -27,6 +27,7 @@ pub mod run;
 pub mod sensor_model;
 pub mod sensors;
 pub mod steel;
+pub mod timing;
 pub mod world;
 
 pub use error::{Error, Result};
