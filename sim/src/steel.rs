@@ -94,6 +94,9 @@ pub fn dipole_bound(world: &World) -> f64 {
         let cells = |a: f64, b: f64| ((b - a) / m.cell_m).round().max(1.0);
         total += cells(x0, x1) * cells(y0, y1);
     }
+    for s in &world.steel {
+        total += member(norm(sub(s.b_m, s.a_m)), &s.material);
+    }
     if total.is_nan() {
         f64::INFINITY
     } else {
@@ -102,7 +105,7 @@ pub fn dipole_bound(world: &World) -> f64 {
 }
 
 /// All of a world's dipoles, in a fixed order (racks, pillars, conveyors, each in
-/// file order), so the same world gives the same list on every machine.
+/// file order, then the generic steel members), so the same world gives the same list on every machine.
 pub fn world_dipoles(world: &World) -> Vec<Dipole> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(world.magnetics.seed);
     let h_earth = world.earth_field_t().map(|b| b / MU0);
@@ -144,6 +147,11 @@ pub fn world_dipoles(world: &World) -> Vec<Dipole> {
     for mesh in &world.floor_mesh {
         let material = &world.materials[&mesh.material];
         floor_mesh_dipoles(mesh, material, h_earth, &mut rng, &mut out);
+    }
+    // Last, so the worlds that have none keep their dipoles (and bytes) unchanged.
+    for s in &world.steel {
+        let material = &world.materials[&s.material];
+        expand(&[steel_member(s)], material, &mut rng, &mut out);
     }
     out
 }
@@ -230,28 +238,32 @@ pub fn rack_members(block: &crate::world::RackBlock) -> Vec<Member> {
     let mut out = Vec::new();
     let up_a = block.upright_section_cm2 * 1e-4;
     let beam_a = block.beam_section_cm2 * 1e-4;
+    let at = |along: f64, across: f64, z: f64| {
+        let [x, y] = block.to_map(along, across);
+        [x, y, z]
+    };
     // A back-to-back double row has uprights on both faces and along its spine.
     let faces = [0.0, block.depth_m / 2.0, block.depth_m];
     for row in 0..block.rows {
-        let y0 = block.origin_m[1] + row as f64 * block.row_pitch_m;
+        let v0 = row as f64 * block.row_pitch_m;
         for frame in 0..=block.bays {
-            let x = block.origin_m[0] + frame as f64 * block.bay_length_m;
-            for &fy in &faces {
+            let u = frame as f64 * block.bay_length_m;
+            for &fv in &faces {
                 out.push(Member {
-                    a: [x, y0 + fy, 0.0],
-                    b: [x, y0 + fy, block.height_m],
+                    a: at(u, v0 + fv, 0.0),
+                    b: at(u, v0 + fv, block.height_m),
                     section_m2: up_a,
                     width_m: block.upright_width_m,
                 });
             }
         }
         for bay in 0..block.bays {
-            let x0 = block.origin_m[0] + bay as f64 * block.bay_length_m;
-            for &fy in &[0.0, block.depth_m] {
+            let u0 = bay as f64 * block.bay_length_m;
+            for &fv in &[0.0, block.depth_m] {
                 for &z in &block.beam_levels_m {
                     out.push(Member {
-                        a: [x0, y0 + fy, z],
-                        b: [x0 + block.bay_length_m, y0 + fy, z],
+                        a: at(u0, v0 + fv, z),
+                        b: at(u0 + block.bay_length_m, v0 + fv, z),
                         section_m2: beam_a,
                         width_m: block.beam_width_m,
                     });
@@ -260,6 +272,16 @@ pub fn rack_members(block: &crate::world::RackBlock) -> Vec<Member> {
         }
     }
     out
+}
+
+/// A world's generic steel members as [`Member`]s.
+pub fn steel_member(s: &crate::world::SteelMember) -> Member {
+    Member {
+        a: s.a_m,
+        b: s.b_m,
+        section_m2: s.section_cm2 * 1e-4,
+        width_m: s.width_m,
+    }
 }
 
 /// Vertical bars of a pillar's rebar cage: four at the corners, the rest spread

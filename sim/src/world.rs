@@ -41,6 +41,10 @@ pub struct World {
     pub conveyors: Vec<Conveyor>,
     #[serde(default)]
     pub floor_mesh: Vec<FloorMesh>,
+    /// Straight steel members at any angle (buried rails, pipes, overhead trusses):
+    /// magnetic only, never obstacles.
+    #[serde(default)]
+    pub steel: Vec<SteelMember>,
     #[serde(default)]
     pub routes: Vec<Route>,
 }
@@ -108,13 +112,21 @@ fn default_patch() -> f64 {
     1.0
 }
 
-/// Rows of back-to-back pallet racks along x.
+/// Rows of back-to-back pallet racks, along x (the default) or along y.
+///
+/// Along x, a row's length (`bays × bay_length_m`) runs along x from `origin_m` and
+/// successive rows step north by `row_pitch_m`; along y the same block is turned a
+/// quarter: rows run north from `origin_m` and step east. `depth_m` is always across
+/// the row.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RackBlock {
     pub name: String,
     /// South-west corner of the first row's footprint, m.
     pub origin_m: [f64; 2],
+    /// The axis the rows run along. Default `x`.
+    #[serde(default)]
+    pub along: Axis,
     pub rows: usize,
     /// Distance between the south edges of successive rows, m.
     pub row_pitch_m: f64,
@@ -206,6 +218,45 @@ pub struct FloorMesh {
     pub bar_diameter_mm: f64,
     /// Bar spacing in each layer, m.
     pub bar_pitch_m: f64,
+    pub material: String,
+}
+
+/// A floor axis.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Axis {
+    #[default]
+    X,
+    Y,
+}
+
+impl RackBlock {
+    /// A point given along and across the rows (from `origin_m`) in map x, y.
+    pub fn to_map(&self, along_m: f64, across_m: f64) -> [f64; 2] {
+        let [x, y] = self.origin_m;
+        match self.along {
+            Axis::X => [x + along_m, y + across_m],
+            Axis::Y => [x + across_m, y + along_m],
+        }
+    }
+}
+
+/// One straight steel member between two points, at any angle: what procedural
+/// worlds use for steel the other parts do not describe (rails and pipes in the
+/// slab, ramp beams, overhead trusses). It is magnetic only: it is never an
+/// obstacle, so it belongs below the floor (z ≤ 0), above the robot, or inside
+/// another part's footprint.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SteelMember {
+    pub name: String,
+    /// The member's two ends in map, m (z up; negative below the floor surface).
+    pub a_m: [f64; 3],
+    pub b_m: [f64; 3],
+    /// Steel cross-section, cm².
+    pub section_cm2: f64,
+    /// Outer width of the profile, m (sets its demagnetizing factor).
+    pub width_m: f64,
     pub material: String,
 }
 
@@ -364,14 +415,15 @@ impl World {
         for block in &self.racks {
             let length = block.bays as f64 * block.bay_length_m;
             for row in 0..block.rows {
-                let y0 = block.origin_m[1] + row as f64 * block.row_pitch_m;
+                let across = row as f64 * block.row_pitch_m + block.depth_m / 2.0;
+                let [cx, cy] = block.to_map(length / 2.0, across);
+                let (hx, hy) = match block.along {
+                    Axis::X => (length / 2.0, block.depth_m / 2.0),
+                    Axis::Y => (block.depth_m / 2.0, length / 2.0),
+                };
                 out.push(Obstacle {
-                    center_m: [
-                        block.origin_m[0] + length / 2.0,
-                        y0 + block.depth_m / 2.0,
-                        block.height_m / 2.0,
-                    ],
-                    half_extents_m: [length / 2.0, block.depth_m / 2.0, block.height_m / 2.0],
+                    center_m: [cx, cy, block.height_m / 2.0],
+                    half_extents_m: [hx, hy, block.height_m / 2.0],
                     kind: ObstacleKind::Rack,
                 });
             }

@@ -11,8 +11,8 @@
 use std::collections::{BTreeMap, BTreeSet};
 
 use super::{
-    Conveyor, FloorMesh, Material, Obstacle, ObstacleKind, Pillars, RackBlock, Route, World,
-    ROUTE_CLEARANCE_M, ROUTE_MAX_SPEED_MPS,
+    Conveyor, FloorMesh, Material, Obstacle, ObstacleKind, Pillars, RackBlock, Route, SteelMember,
+    World, ROUTE_CLEARANCE_M, ROUTE_MAX_SPEED_MPS,
 };
 use crate::error::{Error, Result};
 use crate::steel::{dipole_bound, MAX_DIPOLES};
@@ -60,6 +60,9 @@ impl World {
         }
         for f in &self.floor_mesh {
             check_floor_mesh(f, &self.materials)?;
+        }
+        for m in &self.steel {
+            check_steel(m, &self.materials)?;
         }
         check_dipoles(self)?;
         check_obstacle_count(self)?;
@@ -204,13 +207,17 @@ fn check_racks(r: &RackBlock, materials: &BTreeMap<String, Material>) -> Result<
         coordinate(&field("beam_levels_m"), z)?;
     }
     // The blocks' far corner must stay in range too.
+    let far = r.to_map(
+        r.bays as f64 * r.bay_length_m,
+        r.rows as f64 * r.row_pitch_m,
+    );
     coordinate(
-        &field("origin_m[0] + bays × bay_length_m"),
-        r.origin_m[0] + r.bays as f64 * r.bay_length_m,
+        &field("far corner x (origin, bays × bay_length_m, rows × row_pitch_m)"),
+        far[0],
     )?;
     coordinate(
-        &field("origin_m[1] + rows × row_pitch_m"),
-        r.origin_m[1] + r.rows as f64 * r.row_pitch_m,
+        &field("far corner y (origin, bays × bay_length_m, rows × row_pitch_m)"),
+        far[1],
     )?;
     if r.rows == 0 || r.bays == 0 {
         return invalid(format!(
@@ -316,6 +323,24 @@ fn check_floor_mesh(f: &FloorMesh, materials: &BTreeMap<String, Material>) -> Re
             f.name,
             MAX_FLOOR_MESH_CELLS / 1e6
         ));
+    }
+    Ok(())
+}
+
+/// A generic member: known material, finite ends in range, a length, and a section.
+/// It is not an obstacle, so nothing checks it against the routes.
+fn check_steel(m: &SteelMember, materials: &BTreeMap<String, Material>) -> Result<()> {
+    known_material(materials, &format!("steel '{}'", m.name), &m.material)?;
+    let field = |k: &str| format!("steel '{}' {k}", m.name);
+    for (k, p) in [("a_m", m.a_m), ("b_m", m.b_m)] {
+        for (i, v) in p.iter().enumerate() {
+            coordinate(&field(&format!("{k}[{i}]")), *v)?;
+        }
+    }
+    positive_at_most(&field("section_cm2"), m.section_cm2, MAX_SECTION_CM2)?;
+    positive(&field("width_m"), m.width_m)?;
+    if m.a_m == m.b_m {
+        return invalid(format!("steel '{}': a_m and b_m coincide", m.name));
     }
     Ok(())
 }

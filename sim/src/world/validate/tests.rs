@@ -134,3 +134,80 @@ fn messages_built_from_limits_read_as_before() {
         "floor_mesh 'f': region must be non-empty and hold at most 4 million cells"
     );
 }
+
+const RACK_X: &str = "[[racks]]\nname = \"r\"\norigin_m = [2.0, 3.0]\nrows = 2\n\
+                      row_pitch_m = 3.0\nbays = 2\nbay_length_m = 2.5\ndepth_m = 1.0\nheight_m = 2.0\n\
+                      beam_levels_m = [1.0]\nupright_section_cm2 = 5.0\nupright_width_m = 0.09\n\
+                      beam_section_cm2 = 4.0\nbeam_width_m = 0.1\nmaterial = \"steel\"\n";
+
+/// A block `along = "y"` is the x block mirrored in the diagonal through its origin:
+/// the same boxes and members with x and y (relative to the origin) swapped.
+#[test]
+fn a_rack_block_along_y_is_the_x_block_turned() {
+    let along_x = World::from_str(&format!("{HALL}{RACK_X}")).unwrap();
+    let along_y = World::from_str(&format!("{HALL}{}along = \"y\"\n", RACK_X)).unwrap();
+    let swap = |p: [f64; 3]| [p[1] - 3.0 + 2.0, p[0] - 2.0 + 3.0, p[2]];
+    let racks = |w: &World| {
+        let mut o = w.obstacles();
+        o.retain(|o| o.kind == ObstacleKind::Rack);
+        o
+    };
+    let (ox, oy) = (racks(&along_x), racks(&along_y));
+    assert_eq!(ox.len(), 2);
+    for (a, b) in ox.iter().zip(&oy) {
+        assert_eq!(swap(a.center_m), b.center_m);
+        let [hx, hy, hz] = a.half_extents_m;
+        assert_eq!([hy, hx, hz], b.half_extents_m);
+    }
+    let (mx, my) = (
+        crate::steel::rack_members(&along_x.racks[0]),
+        crate::steel::rack_members(&along_y.racks[0]),
+    );
+    assert_eq!(mx.len(), my.len());
+    for (a, b) in mx.iter().zip(&my) {
+        assert_eq!((swap(a.a), swap(a.b)), (b.a, b.b));
+    }
+}
+
+/// Generic steel members: each bad part is one message naming the member and field;
+/// a good one adds dipoles after every other part's.
+#[test]
+fn generic_steel_members_are_checked_and_expanded_last() {
+    let member = "[[steel]]\nname = \"rail\"\na_m = [1.0, 1.0, -0.1]\nb_m = [8.0, 6.0, -0.1]\n\
+                  section_cm2 = 20.0\nwidth_m = 0.1\nmaterial = \"steel\"\n";
+    let world = World::from_str(&format!("{HALL}{member}")).unwrap();
+    let dipoles = crate::steel::world_dipoles(&world);
+    // 0.3 m from the sensor plane the spacing is 0.1 + 0.3 × 0.3 = 0.19 m.
+    assert!(dipoles.len() >= 45, "a 8.6 m member: {}", dipoles.len());
+    assert!(dipoles.iter().all(|d| (d.position[2] + 0.1).abs() < 1e-12));
+    for (from, to, expected) in [
+        (
+            "b_m = [8.0, 6.0, -0.1]",
+            "b_m = [8.0, nan, -0.1]",
+            "steel 'rail' b_m[1] must be in",
+        ),
+        (
+            "section_cm2 = 20.0",
+            "section_cm2 = -1.0",
+            "steel 'rail' section_cm2 must be a positive",
+        ),
+        (
+            "width_m = 0.1",
+            "width_m = 0.0",
+            "steel 'rail' width_m must be a positive",
+        ),
+        (
+            "\"steel\"\n",
+            "\"tin\"\n",
+            "steel 'rail' uses unknown material 'tin'",
+        ),
+        (
+            "b_m = [8.0, 6.0, -0.1]",
+            "b_m = [1.0, 1.0, -0.1]",
+            "steel 'rail': a_m and b_m coincide",
+        ),
+    ] {
+        let e = message(&member.replace(from, to));
+        assert!(e.contains(expected), "{e}");
+    }
+}
