@@ -42,6 +42,10 @@ pub enum Command {
     Demo(DemoArgs),
     /// Generate a dataset: one log per run of a spec, and a manifest.
     Dataset(DatasetArgs),
+    /// Procedural worlds: generate one from a seed, its field statistics, its picture.
+    World(WorldArgs),
+    /// Field statistics of a log: its first magnetometer's raw readings along the route.
+    Stats(StatsArgs),
 }
 
 #[derive(Args, Debug)]
@@ -63,8 +67,15 @@ pub struct CalibrateArgs {
 #[derive(Args, Debug)]
 pub struct CompareArgs {
     /// World file. Default: the embedded warehouse.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "suite")]
     pub world: Option<PathBuf>,
+    /// A world suite (worlds/suite.toml): every method on every world, default and
+    /// random distortions, one seed; resumable in --work-dir, shardable by world.
+    #[arg(long)]
+    pub suite: Option<PathBuf>,
+    /// With --suite: only the worlds with index % N == I − 1.
+    #[arg(long, value_name = "I/N", value_parser = parse_shard, requires = "suite")]
+    pub shard: Option<Shard>,
     /// Number of seeds (runs 1 … N).
     #[arg(long, default_value_t = 1)]
     pub seeds: u64,
@@ -295,4 +306,83 @@ pub struct MergeArgs {
 /// The estimators' names, from the library's list.
 fn method_names() -> clap::builder::PossibleValuesParser {
     estimator::session::Method::ALL.map(|m| m.name()).into()
+}
+
+#[derive(Args, Debug)]
+pub struct WorldArgs {
+    #[command(subcommand)]
+    pub command: WorldCommand,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum WorldCommand {
+    /// Write a procedural world (TOML) drawn from a seed; see README "Procedural worlds".
+    Generate(WorldGenerateArgs),
+    /// |B| and gradient statistics of worlds at the sensor height (a table, or JSON).
+    Stats(WorldStatsArgs),
+    /// Picture of a world (PNG): |B| at the sensor height, obstacles, steel, routes.
+    Plot(WorldPlotArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct WorldGenerateArgs {
+    /// Seed: everything not given below is drawn from it.
+    #[arg(long)]
+    pub seed: u64,
+    /// warehouse, hall, plant or parking. Default: drawn.
+    #[arg(long)]
+    pub kind: Option<String>,
+    /// Magnetic latitude, degrees in [-90, 90], for Earth's field (dipole model).
+    /// Default: drawn in [-70, 70].
+    #[arg(long = "latitude-deg", allow_negative_numbers = true)]
+    pub latitude_deg: Option<f64>,
+    /// Target |B| std over the floor at the sensor height, µT (the steel density is
+    /// scaled to it). Default: drawn log-uniform in [1, 15].
+    #[arg(long = "anomaly-ut", allow_negative_numbers = true)]
+    pub anomaly_ut: Option<f64>,
+    /// Floor size X,Y in m (each 6–200). Default: drawn in 20–80.
+    #[arg(long = "size-m", allow_negative_numbers = true)]
+    pub size_m: Option<String>,
+    /// Grain of the slab mesh's remanence, m (0.2–5): how fast the floor field varies.
+    #[arg(long = "grain-m", allow_negative_numbers = true)]
+    pub grain_m: Option<f64>,
+    /// Output world file (TOML).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(Args, Debug)]
+pub struct WorldStatsArgs {
+    /// World files (one row each). Default: the embedded warehouse.
+    #[arg(long)]
+    pub world: Vec<PathBuf>,
+    /// Height of the statistics, m. Default: each world's magnetics.sensor_height_m.
+    #[arg(long = "height-m", allow_negative_numbers = true)]
+    pub height_m: Option<f64>,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct WorldPlotArgs {
+    /// World file. Default: the embedded warehouse.
+    #[arg(long)]
+    pub world: Option<PathBuf>,
+    /// Height of the |B| map, m. Default: the world's magnetics.sensor_height_m.
+    #[arg(long = "height-m", allow_negative_numbers = true)]
+    pub height_m: Option<f64>,
+    /// Output picture (PNG).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(Args, Debug)]
+pub struct StatsArgs {
+    /// Log (.mcap) with magnetometer readings and ground truth.
+    #[arg(long)]
+    pub log: PathBuf,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
 }

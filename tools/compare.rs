@@ -21,6 +21,9 @@ pub fn run(args: CompareArgs) -> Result<()> {
     for out in [&args.json, &args.csv].into_iter().flatten() {
         magsim_msgs::atomic::check_writable(out)?;
     }
+    if let Some(suite) = &args.suite {
+        return crate::suite::run(suite, &args);
+    }
     let scene = Scene::load(args.world.as_deref(), None)?;
     scene.world.survey_route()?;
     let temporary = args.work_dir.is_none();

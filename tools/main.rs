@@ -14,6 +14,8 @@ mod observability;
 mod progress;
 mod score;
 mod sources;
+mod suite;
+mod world;
 
 use clap::Parser;
 
@@ -37,6 +39,8 @@ fn main() -> std::process::ExitCode {
         args::Command::Observability(a) => observability::run(a),
         args::Command::Demo(a) => demo::run(a),
         args::Command::Dataset(a) => dataset::run(a),
+        args::Command::World(a) => world::run(a),
+        args::Command::Stats(a) => world::stats_log(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -10,6 +10,8 @@
 //!     dataset::generate ─> one generated log per run of a spec, with a manifest;
 //!     dataset::merge ─> shards' manifests into one
 //! truth_map ─> a map of the world's true field
+//! field_stats ─> |B| and gradient statistics of a world or a log; world.png
+//! suite ─> generated worlds of worlds/suite.toml; compare over them
 //! ```
 //!
 //! Settings are plain structs; the program (`tools/`) turns its arguments into them.
@@ -18,9 +20,11 @@ pub mod compare;
 pub mod dataset;
 pub mod demo;
 pub mod error;
+pub mod field_stats;
 pub mod observability;
 pub mod plot;
 pub mod recipe;
+pub mod suite;
 pub mod truth_map;
 pub mod view;
 

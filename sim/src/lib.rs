@@ -18,11 +18,13 @@
 pub mod drive;
 pub mod error;
 pub mod field;
+pub mod field_stats;
 pub mod physics;
 pub mod robot;
 pub mod run;
 pub mod sensors;
 pub mod steel;
 pub mod world;
+pub mod worldgen;
 
 pub use error::{Error, Result};

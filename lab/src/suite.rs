@@ -1,0 +1,325 @@
+//! A world suite (`worlds/suite.toml`): a fixed list of generated worlds, each
+//! checked in as its file and named with the `sim::worldgen` parameters that
+//! regenerate it byte for byte; and `compare` over it: every method on every world,
+//! with the default and a random distortion.
+//!
+//! Per world: one survey → GP map (the recipe's); per distortion: the recipe's
+//! calibration drive → p-cal → run, then every method on raw and p-cal input. Each
+//! (world, distortion) cell writes its rows to `DIR/<world>/<distortion>/rows.json`
+//! atomically when it is complete, so a second invocation skips finished cells
+//! (resume), and `--shard I/N` takes the worlds with index % N == I − 1, as
+//! `magsim dataset` does. A run the estimator refuses or that fails is a row with its
+//! error, never the end of the suite.
+
+use std::path::{Path, PathBuf};
+
+use estimator::session::Method;
+use serde::{Deserialize, Serialize};
+use sim::sensors::DistortionSpec;
+use sim::world::World;
+use sim::worldgen::{Kind, Params};
+
+use crate::compare::{Evaluation, INPUTS};
+use crate::dataset::Shard;
+use crate::error::{Error, Result};
+use crate::recipe::{Recipe, Scene};
+use crate::Progress;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SuiteFile {
+    name: String,
+    worlds: Vec<SuiteEntry>,
+}
+
+/// One world of a suite: its file (relative to the suite's folder) and how it was made.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SuiteEntry {
+    pub file: String,
+    /// Why the world is in the suite.
+    #[serde(default)]
+    pub note: String,
+    pub seed: u64,
+    pub kind: Option<String>,
+    pub latitude_deg: Option<f64>,
+    pub anomaly_ut: Option<f64>,
+    pub size_m: Option<[f64; 2]>,
+    pub grain_m: Option<f64>,
+}
+
+impl SuiteEntry {
+    /// The generator's parameters.
+    pub fn params(&self) -> Result<Params> {
+        Ok(Params {
+            seed: self.seed,
+            kind: self.kind.as_deref().map(str::parse::<Kind>).transpose()?,
+            latitude_deg: self.latitude_deg,
+            anomaly_ut: self.anomaly_ut,
+            size_m: self.size_m,
+            grain_m: self.grain_m,
+        })
+    }
+}
+
+pub struct Suite {
+    pub name: String,
+    pub dir: PathBuf,
+    pub entries: Vec<SuiteEntry>,
+}
+
+impl Suite {
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|source| Error::File {
+            what: "read suite",
+            path: path.into(),
+            source,
+        })?;
+        let file: SuiteFile = toml::from_str(&text).map_err(|e| Error::Input {
+            path: path.into(),
+            line: e
+                .span()
+                .map(|s| magsim_msgs::error::line_of(&text, s.start)),
+            message: e.message().to_string(),
+        })?;
+        if file.worlds.is_empty() {
+            return Err(Error::invalid(format!(
+                "{}: the suite names no world",
+                path.display()
+            )));
+        }
+        Ok(Self {
+            name: file.name,
+            dir: path.parent().unwrap_or(Path::new(".")).to_path_buf(),
+            entries: file.worlds,
+        })
+    }
+
+    pub fn path_of(&self, entry: &SuiteEntry) -> PathBuf {
+        self.dir.join(&entry.file)
+    }
+}
+
+/// One row: a method on one input of one (world, distortion) cell.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SuiteRow {
+    pub world: String,
+    pub distortion: String,
+    pub method: String,
+    pub input: String,
+    pub ate_m: Option<f64>,
+    pub calib_error_ut: Option<f64>,
+    /// Why there is no figure: the estimator refused, a step failed.
+    pub error: Option<String>,
+}
+
+/// The distortions every world runs with.
+pub const DISTORTIONS: [&str; 2] = ["default", "random"];
+
+fn distortion(label: &str) -> DistortionSpec {
+    match label {
+        "random" => DistortionSpec::Random,
+        _ => DistortionSpec::Default,
+    }
+}
+
+/// Every method on every (shard's) world of the suite, runs of `duration_s`.
+pub fn compare_suite(
+    suite: &Suite,
+    duration_s: Option<f64>,
+    shard: Option<Shard>,
+    dir: &Path,
+    progress: Progress,
+) -> Result<Vec<SuiteRow>> {
+    let mut rows = Vec::new();
+    for (index, entry) in suite.entries.iter().enumerate() {
+        if shard.is_some_and(|s| index % s.count != s.index - 1) {
+            continue;
+        }
+        let world_path = suite.path_of(entry);
+        let (world, _) = World::load(Some(&world_path))?;
+        let world_dir = dir.join(&world.name);
+        let cells: Vec<PathBuf> = DISTORTIONS
+            .iter()
+            .map(|d| world_dir.join(d).join("rows.json"))
+            .collect();
+        let mut pending = Vec::new();
+        for (d, cell) in DISTORTIONS.iter().zip(&cells) {
+            match std::fs::read(cell)
+                .ok()
+                .and_then(|b| serde_json::from_slice::<Vec<SuiteRow>>(&b).ok())
+            {
+                Some(done) => {
+                    progress(&format!("suite: {} {d}: done before, skipped", world.name));
+                    rows.extend(done);
+                }
+                None => pending.push((*d, cell)),
+            }
+        }
+        if pending.is_empty() {
+            continue;
+        }
+        let scene = Scene::load(Some(&world_path), None)?;
+        progress(&format!("suite: {}: survey and map …", world.name));
+        std::fs::create_dir_all(&world_dir)
+            .map_err(|e| Error::invalid(format!("cannot create {}: {e}", world_dir.display())))?;
+        let surveyed = Recipe::default().survey_and_map(&scene, &world_dir);
+        for (d, cell) in pending {
+            let failed = |what: String| SuiteRow {
+                world: world.name.clone(),
+                distortion: d.into(),
+                method: "all".into(),
+                input: "-".into(),
+                ate_m: None,
+                calib_error_ut: None,
+                error: Some(what),
+            };
+            let surveyed = match &surveyed {
+                Ok(s) => s,
+                Err(e) => {
+                    rows.push(failed(format!("survey/map: {e}")));
+                    continue;
+                }
+            };
+            progress(&format!(
+                "suite: {} {d}: calibration drive and run …",
+                world.name
+            ));
+            let recipe = Recipe {
+                distortion: distortion(d),
+                ..Recipe::default()
+            };
+            let cell_dir = world_dir.join(d);
+            std::fs::create_dir_all(&cell_dir).map_err(|e| {
+                Error::invalid(format!("cannot create {}: {e}", cell_dir.display()))
+            })?;
+            let cell_rows = match run_cell(
+                &scene,
+                &recipe,
+                surveyed,
+                duration_s,
+                &cell_dir,
+                &world.name,
+                d,
+            ) {
+                Ok(r) => r,
+                Err(e) => vec![failed(format!("run: {e}"))],
+            };
+            for r in &cell_rows {
+                progress(&format!("  {}", row_line(r)));
+            }
+            // Only complete cells are kept for a resume; a failed step is retried.
+            if cell_rows.iter().all(|r| r.method != "all") {
+                let json = serde_json::to_string_pretty(&cell_rows).unwrap_or_default();
+                magsim_msgs::atomic::write_atomic(cell, json.as_bytes())?;
+            }
+            rows.extend(cell_rows);
+        }
+    }
+    Ok(rows)
+}
+
+fn run_cell(
+    scene: &Scene,
+    recipe: &Recipe,
+    surveyed: &crate::recipe::Surveyed,
+    duration_s: Option<f64>,
+    dir: &Path,
+    world: &str,
+    d: &str,
+) -> Result<Vec<SuiteRow>> {
+    let seed = 1;
+    let files = recipe.seed_run(scene, surveyed, seed, duration_s, (dir, ""))?;
+    let input = estimator::log::read_robot_input(&files.log)?;
+    let truth = estimator::log::read_truth(&files.log)?;
+    let evaluation = Evaluation::new(&input, &files.log, &truth, &surveyed.map, &files.pcal, seed)?;
+    let mut rows = Vec::new();
+    for method in Method::ALL {
+        for input in INPUTS {
+            let row = match evaluation.run(method, input) {
+                Ok((r, _)) => SuiteRow {
+                    world: world.into(),
+                    distortion: d.into(),
+                    method: r.method,
+                    input: r.input,
+                    ate_m: Some(r.ate_m),
+                    calib_error_ut: r.calib_error_ut,
+                    error: None,
+                },
+                Err(e) => SuiteRow {
+                    world: world.into(),
+                    distortion: d.into(),
+                    method: method.name().into(),
+                    input: input.into(),
+                    ate_m: None,
+                    calib_error_ut: None,
+                    error: Some(e.to_string()),
+                },
+            };
+            rows.push(row);
+        }
+    }
+    Ok(rows)
+}
+
+fn row_line(r: &SuiteRow) -> String {
+    match &r.error {
+        Some(e) => format!(
+            "{} {} {} {}: error: {e}",
+            r.world, r.distortion, r.method, r.input
+        ),
+        None => format!(
+            "{} {} {} {}: ATE {:.3} m, e_θ {}",
+            r.world,
+            r.distortion,
+            r.method,
+            r.input,
+            r.ate_m.unwrap_or(f64::NAN),
+            r.calib_error_ut
+                .map_or("—".into(), |v| format!("{v:.2} µT"))
+        ),
+    }
+}
+
+/// The per-row table and a summary per method and input: median and worst ATE and
+/// e_θ over the cells that ran, and how many failed.
+pub fn tables(rows: &[SuiteRow]) -> String {
+    let f = |v: Option<f64>, unit: &str| v.map_or("—".to_string(), |v| format!("{v:.3} {unit}"));
+    let mut out = String::from("| world | distortion | method | input | ATE | e_θ | error |\n| --- | --- | --- | --- | --- | --- | --- |\n");
+    for r in rows {
+        out += &format!(
+            "| {} | {} | {} | {} | {} | {} | {} |\n",
+            r.world,
+            r.distortion,
+            r.method,
+            r.input,
+            f(r.ate_m, "m"),
+            f(r.calib_error_ut, "µT"),
+            r.error.as_deref().unwrap_or("")
+        );
+    }
+    out += "\n| method | input | cells | failed | median ATE | worst ATE | median e_θ | worst e_θ |\n| --- | --- | --- | --- | --- | --- | --- | --- |\n";
+    for method in Method::ALL {
+        for input in INPUTS {
+            let mine: Vec<&SuiteRow> = rows
+                .iter()
+                .filter(|r| (r.method == method.name() && r.input == input) || r.method == "all")
+                .collect();
+            let ate: Vec<f64> = mine.iter().filter_map(|r| r.ate_m).collect();
+            let eth: Vec<f64> = mine.iter().filter_map(|r| r.calib_error_ut).collect();
+            let med = |v: &[f64]| sim::field_stats::Spread::of(v).map(|s| s.median);
+            let worst = |v: &[f64]| sim::field_stats::Spread::of(v).map(|s| s.max);
+            out += &format!(
+                "| {} | {input} | {} | {} | {} | {} | {} | {} |\n",
+                method.name(),
+                mine.len(),
+                mine.iter().filter(|r| r.error.is_some()).count(),
+                f(med(&ate), "m"),
+                f(worst(&ate), "m"),
+                f(med(&eth), "µT"),
+                f(worst(&eth), "µT"),
+            );
+        }
+    }
+    out
+}
