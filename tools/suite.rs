@@ -8,7 +8,10 @@ use anyhow::{Context, Result};
 use crate::args::CompareArgs;
 
 pub fn run(suite: &Path, args: &CompareArgs) -> Result<()> {
-    anyhow::ensure!(args.csv.is_none(), "--csv is for a single world; use --json with --suite");
+    anyhow::ensure!(
+        args.csv.is_none(),
+        "--csv is for a single world; use --json with --suite"
+    );
     let suite = lab::suite::Suite::from_file(suite)?;
     let dir = args.work_dir.clone().unwrap_or_else(|| {
         std::env::temp_dir().join(format!("magsim-suite-{}", std::process::id()))

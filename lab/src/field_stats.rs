@@ -64,6 +64,7 @@ pub fn of_log(path: &Path) -> Result<FieldStats> {
         b_ut: b,
         gradient_ut_per_m: None,
         flat_fraction: None,
+        route_b_ut: Some(b),
         along_route_ut_per_m: Spread::of(&along_path(&xy, &b_ut, sim::field_stats::ROUTE_STEP_M)),
     })
 }
@@ -76,14 +77,14 @@ pub fn table(rows: &[FieldStats]) -> String {
             .map_or("—".to_string(), |v| format!("{v:.d$}"))
     };
     let mut out = String::from(
-        "| source | h (m) | |B| mean (µT) | |B| std (µT) | |B| min–max (µT) | ‖∇|B|‖ median (µT/m) | ‖∇|B|‖ p90 (µT/m) | floor < 1 µT/m | along-route median (µT/m) | along-route p90 (µT/m) |\n\
-         | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
+        "| source | h (m) | |B| mean (µT) | |B| std (µT) | |B| min–max (µT) | ‖∇|B|‖ median (µT/m) | ‖∇|B|‖ p90 (µT/m) | floor < 1 µT/m | route |B| std (µT) | route |B| min–max (µT) | along-route median (µT/m) | along-route p90 (µT/m) |\n\
+         | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
     );
     for r in rows {
         let g = r.gradient_ut_per_m;
         let a = r.along_route_ut_per_m;
         out += &format!(
-            "| {} | {:.2} | {} | {} | {}–{} | {} | {} | {} | {} | {} |\n",
+            "| {} | {:.2} | {} | {} | {}–{} | {} | {} | {} | {} | {}–{} | {} | {} |\n",
             r.source,
             r.height_m,
             f(Some(r.b_ut.mean), 2),
@@ -94,6 +95,9 @@ pub fn table(rows: &[FieldStats]) -> String {
             f(g.map(|g| g.p90), 2),
             r.flat_fraction
                 .map_or("—".to_string(), |v| format!("{:.0} %", v * 100.0)),
+            f(r.route_b_ut.map(|s| s.std), 2),
+            f(r.route_b_ut.map(|s| s.min), 1),
+            f(r.route_b_ut.map(|s| s.max), 1),
             f(a.map(|a| a.median), 2),
             f(a.map(|a| a.p90), 2),
         );

@@ -5,7 +5,7 @@
 //!
 //! Per world: one survey → GP map (the recipe's); per distortion: the recipe's
 //! calibration drive → p-cal → run, then every method on raw and p-cal input. Each
-//! (world, distortion) cell writes its rows to `DIR/<world>/<distortion>/rows.json`
+//! (world, distortion) cell writes its rows to `DIR/<world>-<sha256 prefix>/<distortion>/rows.json`
 //! atomically when it is complete, so a second invocation skips finished cells
 //! (resume), and `--shard I/N` takes the worlds with index % N == I − 1, as
 //! `magsim dataset` does. A run the estimator refuses or that fails is a row with its
@@ -137,8 +137,11 @@ pub fn compare_suite(
             continue;
         }
         let world_path = suite.path_of(entry);
-        let (world, _) = World::load(Some(&world_path))?;
-        let world_dir = dir.join(&world.name);
+        let (world, text) = World::load(Some(&world_path))?;
+        // Keyed by the file's bytes too: a changed world is never resumed from
+        // another's rows.
+        let sha = crate::dataset::spec::sha256_hex(text.as_bytes());
+        let world_dir = dir.join(format!("{}-{}", world.name, &sha[..12]));
         let cells: Vec<PathBuf> = DISTORTIONS
             .iter()
             .map(|d| world_dir.join(d).join("rows.json"))

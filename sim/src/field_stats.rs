@@ -5,9 +5,9 @@
 //! the numbers drawn from any sequence of |B| values ([`Spread`], [`along_path`]), so
 //! a log's readings (lab::field_stats) are summarised by the same code.
 //!
-//! The floor is sampled on a square grid restricted to the drivable floor: inside
-//! the walls and outside every obstacle's footprint (a sensor cannot be inside a
-//! rack). The gradient there is ‖∇|B|‖ = ‖Jᵀ B‖ / |B| from the field's analytic
+//! The floor is sampled on a square grid restricted to where a sensor can be:
+//! inside the walls and at least [`SENSOR_MARGIN_M`] outside every obstacle's
+//! footprint. The gradient there is ‖∇|B|‖ = ‖Jᵀ B‖ / |B| from the field's analytic
 //! Jacobian J, which is what a sensor moving in any direction at most sees.
 
 use rayon::prelude::*;
@@ -62,6 +62,12 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
     }
 }
 
+/// How near an obstacle's footprint a sensor can come, m: a robot keeps the
+/// 0.6 m route clearance with its centre, and a magnetometer sits at most 0.4 m
+/// from it (the Scout Mini's are 0.2–0.35 m out). Without it a grid point a
+/// centimetre from an upright's dipole would rule a floor's std (a 1/r³ spike).
+pub const SENSOR_MARGIN_M: f64 = crate::world::ROUTE_CLEARANCE_M - 0.4;
+
 /// Grid points over the drivable floor at `height_m`, `step_m` apart, in row order.
 pub fn floor_points(world: &World, height_m: f64, step_m: f64) -> Vec<[f64; 3]> {
     let footprints: Vec<_> = world
@@ -83,7 +89,7 @@ pub fn floor_points(world: &World, height_m: f64, step_m: f64) -> Vec<[f64; 3]> 
                 height_m,
             ];
             let inside = |o: &crate::world::Obstacle| {
-                (0..2).all(|k| (p[k] - o.center_m[k]).abs() <= o.half_extents_m[k])
+                (0..2).all(|k| (p[k] - o.center_m[k]).abs() < o.half_extents_m[k] + SENSOR_MARGIN_M)
             };
             if !footprints.iter().any(inside) {
                 out.push(p);
@@ -174,6 +180,9 @@ pub struct FieldStats {
     pub gradient_ut_per_m: Option<Spread>,
     /// Fraction of the floor grid where ‖∇|B|‖ < 1 µT/m (`None` for a log).
     pub flat_fraction: Option<f64>,
+    /// |B| along the route, µT: what a robot's sensor sees, and what a real
+    /// survey's statistics are of (the floor's include the feet of the steel).
+    pub route_b_ut: Option<Spread>,
     /// |Δ|B|| / Δs along the route, µT/m.
     pub along_route_ut_per_m: Option<Spread>,
 }
@@ -204,11 +213,14 @@ pub fn world_stats(world: &World, model: &FieldModel, height_m: f64) -> FieldSta
     let g = magnitude_gradients_ut_per_m(model, &floor);
     let flat = g.iter().filter(|&&g| g < 1.0).count() as f64 / g.len().max(1) as f64;
     let route = world.default_route().ok().or(world.routes.first());
-    let along = route.and_then(|r| {
+    let (route_b, along) = route.map_or((None, None), |r| {
         let pts = route_points(r, height_m, ROUTE_STEP_M);
         let b = magnitudes_ut(model, &pts);
         let xy: Vec<[f64; 2]> = pts.iter().map(|p| [p[0], p[1]]).collect();
-        Spread::of(&along_path(&xy, &b, ROUTE_STEP_M * 0.5))
+        (
+            Spread::of(&b),
+            Spread::of(&along_path(&xy, &b, ROUTE_STEP_M * 0.5)),
+        )
     });
     FieldStats {
         source: world.name.clone(),
@@ -217,6 +229,7 @@ pub fn world_stats(world: &World, model: &FieldModel, height_m: f64) -> FieldSta
         b_ut: Spread::of(&b).unwrap_or(EMPTY),
         gradient_ut_per_m: Spread::of(&g),
         flat_fraction: (!g.is_empty()).then_some(flat),
+        route_b_ut: route_b,
         along_route_ut_per_m: along,
     }
 }

@@ -67,6 +67,9 @@ pub struct Loose {
 /// (warehouse, parking — heavier bars), strips with steel-free gaps (hall), a few
 /// partial patches (plant). Members: buried drains (warehouse), overhead crane
 /// rails (hall), buried pipes at any angle (plant), ramp beams overhead (parking).
+/// Buried members lie 0.5–1.2 m down with thin walls (5–20 cm², a rail 20–40):
+/// across its axis a member magnetizes to about 2 H (N = ½), so 30 cm² of steel
+/// 0.35 m under the sensor gives ~300 µT and would swamp every other source.
 pub fn loose_steel(kind: Kind, size_m: [f64; 2], grain_m: f64, rng: &mut impl Rng) -> Loose {
     let [sx, sy] = size_m;
     let mut materials = BTreeMap::new();
@@ -171,10 +174,10 @@ pub fn loose_steel(kind: Kind, size_m: [f64; 2], grain_m: f64, rng: &mut impl Rn
                 member(
                     format!("drain {}", k + 1),
                     a,
-                    -0.15,
+                    -0.5,
                     b,
-                    -0.15,
-                    rng.random_range(15.0..30.0),
+                    -0.5,
+                    rng.random_range(5.0..12.0),
                     0.2,
                 );
             }
@@ -197,10 +200,10 @@ pub fn loose_steel(kind: Kind, size_m: [f64; 2], grain_m: f64, rng: &mut impl Rn
                 member(
                     "buried rail".into(),
                     a,
-                    -0.1,
+                    -0.6,
                     b,
-                    -0.1,
-                    rng.random_range(40.0..70.0),
+                    -0.6,
+                    rng.random_range(20.0..40.0),
                     0.15,
                 );
             }
@@ -208,14 +211,14 @@ pub fn loose_steel(kind: Kind, size_m: [f64; 2], grain_m: f64, rng: &mut impl Rn
         Kind::Plant => {
             for k in 0..rng.random_range(2..=6) {
                 let (a, b) = (point(rng), point(rng));
-                let z = -rng.random_range(0.2..0.6);
+                let z = -rng.random_range(0.6..1.2);
                 member(
                     format!("pipe {}", k + 1),
                     a,
                     z,
                     b,
                     z,
-                    rng.random_range(20.0..60.0),
+                    rng.random_range(5.0..20.0),
                     rng.random_range(0.1..0.3),
                 );
             }
