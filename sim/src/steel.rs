@@ -238,16 +238,17 @@ pub fn rack_members(block: &crate::world::RackBlock) -> Vec<Member> {
     let mut out = Vec::new();
     let up_a = block.upright_section_cm2 * 1e-4;
     let beam_a = block.beam_section_cm2 * 1e-4;
-    let at = |along: f64, across: f64, z: f64| {
-        let [x, y] = block.to_map(along, across);
+    let at = |u: f64, v: f64, z: f64| {
+        let [x, y] = block.uv_to_map(u, v);
         [x, y, z]
     };
+    let (ou, ov) = block.origin_uv();
     // A back-to-back double row has uprights on both faces and along its spine.
     let faces = [0.0, block.depth_m / 2.0, block.depth_m];
     for row in 0..block.rows {
-        let v0 = row as f64 * block.row_pitch_m;
+        let v0 = ov + row as f64 * block.row_pitch_m;
         for frame in 0..=block.bays {
-            let u = frame as f64 * block.bay_length_m;
+            let u = ou + frame as f64 * block.bay_length_m;
             for &fv in &faces {
                 out.push(Member {
                     a: at(u, v0 + fv, 0.0),
@@ -258,7 +259,7 @@ pub fn rack_members(block: &crate::world::RackBlock) -> Vec<Member> {
             }
         }
         for bay in 0..block.bays {
-            let u0 = bay as f64 * block.bay_length_m;
+            let u0 = ou + bay as f64 * block.bay_length_m;
             for &fv in &[0.0, block.depth_m] {
                 for &z in &block.beam_levels_m {
                     out.push(Member {

@@ -231,12 +231,22 @@ pub enum Axis {
 }
 
 impl RackBlock {
-    /// A point given along and across the rows (from `origin_m`) in map x, y.
-    pub fn to_map(&self, along_m: f64, across_m: f64) -> [f64; 2] {
+    /// `origin_m` as (along the rows, across them).
+    pub fn origin_uv(&self) -> (f64, f64) {
         let [x, y] = self.origin_m;
         match self.along {
-            Axis::X => [x + along_m, y + across_m],
-            Axis::Y => [x + across_m, y + along_m],
+            Axis::X => (x, y),
+            Axis::Y => (y, x),
+        }
+    }
+
+    /// A point given as (along the rows, across them) in map x, y. Callers add
+    /// offsets to [`Self::origin_uv`] themselves, in the order the x-only code did,
+    /// so a block along x gives the same floating-point coordinates as before.
+    pub fn uv_to_map(&self, u: f64, v: f64) -> [f64; 2] {
+        match self.along {
+            Axis::X => [u, v],
+            Axis::Y => [v, u],
         }
     }
 }
@@ -414,9 +424,10 @@ impl World {
         let mut out = Vec::new();
         for block in &self.racks {
             let length = block.bays as f64 * block.bay_length_m;
+            let (u0, v0) = block.origin_uv();
             for row in 0..block.rows {
-                let across = row as f64 * block.row_pitch_m + block.depth_m / 2.0;
-                let [cx, cy] = block.to_map(length / 2.0, across);
+                let v = v0 + row as f64 * block.row_pitch_m;
+                let [cx, cy] = block.uv_to_map(u0 + length / 2.0, v + block.depth_m / 2.0);
                 let (hx, hy) = match block.along {
                     Axis::X => (length / 2.0, block.depth_m / 2.0),
                     Axis::Y => (block.depth_m / 2.0, length / 2.0),

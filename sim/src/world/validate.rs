@@ -207,9 +207,10 @@ fn check_racks(r: &RackBlock, materials: &BTreeMap<String, Material>) -> Result<
         coordinate(&field("beam_levels_m"), z)?;
     }
     // The blocks' far corner must stay in range too.
-    let far = r.to_map(
-        r.bays as f64 * r.bay_length_m,
-        r.rows as f64 * r.row_pitch_m,
+    let (u0, v0) = r.origin_uv();
+    let far = r.uv_to_map(
+        u0 + r.bays as f64 * r.bay_length_m,
+        v0 + r.rows as f64 * r.row_pitch_m,
     );
     coordinate(
         &field("far corner x (origin, bays × bay_length_m, rows × row_pitch_m)"),
