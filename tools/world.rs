@@ -23,7 +23,7 @@ fn generate(args: WorldGenerateArgs) -> Result<()> {
         kind: args.kind.as_deref().map(str::parse::<Kind>).transpose()?,
         latitude_deg: args.latitude_deg,
         anomaly_ut: args.anomaly_ut,
-        size_m: args.size_m.as_deref().map(|s| parse_size(s)).transpose()?,
+        size_m: args.size_m.as_deref().map(parse_size).transpose()?,
         grain_m: args.grain_m,
     };
     params.check()?;
