@@ -19,6 +19,7 @@ pub mod disturbance;
 pub mod drive;
 pub mod error;
 pub mod field;
+pub mod field_stats;
 pub mod physics;
 pub mod profile;
 pub mod robot;
@@ -29,5 +30,6 @@ pub mod sensors;
 pub mod steel;
 pub mod timing;
 pub mod world;
+pub mod worldgen;
 
 pub use error::{Error, Result};
