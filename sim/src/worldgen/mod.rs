@@ -223,6 +223,8 @@ pub fn generate(params: &Params) -> Result<Generated> {
         conveyors: parts.conveyors,
         floor_mesh: loose.floor_mesh,
         steel: loose.members,
+        movers: Vec::new(),
+        mains: None,
         routes: vec![localization, survey],
     };
     let mut world = world;
