@@ -86,7 +86,17 @@ struct Channel {
 }
 
 /// Call `visit(topic, log_time_ns, payload)` for every message, in file order.
-pub fn read_messages(path: &Path, visit: impl FnMut(&str, u64, &[u8])) -> Result<ReadReport> {
+pub fn read_messages(path: &Path, mut visit: impl FnMut(&str, u64, &[u8])) -> Result<ReadReport> {
+    read_messages_typed(path, |topic, _, t, data| visit(topic, t, data))
+}
+
+/// [`read_messages`] that also passes each message's schema name:
+/// `visit(topic, schema, log_time_ns, payload)` (for logs not in the contract,
+/// e.g. an external estimator's poses on a topic of its own).
+pub fn read_messages_typed(
+    path: &Path,
+    visit: impl FnMut(&str, &str, u64, &[u8]),
+) -> Result<ReadReport> {
     let (file, len) = open(path)?;
     read_messages_from(file, len, visit).map_err(|e| e.in_file(path))
 }
@@ -94,9 +104,11 @@ pub fn read_messages(path: &Path, visit: impl FnMut(&str, u64, &[u8])) -> Result
 /// [`read_messages`] on a log's bytes in memory.
 pub fn read_messages_bytes(
     bytes: &[u8],
-    visit: impl FnMut(&str, u64, &[u8]),
+    mut visit: impl FnMut(&str, u64, &[u8]),
 ) -> Result<ReadReport> {
-    read_messages_from(bytes, bytes.len() as u64, visit)
+    read_messages_from(bytes, bytes.len() as u64, |topic, _, t, data| {
+        visit(topic, t, data)
+    })
 }
 
 /// A log file and its length.
@@ -129,7 +141,7 @@ const READ_BLOCK: usize = 1 << 20;
 fn read_messages_from(
     mut file: impl Read,
     len: u64,
-    mut visit: impl FnMut(&str, u64, &[u8]),
+    mut visit: impl FnMut(&str, &str, u64, &[u8]),
 ) -> Result<ReadReport> {
     let path = Path::new(IN_MEMORY);
     let limit = record_length_limit(len);
@@ -219,7 +231,7 @@ fn on_record(
     data: &[u8],
     (schemas, channels): (&mut BTreeMap<u16, String>, &mut BTreeMap<u16, Channel>),
     report: &mut ReadReport,
-    visit: &mut impl FnMut(&str, u64, &[u8]),
+    visit: &mut impl FnMut(&str, &str, u64, &[u8]),
 ) -> std::result::Result<(), String> {
     crate::mcap_check::record(opcode, data)?;
     match mcap::parse_record(opcode, data).map_err(|e| e.to_string())? {
@@ -252,7 +264,7 @@ fn on_record(
                     report.out_of_order += 1;
                 }
                 channel.last_log_time = Some(header.log_time);
-                visit(&channel.topic, header.log_time, &data);
+                visit(&channel.topic, &channel.schema, header.log_time, &data);
             }
         }
         mcap::records::Record::Metadata(m) => {
@@ -344,7 +356,7 @@ fn robot_input_from(reader: impl Read, len: u64, options: &ReadOptions) -> Resul
     let mut order = stamps::StampOrder::default();
     let (mut undecodable, mut non_finite) = (0, 0);
     let mut bad_extrinsic = None;
-    let mut report = read_messages_from(reader, len, |topic, t, data| {
+    let mut report = read_messages_from(reader, len, |topic, _, t, data| {
         if let Some(index) = topic
             .strip_prefix(msgs::topics::MAG_PREFIX)
             .and_then(|s| s.parse::<usize>().ok())
@@ -549,7 +561,7 @@ fn truth_from(reader: impl Read, len: u64) -> Result<Truth> {
     let mut calibration = BTreeMap::new();
     let mut history: BTreeMap<String, BTreeMap<u64, Calibration>> = BTreeMap::new();
     let mut non_finite = 0;
-    let report = read_messages_from(reader, len, |topic, t, data| {
+    let report = read_messages_from(reader, len, |topic, _, t, data| {
         if topic == msgs::topics::GROUND_TRUTH_POSE {
             if let Ok(p) = msgs::decode::<msgs::PoseStamped>(data) {
                 match rigid(&p.pose) {

@@ -24,6 +24,9 @@ use crate::error::{Error, Result};
 use crate::log::{ReadReport, Truth};
 use crate::session::Outcome;
 
+pub mod external;
+pub mod tum;
+
 /// The score, as `magsim score --json` prints it.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct Score {
@@ -71,6 +74,10 @@ pub struct EstimateTrack {
     pub frame_ms: Vec<f64>,
     pub skipped: u64,
     pub resets: u64,
+    /// Where an external estimate came from (a TUM file, a topic of an MCAP), for
+    /// the output; `None` for magsim's own estimates. External estimates have no
+    /// calibration, per-frame timing or skipped-reading counts.
+    pub external: Option<String>,
 }
 
 impl EstimateTrack {
@@ -90,6 +97,7 @@ impl EstimateTrack {
             frame_ms: run.frame_ms.clone(),
             skipped: run.skipped_readings,
             resets: run.resets,
+            external: None,
         }
     }
 
