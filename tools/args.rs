@@ -151,15 +151,27 @@ pub struct ScoreArgs {
     /// The run log with its ground truth.
     #[arg(long)]
     pub log: PathBuf,
-    /// The estimate log from `magsim estimate`.
+    /// The estimate: `magsim estimate`'s log, an MCAP with PoseStamped or Odometry
+    /// poses (see --estimate-topic), or a TUM trajectory (any file that is not MCAP).
     #[arg(long)]
     pub estimate: PathBuf,
+    /// Topic of an external MCAP estimate's poses (default: its only
+    /// PoseStamped/Odometry topic).
+    #[arg(long = "estimate-topic")]
+    pub estimate_topic: Option<String>,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
     /// Also write ground truth and estimate as TUM trajectories into this folder.
     #[arg(long = "tum-dir")]
     pub tum_dir: Option<PathBuf>,
+    /// Gate: after the score, exit with code 3 if ATE (unaligned) exceeds this, m.
+    #[arg(long = "max-ate-m")]
+    pub max_ate_m: Option<f64>,
+    /// Gate: exit with code 3 if the mean e_θ exceeds this, µT (an error for an
+    /// estimate without calibration).
+    #[arg(long = "max-calib-ut")]
+    pub max_calib_ut: Option<f64>,
 }
 
 #[derive(Args, Debug)]

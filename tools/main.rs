@@ -44,6 +44,10 @@ fn main() -> std::process::ExitCode {
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) if e.is::<score::GateFailed>() => {
+            eprintln!("magsim: {e}");
+            std::process::ExitCode::from(score::GATE_FAILED_EXIT_CODE)
+        }
         Err(e) => {
             eprintln!("magsim: error: {}", lab::error::one_line(e.as_ref()));
             std::process::ExitCode::FAILURE

@@ -1,19 +1,52 @@
-//! `magsim score`: an estimate against the ground truth of its log
+//! `magsim score`: an estimate — magsim's, or an external estimator's MCAP or TUM
+//! file (`estimator::score::external`) — against the ground truth of its log
 //! (`estimator::score`). JSON keys (`--json`): `estimator::score::Score`'s.
+//! `--max-ate-m` / `--max-calib-ut` gates exit with [`GATE_FAILED_EXIT_CODE`]
+//! after the score is printed, so CI can tell a worse estimator (3) from bad
+//! input (1).
 
 use anyhow::Result;
-use estimator::score::{score, write_tum, EstimateTrack};
+use estimator::score::{score, write_tum};
 
 use crate::args::ScoreArgs;
 
+/// Exit code of a failed gate (input errors exit with 1, usage errors with 2).
+pub const GATE_FAILED_EXIT_CODE: u8 = 3;
+
+/// A `--max-*` gate the score did not pass.
+#[derive(Debug)]
+pub struct GateFailed(String);
+
+impl std::fmt::Display for GateFailed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "gate failed: {}", self.0)
+    }
+}
+
+impl std::error::Error for GateFailed {}
+
 pub fn run(args: ScoreArgs) -> Result<()> {
+    for (flag, v) in [
+        ("--max-ate-m", args.max_ate_m),
+        ("--max-calib-ut", args.max_calib_ut),
+    ] {
+        if v.is_some_and(|v| !(v.is_finite() && v >= 0.0)) {
+            anyhow::bail!("{flag} {} is not a finite value ≥ 0", v.unwrap_or_default());
+        }
+    }
     let truth = estimator::log::read_truth(&args.log)?;
-    let (track, report) = EstimateTrack::read(&args.estimate)?;
+    let (track, report) =
+        estimator::score::external::read_estimate(&args.estimate, args.estimate_topic.as_deref())?;
     if let Some(damage) = &report.damage {
         eprintln!(
             "magsim: warning: {}: {damage}; scoring what came before it",
             args.estimate.display()
         );
+    }
+    if track.external.is_some() {
+        if let Some(anomalies) = report.anomalies() {
+            eprintln!("magsim: warning: {}: {anomalies}", args.estimate.display());
+        }
     }
     let score = score(&truth, &track).map_err(|e| {
         anyhow::anyhow!(
@@ -22,6 +55,13 @@ pub fn run(args: ScoreArgs) -> Result<()> {
             args.log.display()
         )
     })?;
+    if args.max_calib_ut.is_some() && score.calib_error_ut.is_none() {
+        anyhow::bail!(
+            "--max-calib-ut: {} has no calibration score: {}",
+            args.estimate.display(),
+            no_calibration_reason(&track, &truth)
+        );
+    }
     if let Some(dir) = &args.tum_dir {
         std::fs::create_dir_all(dir)
             .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
@@ -42,9 +82,54 @@ pub fn run(args: ScoreArgs) -> Result<()> {
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&score)?);
-        return Ok(());
+    } else {
+        print_table(&track, &truth, &score);
     }
-    println!("method {}: {} frames", track.method, score.frames);
+    gates(&args, &score)
+}
+
+/// Why an estimate has no e_θ: it carries no θ, or the log has no true θ.
+fn no_calibration_reason(
+    track: &estimator::score::EstimateTrack,
+    truth: &estimator::log::Truth,
+) -> &'static str {
+    match (&track.external, &track.calibration) {
+        (Some(_), _) => "an external estimate carries no calibration",
+        (None, None) => "the method does not estimate calibration",
+        _ if truth.calibration.is_empty() => "the log has no true calibration",
+        _ => "no calibration",
+    }
+}
+
+/// The `--max-*` gates, after the score is printed.
+fn gates(args: &ScoreArgs, score: &estimator::score::Score) -> Result<()> {
+    let mut failed = Vec::new();
+    if let Some(max) = args.max_ate_m {
+        if score.ate_m > max {
+            failed.push(format!("ATE {:.4} m > --max-ate-m {max}", score.ate_m));
+        }
+    }
+    if let (Some(max), Some(e)) = (args.max_calib_ut, score.calib_error_ut) {
+        if e > max {
+            failed.push(format!("e_θ {e:.3} µT > --max-calib-ut {max}"));
+        }
+    }
+    if failed.is_empty() {
+        Ok(())
+    } else {
+        Err(GateFailed(failed.join("; ")).into())
+    }
+}
+
+fn print_table(
+    track: &estimator::score::EstimateTrack,
+    truth: &estimator::log::Truth,
+    score: &estimator::score::Score,
+) {
+    match &track.external {
+        Some(source) => println!("external estimate ({source}): {} frames", score.frames),
+        None => println!("method {}: {} frames", track.method, score.frames),
+    }
     if score.outside_truth > 0 {
         println!(
             "  {} estimates outside the ground truth's time span (not scored)",
@@ -62,10 +147,16 @@ pub fn run(args: ScoreArgs) -> Result<()> {
             score.calib_error_ut.unwrap_or(f64::NAN),
             per_sensor.join(" ")
         );
+    } else {
+        println!(
+            "  calibration: not scored ({})",
+            no_calibration_reason(track, truth)
+        );
     }
-    println!(
-        "  {:.3} ms per frame (p99 {:.3}), {} skipped readings, {} resets",
-        score.frame_ms_mean, score.frame_ms_p99, score.skipped, score.resets
-    );
-    Ok(())
+    if track.external.is_none() {
+        println!(
+            "  {:.3} ms per frame (p99 {:.3}), {} skipped readings, {} resets",
+            score.frame_ms_mean, score.frame_ms_p99, score.skipped, score.resets
+        );
+    }
 }
