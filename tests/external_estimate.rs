@@ -220,6 +220,9 @@ fn an_odometry_topic_estimate_scores_like_the_mcap_estimate_it_came_from() {
         !out.status.success() && stderr.contains("/nope") && stderr.contains("/slam/pose"),
         "{stderr}"
     );
+    // A run log's own truth topic, scored as an estimate, is the truth: ATE 0.
+    let v = score_json(&f.log, &["--estimate-topic", "/ground_truth/pose"]);
+    assert!(ate(&v) < 1e-12, "{v}");
     // Naming a magsim estimate's own topic reads it as magsim's (with its θ).
     let v = score_json(&f.estimate, &["--estimate-topic", "/estimate/pose"]);
     assert_eq!(v["calib_error_ut"], mcap["calib_error_ut"]);
