@@ -36,11 +36,12 @@ pub fn run(args: GenerateArgs) -> Result<()> {
     magsim_msgs::atomic::check_writable(&args.out)?;
     let timing = sim::timing::Timing::parse(&args.timing)?;
     // Recorder timing rewrites the ideal log: it is generated next to the output
-    // first (the ideal bytes stay those of the same seed).
+    // first (the ideal bytes stay those of the same seed), under a hidden
+    // temporary name that an interrupt removes.
     let ideal_out = match timing {
         sim::timing::Timing::Ideal => args.out.clone(),
         sim::timing::Timing::Recorder(_) => {
-            let mut name = args.out.as_os_str().to_owned();
+            let mut name = magsim_msgs::atomic::temporary_path(&args.out).into_os_string();
             name.push(".ideal-timing");
             name.into()
         }
@@ -85,8 +86,10 @@ pub fn run(args: GenerateArgs) -> Result<()> {
     )?;
     bar.finish_and_clear();
     if let sim::timing::Timing::Recorder(recorder) = &timing {
+        magsim_msgs::atomic::register(&ideal_out);
         let retimed = sim::timing::retime(&ideal_out, &args.out, recorder, args.seed);
         std::fs::remove_file(&ideal_out).ok();
+        magsim_msgs::atomic::unregister(&ideal_out);
         let r = retimed?;
         eprintln!(
             "recorder timing: {} messages, {} readings and {} odometry messages dropped",

@@ -11,13 +11,17 @@ use crate::error::{Error, Result};
 /// Temporary files not yet renamed into place.
 static PARTIAL: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
 
-pub(crate) fn register(path: &Path) {
+/// Count `path` as unfinished until [`unregister`]: the interrupt handler removes it.
+/// Writers register their temporaries themselves; a program registers an
+/// intermediate file of its own (one it will delete when done) the same way.
+pub fn register(path: &Path) {
     if let Ok(mut partial) = PARTIAL.lock() {
         partial.push(path.into());
     }
 }
 
-pub(crate) fn unregister(path: &Path) {
+/// `path` is finished (renamed into place or deleted): no longer the handler's.
+pub fn unregister(path: &Path) {
     if let Ok(mut partial) = PARTIAL.lock() {
         partial.retain(|p| p != path);
     }
