@@ -245,11 +245,7 @@ const ODOMETRY_GAP_PERIODS: f64 = 10.0;
 fn odometry_gaps(input: &RobotInput) -> Option<String> {
     let odom = &input.odometry;
     let mut periods: Vec<u64> = odom.windows(2).map(|w| w[1].t_ns - w[0].t_ns).collect();
-    if periods.is_empty() {
-        return None;
-    }
-    let mid = periods.len() / 2;
-    let median = *periods.select_nth_unstable(mid).1 as f64;
+    let median = crate::log::stamps::median(&mut periods)? as f64;
     let gap_ns = (median * ODOMETRY_GAP_PERIODS).max(1.0);
     let far = |t: u64| {
         let i = odom.partition_point(|o| o.t_ns <= t);

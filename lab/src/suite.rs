@@ -15,7 +15,6 @@ use std::path::{Path, PathBuf};
 
 use estimator::session::Method;
 use serde::{Deserialize, Serialize};
-use sim::sensors::DistortionSpec;
 use sim::world::World;
 use sim::worldgen::{Kind, Params};
 
@@ -116,13 +115,6 @@ pub struct SuiteRow {
 /// The distortions every world runs with.
 pub const DISTORTIONS: [&str; 2] = ["default", "random"];
 
-fn distortion(label: &str) -> DistortionSpec {
-    match label {
-        "random" => DistortionSpec::Random,
-        _ => DistortionSpec::Default,
-    }
-}
-
 /// Every method on every (shard's) world of the suite, runs of `duration_s`.
 pub fn compare_suite(
     suite: &Suite,
@@ -133,7 +125,7 @@ pub fn compare_suite(
 ) -> Result<Vec<SuiteRow>> {
     let mut rows = Vec::new();
     for (index, entry) in suite.entries.iter().enumerate() {
-        if shard.is_some_and(|s| index % s.count != s.index - 1) {
+        if shard.is_some_and(|s| !s.takes(index)) {
             continue;
         }
         let world_path = suite.path_of(entry);
@@ -189,7 +181,7 @@ pub fn compare_suite(
                 world.name
             ));
             let recipe = Recipe {
-                distortion: distortion(d),
+                distortion: d.parse().unwrap_or_else(|never| match never {}),
                 ..Recipe::default()
             };
             let cell_dir = world_dir.join(d);

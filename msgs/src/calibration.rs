@@ -68,12 +68,6 @@ impl Calibration {
                 what: format!("calibration matrix C is singular or ill-conditioned: {c}"),
             });
         }
-        if !b_ut.iter().all(|v| v.is_finite()) {
-            return Err(Error::Invalid {
-                path: None,
-                what: format!("calibration offset b is not finite: {:?}", b_ut.as_slice()),
-            });
-        }
         Ok(Self { c, b_ut })
     }
 

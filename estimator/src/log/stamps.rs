@@ -90,7 +90,7 @@ pub fn reading_period_ns(readings: &[(u64, usize)]) -> Option<u64> {
     median(&mut medians)
 }
 
-fn median(v: &mut [u64]) -> Option<u64> {
+pub(crate) fn median(v: &mut [u64]) -> Option<u64> {
     if v.is_empty() {
         return None;
     }

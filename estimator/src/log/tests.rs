@@ -75,17 +75,10 @@ fn a_record_longer_than_the_log_fails_without_reading_for_it() {
     assert!(start.elapsed() - peak_before < std::time::Duration::from_secs(1));
 }
 
-/// A message of the wrong type on an expected topic was decoded as the contract's
-/// type (garbage, or counted as undecodable at best); readings going back in
-/// time and duplicated stamps were silently reordered and overwritten. Each is
-/// now counted in the report, and the reading kept is the first.
-#[test]
-fn wrong_types_time_going_back_and_duplicates_are_counted() {
-    let path =
-        std::env::temp_dir().join(format!("magsim-log-anomalies-{}.mcap", std::process::id()));
-    let mut w = msgs::LogWriter::create(&path).unwrap();
+/// `/tf_static` with each sensor frame a child of `base_link` at the identity.
+fn write_identity_extrinsics(w: &mut msgs::LogWriter, frames: &[&str]) {
     let tf = msgs::TfMessage {
-        transforms: ["mag_0", "mag_1"]
+        transforms: frames
             .iter()
             .map(|f| msgs::TransformStamped {
                 header: msgs::Header {
@@ -98,6 +91,18 @@ fn wrong_types_time_going_back_and_duplicates_are_counted() {
             .collect(),
     };
     w.write(msgs::topics::TF_STATIC, 0, &tf).unwrap();
+}
+
+/// A message of the wrong type on an expected topic was decoded as the contract's
+/// type (garbage, or counted as undecodable at best); readings going back in
+/// time and duplicated stamps were silently reordered and overwritten. Each is
+/// now counted in the report, and the reading kept is the first.
+#[test]
+fn wrong_types_time_going_back_and_duplicates_are_counted() {
+    let path =
+        std::env::temp_dir().join(format!("magsim-log-anomalies-{}.mcap", std::process::id()));
+    let mut w = msgs::LogWriter::create(&path).unwrap();
+    write_identity_extrinsics(&mut w, &["mag_0", "mag_1"]);
     let reading = |x: f64| msgs::MagneticField {
         magnetic_field: msgs::Vector3 {
             x,
@@ -152,20 +157,7 @@ fn readings_are_grouped_by_stamp_within_half_a_period() {
     let path = std::env::temp_dir().join(format!("magsim-log-stamps-{}.mcap", std::process::id()));
     let mut w = msgs::LogWriter::create(&path).unwrap();
     let frames = ["mag_0", "mag_1", "mag_2"];
-    let tf = msgs::TfMessage {
-        transforms: frames
-            .iter()
-            .map(|f| msgs::TransformStamped {
-                header: msgs::Header {
-                    frame_id: "base_link".into(),
-                    ..Default::default()
-                },
-                child_frame_id: (*f).into(),
-                transform: msgs::Transform::default(),
-            })
-            .collect(),
-    };
-    w.write(msgs::topics::TF_STATIC, 0, &tf).unwrap();
+    write_identity_extrinsics(&mut w, &frames);
     let (period, skew, ms) = (10_000_000u64, 500_000u64, 1_000_000u64);
     let dropped = (4usize, 1usize);
     for k in 1..=20usize {

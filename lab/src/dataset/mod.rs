@@ -39,7 +39,7 @@ pub struct Shard {
 }
 
 impl Shard {
-    fn takes(&self, run_index: usize) -> bool {
+    pub(crate) fn takes(&self, run_index: usize) -> bool {
         run_index % self.count == self.index - 1
     }
 

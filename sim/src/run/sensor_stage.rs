@@ -249,14 +249,14 @@ impl<'a> SensorStage<'a> {
                 &magnetic_field(header.clone(), b_sensor_ut, [0.0; 3]),
             )?;
             messages += 2;
-            for (topic, b_ut) in [
-                (crate::robot_field::truth_topic(sensor.index), b_robot_ut),
-                (
-                    crate::disturbance::truth_topic(sensor.index),
-                    b_disturbance_ut,
-                ),
+            // The topic names are built only for a field that is there (none by default).
+            let truth_topic: fn(usize) -> String = crate::robot_field::truth_topic;
+            for (topic_of, b_ut) in [
+                (truth_topic, b_robot_ut),
+                (crate::disturbance::truth_topic, b_disturbance_ut),
             ] {
                 if let Some(b_ut) = b_ut {
+                    let topic = topic_of(sensor.index);
                     log.write(
                         &topic,
                         t_ns,

@@ -1,0 +1,121 @@
+//! Ground truth ([`read_truth`]): true poses by header stamp and each sensor's true
+//! θ over time. Read for scoring and for the LiDAR stand-in of the survey and
+//! p-cal only; the estimators never call it (see the parent module).
+
+use std::collections::BTreeMap;
+use std::io::Read;
+use std::path::Path;
+
+use magsim_msgs as msgs;
+use magsim_msgs::Calibration;
+use nalgebra::Isometry3;
+
+use super::{open, read_messages, read_messages_from, rigid, stamps, ReadReport};
+use crate::error::{Error, Result, IN_MEMORY};
+
+/// The first ground-truth pose: a start pose, the one piece of truth an estimate
+/// may be given (as a robot is placed at a known spot). Read by the program, noised.
+pub fn read_first_pose(path: &Path) -> Result<(u64, Isometry3<f64>)> {
+    let mut first = None;
+    read_messages(path, |topic, t, data| {
+        if first.is_none() && topic == msgs::topics::GROUND_TRUTH_POSE {
+            if let Some(pose) = msgs::decode::<msgs::PoseStamped>(data).ok().and_then(|p| {
+                rigid(&p.pose).map(|pose| (stamps::stamp_or_log_time(p.header.stamp, t), pose))
+            }) {
+                first = Some(pose);
+            }
+        }
+    })?;
+    first.ok_or_else(|| Error::Missing {
+        path: path.into(),
+        what: "no /ground_truth/pose to take a start pose from".into(),
+    })
+}
+
+/// Ground truth: for scoring, and for the LiDAR stand-in of the survey and p-cal.
+#[derive(Clone, Debug, Default)]
+pub struct Truth {
+    /// By header stamp, ns ([`Truth::pose_at`] interpolates between them).
+    pub poses: BTreeMap<u64, Isometry3<f64>>,
+    /// Each sensor's true θ, by frame id: the last one the log gives.
+    pub calibration: BTreeMap<String, Calibration>,
+    /// Each sensor's true θ over time (log time ns): one entry, or one a second
+    /// while a sensor model's offsets drift (docs/log-contract.md).
+    pub calibration_history: BTreeMap<String, BTreeMap<u64, Calibration>>,
+    pub report: ReadReport,
+    /// Poses and θ that were not finite (a NaN, a zero quaternion): dropped, counted.
+    pub non_finite: u64,
+}
+
+impl Truth {
+    /// Each sensor's true θ at `t_ns`: the last one written at or before it (the
+    /// first, if all are later).
+    pub fn calibration_at(&self, t_ns: u64) -> BTreeMap<String, Calibration> {
+        self.calibration_history
+            .iter()
+            .filter_map(|(frame, history)| {
+                let theta = history
+                    .range(..=t_ns)
+                    .next_back()
+                    .or_else(|| history.iter().next())?;
+                Some((frame.clone(), *theta.1))
+            })
+            .collect()
+    }
+}
+
+pub fn read_truth(path: &Path) -> Result<Truth> {
+    let (file, len) = open(path)?;
+    truth_from(file, len).map_err(|e| e.in_file(path))
+}
+
+/// [`read_truth`] on a log's bytes in memory.
+pub fn read_truth_bytes(bytes: &[u8]) -> Result<Truth> {
+    truth_from(bytes, bytes.len() as u64)
+}
+
+fn truth_from(reader: impl Read, len: u64) -> Result<Truth> {
+    let path = Path::new(IN_MEMORY);
+    let mut truth = Truth::default();
+    let mut poses = BTreeMap::new();
+    let mut calibration = BTreeMap::new();
+    let mut history: BTreeMap<String, BTreeMap<u64, Calibration>> = BTreeMap::new();
+    let mut non_finite = 0;
+    let report = read_messages_from(reader, len, |topic, _, t, data| {
+        if topic == msgs::topics::GROUND_TRUTH_POSE {
+            if let Ok(p) = msgs::decode::<msgs::PoseStamped>(data) {
+                match rigid(&p.pose) {
+                    Some(pose) => {
+                        poses.insert(stamps::stamp_or_log_time(p.header.stamp, t), pose);
+                    }
+                    None => non_finite += 1,
+                }
+            }
+        } else if topic == msgs::topics::TRUTH_CALIBRATION {
+            if let Ok(c) = msgs::decode::<msgs::MagnetometerCalibration>(data) {
+                let theta = Calibration::from_msg(&c);
+                if theta.theta().iter().all(|v| v.is_finite()) {
+                    history
+                        .entry(c.frame_id.clone())
+                        .or_default()
+                        .insert(t, theta);
+                    calibration.insert(c.frame_id.clone(), theta);
+                } else {
+                    non_finite += 1;
+                }
+            }
+        }
+    })?;
+    if poses.is_empty() {
+        return Err(Error::Missing {
+            path: path.into(),
+            what: "no /ground_truth/pose (scoring needs a simulated log)".into(),
+        });
+    }
+    truth.poses = poses;
+    truth.calibration = calibration;
+    truth.calibration_history = history;
+    truth.report = report;
+    truth.non_finite = non_finite;
+    Ok(truth)
+}
