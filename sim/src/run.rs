@@ -193,6 +193,7 @@ pub fn generate(
         robot,
         effective_track_m: robot.track_m * config.track_scale,
         schedule,
+        needs_motor_torques: config.robot_field.is_some(),
     };
     let mut summary = RunSummary {
         route: route.name.clone(),

@@ -20,6 +20,8 @@ pub(super) struct PhysicsStage<'a> {
     pub(super) robot: &'a Robot,
     pub(super) effective_track_m: f64,
     pub(super) schedule: Schedule,
+    /// The motors' torques are read only for a robot field ([`crate::robot_field`]).
+    pub(super) needs_motor_torques: bool,
 }
 
 impl PhysicsStage<'_> {
@@ -78,7 +80,11 @@ impl PhysicsStage<'_> {
             step,
             map_from_base,
             wheels,
-            motor_torques_nm: self.physics.wheel_torques_nm(),
+            motor_torques_nm: if self.needs_motor_torques {
+                self.physics.wheel_torques_nm()
+            } else {
+                Vec::new()
+            },
         }
     }
 

@@ -35,6 +35,7 @@ pub(super) struct Frame {
     /// Present on odometry steps.
     pub(super) wheels: Option<Encoders>,
     /// Each wheel motor's torque, N·m (for the robot's own field).
+    /// Empty unless the run has a robot field.
     pub(super) motor_torques_nm: Vec<f64>,
 }
 
