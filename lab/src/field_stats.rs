@@ -36,10 +36,10 @@ pub fn of_log(path: &Path) -> Result<FieldStats> {
     let mut b_ut = Vec::new();
     let mut heights = Vec::new();
     for frame in &input.frames {
-        let (Some(Some(r)), Some((_, pose))) = (
-            frame.readings_ut.first(),
-            truth.poses.range(..=frame.t_ns).next_back(),
-        ) else {
+        // The pose at the reading's own stamp (interpolated between truth poses),
+        // not the last one before it: at 1 m/s and 100 Hz truth that is up to 1 cm.
+        let (Some(Some(r)), Some(pose)) = (frame.readings_ut.first(), truth.pose_at(frame.t_ns))
+        else {
             continue;
         };
         let p = pose.transform_point(&nalgebra::Point3::from(
@@ -51,7 +51,7 @@ pub fn of_log(path: &Path) -> Result<FieldStats> {
     }
     let b = Spread::of(&b_ut).ok_or_else(|| {
         Error::invalid(format!(
-            "{}: no reading of {} with a ground-truth pose before it",
+            "{}: no reading of {} within the ground truth's time span",
             path.display(),
             sensor.frame_id
         ))

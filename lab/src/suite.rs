@@ -15,6 +15,7 @@ use std::path::{Path, PathBuf};
 
 use estimator::session::Method;
 use serde::{Deserialize, Serialize};
+use sim::field_stats::Spread;
 use sim::world::World;
 use sim::worldgen::{Kind, Params};
 
@@ -114,6 +115,9 @@ pub struct SuiteRow {
 
 /// The distortions every world runs with.
 pub const DISTORTIONS: [&str; 2] = ["default", "random"];
+/// The `method` of a row that stands for every method of its cell: a step every
+/// method needs (survey, map, run) failed, so the row counts as a failure of each.
+pub const EVERY_METHOD: &str = "all";
 
 /// Every method on every (shard's) world of the suite, runs of `duration_s`.
 pub fn compare_suite(
@@ -163,7 +167,7 @@ pub fn compare_suite(
             let failed = |what: String| SuiteRow {
                 world: world.name.clone(),
                 distortion: d.into(),
-                method: "all".into(),
+                method: EVERY_METHOD.into(),
                 input: "-".into(),
                 ate_m: None,
                 calib_error_ut: None,
@@ -204,7 +208,7 @@ pub fn compare_suite(
                 progress(&format!("  {}", row_line(r)));
             }
             // Only complete cells are kept for a resume; a failed step is retried.
-            if cell_rows.iter().all(|r| r.method != "all") {
+            if cell_rows.iter().all(|r| r.method != EVERY_METHOD) {
                 let json = serde_json::to_string_pretty(&cell_rows).unwrap_or_default();
                 magsim_msgs::atomic::write_atomic(cell, json.as_bytes())?;
             }
@@ -298,21 +302,22 @@ pub fn tables(rows: &[SuiteRow]) -> String {
         for input in INPUTS {
             let mine: Vec<&SuiteRow> = rows
                 .iter()
-                .filter(|r| (r.method == method.name() && r.input == input) || r.method == "all")
+                .filter(|r| {
+                    (r.method == method.name() && r.input == input) || r.method == EVERY_METHOD
+                })
                 .collect();
             let ate: Vec<f64> = mine.iter().filter_map(|r| r.ate_m).collect();
             let eth: Vec<f64> = mine.iter().filter_map(|r| r.calib_error_ut).collect();
-            let med = |v: &[f64]| sim::field_stats::Spread::of(v).map(|s| s.median);
-            let worst = |v: &[f64]| sim::field_stats::Spread::of(v).map(|s| s.max);
+            let (ate, eth) = (Spread::of(&ate), Spread::of(&eth));
             out += &format!(
                 "| {} | {input} | {} | {} | {} | {} | {} | {} |\n",
                 method.name(),
                 mine.len(),
                 mine.iter().filter(|r| r.error.is_some()).count(),
-                f(med(&ate), "m"),
-                f(worst(&ate), "m"),
-                f(med(&eth), "µT"),
-                f(worst(&eth), "µT"),
+                f(ate.map(|s| s.median), "m"),
+                f(ate.map(|s| s.max), "m"),
+                f(eth.map(|s| s.median), "µT"),
+                f(eth.map(|s| s.max), "µT"),
             );
         }
     }
