@@ -84,6 +84,19 @@ pub struct Estimate {
     /// How well the frame's readings determined the pose (RoSLAC; `None` for
     /// localizers that do not report it).
     pub degeneracy: Option<Degeneracy>,
+    /// Whether the estimate is consistent with the map (RoSLAC; `None` for
+    /// localizers that do not report it).
+    pub health: Option<Health>,
+}
+
+/// A frame's consistency report.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Health {
+    pub state: crate::roslac::TrackState,
+    /// Mean normalised squared residual of the window (1 when consistent).
+    pub consistency: f64,
+    /// The reading scale the estimator weighs residuals with, µT.
+    pub sigma_r_ut: f64,
 }
 
 /// The conditioning of a frame's pose update.

@@ -50,6 +50,11 @@ pub fn diagnostics(
         yaw_gradient_ut_per_rad: d.map_or(f64::NAN, |d| d.conditioning.yaw_gradient_ut_per_rad),
         suppressed_directions: d.map_or(0, |d| d.suppressed),
         degenerate: d.is_some_and(|d| d.degenerate()),
+        state: e
+            .health
+            .map_or(String::new(), |h| h.state.name().to_string()),
+        consistency: e.health.map_or(f64::NAN, |h| h.consistency),
+        residual_sigma_ut: e.health.map_or(f64::NAN, |h| h.sigma_r_ut),
     }
 }
 

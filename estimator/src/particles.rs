@@ -246,6 +246,31 @@ impl ParticleSet {
         }
     }
 
+    /// Weighted standard deviation of the particles' position (m, the root of the
+    /// trace of the xy covariance) and circular spread of their yaw (rad).
+    pub fn spread(&self) -> (f64, f64) {
+        let w = self.relative_weights();
+        let total: f64 = w.iter().sum();
+        let (mut mx, mut my, mut s, mut c) = (0.0, 0.0, 0.0, 0.0);
+        for (p, w) in self.poses.iter().zip(&w) {
+            mx += w * p.x;
+            my += w * p.y;
+            s += w * p.yaw.sin();
+            c += w * p.yaw.cos();
+        }
+        let (mx, my) = (mx / total, my / total);
+        let var = self
+            .poses
+            .iter()
+            .zip(&w)
+            .map(|(p, w)| w * ((p.x - mx).powi(2) + (p.y - my).powi(2)))
+            .sum::<f64>()
+            / total;
+        // Circular standard deviation √(−2 ln R) of the yaw.
+        let r = (s * s + c * c).sqrt() / total;
+        (var.sqrt(), (-2.0 * r.clamp(1e-12, 1.0).ln()).sqrt())
+    }
+
     /// What the user should know after a run.
     pub fn warnings(&self) -> Vec<String> {
         if self.collapses == 0 {

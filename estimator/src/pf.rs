@@ -41,27 +41,57 @@ impl ParticleFilter {
     }
 
     fn update(&mut self, readings: &[Option<Vector3<f64>>]) {
-        let s2 = self.set.config.reading_sigma_ut.powi(2);
-        let this = &*self;
-        let log_ls: Vec<f64> = this
-            .set
-            .poses
-            .par_iter()
-            .with_min_len(64)
-            .map(|pose| {
-                let mut log_l = 0.0;
-                for (i, raw) in readings.iter().enumerate() {
-                    let Some(raw) = raw else { continue };
-                    let (expected, map_sigma) =
-                        field_only(&this.map, pose, this.z0, &this.extrinsics[i]);
-                    let r = this.calibration[i].apply(raw) - expected;
-                    log_l -= 0.5 * r.norm_squared() / (s2 + map_sigma * map_sigma);
-                }
-                log_l
-            })
-            .collect();
+        let log_ls = log_likelihoods(
+            &self.set.poses,
+            &Placement {
+                map: &self.map,
+                extrinsics: &self.extrinsics,
+                z0: self.z0,
+            },
+            &self.calibration,
+            readings,
+            self.set.config.reading_sigma_ut,
+        );
         self.set.reweight(&log_ls);
     }
+}
+
+/// Where readings are predicted: the map, the sensors' mountings and the base's height.
+pub struct Placement<'a> {
+    pub map: &'a GridMap,
+    pub extrinsics: &'a [Mounting],
+    pub z0: f64,
+}
+
+/// Each pose's log-likelihood of one frame's readings, each calibrated by its
+/// sensor's θ, against the map at the pose's sensor poses, with σ² =
+/// `reading_sigma_ut`² + the map's σ² there. The Gaussian's normaliser
+/// (−3/2 ln σ² per reading) is kept: σ differs between particles (a GP map is
+/// surer near its survey; off the map σ is huge), and without it a particle where
+/// the map knows nothing would fit every reading best.
+pub fn log_likelihoods(
+    poses: &[Planar],
+    at: &Placement,
+    calibration: &[Calibration],
+    readings: &[Option<Vector3<f64>>],
+    reading_sigma_ut: f64,
+) -> Vec<f64> {
+    let s2 = reading_sigma_ut.powi(2);
+    poses
+        .par_iter()
+        .with_min_len(64)
+        .map(|pose| {
+            let mut log_l = 0.0;
+            for (i, raw) in readings.iter().enumerate() {
+                let Some(raw) = raw else { continue };
+                let (expected, map_sigma) = field_only(at.map, pose, at.z0, &at.extrinsics[i]);
+                let r = calibration[i].apply(raw) - expected;
+                let var = s2 + map_sigma * map_sigma;
+                log_l -= 0.5 * r.norm_squared() / var + 1.5 * var.ln();
+            }
+            log_l
+        })
+        .collect()
 }
 
 impl Localizer for ParticleFilter {
@@ -84,6 +114,7 @@ impl Localizer for ParticleFilter {
             calibration: self.calibration.clone(),
             residual_ut: 0.0,
             degeneracy: None,
+            health: None,
         }
     }
 }

@@ -175,6 +175,7 @@ impl Localizer for Rbpf {
             calibration: self.calibration.clone(),
             residual_ut: 0.0,
             degeneracy: None,
+            health: None,
         }
     }
 }

@@ -28,115 +28,36 @@
 //!   uncalibrated metres do not bias θ for ever.
 //! - Residuals are weighted by the map's own σ where it has one (a GP map), with a
 //!   Huber loss; the RLS down-weights samples where the map is unsure.
+//! - The reading scale σ_r is learnt from the residuals while tracking, starting
+//!   from `residual_sigma_ut` ([`health`]).
+//! - Each frame's window is tested against the map with the long-run θ
+//!   ([`health`]): the calibration (RLS) learns only from frames that pass
+//!   (`tracking`); a whole window that fails badly is `lost`, and a particle set
+//!   relocalizes from readings and odometry ([`recovery`]) while the estimate
+//!   follows odometry and θ stays frozen. (The paper resets the pose to ground
+//!   truth instead; magsim never does.)
 
 use nalgebra::{Matrix3, SVector, Vector3};
+
+mod config;
+mod health;
+mod recovery;
+#[cfg(test)]
+mod tests;
+
+pub use config::{RoslacConfig, DEGENERATE_GRADIENT_UT_PER_M};
+pub use health::{HealthConfig, TrackState};
+pub use recovery::RecoveryConfig;
 
 use magsim_msgs::calibration::{regressor, Calibration, M12};
 
 use crate::localizer::{rot_z, Degeneracy, Estimate, Localizer, Planar};
 use crate::map::GridMap;
 use crate::observability::PoseInformation;
-use crate::sensor_model::{predict, SensorPrediction};
-
-/// The default degeneracy threshold on a floor direction's RMS field gradient,
-/// µT/m: below it, a residual bias of a few tenths of a µT (map error, calibration
-/// error) moves the estimate by tens of centimetres or more.
-pub const DEGENERATE_GRADIENT_UT_PER_M: f64 = 1.0;
-
-/// RoSLAC settings.
-#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct RoslacConfig {
-    /// Sequence length l in odometry distance, m. Default 0.5 (the paper's).
-    pub window_m: f64,
-    /// The sequence also stops where odometry has turned by more than this, rad.
-    /// Default 0.3. Skid-steer odometry misjudges yaw in turns by a few per cent,
-    /// which over a long turn in place rotates the window's older readings by
-    /// degrees, i.e. µT of error against a 48 µT field. (The paper bounds the window
-    /// by distance only; on the warehouse this bound takes the worst error in turns
-    /// from 0.47 to 0.17 m and the ATE from 0.038 to 0.029 m, e_θ 0.80 → 0.86 µT.)
-    pub window_rad: f64,
-    /// Frames of the window used (evenly subsampled). Default 12.
-    pub window_samples: usize,
-    /// Frames kept at most in the window (a robot turning in place makes no
-    /// distance). Default 150.
-    pub max_window_frames: usize,
-    /// Outer alternations of calibration and pose. Default 2.
-    pub alternations: usize,
-    /// Gradient steps per alternation. Default 3.
-    pub sgd_iterations: usize,
-    /// Learning rate of the preconditioned descent (1 solves a well-conditioned
-    /// window in one step). Default 0.5.
-    pub learning_rate: f64,
-    /// L2 weight λ on C − I, relative to the window's data. Default 1e-3.
-    pub l2: f64,
-    /// Gauss-Newton iterations per alternation. Default 2.
-    pub gn_iterations: usize,
-    /// Reading residual σ for the pose cost (noise plus map error), µT. Default 0.5.
-    pub residual_sigma_ut: f64,
-    /// Prior σ on the odometry prediction per frame, m and rad. Defaults 0.01, 0.003.
-    pub prior_xy_m: f64,
-    pub prior_yaw_rad: f64,
-    /// Information of the RLS prior θ = (I, 0), per parameter. Default 1.
-    pub rls_prior: f64,
-    /// Huber threshold on the normalised residual. Default 2.
-    pub huber_k: f64,
-    /// RLS forgetting factor per frame. Default 0.9998: a memory of about 5000
-    /// frames (50 s, 50 m). The paper keeps every frame (λ = 1) since θ is constant,
-    /// but the first metres are estimated with an uncalibrated array and their
-    /// biased contributions would then stay for ever; on the warehouse forgetting
-    /// them halves e_θ (10-minute run, random distortions: 1.69 → 0.93 µT).
-    pub rls_forgetting: f64,
-    /// A floor direction whose RMS field gradient over the window is below this is
-    /// degenerate, µT/m. Default 1.0. Its readings are left out of the pose update
-    /// (odometry carries the pose along it), and the RLS does not forget in such
-    /// frames, so directions of θ a flat stretch does not excite keep what was
-    /// learnt before it. 0 turns the handling off.
-    pub degenerate_gradient_ut_per_m: f64,
-}
-
-impl RoslacConfig {
-    /// Settings from a TOML file with any of the fields (the rest keep their
-    /// defaults; an unknown key is an error naming the file and line).
-    pub fn from_file(path: &std::path::Path) -> crate::Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| crate::Error::Io {
-            path: path.into(),
-            source,
-        })?;
-        toml::from_str(&text).map_err(|e| {
-            let line = e
-                .span()
-                .map(|s| format!(":{}", magsim_msgs::error::line_of(&text, s.start)))
-                .unwrap_or_default();
-            crate::Error::Invalid {
-                what: format!("{}{line}: {}", path.display(), e.message()),
-            }
-        })
-    }
-}
-
-impl Default for RoslacConfig {
-    fn default() -> Self {
-        Self {
-            window_m: 0.5,
-            window_rad: 0.3,
-            window_samples: 12,
-            max_window_frames: 150,
-            alternations: 2,
-            sgd_iterations: 3,
-            learning_rate: 0.5,
-            l2: 1e-3,
-            gn_iterations: 2,
-            residual_sigma_ut: 0.5,
-            prior_xy_m: 0.01,
-            prior_yaw_rad: 0.003,
-            rls_prior: 1.0,
-            huber_k: 2.0,
-            rls_forgetting: 0.9998,
-            degenerate_gradient_ut_per_m: DEGENERATE_GRADIENT_UT_PER_M,
-        }
-    }
-}
+use crate::pf::Placement;
+use crate::sensor_model::{field_only, predict, SensorPrediction};
+use health::{Health, WindowFit};
+use recovery::{Relocalizer, Search};
 
 /// Gradient of ½ Σ ‖C B_raw + b − g‖² / n with respect to C and b (Eq. 17 without
 /// the regularisation).
@@ -189,6 +110,18 @@ pub struct Roslac {
     rls_a: Vec<M12>,
     rls_c: Vec<magsim_msgs::calibration::V12>,
     rls: Vec<Calibration>,
+    health: Health,
+    /// The search while lost.
+    search: Option<Relocalizer>,
+    /// The last tracking frame's pose and odometry (the start pose and the first
+    /// odometry before any): the odometry-propagated pose a search starts from.
+    good: Option<(Planar, Planar)>,
+    /// Travel since the last hand-over from a search, m (`None` before any), and
+    /// that search's doubling.
+    since_handover: Option<(f64, u32)>,
+    /// Hand-overs so far.
+    pub relocalizations: u64,
+    seed: u64,
 }
 
 impl Roslac {
@@ -214,8 +147,20 @@ impl Roslac {
             rls_a: vec![M12::identity() * prior; n],
             rls_c: vec![theta0 * prior; n],
             rls: vec![Calibration::identity(); n],
+            health: Health::new(config.health.clone(), config.residual_sigma_ut),
+            search: None,
+            good: None,
+            since_handover: None,
+            relocalizations: 0,
+            seed: 0,
             config,
         }
+    }
+
+    /// The seed of the relocalization's particles.
+    pub fn with_seed(mut self, seed: u64) -> Self {
+        self.seed = seed;
+        self
     }
 
     /// Gather the window: frames within `window_m` of odometry, subsampled.
@@ -288,7 +233,8 @@ impl Roslac {
         calib: &[Calibration],
     ) -> (Planar, f64, Degeneracy) {
         let mut x = pose;
-        let s2 = self.config.residual_sigma_ut.powi(2);
+        let sigma_r = self.health.sigma_r_ut();
+        let s2 = sigma_r * sigma_r;
         let prior = SVector::<f64, 3>::new(
             self.config.prior_xy_m.powi(-2),
             self.config.prior_xy_m.powi(-2),
@@ -325,11 +271,7 @@ impl Roslac {
             mean_residual = if count > 0.0 { sum_r / count } else { 0.0 };
             // Degenerate floor directions: drop the readings' say in them, so the
             // odometry prior alone carries the pose there.
-            degeneracy = Degeneracy::of(
-                &info,
-                self.config.degenerate_gradient_ut_per_m,
-                self.config.residual_sigma_ut,
-            );
+            degeneracy = Degeneracy::of(&info, self.config.degenerate_gradient_ut_per_m, sigma_r);
             let mut keep = Matrix3::identity();
             for k in 0..degeneracy.suppressed as usize {
                 let u = degeneracy.conditioning.directions.column(k);
@@ -358,6 +300,93 @@ impl Roslac {
         (x, mean_residual, degeneracy)
     }
 
+    /// The window's residuals at `pose` with the long-run (RLS) θ, for the
+    /// consistency test. Each residual's expected variance includes what the RLS
+    /// itself does not know of θ: σ_r² h A⁻¹ hᵀ (A the RLS information, in units
+    /// of σ_r⁻²), so an uncalibrated start, whose θ is still the prior, is not
+    /// taken for a lost one.
+    fn window_fit(&self, pose: &Planar, window: &[Vec<Sample>]) -> WindowFit {
+        let (mut r2, mut sig) = (Vec::new(), Vec::new());
+        let s2 = self.health.sigma_r_ut().powi(2);
+        for ((samples, theta), a) in window.iter().zip(&self.rls).zip(&self.rls_a) {
+            let Some(cov) = a.cholesky().map(|c| c.inverse()) else {
+                continue;
+            };
+            for s in samples {
+                let (expected, map_sigma) =
+                    field_only(&self.map, pose, self.z0, &(s.r_in_base, s.p_in_base));
+                if map_sigma >= crate::map::OFF_MAP_SIGMA_UT {
+                    continue; // off the map a reading tests nothing
+                }
+                let h = regressor(&s.raw_ut);
+                let theta_var = s2 * (h * cov * h.transpose()).trace() / 3.0;
+                r2.push((theta.apply(&s.raw_ut) - expected).norm_squared());
+                sig.push((map_sigma * map_sigma + theta_var).sqrt());
+            }
+        }
+        WindowFit::of(&r2, &sig, self.health.sigma_r_ut())
+    }
+
+    /// The pose a search starts from: the last tracking pose moved by odometry since.
+    fn propagated(&self, odom: &Planar) -> Planar {
+        match self.good {
+            Some((pose, at)) => pose.compose(&at.between(odom)),
+            None => self.pose,
+        }
+    }
+
+    /// Begin a search around the odometry-propagated pose, wider if the last
+    /// hand-over was recent.
+    fn start_search(&mut self, odom: Planar, attempt: u32) {
+        let mut search = Relocalizer::start(
+            &self.config.recovery,
+            self.propagated(&odom),
+            attempt,
+            self.seed,
+        );
+        search.follow(odom);
+        self.search = Some(search);
+    }
+
+    /// A frame while lost: the pose follows odometry, θ stays frozen, the search
+    /// runs; on success RoSLAC takes over from the found pose.
+    fn search_step(&mut self, odom: Planar, prediction: Planar, readings: &[Option<Vector3<f64>>]) {
+        self.pose = prediction;
+        let converge = (self.config.window_m / 2.0, self.config.window_rad / 2.0);
+        let Some(search) = self.search.as_mut() else {
+            return;
+        };
+        let at = Placement {
+            map: &self.map,
+            extrinsics: &self.extrinsics,
+            z0: self.z0,
+        };
+        let sigma_r = self.health.sigma_r_ut();
+        match search.step(
+            &self.config.recovery,
+            odom,
+            readings,
+            &at,
+            &self.rls,
+            sigma_r,
+            converge,
+        ) {
+            Search::Searching => {}
+            Search::Found(pose) => {
+                self.since_handover = Some((0.0, search.attempt));
+                self.search = None;
+                self.pose = pose;
+                self.good = Some((pose, odom));
+                self.health.reset();
+                self.relocalizations += 1;
+            }
+            Search::GaveUp => {
+                let attempt = search.attempt + 1;
+                self.start_search(odom, attempt);
+            }
+        }
+    }
+
     /// Eq. 22–25: add the current frame to each sensor's least squares at the
     /// optimized pose.
     fn post_filter(&mut self, readings: &[Option<Vector3<f64>>], degenerate: bool) {
@@ -375,7 +404,7 @@ impl Roslac {
                 ..
             } = self.predict(&pose, &s);
             // Samples where the map is unsure teach the calibration little.
-            let s2 = self.config.residual_sigma_ut.powi(2);
+            let s2 = self.health.sigma_r_ut().powi(2);
             let weight = s2 / (s2 + map_sigma * map_sigma);
             let hm = regressor(&raw); // Eq. 7
                                       // In a flat stretch the readings excite only some directions of θ;
@@ -399,12 +428,28 @@ impl Localizer for Roslac {
         "roslac"
     }
 
+    fn warnings(&self) -> Vec<String> {
+        let mut w = Vec::new();
+        if self.relocalizations > 0 {
+            w.push(format!(
+                "RoSLAC lost track and relocalized {} time(s) (see `state` in /estimate/diagnostics)",
+                self.relocalizations
+            ));
+        }
+        if self.search.is_some() {
+            w.push("RoSLAC was lost at the end of the run (its last poses follow odometry)".into());
+        }
+        w
+    }
+
     fn step(&mut self, odom: Planar, readings_ut: &[Option<Vector3<f64>>]) -> Estimate {
         // 1. Predict with the odometry increment.
         let increment = self.last_odom.map(|o| o.between(&odom)).unwrap_or_default();
-        self.travelled_m += (increment.x.powi(2) + increment.y.powi(2)).sqrt();
+        let moved_m = (increment.x.powi(2) + increment.y.powi(2)).sqrt();
+        self.travelled_m += moved_m;
         self.last_odom = Some(odom);
         let prediction = self.pose.compose(&increment);
+        self.good.get_or_insert((self.pose, odom));
         self.history.push_back(Past {
             odom,
             readings: readings_ut.to_vec(),
@@ -412,6 +457,13 @@ impl Localizer for Roslac {
         });
         while self.history.len() > self.config.max_window_frames {
             self.history.pop_front();
+        }
+        if let Some((since, _)) = self.since_handover.as_mut() {
+            *since += moved_m;
+        }
+        if self.search.is_some() {
+            self.search_step(odom, prediction, readings_ut);
+            return self.estimate(0.0, None);
         }
         // 2. Sequence accumulation (Eq. 12–14).
         let window = self.window(&odom);
@@ -432,120 +484,46 @@ impl Localizer for Roslac {
             degeneracy = d;
         }
         self.pose = pose;
-        // 4. RLS post-filter (Eq. 22–25).
-        self.post_filter(readings_ut, degeneracy.degenerate());
-        Estimate {
-            pose: self.pose,
-            calibration: self.rls.clone(),
-            residual_ut: residual,
-            degeneracy: Some(degeneracy),
+        // The consistency test gates the calibration and detects a loss.
+        let fit = self.window_fit(&pose, &window);
+        match self.health.update(fit, moved_m, self.config.window_m) {
+            // 4. RLS post-filter (Eq. 22–25), only from a consistent window.
+            TrackState::Tracking => {
+                self.post_filter(readings_ut, degeneracy.degenerate());
+                self.good = Some((self.pose, odom));
+            }
+            TrackState::Degraded => {}
+            TrackState::Lost => {
+                let attempt = match self.since_handover {
+                    Some((since, attempt)) if since < self.config.recovery.attempt_memory_m => {
+                        attempt + 1
+                    }
+                    _ => 0,
+                };
+                self.start_search(odom, attempt);
+                self.pose = self.propagated(&odom);
+            }
         }
+        self.estimate(residual, Some(degeneracy))
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn calibration_gradient_matches_finite_differences() {
-        let raw = [
-            Vector3::new(20.0, -3.0, -40.0),
-            Vector3::new(15.0, 6.0, -46.0),
-            Vector3::new(25.0, 1.0, -38.0),
-        ];
-        let targets = [
-            Vector3::new(22.0, -1.0, -41.0),
-            Vector3::new(16.0, 8.0, -47.0),
-            Vector3::new(27.0, 2.0, -40.0),
-        ];
-        let theta = Calibration {
-            c: Matrix3::new(1.05, 0.02, 0.0, -0.01, 0.97, 0.03, 0.0, 0.01, 1.02),
-            b_ut: Vector3::new(1.0, -2.0, 0.5),
-        };
-        let cost = |t: &Calibration| {
-            raw.iter()
-                .zip(&targets)
-                .map(|(b, g)| (t.apply(b) - g).norm_squared())
-                .sum::<f64>()
-                / 2.0
-                / 3.0
-        };
-        let (gc, gb) = calibration_gradient(&theta, &raw, &targets);
-        let grad: Vec<f64> = (0..9)
-            .map(|k| gc[(k / 3, k % 3)])
-            .chain(gb.iter().copied())
-            .collect();
-        for k in 0..12 {
-            let mut tp = theta.theta();
-            let mut tm = theta.theta();
-            tp[k] += 1e-6;
-            tm[k] -= 1e-6;
-            let fd =
-                (cost(&Calibration::from_theta(&tp)) - cost(&Calibration::from_theta(&tm))) / 2e-6;
-            assert!(
-                (grad[k] - fd).abs() < 1e-5 * (1.0 + fd.abs()),
-                "θ{k}: {} vs {fd}",
-                grad[k]
-            );
+impl Roslac {
+    fn estimate(&self, residual_ut: f64, degeneracy: Option<Degeneracy>) -> Estimate {
+        Estimate {
+            pose: self.pose,
+            calibration: self.rls.clone(),
+            residual_ut,
+            degeneracy,
+            health: Some(crate::localizer::Health {
+                state: if self.search.is_some() {
+                    TrackState::Lost
+                } else {
+                    self.health.state()
+                },
+                consistency: self.health.last.q,
+                sigma_r_ut: self.health.sigma_r_ut(),
+            }),
         }
-    }
-
-    #[test]
-    fn degenerate_directions_are_left_to_odometry() {
-        // B varies fast along x (5 µT/m) and slowly along y (0.3 µT/m); the
-        // readings carry a 0.5 µT bias in y that no pose explains.
-        let map = GridMap::sample([0.0, 0.0], 0.1, 80, 80, vec![0.1, 0.2, 0.3], "ramp", |p| {
-            [5.0 * p[0], 0.3 * p[1], -44.0]
-        });
-        let extrinsics: Vec<(Matrix3<f64>, Vector3<f64>)> = (0..4)
-            .map(|k| {
-                let a = k as f64 * std::f64::consts::FRAC_PI_2;
-                (
-                    Matrix3::identity(),
-                    Vector3::new(0.2 * a.cos(), 0.2 * a.sin(), 0.08),
-                )
-            })
-            .collect();
-        let truth = Planar::new(4.0, 4.0, 0.0);
-        let prediction = Planar::new(4.03, 4.03, 0.0);
-        let solve = |threshold: f64| {
-            let config = RoslacConfig {
-                degenerate_gradient_ut_per_m: threshold,
-                ..Default::default()
-            };
-            let roslac = Roslac::new(config, map.clone(), extrinsics.clone(), prediction, 0.12);
-            let window: Vec<Vec<Sample>> = extrinsics
-                .iter()
-                .map(|(r, p)| {
-                    let mut s = Sample {
-                        r_in_base: *r,
-                        p_in_base: *p,
-                        raw_ut: Vector3::zeros(),
-                    };
-                    s.raw_ut = roslac.predict(&truth, &s).field_ut + Vector3::new(0.0, 0.5, 0.0);
-                    vec![s; 12]
-                })
-                .collect();
-            let calib = vec![Calibration::identity(); extrinsics.len()];
-            roslac.gauss_newton(prediction, &prediction, &window, &calib)
-        };
-        let (with, _, d) = solve(1.0);
-        assert!(d.degenerate() && d.suppressed == 1, "{d:?}");
-        // y is exactly odometry's; x is pulled from the prediction towards the
-        // truth (against the odometry prior).
-        assert!((with.y - prediction.y).abs() < 1e-12, "y {}", with.y);
-        assert!(
-            (with.x - truth.x).abs() < (prediction.x - truth.x).abs() - 0.005,
-            "x {}",
-            with.x
-        );
-        let (without, _, d) = solve(0.0);
-        assert!(!d.degenerate());
-        // Without the handling the bias drags y along the weak gradient: by over a
-        // millimetre in one frame against the 1 cm odometry prior, i.e. a drift of
-        // more than 0.1 m/s at 100 Hz, since each frame's prior is the last
-        // estimate moved by odometry.
-        assert!((without.y - prediction.y).abs() > 0.001, "y {}", without.y);
     }
 }

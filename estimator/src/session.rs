@@ -182,13 +182,10 @@ pub fn estimate(
     let coverage = coverage(&input, &map, &start)?;
     let extrinsics = input.extrinsics();
     let mut localizer: Box<dyn Localizer> = match config.method {
-        Method::Roslac => Box::new(crate::roslac::Roslac::new(
-            config.roslac.clone(),
-            map,
-            extrinsics,
-            start,
-            z0,
-        )),
+        Method::Roslac => Box::new(
+            crate::roslac::Roslac::new(config.roslac.clone(), map, extrinsics, start, z0)
+                .with_seed(config.seed),
+        ),
         Method::Pf => Box::new(crate::pf::ParticleFilter::new(
             ParticleConfig {
                 seed: config.seed,

@@ -355,6 +355,13 @@ pub struct EstimatorDiagnostics {
     pub suppressed_directions: u8,
     /// Some floor direction is degenerate (gradient below the method's threshold).
     pub degenerate: bool,
+    /// `tracking`, `degraded` or `lost` (empty if the method does not report it).
+    pub state: String,
+    /// The window's mean normalised squared residual against the map (1 when the
+    /// readings are as consistent as the method's σ says; NaN if not reported).
+    pub consistency: f64,
+    /// The reading scale the method weighs residuals with, µT (NaN if not reported).
+    pub residual_sigma_ut: f64,
 }
 
 /// `nav_msgs/msg/MapMetaData`.

@@ -111,7 +111,7 @@ pub const MAGNETOMETER_CALIBRATION: Schema = Schema {
 pub const ESTIMATOR_DIAGNOSTICS: Schema = Schema {
     name: "magsim_msgs/msg/EstimatorDiagnostics",
     text: concat!(
-        "std_msgs/Header header\nstring method\nfloat64 frame_ms\nfloat64 residual_ut\nuint32 skipped_readings\nfloat64[2] gradient_ut_per_m\nfloat64[2] weakest_direction\nfloat64[2] information_per_m2\nfloat64 yaw_gradient_ut_per_rad\nuint8 suppressed_directions\nbool degenerate\n",
+        "std_msgs/Header header\nstring method\nfloat64 frame_ms\nfloat64 residual_ut\nuint32 skipped_readings\nfloat64[2] gradient_ut_per_m\nfloat64[2] weakest_direction\nfloat64[2] information_per_m2\nfloat64 yaw_gradient_ut_per_rad\nuint8 suppressed_directions\nbool degenerate\nstring state\nfloat64 consistency\nfloat64 residual_sigma_ut\n",
         header_deps!()
     ),
 };

@@ -1,0 +1,112 @@
+//! RoSLAC's settings, each with why its default is what it is.
+
+use super::{HealthConfig, RecoveryConfig};
+
+/// The default degeneracy threshold on a floor direction's RMS field gradient,
+/// µT/m: below it, a residual bias of a few tenths of a µT (map error, calibration
+/// error) moves the estimate by tens of centimetres or more.
+pub const DEGENERATE_GRADIENT_UT_PER_M: f64 = 1.0;
+
+/// RoSLAC settings.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RoslacConfig {
+    /// Sequence length l in odometry distance, m. Default 0.5 (the paper's).
+    pub window_m: f64,
+    /// The sequence also stops where odometry has turned by more than this, rad.
+    /// Default 0.3. Skid-steer odometry misjudges yaw in turns by a few per cent,
+    /// which over a long turn in place rotates the window's older readings by
+    /// degrees, i.e. µT of error against a 48 µT field. (The paper bounds the window
+    /// by distance only; on the warehouse this bound takes the worst error in turns
+    /// from 0.47 to 0.17 m and the ATE from 0.038 to 0.029 m, e_θ 0.80 → 0.86 µT.)
+    pub window_rad: f64,
+    /// Frames of the window used (evenly subsampled). Default 12.
+    pub window_samples: usize,
+    /// Frames kept at most in the window (a robot turning in place makes no
+    /// distance). Default 150.
+    pub max_window_frames: usize,
+    /// Outer alternations of calibration and pose. Default 2.
+    pub alternations: usize,
+    /// Gradient steps per alternation. Default 3.
+    pub sgd_iterations: usize,
+    /// Learning rate of the preconditioned descent (1 solves a well-conditioned
+    /// window in one step). Default 0.5.
+    pub learning_rate: f64,
+    /// L2 weight λ on C − I, relative to the window's data. Default 1e-3.
+    pub l2: f64,
+    /// Gauss-Newton iterations per alternation. Default 2.
+    pub gn_iterations: usize,
+    /// Prior of the reading scale σ_r (sensor noise, calibration error and map
+    /// error beyond the map's own σ), µT, used until the residuals have taught it
+    /// (see [`health`]). Default 0.5: a few times a typical magnetometer's noise,
+    /// since an uncalibrated start also misfits.
+    pub residual_sigma_ut: f64,
+    /// Prior σ on the odometry prediction per frame, m and rad. Defaults 0.01, 0.003.
+    pub prior_xy_m: f64,
+    pub prior_yaw_rad: f64,
+    /// Information of the RLS prior θ = (I, 0), per parameter. Default 1.
+    pub rls_prior: f64,
+    /// Huber threshold on the normalised residual. Default 2.
+    pub huber_k: f64,
+    /// RLS forgetting factor per frame. Default 0.9998: a memory of about 5000
+    /// frames (50 s, 50 m). The paper keeps every frame (λ = 1) since θ is constant,
+    /// but the first metres are estimated with an uncalibrated array and their
+    /// biased contributions would then stay for ever; on the warehouse forgetting
+    /// them halves e_θ (10-minute run, random distortions: 1.69 → 0.93 µT).
+    pub rls_forgetting: f64,
+    /// A floor direction whose RMS field gradient over the window is below this is
+    /// degenerate, µT/m. Default 1.0. Its readings are left out of the pose update
+    /// (odometry carries the pose along it), and the RLS does not forget in such
+    /// frames, so directions of θ a flat stretch does not excite keep what was
+    /// learnt before it. 0 turns the handling off.
+    pub degenerate_gradient_ut_per_m: f64,
+    /// The consistency test ([`HealthConfig`]).
+    pub health: HealthConfig,
+    /// The relocalization when lost ([`RecoveryConfig`]).
+    pub recovery: RecoveryConfig,
+}
+
+impl RoslacConfig {
+    /// Settings from a TOML file with any of the fields (the rest keep their
+    /// defaults; an unknown key is an error naming the file and line).
+    pub fn from_file(path: &std::path::Path) -> crate::Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|source| crate::Error::Io {
+            path: path.into(),
+            source,
+        })?;
+        toml::from_str(&text).map_err(|e| {
+            let line = e
+                .span()
+                .map(|s| format!(":{}", magsim_msgs::error::line_of(&text, s.start)))
+                .unwrap_or_default();
+            crate::Error::Invalid {
+                what: format!("{}{line}: {}", path.display(), e.message()),
+            }
+        })
+    }
+}
+
+impl Default for RoslacConfig {
+    fn default() -> Self {
+        Self {
+            window_m: 0.5,
+            window_rad: 0.3,
+            window_samples: 12,
+            max_window_frames: 150,
+            alternations: 2,
+            sgd_iterations: 3,
+            learning_rate: 0.5,
+            l2: 1e-3,
+            gn_iterations: 2,
+            residual_sigma_ut: 0.5,
+            prior_xy_m: 0.01,
+            prior_yaw_rad: 0.003,
+            rls_prior: 1.0,
+            huber_k: 2.0,
+            rls_forgetting: 0.9998,
+            degenerate_gradient_ut_per_m: DEGENERATE_GRADIENT_UT_PER_M,
+            health: HealthConfig::default(),
+            recovery: RecoveryConfig::default(),
+        }
+    }
+}

@@ -1,0 +1,253 @@
+//! Whether RoSLAC still explains its readings: a consistency test of the window
+//! against the map, a residual scale learnt from the readings, and the state
+//! (`tracking`, `degraded`, `lost`) it implies.
+//!
+//! The test uses the *long-run* calibration (the RLS θ), not the window's own
+//! descended θ: twelve parameters per sensor fitted to a window of a dozen
+//! readings absorb much of a wrong pose's misfit, whereas the long-run θ, learnt
+//! on the metres before, does not. Per window sample k of sensor i,
+//!
+//!   z_k² = ‖θ_i(raw_k) − B_map(x̂ ∘ p_k)‖² / (3 (σ_r² + σ_map,k²)),
+//!
+//! and the frame's consistency is q = mean z_k²: 1 when the residuals are what the
+//! reading scale σ_r and the map's own σ predict.
+//!
+//! σ_map,k there also carries the long-run θ's own uncertainty (from the RLS
+//! information), so an uncalibrated start is not taken for a lost one.
+//!
+//! σ_r, the scale of everything those σ do not cover (sensor noise, calibration
+//! bias, map error beyond its σ), is learnt online: an average over
+//! `scale_memory_m` of travel of each frame's median excess residual variance.
+//! It starts from the configured prior (`RoslacConfig::residual_sigma_ut`) and is
+//! learnt from tracking and degraded frames, never from a frame beyond `lost_q`,
+//! so a persistent small misfit raises it (and the calibration learns again)
+//! while a divergence cannot teach the test to accept itself.
+
+use serde::{Deserialize, Serialize};
+
+/// Where the estimator stands.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TrackState {
+    /// The window is consistent with the map at the estimate.
+    #[default]
+    Tracking,
+    /// The window's residuals are larger than the map and σ_r explain: the pose
+    /// is still estimated, the calibration is not updated.
+    Degraded,
+    /// Inconsistent over a whole window of travel: the estimate follows
+    /// odometry while a particle set relocalizes.
+    Lost,
+}
+
+impl TrackState {
+    pub fn name(self) -> &'static str {
+        match self {
+            TrackState::Tracking => "tracking",
+            TrackState::Degraded => "degraded",
+            TrackState::Lost => "lost",
+        }
+    }
+}
+
+/// Settings of the consistency test.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct HealthConfig {
+    /// q above this is `degraded`. Default 4: residuals twice the RMS that σ_r
+    /// and the map's σ predict. For a consistent window, q is a mean of a few
+    /// dozen χ²₃/3 terms (sd ≈ √(2 / (3 n)) ≈ 0.15 for n = 30 samples) and its
+    /// samples are correlated along the path, so even with an effective n of a
+    /// handful a q of 4 is far outside chance.
+    pub degraded_q: f64,
+    /// q above this over a whole window of travel is `lost`. Default 16 (residual
+    /// RMS four times the predicted): a window that far off is not a map error of
+    /// the size its σ states.
+    pub lost_q: f64,
+    /// Memory of the learnt residual scale, m of travel. Default 10 (twenty 0.5 m
+    /// windows): long against one window, so a divergence of a few windows does not
+    /// move it much, short against a run, so it follows the floor's map quality.
+    pub scale_memory_m: f64,
+}
+
+impl Default for HealthConfig {
+    fn default() -> Self {
+        Self {
+            degraded_q: 4.0,
+            lost_q: 16.0,
+            scale_memory_m: 10.0,
+        }
+    }
+}
+
+/// Median of a χ² variable with 3 degrees of freedom, divided by 3.
+const MEDIAN_CHI2_3_OVER_3: f64 = 2.365_974 / 3.0;
+
+/// One window's residual statistics.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct WindowFit {
+    /// q: mean normalised squared residual per component.
+    pub q: f64,
+    /// The median over samples of ‖r‖²/3 − σ_map², µT² (what σ_r² should be).
+    pub excess_var_ut2: f64,
+    pub samples: usize,
+}
+
+impl WindowFit {
+    /// From squared residual norms and the map's σ at each sample, for scale σ_r.
+    pub fn of(residuals2_ut2: &[f64], map_sigma_ut: &[f64], sigma_r_ut: f64) -> Self {
+        let n = residuals2_ut2.len();
+        if n == 0 {
+            return Self::default();
+        }
+        let s2 = sigma_r_ut * sigma_r_ut;
+        let q = residuals2_ut2
+            .iter()
+            .zip(map_sigma_ut)
+            .map(|(r2, s)| r2 / (3.0 * (s2 + s * s)))
+            .sum::<f64>()
+            / n as f64;
+        let mut excess: Vec<f64> = residuals2_ut2
+            .iter()
+            .zip(map_sigma_ut)
+            .map(|(r2, s)| r2 / 3.0 - s * s)
+            .collect();
+        excess.sort_by(f64::total_cmp);
+        Self {
+            q,
+            // The median of χ²₃/3 is 0.789: the median excess, divided by it,
+            // estimates the variance of Gaussian residuals without bias, and is
+            // not pulled by the few samples where the map is badly wrong.
+            excess_var_ut2: excess[n / 2] / MEDIAN_CHI2_3_OVER_3,
+            samples: n,
+        }
+    }
+}
+
+/// The state machine and the learnt residual scale.
+#[derive(Clone, Debug)]
+pub struct Health {
+    pub config: HealthConfig,
+    /// The learnt reading scale σ_r², µT².
+    scale_var_ut2: f64,
+    state: TrackState,
+    /// Travel since q last stayed below `lost_q`, m.
+    inconsistent_m: f64,
+    pub last: WindowFit,
+}
+
+/// σ_r never goes below this, µT: a numerical guard only (a reading scale of 1 nT
+/// is below any magnetometer's noise).
+const MIN_SCALE_UT: f64 = 1e-3;
+
+impl Health {
+    pub fn new(config: HealthConfig, prior_sigma_ut: f64) -> Self {
+        Self {
+            config,
+            scale_var_ut2: prior_sigma_ut.max(MIN_SCALE_UT).powi(2),
+            state: TrackState::Tracking,
+            inconsistent_m: 0.0,
+            last: WindowFit::default(),
+        }
+    }
+
+    /// The reading scale σ_r to weigh residuals with, µT.
+    pub fn sigma_r_ut(&self) -> f64 {
+        self.scale_var_ut2.sqrt()
+    }
+
+    pub fn state(&self) -> TrackState {
+        self.state
+    }
+
+    /// Take a frame's window fit after `moved_m` of travel since the last frame,
+    /// with `window_m` the window's length; returns the new state.
+    pub fn update(&mut self, fit: WindowFit, moved_m: f64, window_m: f64) -> TrackState {
+        self.last = fit;
+        if fit.samples == 0 {
+            return self.state;
+        }
+        if fit.q > self.config.lost_q {
+            self.inconsistent_m += moved_m;
+        } else {
+            self.inconsistent_m = 0.0;
+        }
+        self.state = if self.inconsistent_m >= window_m && self.inconsistent_m > 0.0 {
+            TrackState::Lost
+        } else if fit.q > self.config.degraded_q {
+            TrackState::Degraded
+        } else {
+            TrackState::Tracking
+        };
+        if fit.q <= self.config.lost_q && moved_m > 0.0 {
+            let a = (moved_m / self.config.scale_memory_m).min(1.0);
+            let target = fit.excess_var_ut2.max(MIN_SCALE_UT * MIN_SCALE_UT);
+            self.scale_var_ut2 += a * (target - self.scale_var_ut2);
+        }
+        self.state
+    }
+
+    /// Start again after a relocalization: tracking, the scale kept.
+    pub fn reset(&mut self) {
+        self.state = TrackState::Tracking;
+        self.inconsistent_m = 0.0;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn consistent_residuals_give_q_one_and_teach_their_scale() {
+        // Residual norms² of 3σ² (σ = 0.3 µT) with a map σ of 0: q is 1.
+        let r2 = vec![3.0 * 0.09; 40];
+        let fit = WindowFit::of(&r2, &[0.0; 40], 0.3);
+        assert!((fit.q - 1.0).abs() < 1e-12, "{fit:?}");
+        assert!((fit.excess_var_ut2 - 0.09 / MEDIAN_CHI2_3_OVER_3).abs() < 1e-12);
+        // Gaussian residuals of σ = 0.3 µT per component: from a prior of 1 µT the
+        // scale moves to within 5 % of 0.3 µT over ten memories (100 m).
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let noise: Normal<f64> = Normal::new(0.0, 0.3).unwrap();
+        let mut h = Health::new(HealthConfig::default(), 1.0);
+        for _ in 0..10_000 {
+            let r2: Vec<f64> = (0..40)
+                .map(|_| (0..3).map(|_| noise.sample(&mut rng).powi(2)).sum::<f64>())
+                .collect();
+            let fit = WindowFit::of(&r2, &[0.0; 40], h.sigma_r_ut());
+            h.update(fit, 0.01, 0.5);
+        }
+        assert!((h.sigma_r_ut() - 0.3).abs() < 0.015, "{}", h.sigma_r_ut());
+        assert_eq!(h.state(), TrackState::Tracking);
+    }
+
+    #[test]
+    fn lost_needs_a_whole_window_of_inconsistency_and_does_not_learn_from_it() {
+        let mut h = Health::new(HealthConfig::default(), 0.5);
+        let bad = WindowFit {
+            q: 50.0,
+            excess_var_ut2: 100.0,
+            samples: 40,
+        };
+        // 0.4 m of bad windows: degraded, not yet lost.
+        for _ in 0..40 {
+            h.update(bad, 0.01, 0.5);
+        }
+        assert_eq!(h.state(), TrackState::Degraded);
+        for _ in 0..15 {
+            h.update(bad, 0.01, 0.5);
+        }
+        assert_eq!(h.state(), TrackState::Lost);
+        // Nothing was learnt from the inconsistent frames.
+        assert!((h.sigma_r_ut() - 0.5).abs() < 1e-12);
+        // One good window ends it.
+        let good = WindowFit {
+            q: 1.0,
+            excess_var_ut2: 0.25,
+            samples: 40,
+        };
+        assert_eq!(h.update(good, 0.01, 0.5), TrackState::Tracking);
+    }
+}
