@@ -137,8 +137,8 @@ fn print_table(
         );
     }
     println!(
-        "  ATE {:.4} m (aligned {:.4} m, max {:.3} m)",
-        score.ate_m, score.ate_aligned_m, score.max_error_m
+        "  ATE {:.4} m (aligned {:.4} m, max {:.3} m; longest stretch beyond 1 m {:.1} s)",
+        score.ate_m, score.ate_aligned_m, score.max_error_m, score.longest_over_1m_s
     );
     if let Some(e) = &score.calib_error_ut_per_sensor {
         let per_sensor: Vec<String> = e.iter().map(|v| format!("{v:.3}")).collect();

@@ -56,6 +56,27 @@ pub struct Score {
     pub resets: u64,
     /// Largest position error, m.
     pub max_error_m: f64,
+    /// The longest stretch of estimate time with a position error above
+    /// [`LOST_ERROR_M`], s (0 if never): how long an estimator stayed lost.
+    pub longest_over_1m_s: f64,
+}
+
+/// A position error above this is "lost" for [`Score::longest_over_1m_s`], m (the
+/// robustness issue's criterion: no run more than 5 s beyond 1 m).
+pub const LOST_ERROR_M: f64 = 1.0;
+
+/// The longest stretch of time (s) over which `errors` (stamp ns, error m, in
+/// time order) stay above `threshold_m`, from the first such stamp to the last.
+pub fn longest_above(errors: &[(u64, f64)], threshold_m: f64) -> f64 {
+    let (mut longest, mut since) = (0.0f64, None);
+    for &(t, e) in errors {
+        match (e > threshold_m, since) {
+            (true, None) => since = Some(t),
+            (true, Some(t0)) => longest = longest.max((t - t0) as f64 * 1e-9),
+            (false, _) => since = None,
+        }
+    }
+    longest
 }
 
 /// What scoring needs of an estimate.
@@ -152,13 +173,16 @@ pub fn score(truth: &Truth, estimate: &EstimateTrack) -> Result<Score> {
     // Truth is interpolated to each estimate's stamp (a recorder's truth and
     // estimate stamps need not coincide); estimates outside its span are counted.
     let mut outside_truth = 0;
+    let mut errors = Vec::new();
     let pairs: Vec<(Vector3<f64>, Vector3<f64>)> = estimate
         .poses
         .iter()
         .filter_map(|(t, e)| {
             let g = truth.pose_at(*t);
             outside_truth += u64::from(g.is_none());
-            Some((e.translation.vector, g?.translation.vector))
+            let (e, g) = (e.translation.vector, g?.translation.vector);
+            errors.push((*t, (e - g).norm()));
+            Some((e, g))
         })
         .collect();
     if pairs.is_empty() {
@@ -172,6 +196,7 @@ pub fn score(truth: &Truth, estimate: &EstimateTrack) -> Result<Score> {
     let (ate_m, ate_aligned_m, max_error_m) = ate(&pairs);
     // e_θ needs both sides: a method that estimates θ, and a log that knows the
     // true θ (a real robot's log with mocap poses has none: its e_θ is null).
+    let longest_over_1m_s = longest_above(&errors, LOST_ERROR_M);
     let errors = match &estimate.calibration {
         Some(c) if !truth.calibration.is_empty() => {
             // A drifting θ (more than one true θ of a sensor over the log) is scored
@@ -209,6 +234,7 @@ pub fn score(truth: &Truth, estimate: &EstimateTrack) -> Result<Score> {
         skipped: estimate.skipped,
         resets: estimate.resets,
         max_error_m,
+        longest_over_1m_s,
     })
 }
 
@@ -317,6 +343,23 @@ pub fn write_tum<'a>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_longest_stretch_beyond_a_threshold_is_timed_from_stamp_to_stamp() {
+        let s = 1_000_000_000u64;
+        let errors = [
+            (0, 0.1),
+            (s, 1.5),
+            (2 * s, 2.0),
+            (3 * s, 0.5), // back: the first stretch lasted 1 s
+            (4 * s, 1.1),
+            (7 * s, 1.2),
+            (9 * s, 3.0), // 5 s, to the end
+        ];
+        assert_eq!(longest_above(&errors, 1.0), 5.0);
+        assert_eq!(longest_above(&errors, 5.0), 0.0);
+        assert_eq!(longest_above(&[], 1.0), 0.0);
+    }
 
     #[test]
     fn alignment_recovers_a_rigid_motion() {

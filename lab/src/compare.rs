@@ -26,6 +26,8 @@ pub struct Row {
     pub ate_m: f64,
     pub calib_error_ut: Option<f64>,
     pub frame_ms_mean: f64,
+    /// The longest stretch with a position error above 1 m, s.
+    pub longest_over_1m_s: f64,
 }
 
 /// The two inputs every method runs on.
@@ -107,6 +109,7 @@ impl<'a> Evaluation<'a> {
             ate_m: score.ate_m,
             calib_error_ut: score.calib_error_ut,
             frame_ms_mean: score.frame_ms_mean,
+            longest_over_1m_s: score.longest_over_1m_s,
         };
         Ok((row, outcome))
     }

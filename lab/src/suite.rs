@@ -109,6 +109,9 @@ pub struct SuiteRow {
     pub input: String,
     pub ate_m: Option<f64>,
     pub calib_error_ut: Option<f64>,
+    /// The longest stretch with a position error above 1 m, s.
+    #[serde(default)]
+    pub longest_over_1m_s: Option<f64>,
     /// Why there is no figure: the estimator refused, a step failed.
     pub error: Option<String>,
 }
@@ -171,6 +174,7 @@ pub fn compare_suite(
                 input: "-".into(),
                 ate_m: None,
                 calib_error_ut: None,
+                longest_over_1m_s: None,
                 error: Some(what),
             };
             let surveyed = match &surveyed {
@@ -243,6 +247,7 @@ fn run_cell(
                     input: r.input,
                     ate_m: Some(r.ate_m),
                     calib_error_ut: r.calib_error_ut,
+                    longest_over_1m_s: Some(r.longest_over_1m_s),
                     error: None,
                 },
                 Err(e) => SuiteRow {
@@ -252,6 +257,7 @@ fn run_cell(
                     input: input.into(),
                     ate_m: None,
                     calib_error_ut: None,
+                    longest_over_1m_s: None,
                     error: Some(e.to_string()),
                 },
             };
@@ -268,36 +274,44 @@ fn row_line(r: &SuiteRow) -> String {
             r.world, r.distortion, r.method, r.input
         ),
         None => format!(
-            "{} {} {} {}: ATE {:.3} m, e_θ {}",
+            "{} {} {} {}: ATE {:.3} m, e_θ {}, longest > 1 m {:.1} s",
             r.world,
             r.distortion,
             r.method,
             r.input,
             r.ate_m.unwrap_or(f64::NAN),
             r.calib_error_ut
-                .map_or("—".into(), |v| format!("{v:.2} µT"))
+                .map_or("—".into(), |v| format!("{v:.2} µT")),
+            r.longest_over_1m_s.unwrap_or(f64::NAN)
         ),
     }
 }
 
+/// A run whose error stays above 1 m for longer than this counts as having
+/// stayed lost, s (the robustness issue's criterion).
+pub const STAYED_LOST_S: f64 = 5.0;
+
 /// The per-row table and a summary per method and input: median and worst ATE and
-/// e_θ over the cells that ran, and how many failed.
+/// e_θ over the cells that ran, how many failed, and how many stayed lost (error
+/// above 1 m for more than [`STAYED_LOST_S`]).
 pub fn tables(rows: &[SuiteRow]) -> String {
     let f = |v: Option<f64>, unit: &str| v.map_or("—".to_string(), |v| format!("{v:.3} {unit}"));
-    let mut out = String::from("| world | distortion | method | input | ATE | e_θ | error |\n| --- | --- | --- | --- | --- | --- | --- |\n");
+    let mut out = String::from("| world | distortion | method | input | ATE | e_θ | longest > 1 m | error |\n| --- | --- | --- | --- | --- | --- | --- | --- |\n");
     for r in rows {
         out += &format!(
-            "| {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} |\n",
             r.world,
             r.distortion,
             r.method,
             r.input,
             f(r.ate_m, "m"),
             f(r.calib_error_ut, "µT"),
+            r.longest_over_1m_s
+                .map_or("—".to_string(), |v| format!("{v:.1} s")),
             r.error.as_deref().unwrap_or("")
         );
     }
-    out += "\n| method | input | cells | failed | median ATE | worst ATE | median e_θ | worst e_θ |\n| --- | --- | --- | --- | --- | --- | --- | --- |\n";
+    out += "\n| method | input | cells | failed | median ATE | worst ATE | median e_θ | worst e_θ | runs > 1 m for > 5 s |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
     for method in Method::ALL {
         for input in INPUTS {
             let mine: Vec<&SuiteRow> = rows
@@ -309,8 +323,12 @@ pub fn tables(rows: &[SuiteRow]) -> String {
             let ate: Vec<f64> = mine.iter().filter_map(|r| r.ate_m).collect();
             let eth: Vec<f64> = mine.iter().filter_map(|r| r.calib_error_ut).collect();
             let (ate, eth) = (Spread::of(&ate), Spread::of(&eth));
+            let stayed_lost = mine
+                .iter()
+                .filter(|r| r.longest_over_1m_s.is_some_and(|s| s > STAYED_LOST_S))
+                .count();
             out += &format!(
-                "| {} | {input} | {} | {} | {} | {} | {} | {} |\n",
+                "| {} | {input} | {} | {} | {} | {} | {} | {} | {stayed_lost} |\n",
                 method.name(),
                 mine.len(),
                 mine.iter().filter(|r| r.error.is_some()).count(),
