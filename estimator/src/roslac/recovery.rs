@@ -10,12 +10,13 @@
 //!   four doublings, since a pose lost again straight after a hand-over was not
 //!   found the first time. A search that has not narrowed after `give_up_m` of
 //!   travel starts over with the doubled spread.
-//! - Particles grow with the searched area, at a fixed density per m², between
-//!   the PF's 3000 and `max_particles`.
-//! - Converged: after at least a window's length of travel, the weighted position
-//!   spread is below half the window length and the yaw spread below half the
-//!   window's turning bound. RoSLAC's Gauss–Newton, started there, has the whole
-//!   window's field to pull the pose in.
+//! - Particles grow with the searched volume (the 2σ disc times the 2σ yaw
+//!   range) at `particles_per_m2_rad`, between the PF's 3000 and `max_particles`:
+//!   a pose must be matched in position and heading at once.
+//! - Converged: after at least [`SEARCH_WINDOWS`] windows of travel, the weighted
+//!   position spread is below half the window length and the yaw spread below half
+//!   the window's turning bound. RoSLAC's Gauss–Newton, started there, has the
+//!   whole window's field to pull the pose in.
 
 use magsim_msgs::Calibration;
 use nalgebra::Vector3;
@@ -24,6 +25,11 @@ use serde::{Deserialize, Serialize};
 use crate::localizer::Planar;
 use crate::particles::{ParticleConfig, ParticleSet};
 use crate::pf::{log_likelihoods, Placement};
+
+/// Windows of travel a search sees before it may hand over: one window's
+/// readings fit many places of a floor (that is how RoSLAC got lost); four
+/// windows of a path with turns fit few.
+pub const SEARCH_WINDOWS: f64 = 4.0;
 
 /// Settings of the relocalization.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -40,9 +46,9 @@ pub struct RecoveryConfig {
     /// A search not narrowed after this much travel starts over, wider, m.
     /// Default 10.
     pub give_up_m: f64,
-    /// Particles per m² of searched area (the 2σ disc), and the most. Defaults
-    /// 250 (one per 6 cm × 6 cm cell, finer than the tenths-of-a-metre scale of an
-    /// indoor field's anomalies) and 20 000.
+    /// Particles per m²·rad of searched volume, and the most. Defaults 2000 (one
+    /// per 7 cm × 7 cm × 6° cell, finer than the tenths-of-a-metre scale of an
+    /// indoor field's anomalies) and 50 000.
     pub particles_per_m2_rad: f64,
     pub max_particles: usize,
 }
@@ -133,9 +139,10 @@ impl Relocalizer {
         self.set.reweight(&log_ls);
         self.set.finish_update(&increment);
         let (sxy, syaw) = self.set.spread();
-        // A set that has not yet seen a window's worth of floor may be narrow by
-        // chance (a few particles took all the weight), not by evidence.
-        if self.travelled_m >= converge.0 * 8.0 && sxy < converge.0 && syaw < converge.1 {
+        // A set that has seen little floor may be narrow by chance (a few
+        // particles took all the weight), not by evidence.
+        let seen_m = 2.0 * converge.0 * SEARCH_WINDOWS;
+        if self.travelled_m >= seen_m && sxy < converge.0 && syaw < converge.1 {
             Search::Found(self.set.estimate)
         } else if self.travelled_m > config.give_up_m {
             Search::GaveUp
