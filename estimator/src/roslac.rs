@@ -122,6 +122,27 @@ pub struct Roslac {
     /// Hand-overs so far.
     pub relocalizations: u64,
     seed: u64,
+    /// The calibration a loss restores and the search runs with: the RLS as it
+    /// was between one and two [`SNAPSHOT_WINDOWS`] spans of tracking travel
+    /// before (the prior until then), since the frames just before a loss were
+    /// already drifting and may have taught θ the wrong pose. `pending` becomes
+    /// `confirmed` after another span of tracking.
+    confirmed: RlsState,
+    pending: RlsState,
+    tracked_since_snapshot_m: f64,
+}
+
+/// Windows of tracking travel between calibration snapshots (see
+/// `Roslac::confirmed`): a loss is declared within a window or two of the drift
+/// that causes it, so a snapshot this old predates it.
+pub const SNAPSHOT_WINDOWS: f64 = 4.0;
+
+/// The RLS post-filter's state.
+#[derive(Clone)]
+struct RlsState {
+    a: Vec<M12>,
+    c: Vec<magsim_msgs::calibration::V12>,
+    theta: Vec<Calibration>,
 }
 
 impl Roslac {
@@ -153,6 +174,17 @@ impl Roslac {
             since_handover: None,
             relocalizations: 0,
             seed: 0,
+            confirmed: RlsState {
+                a: vec![M12::identity() * prior; n],
+                c: vec![theta0 * prior; n],
+                theta: vec![Calibration::identity(); n],
+            },
+            pending: RlsState {
+                a: vec![M12::identity() * prior; n],
+                c: vec![theta0 * prior; n],
+                theta: vec![Calibration::identity(); n],
+            },
+            tracked_since_snapshot_m: 0.0,
             config,
         }
     }
@@ -491,9 +523,24 @@ impl Localizer for Roslac {
             TrackState::Tracking => {
                 self.post_filter(readings_ut, degeneracy.degenerate());
                 self.good = Some((self.pose, odom));
+                self.tracked_since_snapshot_m += moved_m;
+                if self.tracked_since_snapshot_m >= self.config.window_m * SNAPSHOT_WINDOWS {
+                    let now = RlsState {
+                        a: self.rls_a.clone(),
+                        c: self.rls_c.clone(),
+                        theta: self.rls.clone(),
+                    };
+                    self.confirmed = std::mem::replace(&mut self.pending, now);
+                    self.tracked_since_snapshot_m = 0.0;
+                }
             }
             TrackState::Degraded => {}
             TrackState::Lost => {
+                // Back to the calibration from before the drift.
+                let RlsState { a, c, theta } = self.confirmed.clone();
+                (self.rls_a, self.rls_c, self.rls) = (a, c, theta);
+                self.pending = self.confirmed.clone();
+                self.tracked_since_snapshot_m = 0.0;
                 let attempt = match self.since_handover {
                     Some((since, attempt)) if since < self.config.recovery.attempt_memory_m => {
                         attempt + 1

@@ -146,14 +146,12 @@ fn informative_floor() -> (GridMap, impl Fn([f64; 3]) -> Vector3<f64>) {
     (map, field)
 }
 
-/// A four-sensor array driving a 5 m circle at 1 m/s, teleported 2 m after a
-/// minute without odometry knowing: the loss is declared within 5 s and tracking
-/// (error under 0.2 m) regained within 30 s, from readings and odometry alone.
-/// (A start 2 m and 30° off is not recovered yet: in the first second the
-/// calibration, still at its loose prior, absorbs the pose error, and the search
-/// then runs with that biased θ.)
+/// A four-sensor array driving a 5 m circle at 1 m/s, started 2 m and 30° off,
+/// then teleported 2 m after a minute without odometry knowing: each time the loss
+/// is declared within 5 s and tracking (error under 0.2 m) regained within 30 s,
+/// from readings and odometry alone (the kidnapping criterion).
 #[test]
-fn a_kidnap_is_detected_and_recovered() {
+fn a_wrong_start_and_a_kidnap_are_detected_and_recovered() {
     use rand::SeedableRng;
     use rand_distr::{Distribution, Normal};
     let (map, field) = informative_floor();
@@ -182,7 +180,7 @@ fn a_kidnap_is_detected_and_recovered() {
             p
         }
     };
-    let start = truth(0.0);
+    let start = truth(0.0).compose(&Planar::new(1.2, 1.6, 30f64.to_radians()));
     let mut roslac =
         Roslac::new(RoslacConfig::default(), map, extrinsics.clone(), start, z0).with_seed(1);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
@@ -205,8 +203,7 @@ fn a_kidnap_is_detected_and_recovered() {
         let err = ((e.pose.x - x.x).powi(2) + (e.pose.y - x.y).powi(2)).sqrt();
         log.push((t, err, e.health.map(|h| h.state)));
     }
-    {
-        let (from, what) = (kidnap_s, "kidnap");
+    for (from, what) in [(0.0, "wrong start"), (kidnap_s, "kidnap")] {
         let lost_at = log
             .iter()
             .find(|(t, _, s)| *t >= from && *s == Some(TrackState::Lost))
@@ -215,14 +212,17 @@ fn a_kidnap_is_detected_and_recovered() {
             lost_at.is_some_and(|t| t <= 5.0),
             "{what}: lost declared after {lost_at:?} s"
         );
-        // Regained: from some instant within 30 s on, tracking with error < 0.2 m
-        // to the end.
-        let until = f64::INFINITY;
+        // Regained: from some instant within 30 s on, the error stays under 0.2 m
+        // and the state is never `lost` again until the next event (or the end);
+        // the state is `tracking` at that instant (a `degraded` frame later, where
+        // one window's residuals were large, is not a loss).
+        let until = if from == 0.0 { kidnap_s } else { f64::INFINITY };
         let regained = log
             .iter()
             .filter(|(t, ..)| *t >= from && *t < until)
             .rev()
-            .take_while(|(_, err, s)| *err < 0.2 && *s == Some(TrackState::Tracking))
+            .take_while(|(_, err, s)| *err < 0.2 && *s != Some(TrackState::Lost))
+            .filter(|(.., s)| *s == Some(TrackState::Tracking))
             .last()
             .map(|(t, ..)| t - from);
         assert!(
