@@ -46,6 +46,13 @@ pub enum Command {
     World(WorldArgs),
     /// Field statistics of a log: its first magnetometer's raw readings along the route.
     Stats(StatsArgs),
+    /// Write a log in magsim's contract from another format (CSV tables).
+    Import(ImportArgs),
+    /// Write a log's readings, poses, odometry and mounting in another format (CSV).
+    Export(ExportArgs),
+    /// What is in a log: topics, types, rates, stamp offsets, gaps, tf tree, and a
+    /// suggested input profile (TOML on standard output).
+    Inspect(InspectArgs),
 }
 
 #[derive(Args, Debug)]
@@ -141,6 +148,10 @@ pub struct EstimateArgs {
     /// form one frame, ms (default: half the reading period, from the stamps).
     #[arg(long = "frame-tolerance-ms")]
     pub frame_tolerance_ms: Option<f64>,
+    /// Input profile (TOML): topics, frames, units of a log not in magsim's contract
+    /// (`magsim inspect` suggests one).
+    #[arg(long)]
+    pub profile: Option<PathBuf>,
     /// Output estimate log (.mcap).
     #[arg(long)]
     pub out: PathBuf,
@@ -172,6 +183,10 @@ pub struct ScoreArgs {
     /// estimate without calibration).
     #[arg(long = "max-calib-ut")]
     pub max_calib_ut: Option<f64>,
+    /// Input profile (TOML) naming the log's ground-truth topic (`magsim inspect`
+    /// suggests one).
+    #[arg(long)]
+    pub profile: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -414,6 +429,74 @@ pub struct StatsArgs {
     #[arg(long)]
     pub log: PathBuf,
     /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct ImportArgs {
+    #[command(subcommand)]
+    pub command: ImportCommand,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum ImportCommand {
+    /// CSV tables (README "Importing CSV data") as a log `estimate`, `score` and `map
+    /// --survey` read like a generated one.
+    Csv(ImportCsvArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct ImportCsvArgs {
+    /// Readings: `t_s,sensor,bx_ut,by_ut,bz_ut` (sensor = index or frame_id).
+    #[arg(long)]
+    pub readings: PathBuf,
+    /// True poses of base_link in map: `t_s,x_m,y_m,yaw_rad[,z_m,roll_rad,pitch_rad]`.
+    #[arg(long)]
+    pub poses: Option<PathBuf>,
+    /// Wheel odometry of base_link in odom, same columns as --poses.
+    #[arg(long, conflicts_with = "synthetic_odometry")]
+    pub odometry: Option<PathBuf>,
+    /// Odometry made from --poses: relative scale error, yaw random walk in rad/√m,
+    /// seed (e.g. 0.01,0.005,7).
+    #[arg(long = "synthetic-odometry", value_name = "SCALE,YAW_RW,SEED")]
+    pub synthetic_odometry: Option<String>,
+    /// Sensors: TOML `[[sensor]] frame_id, translation_m, rpy_rad, field_frame, calibrated`.
+    #[arg(long)]
+    pub sensors: PathBuf,
+    /// Output log (.mcap), written only if the whole import succeeds.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(Args, Debug)]
+pub struct ExportArgs {
+    #[command(subcommand)]
+    pub command: ExportCommand,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum ExportCommand {
+    /// readings.csv, poses.csv, odometry.csv and sensors.toml: the tables `import csv` reads.
+    Csv(ExportCsvArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct ExportCsvArgs {
+    /// Log (.mcap).
+    #[arg(long)]
+    pub log: PathBuf,
+    /// Folder to write the tables into (made if missing).
+    #[arg(long = "out-dir")]
+    pub out_dir: PathBuf,
+}
+
+#[derive(Args, Debug)]
+pub struct InspectArgs {
+    /// Log (.mcap), magsim's or a recorder's.
+    #[arg(long)]
+    pub log: PathBuf,
+    /// Print JSON (the summary and the suggested profile) instead.
     #[arg(long)]
     pub json: bool,
 }

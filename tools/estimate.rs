@@ -21,6 +21,12 @@ pub fn run(args: EstimateArgs) -> Result<()> {
                 .frame_tolerance_ms
                 .map(estimator::log::stamps::tolerance_ns_of_ms)
                 .transpose()?,
+            profile: args
+                .profile
+                .as_deref()
+                .map(estimator::log::InputProfile::from_file)
+                .transpose()?
+                .map(std::sync::Arc::new),
         },
         ..Default::default()
     };

@@ -8,7 +8,10 @@ mod compare;
 mod dataset;
 mod demo;
 mod estimate;
+mod export;
 mod generate;
+mod import;
+mod inspect;
 mod map;
 mod observability;
 mod progress;
@@ -41,6 +44,9 @@ fn main() -> std::process::ExitCode {
         args::Command::Dataset(a) => dataset::run(a),
         args::Command::World(a) => world::run(a),
         args::Command::Stats(a) => world::stats_log(a),
+        args::Command::Import(a) => import::run(a),
+        args::Command::Export(a) => export::run(a),
+        args::Command::Inspect(a) => inspect::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -34,7 +34,12 @@ pub fn run(args: ScoreArgs) -> Result<()> {
             anyhow::bail!("{flag} {} is not a finite value ≥ 0", v.unwrap_or_default());
         }
     }
-    let truth = estimator::log::read_truth(&args.log)?;
+    let profile = args
+        .profile
+        .as_deref()
+        .map(estimator::log::InputProfile::from_file)
+        .transpose()?;
+    let truth = estimator::log::read_truth_with(&args.log, profile.as_ref())?;
     let (track, report) =
         estimator::score::external::read_estimate(&args.estimate, args.estimate_topic.as_deref())?;
     if let Some(damage) = &report.damage {

@@ -23,10 +23,16 @@ use nalgebra::{Isometry3, Vector3};
 
 use crate::error::{Error, Result, IN_MEMORY};
 
+pub mod inspect;
+pub mod profile;
+mod profiled;
 pub mod stamps;
 mod truth;
+pub use profile::InputProfile;
 pub use stamps::ReadOptions;
-pub use truth::{read_first_pose, read_truth, read_truth_bytes, Truth};
+pub use truth::{
+    read_first_pose, read_first_pose_with, read_truth, read_truth_bytes, read_truth_with, Truth,
+};
 
 /// What a walk through a log found.
 #[derive(Clone, Debug, Default)]
@@ -350,6 +356,9 @@ const ODOM_KEY: usize = usize::MAX;
 /// Both readers stream: a file is never held whole in memory. Readings and
 /// odometry are placed by their header stamps (see [`stamps`]).
 fn robot_input_from(reader: impl Read, len: u64, options: &ReadOptions) -> Result<RobotInput> {
+    if let Some(profile) = options.profile.as_deref().filter(|p| !p.is_contract()) {
+        return profiled::robot_input(reader, len, options, profile);
+    }
     let path = Path::new(IN_MEMORY);
     let mut sensors: Vec<Extrinsic> = Vec::new();
     let mut readings: Vec<stamps::Reading> = Vec::new();

@@ -315,7 +315,7 @@ pub fn estimate_files(
             &input.frame_ids(),
         )?);
     }
-    let (_, first) = crate::log::read_first_pose(log)?;
+    let (_, first) = crate::log::read_first_pose_with(log, config.read.profile.as_deref())?;
     estimate(input, map, &first, &config).map_err(|e| match e {
         Error::Invalid { what } => Error::Invalid {
             what: format!("{} with {}: {what}", log.display(), map_path.display()),

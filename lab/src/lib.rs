@@ -10,6 +10,7 @@
 //!     dataset::generate ─> one generated log per run of a spec, with a manifest;
 //!     dataset::merge ─> shards' manifests into one
 //! truth_map ─> a map of the world's true field
+//! import::import_csv ─> a public dataset's CSV tables as a log; export::export_csv back
 //! field_stats ─> |B| and gradient statistics of a world or a log; world.png
 //! suite ─> generated worlds of worlds/suite.toml; compare over them
 //! ```
@@ -20,7 +21,9 @@ pub mod compare;
 pub mod dataset;
 pub mod demo;
 pub mod error;
+pub mod export;
 pub mod field_stats;
+pub mod import;
 pub mod observability;
 pub mod plot;
 pub mod recipe;

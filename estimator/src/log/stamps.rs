@@ -17,11 +17,14 @@ use nalgebra::{Isometry3, Vector3};
 use super::{Frame, ReadReport, Truth};
 
 /// How readings are grouped into frames.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct ReadOptions {
     /// Readings within this of a frame's first reading belong to it, ns. `None`:
     /// half the reading period estimated from the stamps.
     pub frame_tolerance_ns: Option<u64>,
+    /// Topics, frames and units of a log that is not in magsim's contract
+    /// ([`super::profile`]); `None`: the contract.
+    pub profile: Option<std::sync::Arc<super::profile::InputProfile>>,
 }
 
 /// A frame tolerance given in ms, as ns: finite and ≥ 0.

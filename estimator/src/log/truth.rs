@@ -10,12 +10,31 @@ use magsim_msgs as msgs;
 use magsim_msgs::Calibration;
 use nalgebra::Isometry3;
 
-use super::{open, read_messages, read_messages_from, rigid, stamps, ReadReport};
+use super::{open, read_messages, read_messages_from, rigid, stamps, InputProfile, ReadReport};
 use crate::error::{Error, Result, IN_MEMORY};
 
 /// The first ground-truth pose: a start pose, the one piece of truth an estimate
 /// may be given (as a robot is placed at a known spot). Read by the program, noised.
 pub fn read_first_pose(path: &Path) -> Result<(u64, Isometry3<f64>)> {
+    read_first_pose_with(path, None)
+}
+
+/// [`read_first_pose`] of a log read by an input profile (`None`: the contract).
+pub fn read_first_pose_with(
+    path: &Path,
+    profile: Option<&InputProfile>,
+) -> Result<(u64, Isometry3<f64>)> {
+    if let Some(profile) = profile.filter(|p| !p.is_contract_truth()) {
+        let truth = read_truth_with(path, Some(profile))?;
+        return truth
+            .poses
+            .into_iter()
+            .next()
+            .ok_or_else(|| Error::Missing {
+                path: path.into(),
+                what: "no ground truth to take a start pose from".into(),
+            });
+    }
     let mut first = None;
     read_messages(path, |topic, t, data| {
         if first.is_none() && topic == msgs::topics::GROUND_TRUTH_POSE {
@@ -65,8 +84,26 @@ impl Truth {
 }
 
 pub fn read_truth(path: &Path) -> Result<Truth> {
+    read_truth_with(path, None)
+}
+
+/// [`read_truth`] of a log read by an input profile (`None`: the contract): the
+/// profile's poses; no θ (a recorded robot's true calibration is not in its bag).
+pub fn read_truth_with(path: &Path, profile: Option<&InputProfile>) -> Result<Truth> {
     let (file, len) = open(path)?;
-    truth_from(file, len).map_err(|e| e.in_file(path))
+    match profile.filter(|p| !p.is_contract_truth()) {
+        Some(profile) => {
+            let (poses, report, non_finite) =
+                super::profiled::truth_poses(file, len, profile).map_err(|e| e.in_file(path))?;
+            Ok(Truth {
+                poses,
+                report,
+                non_finite,
+                ..Default::default()
+            })
+        }
+        None => truth_from(file, len).map_err(|e| e.in_file(path)),
+    }
 }
 
 /// [`read_truth`] on a log's bytes in memory.
