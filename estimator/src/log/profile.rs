@@ -126,14 +126,14 @@ impl InputProfile {
             path: path.into(),
             source,
         })?;
-        Self::from_str(&text).map_err(|what| Error::Invalid {
+        Self::from_text(&text).map_err(|what| Error::Invalid {
             what: format!("{}{what}", path.display()),
         })
     }
 
     /// Parsed and checked; the error is `:LINE: message` or `: message`, to follow
     /// the file's name.
-    pub fn from_str(text: &str) -> std::result::Result<Self, String> {
+    pub fn from_text(text: &str) -> std::result::Result<Self, String> {
         let profile: InputProfile = toml::from_str(text).map_err(|e| {
             let line = e
                 .span()
@@ -235,17 +235,17 @@ mod tests {
 
     #[test]
     fn profiles_parse_with_defaults_and_refuse_typos() {
-        let p = InputProfile::from_str(
+        let p = InputProfile::from_text(
             "units = \"uT\"\n[[magnetometer]]\ntopic = \"/a\"\n[ground_truth]\ntf_parent = \"map\"\ntf_child = \"base_link\"\n",
         )
         .unwrap();
         assert_eq!(p.units.to_ut(), 1.0);
         assert_eq!(p.odometry_topic, "/odom");
-        assert_eq!(InputProfile::from_str(&p.to_text()).unwrap(), p);
-        let e = InputProfile::from_str("unit = \"T\"\n").unwrap_err();
+        assert_eq!(InputProfile::from_text(&p.to_text()).unwrap(), p);
+        let e = InputProfile::from_text("unit = \"T\"\n").unwrap_err();
         assert!(e.starts_with(":1:"), "{e}");
-        assert!(InputProfile::from_str("units = \"mT\"\n").is_err());
-        assert!(InputProfile::from_str("[ground_truth]\ntf_child = \"b\"\n").is_err());
+        assert!(InputProfile::from_text("units = \"mT\"\n").is_err());
+        assert!(InputProfile::from_text("[ground_truth]\ntf_child = \"b\"\n").is_err());
         assert!(InputProfile::default().is_contract());
     }
 }

@@ -195,6 +195,7 @@ fn readings_are_grouped_by_stamp_within_half_a_period() {
     // A tolerance below the skew splits the frames again, as asked.
     let narrow = ReadOptions {
         frame_tolerance_ns: Some(skew / 2),
+        ..Default::default()
     };
     let split = read_robot_input_with(&path, &narrow).unwrap();
     std::fs::remove_file(&path).ok();

@@ -117,12 +117,12 @@ pub fn import_csv(args: &CsvImport) -> Result<Imported> {
             .count(),
     };
     let metadata = metadata(args, &sensors, &readings, &odometry);
-    write_log(
-        &args.out,
-        &sensors,
-        (&readings, &poses, &odometry),
-        metadata,
-    )?;
+    let tables = Tables {
+        readings: &readings,
+        poses: &poses,
+        odometry: &odometry,
+    };
+    write_log(&args.out, &sensors, &tables, metadata)?;
     Ok(imported)
 }
 
@@ -274,12 +274,24 @@ enum Event {
     Odometry(usize),
 }
 
+/// What the log is written from.
+struct Tables<'a> {
+    readings: &'a [Placed],
+    poses: &'a [(u64, Isometry3<f64>)],
+    odometry: &'a [odometry::PlanarPose],
+}
+
 fn write_log(
     out: &Path,
     sensors: &SensorsFile,
-    (readings, poses, odometry): (&[Placed], &[(u64, Isometry3<f64>)], &[odometry::PlanarPose]),
+    tables: &Tables,
     metadata: BTreeMap<String, String>,
 ) -> Result<()> {
+    let Tables {
+        readings,
+        poses,
+        odometry,
+    } = *tables;
     let mut log = msgs::LogWriter::create(out)?;
     log.metadata(topics::METADATA_NAME, metadata)?;
     let header = |t_ns: u64, frame: &str| msgs::Header {

@@ -67,7 +67,7 @@ pub struct SensorsFile {
 impl SensorsFile {
     pub fn from_file(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(Error::file("read", path))?;
-        Self::from_str(&text).map_err(|(line, message)| Error::Input {
+        Self::from_text(&text).map_err(|(line, message)| Error::Input {
             path: path.into(),
             line,
             message,
@@ -76,7 +76,7 @@ impl SensorsFile {
 
     /// Parsed and checked: at least one sensor, frame ids unique and not empty,
     /// every number finite. Errors are (line, message).
-    pub fn from_str(text: &str) -> std::result::Result<Self, (Option<usize>, String)> {
+    pub fn from_text(text: &str) -> std::result::Result<Self, (Option<usize>, String)> {
         let file: SensorsFile = toml::from_str(text).map_err(|e| {
             (
                 e.span().map(|s| magsim_msgs::error::line_of(text, s.start)),
