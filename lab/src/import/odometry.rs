@@ -161,14 +161,15 @@ mod tests {
         };
         let arc = 2.0 * 599.0 * 0.01;
         assert!((length(&scaled) / arc - 1.1).abs() < 1e-3);
-        // Final yaw error over 12 m: σ = 0.05 √12 ≈ 0.17 rad; over 40 seeds the
-        // spread of the errors is that within 25 %.
-        let errors: Vec<f64> = (0..40)
+        // Final yaw error over 12 m: σ = 0.05 √12 ≈ 0.17 rad; over 400 seeds the
+        // spread of the errors is that within 10 % (the sample σ's own spread is
+        // 1/√800 ≈ 3.5 %).
+        let errors: Vec<f64> = (0..400)
             .map(|s| wrap(walked(s).last().unwrap().3 - 5.99))
             .collect();
-        let sd = (errors.iter().map(|e| e * e).sum::<f64>() / 40.0).sqrt();
+        let sd = (errors.iter().map(|e| e * e).sum::<f64>() / 400.0).sqrt();
         let expected = 0.05 * arc.sqrt();
-        assert!((sd / expected - 1.0).abs() < 0.25, "σ {sd} vs {expected}");
+        assert!((sd / expected - 1.0).abs() < 0.10, "σ {sd} vs {expected}");
         assert_eq!(walked(3), walked(3), "same seed, same odometry");
     }
 
