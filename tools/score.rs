@@ -48,6 +48,9 @@ pub fn run(args: ScoreArgs) -> Result<()> {
             args.estimate.display()
         );
     }
+    for w in &track.warnings {
+        eprintln!("magsim: warning: {}: {w}", args.estimate.display());
+    }
     if track.external.is_some() {
         if let Some(anomalies) = report.anomalies() {
             eprintln!("magsim: warning: {}: {anomalies}", args.estimate.display());

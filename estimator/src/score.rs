@@ -78,6 +78,9 @@ pub struct EstimateTrack {
     /// the output; `None` for magsim's own estimates. External estimates have no
     /// calibration, per-frame timing or skipped-reading counts.
     pub external: Option<String>,
+    /// What a reader should know about an external estimate: its poses are in
+    /// frames other than `map → base_link` (scored as if they were).
+    pub warnings: Vec<String>,
 }
 
 impl EstimateTrack {
@@ -98,6 +101,7 @@ impl EstimateTrack {
             skipped: run.skipped_readings,
             resets: run.resets,
             external: None,
+            warnings: Vec::new(),
         }
     }
 

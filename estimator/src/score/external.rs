@@ -61,12 +61,22 @@ pub fn read_estimate(path: &Path, topic: Option<&str>) -> Result<(EstimateTrack,
             ..Default::default()
         });
         let stamped = if schema == msgs::Odometry::SCHEMA.name {
-            msgs::decode::<msgs::Odometry>(data).map(|o| (o.header.stamp, o.pose.pose))
+            msgs::decode::<msgs::Odometry>(data).map(|o| {
+                (
+                    o.header.stamp,
+                    o.pose.pose,
+                    (o.header.frame_id, o.child_frame_id),
+                )
+            })
         } else {
-            msgs::decode::<msgs::PoseStamped>(data).map(|p| (p.header.stamp, p.pose))
+            msgs::decode::<msgs::PoseStamped>(data)
+                .map(|p| (p.header.stamp, p.pose, (p.header.frame_id, String::new())))
         };
         match stamped {
-            Ok((stamp, pose)) => {
+            Ok((stamp, pose, frames)) => {
+                if entry.frames.len() < 8 {
+                    entry.frames.insert(frames);
+                }
                 let stamp = stamp_or_log_time(stamp, t);
                 // The first pose of a stamp is kept, a repeat counted.
                 match entry.poses.entry(stamp) {
@@ -91,6 +101,7 @@ pub fn read_estimate(path: &Path, topic: Option<&str>) -> Result<(EstimateTrack,
     let track = EstimateTrack {
         method: "external".into(),
         external: Some(format!("{} on {name} of {}", chosen.schema, path.display())),
+        warnings: frame_warning(&name, &chosen).into_iter().collect(),
         poses: chosen.poses,
         ..Default::default()
     };
@@ -103,6 +114,34 @@ struct PoseTopic {
     schema: String,
     poses: BTreeMap<u64, Isometry3<f64>>,
     duplicated: u64,
+    /// The (header frame, child frame) pairs its messages name (child: Odometry only).
+    frames: std::collections::BTreeSet<(String, String)>,
+}
+
+/// A warning if a topic's poses name frames other than `map` (or none) and, for
+/// Odometry, a child other than `base_link` (or none): the score compares them with
+/// `base_link` in `map` all the same.
+fn frame_warning(name: &str, topic: &PoseTopic) -> Option<String> {
+    let odd: Vec<String> = topic
+        .frames
+        .iter()
+        .filter(|(frame, child)| {
+            !(frame.is_empty() || frame == "map") || !(child.is_empty() || child == "base_link")
+        })
+        .map(|(frame, child)| {
+            if child.is_empty() {
+                format!("'{frame}'")
+            } else {
+                format!("'{frame}' → '{child}'")
+            }
+        })
+        .collect();
+    (!odd.is_empty()).then(|| {
+        format!(
+            "{name}: poses in frame {} are scored as base_link in map (no transform between them is applied)",
+            odd.join(", ")
+        )
+    })
 }
 
 /// `named`, if it is a pose topic of the file; else the file's only pose topic.
@@ -159,4 +198,26 @@ fn is_mcap(path: &Path) -> Result<bool> {
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
     Ok(named || head == MCAP_MAGIC)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn poses_in_other_frames_are_warned_about() {
+        let topic = |pairs: &[(&str, &str)]| PoseTopic {
+            frames: pairs
+                .iter()
+                .map(|(f, c)| (f.to_string(), c.to_string()))
+                .collect(),
+            ..Default::default()
+        };
+        assert_eq!(frame_warning("/p", &topic(&[("map", ""), ("", "")])), None);
+        assert_eq!(frame_warning("/o", &topic(&[("map", "base_link")])), None);
+        let w = frame_warning("/o", &topic(&[("odom", "base_link")])).unwrap();
+        assert!(w.contains("'odom' → 'base_link'"), "{w}");
+        let w = frame_warning("/p", &topic(&[("map", "imu_link")])).unwrap();
+        assert!(w.contains("imu_link"), "{w}");
+    }
 }
