@@ -2,7 +2,8 @@
 //! rewritten the way another robot's bag would hold it — magnetometers on
 //! `/sensors/mag_array/<name>` in frames `mag_<name>` hung off a `board` frame
 //! (`base_link → board → mag_<name>` on `/tf_static`), wheel odometry at 30 Hz on
-//! `/wheel/odom`, ground truth on `/vicon/pose` — goes through `magsim inspect`
+//! `/wheel/odom`, ground truth on `/vicon/pose` and as the tf edge `map →
+//! base_link` on `/tf` — goes through `magsim inspect`
 //! (whose suggested profile is used as it is), `estimate --profile` and `score
 //! --profile`, and estimates as the original log does.
 
@@ -114,6 +115,23 @@ fn rewrite(log: &Path, out: &Path) {
         } else if topic == "/ground_truth/pose" {
             let p = msgs::decode::<msgs::PoseStamped>(data).unwrap();
             w.write("/vicon/pose", t, &p).unwrap();
+            // The same truth as a tf edge map → base_link (a localization stack's way).
+            let edge = msgs::TransformStamped {
+                header: p.header.clone(),
+                child_frame_id: "base_link".into(),
+                transform: msgs::Transform {
+                    translation: p.pose.position,
+                    rotation: p.pose.orientation,
+                },
+            };
+            w.write(
+                "/tf",
+                t,
+                &msgs::TfMessage {
+                    transforms: vec![edge],
+                },
+            )
+            .unwrap();
         }
     })
     .unwrap();
@@ -219,6 +237,25 @@ fn another_layout_runs_through_inspect_estimate_and_score_with_a_profile() {
         s(&p("bag.est.mcap")),
         "--json",
     ]));
+    // The truth taken from the tf edge map → base_link instead scores the same.
+    let mut tf_truth = estimator::log::InputProfile::from_file(&p("profile.toml")).unwrap();
+    tf_truth.ground_truth.tf_parent = Some("map".into());
+    tf_truth.ground_truth.tf_child = Some("base_link".into());
+    std::fs::write(p("tf_truth.toml"), tf_truth.to_text()).unwrap();
+    let via_tf = ate_m(&magsim(&[
+        "score",
+        "--log",
+        s(&p("bag.mcap")),
+        "--profile",
+        s(&p("tf_truth.toml")),
+        "--estimate",
+        s(&p("bag.est.mcap")),
+        "--json",
+    ]));
+    assert!(
+        (via_tf - after).abs() < 1e-9,
+        "truth on tf: {via_tf} vs {after}"
+    );
     eprintln!("ATE {before:.5} m from the log, {after:.5} m from the bag (30 Hz odometry)");
     // The bag's odometry is the log's resampled at 30 Hz: the same motion, sampled
     // more coarsely, so the estimate may differ a little, not more.
