@@ -113,6 +113,23 @@ pub struct MapArgs {
     /// Output map (.mcap).
     #[arg(long)]
     pub out: PathBuf,
+    /// Field model: se-fixed (today's SE, fixed settings), se (SE, fitted
+    /// hyperparameters) or curl-free (scalar-potential GP, fitted); README "Maps".
+    #[arg(long, default_value_t = estimator::gp::model::MapModel::DEFAULT)]
+    pub model: estimator::gp::model::MapModel,
+    /// Validate on every K-th survey line, held out of a first map (0: no validation).
+    /// The written map is made from all kept lines.
+    #[arg(long, default_value_t = 4)]
+    pub holdout_lines: usize,
+    /// Validate against this log instead (its calibrated readings at its true poses).
+    #[arg(long)]
+    pub validate: Option<PathBuf>,
+    /// Thin the survey to every N-th parallel line (2: twice the pitch).
+    #[arg(long, default_value_t = 1)]
+    pub survey_lines_every: usize,
+    /// Pictures: a directory, or FILE.png (then FILE-sigma.png, FILE-residuals.png beside it).
+    #[arg(long)]
+    pub report: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]

@@ -4,9 +4,12 @@
 use std::collections::BTreeMap;
 
 use anyhow::{bail, Context, Result};
-use lab::recipe::{MapSettings, Recipe};
+use estimator::gp::pipeline::{build, MapJob};
+use lab::recipe::MapSettings;
 
 use crate::args::MapArgs;
+
+mod report;
 
 pub fn run(args: MapArgs) -> Result<()> {
     anyhow::ensure!(
@@ -14,10 +17,18 @@ pub fn run(args: MapArgs) -> Result<()> {
         "--resolution must be in (0, 5] m, got {}",
         args.resolution
     );
+    anyhow::ensure!(
+        args.survey_lines_every >= 1,
+        "--survey-lines-every must be at least 1"
+    );
     magsim_msgs::atomic::check_writable(&args.out)?;
+    if let Some(r) = &args.report {
+        report::check(r)?;
+    }
     let settings = MapSettings {
         resolution_m: args.resolution,
         pose_seed: args.seed,
+        model: args.model,
         ..Default::default()
     };
     let mut meta = BTreeMap::new();
@@ -27,16 +38,43 @@ pub fn run(args: MapArgs) -> Result<()> {
         lab::truth_map::truth_map(&world, &settings)
     } else if let Some(survey) = &args.survey {
         let started = std::time::Instant::now();
-        let recipe = Recipe {
-            map: settings,
-            ..Default::default()
+        let job = MapJob {
+            model: args.model,
+            resolution_m: settings.resolution_m,
+            heights_m: settings.heights_m.clone(),
+            seed: settings.pose_seed,
+            holdout_every: args.holdout_lines,
+            lines_every: args.survey_lines_every,
+            validate: args.validate.clone(),
         };
-        let (map, report) = recipe
-            .survey_map(survey)
-            .with_context(|| format!("mapping {}", survey.display()))?;
-        eprintln!("{report} in {:.1} s", started.elapsed().as_secs_f64());
+        let outcome =
+            build(survey, &job).with_context(|| format!("mapping {}", survey.display()))?;
+        for line in &outcome.report {
+            eprintln!("{line}");
+        }
+        if let Some(v) = &outcome.validation {
+            println!("validation against {}", v.against);
+            println!("{}", v.metrics);
+        }
+        println!(
+            "hyperparameters ({}): length_m {:.4} sigma_f_ut {:.4} sigma_n_ut {:.4} sigma_mean_ut {:.4}",
+            args.model,
+            outcome.hyper.length_m,
+            outcome.hyper.sigma_f_ut,
+            outcome.hyper.sigma_n_ut,
+            outcome.hyper.sigma_mean_ut
+        );
+        eprintln!(
+            "map in {:.1} s ({:.1} s in all)",
+            outcome.map_s,
+            started.elapsed().as_secs_f64()
+        );
+        if let Some(r) = &args.report {
+            report::draw(r, &outcome)?;
+        }
+        meta.extend(outcome.metadata);
         meta.insert("survey".into(), survey.display().to_string());
-        map
+        outcome.map
     } else {
         bail!("give --survey FILE or --truth [--world FILE]");
     };

@@ -23,6 +23,17 @@ use rand_distr::{Distribution, Normal};
 use crate::error::{Error, Result};
 use crate::map::GridMap;
 
+pub mod fit;
+pub mod model;
+pub mod pipeline;
+mod prior_mean;
+pub mod validate;
+
+#[cfg(test)]
+mod tests;
+
+use prior_mean::PriorMean;
+
 /// GP mapping settings (fixed hyperparameters, chosen for the warehouse's field:
 /// anomalies of several µT varying over tens of centimetres).
 #[derive(Clone, Copy, Debug)]
@@ -115,6 +126,11 @@ pub struct SurveySamples {
     pub positions: Vec<Vector3<f64>>,
     /// The calibrated field there, in `map`, µT.
     pub fields: Vec<Vector3<f64>>,
+    /// The kept frame each sample comes from (an index into `track`).
+    pub frame_of: Vec<usize>,
+    /// The (LiDAR-like) pose of every kept frame: x, y (m) and yaw (rad) of
+    /// `base_link`, in order of travel: what survey lines are found from.
+    pub track: Vec<[f64; 3]>,
     /// What was used, for the user.
     pub report: String,
 }
@@ -137,7 +153,8 @@ pub fn survey_samples(path: &Path, config: &GpConfig, seed: u64) -> Result<Surve
         })
         .collect();
     let mut lidar = LidarNoise::new(config, seed);
-    let (mut positions, mut fields) = (Vec::new(), Vec::new());
+    let (mut positions, mut fields, mut frame_of, mut track) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut last: Option<Vector3<f64>> = None;
     for frame in &input.frames {
         let Some(pose) = truth.pose_at(frame.t_ns) else {
@@ -149,12 +166,16 @@ pub fn survey_samples(path: &Path, config: &GpConfig, seed: u64) -> Result<Surve
         }
         last = Some(p);
         let lidar_pose = lidar.perturb(&pose);
+        let t = lidar_pose.translation.vector;
+        let (_, _, yaw) = lidar_pose.rotation.euler_angles();
+        track.push([t.x, t.y, yaw]);
         for (i, s) in input.sensors.iter().enumerate() {
             let Some(raw) = frame.readings_ut[i] else {
                 continue;
             };
             let map_from_sensor = lidar_pose * s.base_from_sensor;
             positions.push(map_from_sensor.translation.vector);
+            frame_of.push(track.len() - 1);
             fields.push(map_from_sensor.rotation * calibration[i].apply(&raw));
         }
     }
@@ -177,25 +198,10 @@ pub fn survey_samples(path: &Path, config: &GpConfig, seed: u64) -> Result<Surve
     Ok(SurveySamples {
         positions,
         fields,
+        frame_of,
+        track,
         report,
     })
-}
-
-/// Build a map over the survey's extent (plus 1 m) from its samples.
-pub fn map_from_survey(
-    path: &Path,
-    resolution_m: f64,
-    heights_m: &[f64],
-    seed: u64,
-) -> Result<(GridMap, String)> {
-    let config = GpConfig::default();
-    let SurveySamples {
-        positions,
-        fields,
-        report,
-    } = survey_samples(path, &config, seed)?;
-    let map = regress(&positions, &fields, resolution_m, heights_m, &config);
-    Ok((map, report))
 }
 
 /// Samples used for a node's posterior variance.
@@ -226,111 +232,6 @@ fn local_posterior_variance(
     match kmat.cholesky() {
         Some(chol) => (kernel(p, p) - kstar.dot(&chol.solve(&kstar))).max(0.0),
         None => config.sigma_f_ut.powi(2),
-    }
-}
-
-/// The GP's prior mean: the survey's field averaged with a Gaussian weight of
-/// `length_m` on a lattice of cells, interpolated bilinearly between cell centres.
-struct PriorMean {
-    origin: [f64; 2],
-    cell: f64,
-    nx: usize,
-    ny: usize,
-    values: Vec<Vector3<f64>>,
-}
-
-impl PriorMean {
-    fn new(
-        positions: &[Vector3<f64>],
-        fields: &[Vector3<f64>],
-        origin: [f64; 2],
-        extent: [f64; 2],
-        length_m: f64,
-    ) -> Self {
-        let global = fields.iter().sum::<Vector3<f64>>() / fields.len().max(1) as f64;
-        if length_m.is_nan() || length_m <= 0.0 {
-            return Self {
-                origin,
-                cell: 1.0,
-                nx: 1,
-                ny: 1,
-                values: vec![global],
-            };
-        }
-        let cell = length_m / 3.0;
-        let nx = (extent[0] / cell).ceil() as usize + 1;
-        let ny = (extent[1] / cell).ceil() as usize + 1;
-        let (mut sums, mut counts) = (vec![Vector3::zeros(); nx * ny], vec![0.0; nx * ny]);
-        for (p, b) in positions.iter().zip(fields) {
-            let i = (((p.x - origin[0]) / cell).floor().max(0.0) as usize).min(nx - 1);
-            let j = (((p.y - origin[1]) / cell).floor().max(0.0) as usize).min(ny - 1);
-            sums[j * nx + i] += b;
-            counts[j * nx + i] += 1.0;
-        }
-        // Separable Gaussian smoothing of the sums and counts, along x then y.
-        let reach = (2.0 * length_m / cell).ceil() as isize;
-        let weights: Vec<(isize, f64)> = (-reach..=reach)
-            .map(|d| {
-                (
-                    d,
-                    (-(d as f64 * cell).powi(2) / (2.0 * length_m * length_m)).exp(),
-                )
-            })
-            .collect();
-        let smooth = |sums: &[Vector3<f64>], counts: &[f64], along_x: bool| {
-            let (mut s2, mut c2) = (vec![Vector3::zeros(); nx * ny], vec![0.0; nx * ny]);
-            for j in 0..ny {
-                for i in 0..nx {
-                    for &(d, w) in &weights {
-                        let (ii, jj) = if along_x {
-                            (i as isize + d, j as isize)
-                        } else {
-                            (i as isize, j as isize + d)
-                        };
-                        if ii < 0 || jj < 0 || ii >= nx as isize || jj >= ny as isize {
-                            continue;
-                        }
-                        let k = jj as usize * nx + ii as usize;
-                        s2[j * nx + i] += sums[k] * w;
-                        c2[j * nx + i] += counts[k] * w;
-                    }
-                }
-            }
-            (s2, c2)
-        };
-        let (s1, c1) = smooth(&sums, &counts, true);
-        let (s2, c2) = smooth(&s1, &c1, false);
-        // Where few samples are near, lean on the global mean (one pseudo-sample).
-        let values = s2
-            .iter()
-            .zip(&c2)
-            .map(|(s, &c)| (s + global) / (c + 1.0))
-            .collect();
-        Self {
-            origin,
-            cell,
-            nx,
-            ny,
-            values,
-        }
-    }
-
-    fn at(&self, p: &Vector3<f64>) -> Vector3<f64> {
-        if self.values.len() == 1 {
-            return self.values[0];
-        }
-        // Cell centres sit at origin + (i + ½) cell.
-        let fx = ((p.x - self.origin[0]) / self.cell - 0.5).clamp(0.0, (self.nx - 1) as f64);
-        let fy = ((p.y - self.origin[1]) / self.cell - 0.5).clamp(0.0, (self.ny - 1) as f64);
-        let i = (fx.floor() as usize).min(self.nx.saturating_sub(2));
-        let j = (fy.floor() as usize).min(self.ny.saturating_sub(2));
-        let (u, v) = (fx - i as f64, fy - j as f64);
-        let at =
-            |i: usize, j: usize| self.values[j.min(self.ny - 1) * self.nx + i.min(self.nx - 1)];
-        at(i, j) * ((1.0 - u) * (1.0 - v))
-            + at(i + 1, j) * (u * (1.0 - v))
-            + at(i, j + 1) * ((1.0 - u) * v)
-            + at(i + 1, j + 1) * (u * v)
     }
 }
 
@@ -576,8 +477,21 @@ pub fn regress(
             regress_block(nodes, &train, (positions, fields), &prior, config)
         })
         .collect();
+    assemble(&layout, heights_m, results, mean, config.sigma_f_ut, "gp")
+}
+
+/// The grid map from every block's nodes (nodes no block wrote keep `mean` and `sigma_ut`).
+fn assemble(
+    layout: &Layout,
+    heights_m: &[f64],
+    results: Vec<Vec<(usize, [f64; 3], f64)>>,
+    mean: Vector3<f64>,
+    sigma_ut: f64,
+    source: &str,
+) -> GridMap {
+    let (nx, ny) = (layout.nx, layout.ny);
     let mut values = vec![[mean.x, mean.y, mean.z]; nx * ny * heights_m.len()];
-    let mut sigma = vec![config.sigma_f_ut; nx * ny * heights_m.len()];
+    let mut sigma = vec![sigma_ut; nx * ny * heights_m.len()];
     for block in results {
         for (k, v, s) in block {
             if let (Some(slot), Some(sig)) = (values.get_mut(k), sigma.get_mut(k)) {
@@ -588,12 +502,12 @@ pub fn regress(
     }
     GridMap {
         origin_m: layout.origin,
-        resolution_m,
+        resolution_m: layout.resolution_m,
         nx,
         ny,
         heights_m: heights_m.to_vec(),
         values_ut: values,
-        source: "gp".into(),
+        source: source.into(),
         sigma_ut: Some(sigma),
     }
 }

@@ -73,8 +73,10 @@ pub struct MapSettings {
     /// a ground robot (the Scout Mini's at 0.20 m), so the map's vertical
     /// interpolation covers a lower or higher mounting.
     pub heights_m: Vec<f64>,
-    /// Seed of the survey's LiDAR-like pose noise.
+    /// Seed of the survey's LiDAR-like pose noise (and of the fit's window sample).
     pub pose_seed: u64,
+    /// The field model (README "Maps").
+    pub model: estimator::gp::model::MapModel,
 }
 
 impl Default for MapSettings {
@@ -83,6 +85,7 @@ impl Default for MapSettings {
             resolution_m: 0.1,
             heights_m: vec![0.1, 0.2, 0.3],
             pose_seed: 0,
+            model: estimator::gp::model::MapModel::DEFAULT,
         }
     }
 }
@@ -145,12 +148,17 @@ impl Recipe {
 
     /// The GP map of a survey log, and what the regression used.
     pub fn survey_map(&self, survey: &Path) -> Result<(GridMap, String)> {
-        Ok(estimator::gp::map_from_survey(
-            survey,
-            self.map.resolution_m,
-            &self.map.heights_m,
-            self.map.pose_seed,
-        )?)
+        let job = estimator::gp::pipeline::MapJob {
+            model: self.map.model,
+            resolution_m: self.map.resolution_m,
+            heights_m: self.map.heights_m.clone(),
+            seed: self.map.pose_seed,
+            holdout_every: 0,
+            lines_every: 1,
+            validate: None,
+        };
+        let outcome = estimator::gp::pipeline::build(survey, &job)?;
+        Ok((outcome.map, outcome.report.join("; ")))
     }
 
     /// Survey into `dir/survey.mcap` and map it into `dir/map.mcap`.

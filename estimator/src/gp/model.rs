@@ -1,0 +1,403 @@
+//! The fitted map models: `se` (a squared-exponential GP per component, with fitted
+//! hyperparameters) and `curl-free` (a GP on the scalar potential φ, B = −∇φ, Solin
+//! et al. 2018), both regressed over the same local windows as `se-fixed` (blocks
+//! of the floor, each from the samples within its margin), so the cost does not
+//! grow faster than the floor's area.
+//!
+//! Both models share a prior: B(x) = b̄ + c + f(x), with b̄ the survey's mean
+//! field, c a per-window constant offset with σ `sigma_mean_ut` (marginalised: the
+//! window's own constant mean, fitted by generalised least squares in effect) and f
+//! the anomaly. For `se` each component of f is an independent SE GP with σ
+//! `sigma_f_ut` and length `length_m`. For `curl-free` f = −∇φ, φ an SE GP, whose
+//! field covariance is the kernel's Hessian:
+//! `Cov(f(x), f(x')) = σ_B² exp(−r²/2ℓ²) (I − r rᵀ/ℓ²)`, r = x − x', with
+//! σ_B = σ_φ/ℓ the field's own σ per component (stored as `sigma_f_ut`, so both
+//! models' σ_f mean the same thing: the anomaly's σ in µT). The constant offset is
+//! the potential's linear term (a uniform field). The kernel is used exactly (no
+//! basis truncation): per window a dense 3n × 3n system, n the window's thinned
+//! points (see `thin`).
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::str::FromStr;
+
+use nalgebra::{DMatrix, Matrix3, Vector3};
+
+use super::{Blocks, GpConfig, Layout};
+use crate::map::GridMap;
+
+/// Which regression a map is made with.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MapModel {
+    /// Today's SE model with its fixed, warehouse-chosen settings ([`GpConfig`]).
+    SeFixed,
+    /// SE per component, hyperparameters fitted by marginal likelihood.
+    Se,
+    /// The scalar-potential (curl-free) GP, hyperparameters fitted.
+    CurlFree,
+}
+
+impl MapModel {
+    pub const NAMES: &'static str = "se-fixed, se, curl-free";
+    /// The model `magsim map` and the recipe use unless told otherwise.
+    pub const DEFAULT: MapModel = MapModel::SeFixed;
+}
+
+impl fmt::Display for MapModel {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            MapModel::SeFixed => "se-fixed",
+            MapModel::Se => "se",
+            MapModel::CurlFree => "curl-free",
+        })
+    }
+}
+
+impl FromStr for MapModel {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "se-fixed" => Ok(MapModel::SeFixed),
+            "se" => Ok(MapModel::Se),
+            "curl-free" => Ok(MapModel::CurlFree),
+            _ => Err(format!("unknown map model '{s}' (one of {})", Self::NAMES)),
+        }
+    }
+}
+
+/// A model's hyperparameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Hyper {
+    /// Kernel length scale, m.
+    pub length_m: f64,
+    /// The anomaly's σ per field component, µT.
+    pub sigma_f_ut: f64,
+    /// Noise σ of one raw reading (sensor noise plus pose noise through the
+    /// gradient), µT.
+    pub sigma_n_ut: f64,
+    /// Prior σ of a window's constant offset from the survey's mean field, µT.
+    pub sigma_mean_ut: f64,
+}
+
+impl Hyper {
+    /// The map metadata's entries for these values.
+    pub fn metadata(&self, model: MapModel) -> BTreeMap<String, String> {
+        [
+            ("model", model.to_string()),
+            ("length_m", format!("{:.4}", self.length_m)),
+            ("sigma_f_ut", format!("{:.4}", self.sigma_f_ut)),
+            ("sigma_n_ut", format!("{:.4}", self.sigma_n_ut)),
+            ("sigma_mean_ut", format!("{:.4}", self.sigma_mean_ut)),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect()
+    }
+}
+
+/// Side of the cells samples are averaged in before regression, as a fraction of
+/// ℓ: a cell's mean position and mean field replace its samples (noise variance
+/// σ_n²/count), which loses little because the field changes by a fraction
+/// ~(h/ℓ)²/24 of σ_f over a cell of side h once the positions are averaged too
+/// (first-order terms cancel), here 1 %, well under the noise.
+pub const THIN_CELL_PER_LENGTH: f64 = 0.5;
+/// A window's margin around its block, in ℓ: the SE correlation there is
+/// exp(−2.5²/2) = 4 %, so samples further out barely move a node in the block.
+pub const MARGIN_PER_LENGTH: f64 = 2.5;
+/// Most thinned points per window (the nearest to its centre are kept): bounds
+/// one window's dense solve, O(n³) for `se` and O((3n)³) for `curl-free`.
+const MAX_WINDOW_POINTS_SE: usize = 900;
+const MAX_WINDOW_POINTS_CURL_FREE: usize = 350;
+/// Points a node's σ is computed from (the nearest to its group of nodes): a
+/// posterior on a subset of the data, so σ is an upper bound of the window's.
+const SIGMA_POINTS_SE: usize = 32;
+const SIGMA_POINTS_CURL_FREE: usize = 16;
+
+/// Samples averaged per cell: positions (m), fields (µT), counts.
+pub struct Thinned {
+    pub positions: Vec<Vector3<f64>>,
+    pub fields: Vec<Vector3<f64>>,
+    pub counts: Vec<f64>,
+}
+
+/// Average samples over cubic cells of side `cell_m` (deterministic order).
+pub fn thin(positions: &[Vector3<f64>], fields: &[Vector3<f64>], cell_m: f64) -> Thinned {
+    let mut cells: BTreeMap<[i64; 3], (Vector3<f64>, Vector3<f64>, f64)> = BTreeMap::new();
+    for (p, b) in positions.iter().zip(fields) {
+        let key = [
+            (p.x / cell_m).floor() as i64,
+            (p.y / cell_m).floor() as i64,
+            (p.z / cell_m).floor() as i64,
+        ];
+        let e = cells
+            .entry(key)
+            .or_insert((Vector3::zeros(), Vector3::zeros(), 0.0));
+        e.0 += p;
+        e.1 += b;
+        e.2 += 1.0;
+    }
+    let mut out = Thinned {
+        positions: Vec::with_capacity(cells.len()),
+        fields: Vec::with_capacity(cells.len()),
+        counts: Vec::with_capacity(cells.len()),
+    };
+    for (sp, sb, n) in cells.into_values() {
+        out.positions.push(sp / n);
+        out.fields.push(sb / n);
+        out.counts.push(n);
+    }
+    out
+}
+
+/// The SE model's scalar kernel (shared by the three components), constant offset included.
+pub fn se_kernel(h: &Hyper, a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    h.sigma_mean_ut.powi(2)
+        + h.sigma_f_ut.powi(2) * (-(a - b).norm_squared() / (2.0 * h.length_m.powi(2))).exp()
+}
+
+/// The curl-free model's 3 × 3 field covariance between `a` and `b`.
+pub fn curl_free_kernel(h: &Hyper, a: &Vector3<f64>, b: &Vector3<f64>) -> Matrix3<f64> {
+    let r = a - b;
+    let l2 = h.length_m.powi(2);
+    let e = h.sigma_f_ut.powi(2) * (-r.norm_squared() / (2.0 * l2)).exp();
+    Matrix3::identity() * (h.sigma_mean_ut.powi(2) + e) - r * r.transpose() * (e / l2)
+}
+
+/// The dense covariance of the observations at `idx` plus their noise: n × n for
+/// `se`, 3n × 3n (point-major) for `curl-free`.
+pub fn gram(
+    model: MapModel,
+    h: &Hyper,
+    idx: &[usize],
+    positions: &[Vector3<f64>],
+    noise_var: &dyn Fn(usize) -> f64,
+) -> DMatrix<f64> {
+    let n = idx.len();
+    if model == MapModel::CurlFree {
+        let mut k = DMatrix::zeros(3 * n, 3 * n);
+        for a in 0..n {
+            for b in 0..=a {
+                let blk = curl_free_kernel(h, &positions[idx[a]], &positions[idx[b]]);
+                for i in 0..3 {
+                    for j in 0..3 {
+                        k[(3 * a + i, 3 * b + j)] = blk[(i, j)];
+                        k[(3 * b + j, 3 * a + i)] = blk[(i, j)];
+                    }
+                }
+            }
+            let v = noise_var(idx[a]);
+            for i in 0..3 {
+                k[(3 * a + i, 3 * a + i)] += v;
+            }
+        }
+        k
+    } else {
+        let mut k = DMatrix::from_fn(n, n, |a, b| {
+            se_kernel(h, &positions[idx[a]], &positions[idx[b]])
+        });
+        for a in 0..n {
+            k[(a, a)] += noise_var(idx[a]);
+        }
+        k
+    }
+}
+
+/// Cross-covariance rows of node `p` against the points `idx`: 3 × n·(1|3).
+fn cross(
+    model: MapModel,
+    h: &Hyper,
+    p: &Vector3<f64>,
+    idx: &[usize],
+    positions: &[Vector3<f64>],
+) -> DMatrix<f64> {
+    let n = idx.len();
+    if model == MapModel::CurlFree {
+        let mut k = DMatrix::zeros(3, 3 * n);
+        for (a, &t) in idx.iter().enumerate() {
+            let blk = curl_free_kernel(h, p, &positions[t]);
+            k.fixed_view_mut::<3, 3>(0, 3 * a).copy_from(&blk);
+        }
+        k
+    } else {
+        DMatrix::from_fn(1, n, |_, a| se_kernel(h, p, &positions[idx[a]]))
+    }
+}
+
+/// Posterior variance of each component at `p` from a factor of the observations `idx`.
+fn posterior_var(
+    model: MapModel,
+    h: &Hyper,
+    p: &Vector3<f64>,
+    idx: &[usize],
+    positions: &[Vector3<f64>],
+    chol: &nalgebra::Cholesky<f64, nalgebra::Dyn>,
+) -> f64 {
+    let ks = cross(model, h, p, idx, positions);
+    let prior = h.sigma_mean_ut.powi(2) + h.sigma_f_ut.powi(2);
+    let v = chol
+        .l()
+        .solve_lower_triangular(&ks.transpose())
+        .unwrap_or_else(|| ks.transpose() * 0.0);
+    // Mean over the components of the posterior variance (for `se` one value serves all three).
+    let explained = v.column_iter().map(|c| c.norm_squared()).sum::<f64>() / v.ncols() as f64;
+    (prior - explained).max(0.0)
+}
+
+/// Nodes of one block: (flat index, value µT, σ µT).
+type BlockOut = Vec<(usize, [f64; 3], f64)>;
+
+/// One block by a fitted model: the posterior mean at its nodes from the window's
+/// thinned points, and σ from the points nearest each group of nodes.
+#[allow(clippy::too_many_arguments)]
+fn regress_block(
+    model: MapModel,
+    h: &Hyper,
+    nodes: Vec<(usize, Vector3<f64>)>,
+    train: &[usize],
+    data: &Thinned,
+    mean: &Vector3<f64>,
+    group_m: f64,
+) -> BlockOut {
+    let prior_sigma = (h.sigma_mean_ut.powi(2) + h.sigma_f_ut.powi(2)).sqrt();
+    let prior_only = |nodes: Vec<(usize, Vector3<f64>)>| -> BlockOut {
+        nodes
+            .into_iter()
+            .map(|(k, _)| (k, (*mean).into(), prior_sigma))
+            .collect()
+    };
+    if train.is_empty() {
+        return prior_only(nodes);
+    }
+    let noise = |t: usize| h.sigma_n_ut.powi(2) / data.counts[t];
+    let Some(chol) = gram(model, h, train, &data.positions, &noise).cholesky() else {
+        return prior_only(nodes);
+    };
+    let n = train.len();
+    let residual = |t: usize| data.fields[t] - mean;
+    let cut2 = (6.0 * h.length_m).powi(2);
+    // Weights: per component for `se` (n × 3), stacked for `curl-free` (3n).
+    let alpha: DMatrix<f64> = if model == MapModel::CurlFree {
+        let y = DMatrix::from_iterator(
+            3 * n,
+            1,
+            train
+                .iter()
+                .flat_map(|&t| residual(t).iter().copied().collect::<Vec<_>>()),
+        );
+        chol.solve(&y)
+    } else {
+        chol.solve(&DMatrix::from_fn(n, 3, |a, c| residual(train[a])[c]))
+    };
+    // The window's constant offset (posterior mean): it carries on beyond the
+    // kernel's reach, where the SE part has died out.
+    let offset: Vector3<f64> = if model == MapModel::CurlFree {
+        (0..n).fold(Vector3::zeros(), |s, a| {
+            s + alpha.fixed_view::<3, 1>(3 * a, 0).into_owned()
+        }) * h.sigma_mean_ut.powi(2)
+    } else {
+        Vector3::from_iterator((0..3).map(|c| alpha.column(c).sum())) * h.sigma_mean_ut.powi(2)
+    };
+    let mut hyper_no_mean = *h;
+    hyper_no_mean.sigma_mean_ut = 0.0;
+    let predict = |p: &Vector3<f64>| -> Vector3<f64> {
+        let mut b = mean + offset;
+        for (a, &t) in train.iter().enumerate() {
+            let q = &data.positions[t];
+            if (p - q).norm_squared() > cut2 {
+                continue;
+            }
+            if model == MapModel::CurlFree {
+                b += curl_free_kernel(&hyper_no_mean, p, q) * alpha.fixed_view::<3, 1>(3 * a, 0);
+            } else {
+                let k = se_kernel(&hyper_no_mean, p, q);
+                b += Vector3::new(alpha[(a, 0)], alpha[(a, 1)], alpha[(a, 2)]) * k;
+            }
+        }
+        b
+    };
+    // σ per group of nodes (a square of `group_m` over all layers): one factor of
+    // the points nearest the group's centre serves all its nodes.
+    let mut groups: BTreeMap<(i64, i64), Vec<(usize, Vector3<f64>)>> = BTreeMap::new();
+    for (k, p) in nodes {
+        groups
+            .entry((
+                (p.x / group_m).floor() as i64,
+                (p.y / group_m).floor() as i64,
+            ))
+            .or_default()
+            .push((k, p));
+    }
+    let k_sigma = if model == MapModel::CurlFree {
+        SIGMA_POINTS_CURL_FREE
+    } else {
+        SIGMA_POINTS_SE
+    }
+    .min(n);
+    let mut out = Vec::new();
+    for members in groups.into_values() {
+        let c = members.iter().map(|(_, p)| p).sum::<Vector3<f64>>() / members.len() as f64;
+        let mut near: Vec<(f64, usize)> = train
+            .iter()
+            .map(|&t| ((data.positions[t] - c).norm_squared(), t))
+            .collect();
+        near.select_nth_unstable_by(k_sigma - 1, |a, b| a.0.total_cmp(&b.0));
+        let idx: Vec<usize> = near[..k_sigma].iter().map(|&(_, t)| t).collect();
+        let local = gram(model, h, &idx, &data.positions, &noise).cholesky();
+        for (k, p) in members {
+            let var = match &local {
+                Some(l) => posterior_var(model, h, &p, &idx, &data.positions, l),
+                None => prior_sigma.powi(2),
+            };
+            out.push((k, predict(&p).into(), var.sqrt()));
+        }
+    }
+    out
+}
+
+/// A map by a fitted model from (unthinned) samples.
+pub fn regress_fitted(
+    model: MapModel,
+    h: &Hyper,
+    positions: &[Vector3<f64>],
+    fields: &[Vector3<f64>],
+    resolution_m: f64,
+    heights_m: &[f64],
+    config: &GpConfig,
+) -> GridMap {
+    use rayon::prelude::*;
+    let mean = fields.iter().sum::<Vector3<f64>>() / fields.len() as f64;
+    let data = thin(positions, fields, THIN_CELL_PER_LENGTH * h.length_m);
+    let layout = Layout::of(positions, resolution_m);
+    let window = GpConfig {
+        margin_m: MARGIN_PER_LENGTH * h.length_m,
+        max_points: if model == MapModel::CurlFree {
+            MAX_WINDOW_POINTS_CURL_FREE
+        } else {
+            MAX_WINDOW_POINTS_SE
+        },
+        ..*config
+    };
+    let blocks = Blocks::new(&data.positions, &layout, &window);
+    let ids: Vec<(usize, usize)> = (0..blocks.by)
+        .flat_map(|j| (0..blocks.bx).map(move |i| (i, j)))
+        .collect();
+    // Nodes share σ in squares of about ℓ/2 (σ changes over ℓ).
+    let group_m = (0.5 * h.length_m).max(resolution_m);
+    let results: Vec<BlockOut> = ids
+        .par_iter()
+        .map(|&id| {
+            let train = blocks.training(id);
+            let nodes = layout.nodes_in(heights_m, blocks.extent(id));
+            regress_block(model, h, nodes, &train, &data, &mean, group_m)
+        })
+        .collect();
+    let prior_sigma = (h.sigma_mean_ut.powi(2) + h.sigma_f_ut.powi(2)).sqrt();
+    super::assemble(
+        &layout,
+        heights_m,
+        results,
+        mean,
+        prior_sigma,
+        &model.to_string(),
+    )
+}
