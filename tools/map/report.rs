@@ -59,7 +59,13 @@ pub fn draw(r: &Path, outcome: &MapOutcome) -> Result<()> {
     let iz = layer(&map.heights_m);
     let at = |k: usize| (iz * ny) * nx + k;
     let norm: Vec<f64> = (0..nx * ny)
-        .map(|k| map.values_ut[at(k)].iter().map(|c| c * c).sum::<f64>().sqrt())
+        .map(|k| {
+            map.values_ut[at(k)]
+                .iter()
+                .map(|c| c * c)
+                .sum::<f64>()
+                .sqrt()
+        })
         .collect();
     // Centre the cells on the nodes.
     let origin = [

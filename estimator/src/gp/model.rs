@@ -97,10 +97,12 @@ impl Hyper {
 
 /// Side of the cells samples are averaged in before regression, as a fraction of
 /// ℓ: a cell's mean position and mean field replace its samples (noise variance
-/// σ_n²/count), which loses little because the field changes by a fraction
-/// ~(h/ℓ)²/24 of σ_f over a cell of side h once the positions are averaged too
-/// (first-order terms cancel), here 1 %, well under the noise.
-pub const THIN_CELL_PER_LENGTH: f64 = 0.5;
+/// σ_n²/count). Once positions are averaged too, first-order terms cancel and the
+/// field changes by ~(h/ℓ)²/24 of σ_f over a cell (0.3 % at ℓ/4). Coarser cells
+/// (ℓ/2 was tried) merge neighbouring sensors of an array, losing the gradient
+/// across a line that the array measures: on the dipole property test that made
+/// 1.1 % of held-out errors fall outside 3σ.
+pub const THIN_CELL_PER_LENGTH: f64 = 0.25;
 /// A window's margin around its block, in ℓ: the SE correlation there is
 /// exp(−2.5²/2) = 4 %, so samples further out barely move a node in the block.
 pub const MARGIN_PER_LENGTH: f64 = 2.5;
@@ -243,6 +245,36 @@ fn posterior_var(
     (prior - explained).max(0.0)
 }
 
+/// A window's hyperparameters: the fitted ones, with σ_f raised to the window's
+/// own anomaly where that is larger. A stationary σ_f fitted over the whole
+/// floor understates the field next to a strong source (and so its σ there); the
+/// window's spread about its own mean, less the noise, is a moment estimate of
+/// its local σ_f. It never goes below the fitted value, so a flat window still
+/// smooths with the floor's prior.
+fn local_hyper(h: &Hyper, train: &[usize], data: &Thinned) -> Hyper {
+    // (`train`: the points of the block itself, not of its margin.)
+    let weight: f64 = train.iter().map(|&t| data.counts[t]).sum();
+    if train.len() < 2 || weight <= 0.0 {
+        return *h;
+    }
+    let centre = train
+        .iter()
+        .map(|&t| data.fields[t] * data.counts[t])
+        .sum::<Vector3<f64>>()
+        / weight;
+    let spread = train
+        .iter()
+        .map(|&t| (data.fields[t] - centre).norm_squared() * data.counts[t])
+        .sum::<f64>()
+        / (3.0 * weight);
+    // Each thinned point's noise variance is σ_n²/count; weighted by count, σ_n²·n/Σcount.
+    let noise = h.sigma_n_ut.powi(2) * train.len() as f64 / weight;
+    Hyper {
+        sigma_f_ut: h.sigma_f_ut.max((spread - noise).max(0.0).sqrt()),
+        ..*h
+    }
+}
+
 /// Nodes of one block: (flat index, value µT, σ µT).
 type BlockOut = Vec<(usize, [f64; 3], f64)>;
 
@@ -256,8 +288,18 @@ fn regress_block(
     train: &[usize],
     data: &Thinned,
     mean: &Vector3<f64>,
-    group_m: f64,
+    (group_m, [x0, y0, x1, y1]): (f64, [f64; 4]),
 ) -> BlockOut {
+    let inner: Vec<usize> = train
+        .iter()
+        .copied()
+        .filter(|&t| {
+            let p = data.positions[t];
+            p.x >= x0 && p.x < x1 && p.y >= y0 && p.y < y1
+        })
+        .collect();
+    let local = local_hyper(h, &inner, data);
+    let h = &local;
     let prior_sigma = (h.sigma_mean_ut.powi(2) + h.sigma_f_ut.powi(2)).sqrt();
     let prior_only = |nodes: Vec<(usize, Vector3<f64>)>| -> BlockOut {
         nodes
@@ -388,7 +430,15 @@ pub fn regress_fitted(
         .map(|&id| {
             let train = blocks.training(id);
             let nodes = layout.nodes_in(heights_m, blocks.extent(id));
-            regress_block(model, h, nodes, &train, &data, &mean, group_m)
+            regress_block(
+                model,
+                h,
+                nodes,
+                &train,
+                &data,
+                &mean,
+                (group_m, blocks.extent(id)),
+            )
         })
         .collect();
     let prior_sigma = (h.sigma_mean_ut.powi(2) + h.sigma_f_ut.powi(2)).sqrt();
