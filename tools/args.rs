@@ -124,7 +124,8 @@ pub struct MapArgs {
     /// Validate against this log instead (its calibrated readings at its true poses).
     #[arg(long)]
     pub validate: Option<PathBuf>,
-    /// Thin the survey to every N-th parallel line (2: twice the pitch).
+    /// Thin the survey to every N-th parallel line (2: twice the pitch); the lines
+    /// thinned away then validate the map (unless --validate is given).
     #[arg(long, default_value_t = 1)]
     pub survey_lines_every: usize,
     /// Pictures: a directory, or FILE.png (then FILE-sigma.png, FILE-residuals.png beside it).

@@ -161,6 +161,11 @@ pub fn build(survey: &Path, job: &MapJob) -> Result<MapOutcome> {
             metrics,
             residuals,
         })
+    } else if job.lines_every > 1 && kept_lines.len() < lines.count {
+        // The lines thinned away are the natural test: they lie between the kept
+        // ones, where a map of the thinner survey must interpolate. The map
+        // validated is then the final one (made from every kept line).
+        None
     } else if job.holdout_every > 0 && kept_lines.len() >= 2 {
         let k = job.holdout_every;
         let held: Vec<bool> = {
@@ -204,6 +209,22 @@ pub fn build(survey: &Path, job: &MapJob) -> Result<MapOutcome> {
         job.seed,
     );
     let map_s = started.elapsed().as_secs_f64();
+    let validation = match validation {
+        None if job.validate.is_none() && job.lines_every > 1 && kept_lines.len() < lines.count => {
+            let dropped = |k: usize| line_of(k).is_some_and(|l| !keep[l]);
+            let (test_p, test_b) = pick(&s.positions, &s.fields, dropped);
+            let (metrics, residuals) = evaluate(&map, hyper.sigma_n_ut, &test_p, &test_b);
+            Some(Validation {
+                against: format!(
+                    "the {} lines thinned away (between the kept ones)",
+                    lines.count - kept_lines.len()
+                ),
+                metrics,
+                residuals,
+            })
+        }
+        v => v,
+    };
     report.push(format!(
         "model {}: {note}; map from all {} kept samples in {map_s:.1} s",
         job.model,
