@@ -275,6 +275,9 @@ fn local_hyper(h: &Hyper, train: &[usize], data: &Thinned) -> Hyper {
     }
 }
 
+/// Nodes to predict: (flat index, position m).
+type Nodes = Vec<(usize, Vector3<f64>)>;
+
 /// Nodes of one block: (flat index, value µT, σ µT).
 type BlockOut = Vec<(usize, [f64; 3], f64)>;
 
@@ -359,7 +362,7 @@ fn regress_block(
     };
     // σ per group of nodes (a square of `group_m` over all layers): one factor of
     // the points nearest the group's centre serves all its nodes.
-    let mut groups: BTreeMap<(i64, i64), Vec<(usize, Vector3<f64>)>> = BTreeMap::new();
+    let mut groups: BTreeMap<(i64, i64), Nodes> = BTreeMap::new();
     for (k, p) in nodes {
         groups
             .entry((
