@@ -98,8 +98,8 @@ fn within_3sigma(model: MapModel, pitch_m: f64) -> f64 {
     for k in (0..pos.len()).filter(|&k| held(k)) {
         let s = map.sample_at([pos[k].x, pos[k].y, pos[k].z]);
         let sigma = (s.sigma_ut.powi(2) + h.sigma_n_ut.powi(2)).sqrt();
-        for c in 0..3 {
-            inside += usize::from((s.b_ut[c] - field[k][c]).abs() <= 3.0 * sigma);
+        for e in (s.b_ut - field[k]).iter() {
+            inside += usize::from(e.abs() <= 3.0 * sigma);
             n += 1;
         }
     }
