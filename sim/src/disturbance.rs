@@ -1,7 +1,8 @@
 //! A changing building: moving magnetic bodies on routes of their own (`[[movers]]`
-//! in the world file) and a mains field (`[mains]`). Their field at a sensor is
-//! added to what it reads and written alone to `/truth/disturbance/<i>` (in
-//! `mag_<i>`); `/truth/mag/<i>` stays the static building's, as a survey maps it.
+//! in the world file), a mains field (`[mains]`) and parts changed since the survey
+//! (`[[changes]]`, [`crate::changes`]). Their field at a sensor is added to what it
+//! reads and written alone to `/truth/disturbance/<i>` (in `mag_<i>`);
+//! `/truth/mag/<i>` stays the surveyed building's, as a survey maps it.
 //!
 //! ```toml
 //! [[movers]]
@@ -26,6 +27,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::changes::Effect;
+use crate::drive::Polyline;
 use crate::error::{Error, Result};
 use crate::field::{dipole_field, Dipole};
 use crate::world::World;
@@ -74,17 +77,18 @@ fn vertical() -> [f64; 3] {
 }
 
 impl Mover {
-    fn length_m(&self) -> f64 {
-        self.route_m
-            .windows(2)
-            .map(|w| ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt())
-            .sum()
+    fn path(&self) -> Polyline {
+        Polyline::new(self.route_m.clone())
     }
 
     /// Where the mover is at `t_s`, m: parked at the route's start until `start_s`,
     /// then back and forth along it at `speed_mps`.
     pub fn position_m(&self, t_s: f64) -> [f64; 3] {
-        let length = self.length_m();
+        self.position_on(&self.path(), t_s)
+    }
+
+    fn position_on(&self, path: &Polyline, t_s: f64) -> [f64; 3] {
+        let length = path.length_m();
         let travelled = (t_s - self.start_s).max(0.0) * self.speed_mps;
         let mut s = if length > 0.0 {
             travelled % (2.0 * length)
@@ -94,20 +98,8 @@ impl Mover {
         if s > length {
             s = 2.0 * length - s;
         }
-        for w in self.route_m.windows(2) {
-            let seg = ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt();
-            if s <= seg && seg > 0.0 {
-                let f = s / seg;
-                return [
-                    w[0][0] + f * (w[1][0] - w[0][0]),
-                    w[0][1] + f * (w[1][1] - w[0][1]),
-                    self.height_m,
-                ];
-            }
-            s -= seg;
-        }
-        let last = self.route_m.last().copied().unwrap_or([0.0; 2]);
-        [last[0], last[1], self.height_m]
+        let [x, y] = path.point_at(s);
+        [x, y, self.height_m]
     }
 
     /// The mover's moment, A·m²: induced by Earth's field plus its motor's.
@@ -140,29 +132,81 @@ impl Mains {
     }
 }
 
-/// The disturbance field of a world at a point and time, T in `map`.
-pub fn field_t(world: &World, p_in_map_m: [f64; 3], t_s: f64) -> [f64; 3] {
-    let mut b = world
-        .mains
-        .as_ref()
-        .map(|m| m.field_t(p_in_map_m, t_s))
-        .unwrap_or([0.0; 3]);
-    for mover in &world.movers {
-        let d = Dipole {
-            position: mover.position_m(t_s),
-            moment: mover.moment_am2(world.earth.field_ut),
-        };
-        let f = dipole_field(&d, p_in_map_m);
-        for k in 0..3 {
-            b[k] += f[k];
+/// A run's disturbances, set up once: the movers' paths and moments, the changes'
+/// signed dipoles ([`crate::changes`]) and the mains field.
+pub struct Sources<'a> {
+    mains: Option<&'a Mains>,
+    movers: Vec<(&'a Mover, Polyline, [f64; 3])>,
+    changes: &'a [Effect],
+}
+
+/// The disturbances at one instant: the movers placed, the changes that happened.
+pub struct Instant<'a> {
+    sources: &'a Sources<'a>,
+    t_s: f64,
+    movers: Vec<Dipole>,
+}
+
+impl<'a> Sources<'a> {
+    /// `None` for a world without movers, mains or changes.
+    pub fn new(world: &'a World, changes: &'a [Effect]) -> Option<Self> {
+        any(world).then(|| Self {
+            mains: world.mains.as_ref(),
+            movers: world
+                .movers
+                .iter()
+                .map(|m| (m, m.path(), m.moment_am2(world.earth.field_ut)))
+                .collect(),
+            changes,
+        })
+    }
+
+    pub fn at(&self, t_s: f64) -> Instant<'_> {
+        Instant {
+            sources: self,
+            t_s,
+            movers: self
+                .movers
+                .iter()
+                .map(|(mover, path, moment)| Dipole {
+                    position: mover.position_on(path, t_s),
+                    moment: *moment,
+                })
+                .collect(),
         }
     }
-    b
+}
+
+impl Instant<'_> {
+    /// Their field at `p_in_map_m`, T in `map`: the mains', the movers', the
+    /// changes' in that order.
+    pub fn field_t(&self, p_in_map_m: [f64; 3]) -> [f64; 3] {
+        let mut b = self
+            .sources
+            .mains
+            .map(|m| m.field_t(p_in_map_m, self.t_s))
+            .unwrap_or([0.0; 3]);
+        for d in &self.movers {
+            let f = dipole_field(d, p_in_map_m);
+            for k in 0..3 {
+                b[k] += f[k];
+            }
+        }
+        for change in self.sources.changes {
+            if change.happened(self.t_s) {
+                let f = change.dipoles.field(p_in_map_m);
+                for k in 0..3 {
+                    b[k] += f[k];
+                }
+            }
+        }
+        b
+    }
 }
 
 /// Whether a world has any disturbance.
 pub fn any(world: &World) -> bool {
-    world.mains.is_some() || !world.movers.is_empty()
+    world.mains.is_some() || !world.movers.is_empty() || !world.changes.is_empty()
 }
 
 /// Check the movers and the mains; `text` (the world file, when there is one)

@@ -34,9 +34,7 @@ impl Default for FollowerConfig {
 /// A pure-pursuit follower over one route (looping if the route is closed).
 #[derive(Clone, Debug)]
 pub struct Follower {
-    points: Vec<[f64; 2]>,
-    /// Arc length at each point, m.
-    cumulative: Vec<f64>,
+    path: Polyline,
     closed: bool,
     /// Keep lapping a closed route (a run with a duration); otherwise stop after one lap.
     keep_lapping: bool,
@@ -62,14 +60,8 @@ impl Follower {
         if route.closed {
             points.push(route.waypoints_m[0]);
         }
-        let mut cumulative = vec![0.0];
-        for w in points.windows(2) {
-            let last = *cumulative.last().unwrap_or(&0.0);
-            cumulative.push(last + dist(w[0], w[1]));
-        }
         Self {
-            points,
-            cumulative,
+            path: Polyline::new(points),
             closed: route.closed,
             keep_lapping,
             speed: route.speed_mps,
@@ -81,13 +73,13 @@ impl Follower {
 
     /// The start pose (x, y, yaw): the first waypoint, facing the second.
     pub fn start_pose(&self) -> [f64; 3] {
-        let (a, b) = (self.points[0], self.points[1]);
+        let (a, b) = (self.path.points[0], self.path.points[1]);
         [a[0], a[1], (b[1] - a[1]).atan2(b[0] - a[0])]
     }
 
     /// One lap's length, m.
     pub fn lap_length_m(&self) -> f64 {
-        *self.cumulative.last().unwrap_or(&0.0)
+        self.path.length_m()
     }
 
     pub fn progress_m(&self) -> f64 {
@@ -147,15 +139,15 @@ impl Follower {
         } else {
             self.progress_m
         };
-        let n = self.points.len();
+        let n = self.path.points.len();
         for k in 1..n.saturating_sub(1) + usize::from(self.closed) {
             let i = k % (n - 1);
-            let at = self.cumulative[k.min(n - 1)];
+            let at = self.path.cumulative[k.min(n - 1)];
             if at < s {
                 continue;
             }
-            let prev = self.points[(i + n - 2) % (n - 1)];
-            let (here, next) = (self.points[i], self.points[i + 1]);
+            let prev = self.path.points[(i + n - 2) % (n - 1)];
+            let (here, next) = (self.path.points[i], self.path.points[i + 1]);
             let turn = wrap(
                 (next[1] - here[1]).atan2(next[0] - here[0])
                     - (here[1] - prev[1]).atan2(here[0] - prev[0]),
@@ -180,12 +172,15 @@ impl Follower {
         };
         for lap_index in [laps, laps + 1.0] {
             let offset = lap_index * lap;
-            for i in 0..self.points.len() - 1 {
-                let (s0, s1) = (self.cumulative[i] + offset, self.cumulative[i + 1] + offset);
+            for i in 0..self.path.points.len() - 1 {
+                let (s0, s1) = (
+                    self.path.cumulative[i] + offset,
+                    self.path.cumulative[i + 1] + offset,
+                );
                 if s1 < lo || s0 > hi {
                     continue;
                 }
-                let (a, b) = (self.points[i], self.points[i + 1]);
+                let (a, b) = (self.path.points[i], self.path.points[i + 1]);
                 let len = s1 - s0;
                 let t = if len > 0.0 {
                     (((p[0] - a[0]) * (b[0] - a[0]) + (p[1] - a[1]) * (b[1] - a[1])) / (len * len))
@@ -215,12 +210,42 @@ impl Follower {
 
     /// The path point at arc length `s` (wrapping on closed routes, clamped on open).
     pub fn point_at(&self, s: f64) -> [f64; 2] {
-        let lap = self.lap_length_m();
         let s = if self.closed {
-            s.rem_euclid(lap)
+            s.rem_euclid(self.lap_length_m())
         } else {
-            s.clamp(0.0, lap)
+            s
         };
+        self.path.point_at(s)
+    }
+}
+
+/// A polyline of two or more points with its arc lengths: the path of a
+/// [`Follower`] and of a mover ([`crate::disturbance`]).
+#[derive(Clone, Debug)]
+pub struct Polyline {
+    points: Vec<[f64; 2]>,
+    /// Arc length at each point, m.
+    cumulative: Vec<f64>,
+}
+
+impl Polyline {
+    pub fn new(points: Vec<[f64; 2]>) -> Self {
+        let mut cumulative = vec![0.0];
+        for w in points.windows(2) {
+            let last = *cumulative.last().unwrap_or(&0.0);
+            cumulative.push(last + dist(w[0], w[1]));
+        }
+        Self { points, cumulative }
+    }
+
+    /// Its length, m.
+    pub fn length_m(&self) -> f64 {
+        *self.cumulative.last().unwrap_or(&0.0)
+    }
+
+    /// The point at arc length `s`, clamped to the ends.
+    pub fn point_at(&self, s: f64) -> [f64; 2] {
+        let s = s.clamp(0.0, self.length_m());
         let i = self
             .cumulative
             .partition_point(|&c| c <= s)

@@ -15,6 +15,7 @@
 //! Pure math (field, steel, sensors, follower) has no I/O; loading and writing sit
 //! at the edges (`from_file`, [`run`] through `magsim_msgs::LogWriter`).
 
+pub mod changes;
 pub mod disturbance;
 pub mod drive;
 pub mod error;

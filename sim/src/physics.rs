@@ -82,6 +82,10 @@ pub struct Physics {
     chassis: RigidBodyHandle,
     robot_colliders: Vec<ColliderHandle>,
     obstacle_colliders: HashSet<ColliderHandle>,
+    /// The building's fixed body and each obstacle's box with its collider, so a
+    /// change of the building ([`Physics::change_obstacles`]) finds them.
+    ground: RigidBodyHandle,
+    obstacle_boxes: Vec<(crate::world::Obstacle, ColliderHandle)>,
     wheels: Vec<WheelJoint>,
     config: PhysicsConfig,
 }
@@ -102,7 +106,8 @@ impl Physics {
         let mut bodies = RigidBodySet::new();
         let mut colliders = ColliderSet::new();
 
-        let obstacle_colliders = insert_building(world, &mut bodies, &mut colliders);
+        let (ground, obstacle_boxes) = insert_building(world, &mut bodies, &mut colliders);
+        let obstacle_colliders = obstacle_boxes.iter().map(|(_, h)| *h).collect();
 
         let [x, y, yaw] = start.map(|v| v as f32);
         let options = UrdfLoaderOptions {
@@ -176,6 +181,8 @@ impl Physics {
             chassis,
             robot_colliders,
             obstacle_colliders,
+            ground,
+            obstacle_boxes,
             wheels,
             config,
         };
@@ -283,6 +290,34 @@ impl Physics {
             .collect()
     }
 
+    /// A change of the building ([`crate::changes`]): the boxes equal to `removed`
+    /// leave the physics, `added` enter it (as obstacles, like the building's).
+    pub fn change_obstacles(
+        &mut self,
+        removed: &[crate::world::Obstacle],
+        added: &[crate::world::Obstacle],
+    ) {
+        let (gone, kept): (Vec<_>, Vec<_>) = std::mem::take(&mut self.obstacle_boxes)
+            .into_iter()
+            .partition(|(o, _)| removed.contains(o));
+        self.obstacle_boxes = kept;
+        for (_, handle) in gone {
+            self.colliders.remove(
+                handle,
+                &mut self.islands,
+                &mut self.bodies,
+                &mut self.soft_bodies,
+                true,
+            );
+            self.obstacle_colliders.remove(&handle);
+        }
+        for o in added {
+            let handle = insert_box(o, self.ground, &mut self.bodies, &mut self.colliders);
+            self.obstacle_colliders.insert(handle);
+            self.obstacle_boxes.push((*o, handle));
+        }
+    }
+
     /// Whether any part of the robot penetrates an obstacle (not merely comes within
     /// the contact prediction distance).
     pub fn touching_obstacle(&self) -> bool {
@@ -321,7 +356,10 @@ fn insert_building(
     world: &World,
     bodies: &mut RigidBodySet,
     colliders: &mut ColliderSet,
-) -> HashSet<ColliderHandle> {
+) -> (
+    RigidBodyHandle,
+    Vec<(crate::world::Obstacle, ColliderHandle)>,
+) {
     let ground = bodies.insert(RigidBodyBuilder::fixed());
     let [sx, sy] = world.size_m.map(|v| v as f32);
     // Floor slab with its top at z = 0, a little larger than the building.
@@ -336,20 +374,29 @@ fn insert_building(
         ground,
         bodies,
     );
-    let mut obstacle_colliders = HashSet::new();
-    for o in world.obstacles() {
-        let [cx, cy, cz] = o.center_m.map(|v| v as f32);
-        let [hx, hy, hz] = o.half_extents_m.map(|v| v as f32);
-        let h = colliders.insert_with_parent(
-            ColliderBuilder::cuboid(hx, hy, hz)
-                .translation(Vector::new(cx, cy, cz))
-                .friction(OBSTACLE_FRICTION),
-            ground,
-            bodies,
-        );
-        obstacle_colliders.insert(h);
-    }
-    obstacle_colliders
+    let boxes = world
+        .obstacles()
+        .into_iter()
+        .map(|o| (o, insert_box(&o, ground, bodies, colliders)))
+        .collect();
+    (ground, boxes)
+}
+
+fn insert_box(
+    o: &crate::world::Obstacle,
+    ground: RigidBodyHandle,
+    bodies: &mut RigidBodySet,
+    colliders: &mut ColliderSet,
+) -> ColliderHandle {
+    let [cx, cy, cz] = o.center_m.map(|v| v as f32);
+    let [hx, hy, hz] = o.half_extents_m.map(|v| v as f32);
+    colliders.insert_with_parent(
+        ColliderBuilder::cuboid(hx, hy, hz)
+            .translation(Vector::new(cx, cy, cz))
+            .friction(OBSTACLE_FRICTION),
+        ground,
+        bodies,
+    )
 }
 
 /// A force-based velocity motor on each of the robot's wheel joints, found by name

@@ -48,6 +48,9 @@ pub struct Robot {
     pub urdf: urdf_rs::Robot,
     /// The URDF text, for the log's attachment.
     pub urdf_text: String,
+    /// The robot's own field as its URDF's `<magsim>` elements declare it
+    /// ([`crate::robot_field`]); `None` without them.
+    pub magnetic_sources: Option<crate::robot_field::RobotField>,
 }
 
 /// The Scout Mini description shipped with magsim.
@@ -178,7 +181,7 @@ impl Robot {
             ws.iter().map(|w| w.position_in_base.y).sum::<f64>() / ws.len() as f64
         };
         let track_m = mean_y(true) - mean_y(false);
-        Ok(Self {
+        let mut robot = Self {
             name: urdf.name.clone(),
             sensors,
             wheels,
@@ -186,7 +189,11 @@ impl Robot {
             track_m,
             urdf,
             urdf_text,
-        })
+            magnetic_sources: None,
+        };
+        robot.magnetic_sources =
+            crate::robot_field::RobotField::from_urdf(&robot.urdf_text, &robot)?;
+        Ok(robot)
     }
 
     /// The URDF without the magnetometer links, for physics: they are massless and

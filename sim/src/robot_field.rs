@@ -28,6 +28,8 @@ use crate::error::{Error, Result};
 use crate::field::{dipole_field, Dipole};
 use crate::robot::Robot;
 
+mod urdf;
+
 /// `/truth/robot_field/<i>`: the robot's own field at sensor i, in `mag_<i>`.
 pub fn truth_topic(index: usize) -> String {
     format!("/truth/robot_field/{index}")
@@ -65,6 +67,7 @@ struct FileField {
     motor: Vec<FileMotor>,
 }
 
+/// One motor as the side file (or a URDF `<magsim>` element) declares it.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct FileMotor {
@@ -108,48 +111,10 @@ impl RobotField {
             .iter()
             .enumerate()
             .map(|(k, m)| {
-                let at = |message: String| Error::Parse {
+                motor_source(robot, k, m).map_err(|message| Error::Parse {
                     path: None,
                     line: joint_lines.get(k).copied(),
                     message,
-                };
-                let wheel = robot
-                    .wheels
-                    .iter()
-                    .position(|w| w.joint == m.joint)
-                    .ok_or_else(|| {
-                        at(format!(
-                            "motor {k}: '{}' is not a wheel joint of robot '{}' (it has: {})",
-                            m.joint,
-                            robot.name,
-                            robot
-                                .wheels
-                                .iter()
-                                .map(|w| w.joint.as_str())
-                                .collect::<Vec<_>>()
-                                .join(", ")
-                        ))
-                    })?;
-                let finite = m
-                    .static_moment_am2
-                    .iter()
-                    .chain(&m.moment_per_amp_am2)
-                    .all(|v| v.is_finite());
-                if !(finite
-                    && m.torque_constant_nm_per_a.is_finite()
-                    && m.torque_constant_nm_per_a > 0.0)
-                {
-                    return Err(at(format!(
-                        "motor {k} ({}): moments must be finite and torque_constant_nm_per_a > 0",
-                        m.joint
-                    )));
-                }
-                Ok(MotorSource {
-                    wheel,
-                    position_in_base_m: robot.wheels[wheel].position_in_base,
-                    static_moment_am2: Vector3::from(m.static_moment_am2),
-                    moment_per_amp_am2: Vector3::from(m.moment_per_amp_am2),
-                    torque_constant_nm_per_a: m.torque_constant_nm_per_a,
                 })
             })
             .collect::<Result<Vec<_>>>()?;
@@ -159,22 +124,82 @@ impl RobotField {
     /// The field at `p_in_base_m`, T in `base_link`, with the wheels' motor torques
     /// (N·m, in the robot's wheel order; a missing one counts as 0).
     pub fn field_in_base_t(&self, p_in_base_m: Vector3<f64>, torques_nm: &[f64]) -> Vector3<f64> {
+        field_of(&self.dipoles_in_base(torques_nm), p_in_base_m)
+    }
+
+    /// The motors as dipoles in `base_link` at these torques (the order of
+    /// [`Robot::wheels`]; a missing torque is 0).
+    pub fn dipoles_in_base(&self, torques_nm: &[f64]) -> Vec<Dipole> {
         self.motors
             .iter()
             .map(|m| {
                 let torque = torques_nm.get(m.wheel).copied().unwrap_or(0.0);
                 let moment = m.moment_am2(torque);
                 let p = m.position_in_base_m;
-                Vector3::from(dipole_field(
-                    &Dipole {
-                        position: [p.x, p.y, p.z],
-                        moment: [moment.x, moment.y, moment.z],
-                    },
-                    [p_in_base_m.x, p_in_base_m.y, p_in_base_m.z],
-                ))
+                Dipole {
+                    position: [p.x, p.y, p.z],
+                    moment: [moment.x, moment.y, moment.z],
+                }
             })
-            .sum()
+            .collect()
     }
+}
+
+/// Motor `k` placed at its wheel and checked; the error says why, for the
+/// caller to place on its line.
+fn motor_source(
+    robot: &Robot,
+    k: usize,
+    m: &FileMotor,
+) -> std::result::Result<MotorSource, String> {
+    let wheel = robot
+        .wheels
+        .iter()
+        .position(|w| w.joint == m.joint)
+        .ok_or_else(|| {
+            format!(
+                "motor {k}: '{}' is not a wheel joint of robot '{}' (it has: {})",
+                m.joint,
+                robot.name,
+                robot
+                    .wheels
+                    .iter()
+                    .map(|w| w.joint.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        })?;
+    let finite = m
+        .static_moment_am2
+        .iter()
+        .chain(&m.moment_per_amp_am2)
+        .all(|v| v.is_finite());
+    if !(finite && m.torque_constant_nm_per_a.is_finite() && m.torque_constant_nm_per_a > 0.0) {
+        return Err(format!(
+            "motor {k} ({}): moments must be finite and torque_constant_nm_per_a > 0",
+            m.joint
+        ));
+    }
+    Ok(MotorSource {
+        wheel,
+        position_in_base_m: robot.wheels[wheel].position_in_base,
+        static_moment_am2: Vector3::from(m.static_moment_am2),
+        moment_per_amp_am2: Vector3::from(m.moment_per_amp_am2),
+        torque_constant_nm_per_a: m.torque_constant_nm_per_a,
+    })
+}
+
+/// The field of [`RobotField::dipoles_in_base`] at a point of `base_link`, T.
+pub fn field_of(dipoles: &[Dipole], p_in_base_m: Vector3<f64>) -> Vector3<f64> {
+    dipoles
+        .iter()
+        .map(|d| {
+            Vector3::from(dipole_field(
+                d,
+                [p_in_base_m.x, p_in_base_m.y, p_in_base_m.z],
+            ))
+        })
+        .sum()
 }
 
 #[cfg(test)]

@@ -49,7 +49,8 @@ pub struct RunConfig {
     /// The magnetometers' readout ([`crate::sensor_model`]); `None` is `ideal`:
     /// Gaussian noise of `noise_ut` and no quantisation, today's bytes.
     pub sensor_model: Option<crate::sensor_model::SensorModel>,
-    /// The robot's own field ([`crate::robot_field`]); `None`: a non-magnetic robot.
+    /// The robot's own field ([`crate::robot_field`]); `None`: the one the robot's
+    /// URDF declares (`<magsim>` elements), and without those a non-magnetic robot.
     pub robot_field: Option<crate::robot_field::RobotField>,
 }
 
@@ -114,11 +115,11 @@ const DURATION_SLACK_S: f64 = 1e-9;
 pub const MAX_RUN_S: f64 = 86_400.0;
 /// Frames the physics thread may run ahead of the sensor stage.
 const FRAME_QUEUE: usize = 512;
-/// The tile prefetch samples the route every this many metres, on the route and
-/// this far either side of it (the sensor array's width and some slack), for at
-/// most this many laps.
+/// The tile prefetch samples the route every this many metres, for at most this
+/// many laps, with the robot's sensors placed at this many headings between the
+/// path's direction at a sample and at the next (a turn in place sweeps them).
 const PREFETCH_STEP_M: f64 = 0.5;
-const PREFETCH_OFFSETS_M: [f64; 3] = [-0.8, 0.0, 0.8];
+const PREFETCH_HEADINGS: usize = 4;
 const PREFETCH_MAX_LAPS: f64 = 3.0;
 
 /// Generate one run into `out`. `progress(simulated_s, total_s)` is called now and
@@ -131,14 +132,20 @@ pub fn generate(
     out: &Path,
     progress: &mut dyn FnMut(f64, f64),
 ) -> Result<RunSummary> {
+    // The robot's own field: the settings', else its URDF's `<magsim>` sources.
+    let config = &RunConfig {
+        robot_field: config
+            .robot_field
+            .clone()
+            .or_else(|| robot.magnetic_sources.clone()),
+        ..config.clone()
+    };
     // Check the settings; resolve the route, the noise and (the seed's first draws)
     // the distortions.
     let route = resolve_route(world, config)?;
-    // A sensor model brings its own noise, from its own RNG stream.
-    let noise = Noise::new(match config.sensor_model {
-        Some(_) => 0.0,
-        None => config.noise_ut,
-    })?;
+    // (A sensor model brings its own noise, from its own RNG stream; this one is
+    // the ideal readout's.)
+    let noise = Noise::new(config.noise_ut)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(config.seed);
     let distortions = config.distortion.resolve(robot.sensors.len(), &mut rng)?;
 
@@ -154,6 +161,7 @@ pub fn generate(
     // The building's field; the robot in physics at the route's start, settled.
     let dipoles = crate::steel::world_dipoles(world);
     let field = crate::steel::world_field(world, &dipoles);
+    let changes = crate::changes::effects(world);
     let mut physics = Physics::new(world, robot, follower.start_pose(), physics_config)?;
     for _ in 0..schedule.steps_in(SETTLE_S) {
         physics.step();
@@ -182,6 +190,7 @@ pub fn generate(
         &field,
         &distortions,
         noise,
+        &changes,
         config,
         schedule.dt_s,
         physics.map_from_base(),
@@ -194,6 +203,7 @@ pub fn generate(
         effective_track_m: robot.track_m * config.track_scale,
         schedule,
         needs_motor_torques: config.robot_field.is_some(),
+        changes: &changes,
     };
     let mut summary = RunSummary {
         route: route.name.clone(),
@@ -320,8 +330,13 @@ impl Schedule {
     }
 }
 
-/// Points along the path the robot's sensors will cover, so the far-field tiles
-/// can be built ahead of it.
+/// Where the robot's sensors will be along the path, so the far-field tiles can be
+/// built ahead of it: the robot on the ideal path, heading along it, its sensors
+/// where the URDF puts them. Only the tiles the sensors reach are built (an
+/// earlier fixed ±0.8 m band built about twice as many on the warehouse's aisles,
+/// whose centre lines run 0.4 m from a tile edge). A tile the real path reaches
+/// beyond these (pure pursuit cuts corners) is built when first visited; the field
+/// does not depend on who builds a tile or when.
 fn prefetch_points(
     follower: &Follower,
     robot: &Robot,
@@ -330,15 +345,28 @@ fn prefetch_points(
 ) -> Vec<[f64; 3]> {
     let ahead_m = (schedule.total_s.min(schedule.limit_s) * speed_mps)
         .min(follower.lap_length_m() * PREFETCH_MAX_LAPS);
-    let z = robot.sensors[0].base_from_sensor.translation.z + robot.wheel_radius_m;
+    let heading_at = |s: f64| {
+        let (a, b) = (follower.point_at(s), follower.point_at(s + PREFETCH_STEP_M));
+        (b[1] - a[1]).atan2(b[0] - a[0])
+    };
     (0..=(ahead_m / PREFETCH_STEP_M) as usize)
         .flat_map(|k| {
             let s = k as f64 * PREFETCH_STEP_M;
-            let (a, b) = (follower.point_at(s), follower.point_at(s + PREFETCH_STEP_M));
-            let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-            let len = (dx * dx + dy * dy).sqrt().max(1e-9);
-            let (nx, ny) = (-dy / len, dx / len);
-            PREFETCH_OFFSETS_M.map(|o| [a[0] + o * nx, a[1] + o * ny, z])
+            let a = follower.point_at(s);
+            let (h0, h1) = (heading_at(s), heading_at(s + PREFETCH_STEP_M));
+            let turn = crate::drive::wrap(h1 - h0);
+            (0..PREFETCH_HEADINGS).flat_map(move |j| {
+                let yaw = h0 + turn * j as f64 / PREFETCH_HEADINGS as f64;
+                let (sin, cos) = yaw.sin_cos();
+                robot.sensors.iter().map(move |sensor| {
+                    let o = sensor.base_from_sensor.translation.vector;
+                    [
+                        a[0] + cos * o.x - sin * o.y,
+                        a[1] + sin * o.x + cos * o.y,
+                        o.z + robot.wheel_radius_m,
+                    ]
+                })
+            })
         })
         .collect()
 }

@@ -108,6 +108,36 @@ pub fn dipole_bound(world: &World) -> f64 {
 /// file order, then the generic steel members), so the same world gives the same list on every machine.
 pub fn world_dipoles(world: &World) -> Vec<Dipole> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(world.magnetics.seed);
+    world_dipoles_with(world, &mut rng)
+}
+
+/// [`world_dipoles`] with the remanence drawn from `rng` (an added part of
+/// [`crate::changes`] has a stream of its own).
+pub fn world_dipoles_with(world: &World, rng: &mut rand_chacha::ChaCha8Rng) -> Vec<Dipole> {
+    expand_world(world, rng, &mut |_, _| {})
+}
+
+/// Each rack block's, conveyor's and steel member's own dipoles in
+/// [`world_dipoles`], by name.
+pub fn world_part_dipoles(world: &World) -> Vec<(String, Vec<Dipole>)> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(world.magnetics.seed);
+    let mut ranges = Vec::new();
+    let all = expand_world(world, &mut rng, &mut |name, range| {
+        ranges.push((name.to_string(), range))
+    });
+    ranges
+        .into_iter()
+        .map(|(name, range)| (name, all[range].to_vec()))
+        .collect()
+}
+
+/// The expansion; `part(name, range)` is told where each rack block's, conveyor's
+/// and steel member's dipoles are in the list.
+fn expand_world(
+    world: &World,
+    rng: &mut rand_chacha::ChaCha8Rng,
+    part: &mut dyn FnMut(&str, std::ops::Range<usize>),
+) -> Vec<Dipole> {
     let h_earth = world.earth_field_t().map(|b| b / MU0);
     let mut out = Vec::new();
     let expand = |members: &[Member],
@@ -120,20 +150,23 @@ pub fn world_dipoles(world: &World) -> Vec<Dipole> {
     };
     for block in &world.racks {
         let material = &world.materials[&block.material];
-        expand(&rack_members(block), material, &mut rng, &mut out);
+        let start = out.len();
+        expand(&rack_members(block), material, rng, &mut out);
+        part(&block.name, start..out.len());
     }
     for pillars in &world.pillars {
         let material = &world.materials[&pillars.material];
         for &c in &pillars.positions_m {
-            expand(&pillar_members(pillars, c), material, &mut rng, &mut out);
+            expand(&pillar_members(pillars, c), material, rng, &mut out);
         }
     }
     for conveyor in &world.conveyors {
         let material = &world.materials[&conveyor.material];
-        expand(&conveyor_members(conveyor), material, &mut rng, &mut out);
+        let start = out.len();
+        expand(&conveyor_members(conveyor), material, rng, &mut out);
         let (s, e) = (conveyor.start_m, conveyor.end_m);
         for motor in &conveyor.motors {
-            let dir: [f64; 3] = UnitSphere.sample(&mut rng);
+            let dir: [f64; 3] = UnitSphere.sample(rng);
             out.push(Dipole {
                 position: [
                     s[0] + motor.at * (e[0] - s[0]),
@@ -143,15 +176,18 @@ pub fn world_dipoles(world: &World) -> Vec<Dipole> {
                 moment: dir.map(|d| d * motor.moment_am2),
             });
         }
+        part(&conveyor.name, start..out.len());
     }
     for mesh in &world.floor_mesh {
         let material = &world.materials[&mesh.material];
-        floor_mesh_dipoles(mesh, material, h_earth, &mut rng, &mut out);
+        floor_mesh_dipoles(mesh, material, h_earth, rng, &mut out);
     }
     // Last, so the worlds that have none keep their dipoles (and bytes) unchanged.
     for s in &world.steel {
         let material = &world.materials[&s.material];
-        expand(&[steel_member(s)], material, &mut rng, &mut out);
+        let start = out.len();
+        expand(&[steel_member(s)], material, rng, &mut out);
+        part(&s.name, start..out.len());
     }
     out
 }

@@ -53,6 +53,10 @@ pub struct World {
     /// A mains field ([`crate::disturbance`]); none by default.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub mains: Option<crate::disturbance::Mains>,
+    /// Parts added, removed or moved since the survey ([`crate::changes`]); none by
+    /// default.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub changes: Vec<crate::changes::Change>,
 }
 
 fn default_wall_height() -> f64 {
@@ -365,6 +369,7 @@ impl World {
         // then the disturbances with the text, so that their errors name their line.
         parsed.validate()?;
         crate::disturbance::check(&parsed, text)?;
+        crate::changes::check(&parsed, text)?;
         Ok(parsed)
     }
 
@@ -372,6 +377,7 @@ impl World {
     pub fn from_parsed(world: World) -> Result<Self> {
         world.validate()?;
         crate::disturbance::check(&world, "")?;
+        crate::changes::check(&world, "")?;
         Ok(world)
     }
 
@@ -434,21 +440,7 @@ impl World {
     pub fn obstacles(&self) -> Vec<Obstacle> {
         let mut out = Vec::new();
         for block in &self.racks {
-            let length = block.bays as f64 * block.bay_length_m;
-            let (u0, v0) = block.origin_uv();
-            for row in 0..block.rows {
-                let v = v0 + row as f64 * block.row_pitch_m;
-                let [cx, cy] = block.uv_to_map(u0 + length / 2.0, v + block.depth_m / 2.0);
-                let (hx, hy) = match block.along {
-                    Axis::X => (length / 2.0, block.depth_m / 2.0),
-                    Axis::Y => (block.depth_m / 2.0, length / 2.0),
-                };
-                out.push(Obstacle {
-                    center_m: [cx, cy, block.height_m / 2.0],
-                    half_extents_m: [hx, hy, block.height_m / 2.0],
-                    kind: ObstacleKind::Rack,
-                });
-            }
+            out.extend(rack_obstacles(block));
         }
         for pillars in &self.pillars {
             for p in &pillars.positions_m {
@@ -464,22 +456,7 @@ impl World {
             }
         }
         for c in &self.conveyors {
-            let (dx, dy) = (c.end_m[0] - c.start_m[0], c.end_m[1] - c.start_m[1]);
-            // Conveyors run along x or y (validated), so their box is axis-aligned.
-            let (hx, hy) = if dx.abs() > dy.abs() {
-                (dx.abs() / 2.0, c.width_m / 2.0)
-            } else {
-                (c.width_m / 2.0, dy.abs() / 2.0)
-            };
-            out.push(Obstacle {
-                center_m: [
-                    (c.start_m[0] + c.end_m[0]) / 2.0,
-                    (c.start_m[1] + c.end_m[1]) / 2.0,
-                    c.height_m / 2.0,
-                ],
-                half_extents_m: [hx, hy, c.height_m / 2.0],
-                kind: ObstacleKind::Conveyor,
-            });
+            out.push(conveyor_obstacle(c));
         }
         if self.wall_height_m > 0.0 {
             let [sx, sy] = self.size_m;
@@ -498,6 +475,47 @@ impl World {
             }
         }
         out
+    }
+}
+
+/// A rack block's rows as boxes (whole row footprints).
+pub fn rack_obstacles(block: &RackBlock) -> Vec<Obstacle> {
+    let length = block.bays as f64 * block.bay_length_m;
+    let (u0, v0) = block.origin_uv();
+    (0..block.rows)
+        .map(|row| {
+            let v = v0 + row as f64 * block.row_pitch_m;
+            let [cx, cy] = block.uv_to_map(u0 + length / 2.0, v + block.depth_m / 2.0);
+            let (hx, hy) = match block.along {
+                Axis::X => (length / 2.0, block.depth_m / 2.0),
+                Axis::Y => (block.depth_m / 2.0, length / 2.0),
+            };
+            Obstacle {
+                center_m: [cx, cy, block.height_m / 2.0],
+                half_extents_m: [hx, hy, block.height_m / 2.0],
+                kind: ObstacleKind::Rack,
+            }
+        })
+        .collect()
+}
+
+/// A conveyor's box.
+pub fn conveyor_obstacle(c: &Conveyor) -> Obstacle {
+    let (dx, dy) = (c.end_m[0] - c.start_m[0], c.end_m[1] - c.start_m[1]);
+    // Conveyors run along x or y (validated), so their box is axis-aligned.
+    let (hx, hy) = if dx.abs() > dy.abs() {
+        (dx.abs() / 2.0, c.width_m / 2.0)
+    } else {
+        (c.width_m / 2.0, dy.abs() / 2.0)
+    };
+    Obstacle {
+        center_m: [
+            (c.start_m[0] + c.end_m[0]) / 2.0,
+            (c.start_m[1] + c.end_m[1]) / 2.0,
+            c.height_m / 2.0,
+        ],
+        half_extents_m: [hx, hy, c.height_m / 2.0],
+        kind: ObstacleKind::Conveyor,
     }
 }
 

@@ -22,6 +22,9 @@ pub(super) struct PhysicsStage<'a> {
     pub(super) schedule: Schedule,
     /// The motors' torques are read only for a robot field ([`crate::robot_field`]).
     pub(super) needs_motor_torques: bool,
+    /// The world's changes ([`crate::changes`]): their boxes leave and enter the
+    /// physics at their step.
+    pub(super) changes: &'a [crate::changes::Effect],
 }
 
 impl PhysicsStage<'_> {
@@ -39,8 +42,17 @@ impl PhysicsStage<'_> {
         let start_z = self.physics.map_from_base().translation.z;
         let mut last_xy = None::<[f64; 2]>;
         let mut step: u64 = 0;
+        let mut pending: Vec<&crate::changes::Effect> = self.changes.iter().collect();
         loop {
             let t_s = schedule.time_s(step);
+            pending.retain(|change| {
+                let now = change.happened(t_s);
+                if now {
+                    self.physics
+                        .change_obstacles(&change.removed, &change.added);
+                }
+                !now
+            });
             let map_from_base = self.physics.map_from_base();
             if tx.send(self.frame(step, map_from_base)).is_err() {
                 break; // the sensor stage failed; its error is reported by generate

@@ -53,8 +53,9 @@ pub(super) struct SensorStage<'a> {
     robot: &'a Robot,
     field: &'a TiledField,
     distortions: &'a [Calibration],
+    /// The ideal readout's noise and covariance (used without a sensor model).
     noise: Noise,
-    noise_ut: f64,
+    noise_variance_t2: [f64; 3],
     odom_every: u32,
     /// The physics step, s and ns (each frame's stamp is its step times this).
     step_s: f64,
@@ -64,9 +65,22 @@ pub(super) struct SensorStage<'a> {
     wheel_joints: Vec<String>,
     /// The sensor model's readout; `None` is `ideal`.
     readout: Option<Readout>,
+    /// Steps between the `/truth/calibration` messages of a drifting readout.
+    calibration_every_steps: Option<u64>,
     robot_field: Option<crate::robot_field::RobotField>,
-    /// The world, when it has movers or a mains field ([`crate::disturbance`]).
-    disturbed: Option<&'a crate::world::World>,
+    /// Movers, mains and changes, when the world has any ([`crate::disturbance`]).
+    disturbances: Option<crate::disturbance::Sources<'a>>,
+    /// Each sensor's topics, built once.
+    topics: Vec<SensorTopics>,
+}
+
+/// One sensor's topic names; the truth topics of the robot field and the
+/// disturbances only when the run has them.
+struct SensorTopics {
+    raw: String,
+    truth: String,
+    robot_field: Option<String>,
+    disturbance: Option<String>,
 }
 
 /// What the sensor stage reports back for the run's summary.
@@ -86,28 +100,51 @@ impl<'a> SensorStage<'a> {
         field: &'a TiledField,
         distortions: &'a [Calibration],
         noise: Noise,
+        changes: &'a [crate::changes::Effect],
         config: &RunConfig,
         step_s: f64,
         map_from_base: Isometry3<f64>,
     ) -> Self {
+        let readout = config
+            .sensor_model
+            .clone()
+            .map(|m| Readout::new(m, robot.sensors.len(), config.seed, step_s));
+        let disturbances = crate::disturbance::Sources::new(world, changes);
+        let topics = robot
+            .sensors
+            .iter()
+            .map(|s| SensorTopics {
+                raw: msgs::mag_topic(s.index),
+                truth: msgs::truth_mag_topic(s.index),
+                robot_field: config
+                    .robot_field
+                    .as_ref()
+                    .map(|_| crate::robot_field::truth_topic(s.index)),
+                disturbance: disturbances
+                    .as_ref()
+                    .map(|_| crate::disturbance::truth_topic(s.index)),
+            })
+            .collect();
         Self {
             robot,
             field,
             distortions,
             noise,
-            noise_ut: config.noise_ut,
+            noise_variance_t2: [(config.noise_ut * 1e-6).powi(2); 3],
             odom_every: config.odom_every,
             step_s,
             step_ns: (step_s * 1e9).round() as u64,
             odometry: WheelOdometry::new(robot.wheel_radius_m, robot.track_m * config.track_scale),
             map_from_odom: planar(map_from_base),
             wheel_joints: robot.wheels.iter().map(|w| w.joint.clone()).collect(),
-            readout: config
-                .sensor_model
-                .clone()
-                .map(|m| Readout::new(m, robot.sensors.len(), config.seed, step_s)),
+            calibration_every_steps: readout
+                .as_ref()
+                .filter(|r| r.drifts())
+                .map(|_| ((1.0 / step_s).round() as u64).max(1)),
+            readout,
             robot_field: config.robot_field.clone(),
-            disturbed: crate::disturbance::any(world).then_some(world),
+            disturbances,
+            topics,
         }
     }
 
@@ -119,12 +156,6 @@ impl<'a> SensorStage<'a> {
     ) -> Result<SensorOutcome> {
         let mut messages = 0;
         let mut last = Isometry3::identity();
-        let topics: Vec<(String, String)> = self
-            .robot
-            .sensors
-            .iter()
-            .map(|s| (msgs::mag_topic(s.index), msgs::truth_mag_topic(s.index)))
-            .collect();
         let n = self.robot.sensors.len();
         // Frames arrive in batches; the batch's fields are computed in parallel (the
         // physics thread leaves a core partly idle), then written in step order with
@@ -139,7 +170,7 @@ impl<'a> SensorStage<'a> {
             for (k, frame) in batch.drain(..).enumerate() {
                 last = frame.map_from_base;
                 let b_in_map_t = &fields[k * n..(k + 1) * n];
-                messages += self.write_frame(frame, b_in_map_t, &topics, log, rng)?;
+                messages += self.write_frame(frame, b_in_map_t, log, rng)?;
             }
         }
         Ok(SensorOutcome {
@@ -176,7 +207,6 @@ impl<'a> SensorStage<'a> {
         &mut self,
         frame: Frame,
         b_in_map_t: &[[f64; 3]],
-        topics: &[(String, String)],
         log: &mut LogWriter,
         rng: &mut impl rand::Rng,
     ) -> Result<u64> {
@@ -187,38 +217,41 @@ impl<'a> SensorStage<'a> {
         let mut messages = 0;
         if let Some(readout) = &mut self.readout {
             readout.begin_step(t_s);
-            messages += write_drifting_calibration(
-                readout,
-                self.robot,
-                self.distortions,
-                frame.step,
-                self.step_s,
-                t_ns,
-                log,
-            )?;
+            if let Some(every) = self.calibration_every_steps {
+                if frame.step != 0 && frame.step % every == 0 {
+                    messages +=
+                        write_calibration(readout, self.robot, self.distortions, t_s, t_ns, log)?;
+                }
+            }
         }
-        for (i, ((sensor, distortion), ((raw_topic, truth_topic), b_map))) in self
+        // The sources that move, placed once per step.
+        let robot_dipoles = self
+            .robot_field
+            .as_ref()
+            .map(|field| field.dipoles_in_base(&frame.motor_torques_nm));
+        let disturbances = self.disturbances.as_ref().map(|d| d.at(t_s));
+        for (i, ((sensor, distortion), (topics, b_map))) in self
             .robot
             .sensors
             .iter()
             .zip(self.distortions)
-            .zip(topics.iter().zip(b_in_map_t))
+            .zip(self.topics.iter().zip(b_in_map_t))
             .enumerate()
         {
             let map_from_sensor = map_from_base * sensor.base_from_sensor;
             let b_sensor_ut = map_from_sensor.rotation.inverse() * Vector3::from(*b_map) * 1e6;
             // The sensor reads the building's field and the robot's own.
-            let b_robot_ut = self.robot_field.as_ref().map(|field| {
+            let b_robot_ut = robot_dipoles.as_ref().map(|dipoles| {
                 sensor.base_from_sensor.rotation.inverse()
-                    * field.field_in_base_t(
+                    * crate::robot_field::field_of(
+                        dipoles,
                         sensor.base_from_sensor.translation.vector,
-                        &frame.motor_torques_nm,
                     )
                     * 1e6
             });
-            let b_disturbance_ut = self.disturbed.map(|world| {
+            let b_disturbance_ut = disturbances.as_ref().map(|now| {
                 let p = map_from_sensor.translation.vector;
-                let b = crate::disturbance::field_t(world, [p.x, p.y, p.z], t_s);
+                let b = now.field_t([p.x, p.y, p.z]);
                 map_from_sensor.rotation.inverse() * Vector3::from(b) * 1e6
             });
             let b_read_ut = b_sensor_ut
@@ -227,7 +260,7 @@ impl<'a> SensorStage<'a> {
             let (raw_ut, variance_t2) = match &mut self.readout {
                 None => (
                     distortion.distort(&b_read_ut) + self.noise.sample(rng),
-                    [(self.noise_ut * 1e-6).powi(2); 3],
+                    self.noise_variance_t2,
                 ),
                 // Between a slower sensor's samples nothing is published.
                 Some(readout) => match readout.read(i, t_s, distortion.distort(&b_read_ut)) {
@@ -240,29 +273,22 @@ impl<'a> SensorStage<'a> {
                 frame_id: sensor.frame_id.clone(),
             };
             log.write(
-                raw_topic,
+                &topics.raw,
                 t_ns,
                 &magnetic_field(header.clone(), raw_ut, variance_t2),
             )?;
             log.write(
-                truth_topic,
+                &topics.truth,
                 t_ns,
                 &magnetic_field(header.clone(), b_sensor_ut, [0.0; 3]),
             )?;
             messages += 2;
-            // The topic names are built only for a field that is there (none by default).
-            let truth_topic: fn(usize) -> String = crate::robot_field::truth_topic;
-            for (topic_of, b_ut) in [
-                (truth_topic, b_robot_ut),
-                (crate::disturbance::truth_topic, b_disturbance_ut),
+            for (topic, b_ut) in [
+                (&topics.robot_field, b_robot_ut),
+                (&topics.disturbance, b_disturbance_ut),
             ] {
-                if let Some(b_ut) = b_ut {
-                    let topic = topic_of(sensor.index);
-                    log.write(
-                        &topic,
-                        t_ns,
-                        &magnetic_field(header.clone(), b_ut, [0.0; 3]),
-                    )?;
+                if let (Some(topic), Some(b_ut)) = (topic, b_ut) {
+                    log.write(topic, t_ns, &magnetic_field(header.clone(), b_ut, [0.0; 3]))?;
                     messages += 1;
                 }
             }
@@ -290,22 +316,16 @@ impl<'a> SensorStage<'a> {
     }
 }
 
-/// `/truth/calibration` at 1 Hz while the sensors' offsets drift: each sensor's θ
-/// at this instant (`sensor_model` module docs). Returns the messages written.
-fn write_drifting_calibration(
+/// `/truth/calibration` while the sensors' offsets drift (at 1 Hz): each sensor's
+/// θ at this instant (`sensor_model` module docs). Returns the messages written.
+fn write_calibration(
     readout: &Readout,
     robot: &Robot,
     distortions: &[Calibration],
-    step: u64,
-    step_s: f64,
+    t_s: f64,
     t_ns: u64,
     log: &mut LogWriter,
 ) -> Result<u64> {
-    let steps_per_s = (1.0 / step_s).round() as u64;
-    if !readout.drifts() || step == 0 || step % steps_per_s.max(1) != 0 {
-        return Ok(0);
-    }
-    let t_s = step as f64 * step_s;
     for (i, (sensor, distortion)) in robot.sensors.iter().zip(distortions).enumerate() {
         let theta = readout.calibration_at(i, t_s, distortion);
         log.write(

@@ -45,7 +45,7 @@ const MAX_FLOOR_MESH_CELLS: f64 = 4e6;
 pub const MAX_OBSTACLES: usize = 10_000;
 
 impl World {
-    pub(super) fn validate(&self) -> Result<()> {
+    pub(crate) fn validate(&self) -> Result<()> {
         check_floor(self)?;
         check_magnetics(self)?;
         check_materials(&self.materials)?;

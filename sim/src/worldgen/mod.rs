@@ -225,6 +225,7 @@ pub fn generate(params: &Params) -> Result<Generated> {
         steel: loose.members,
         movers: Vec::new(),
         mains: None,
+        changes: Vec::new(),
         routes: vec![localization, survey],
     };
     let mut world = world;
