@@ -37,42 +37,35 @@ fn generate(c: &mut Criterion) {
     group.finish();
 }
 
-/// The same 60 s with every realism effect on (the busy-floor profile: LIS3MDL
-/// readout with drift, the robot's own field, the busy warehouse's movers and mains
-/// field). The issue asks for ≥ 200× real time.
+/// The same runs with every realism effect on (the `everything` profile: LIS3MDL
+/// readout with drift, the robot's own field, the busy warehouse's movers and
+/// mains field, and its changes since the survey). The issue asks for ≥ 200× real
+/// time.
 fn generate_realistic(c: &mut Criterion) {
     let root = env!("CARGO_MANIFEST_DIR");
     let path = |p: &str| std::path::PathBuf::from(format!("{root}/{p}"));
-    let (world, world_text) =
-        sim::world::World::load(Some(&path("worlds/warehouse-busy.toml"))).unwrap();
-    let robot = sim::robot::Robot::scout_mini();
     let profile =
-        sim::profile::Profile::from_file(&path("worlds/profiles/busy-floor.toml")).unwrap();
-    let config = sim::run::RunConfig {
-        duration_s: Some(60.0),
-        sensor_model: sim::sensor_model::SensorModel::resolve(
-            profile.sensor_model.as_deref().unwrap(),
-        )
-        .unwrap(),
-        robot_field: Some(
-            sim::robot_field::RobotField::from_file(
-                profile.robot_field.as_deref().unwrap(),
-                &robot,
-            )
-            .unwrap(),
-        ),
-        ..Default::default()
-    };
+        sim::profile::Profile::from_file(&path("worlds/profiles/everything.toml")).unwrap();
+    let (world, world_text) = sim::world::World::load(profile.world.as_deref()).unwrap();
+    let robot = sim::robot::Robot::scout_mini();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("bench.mcap");
     let mut group = c.benchmark_group("generate busy warehouse");
     group.sample_size(10);
-    group.throughput(Throughput::Elements(60));
-    group.bench_function("60 s, every effect on", |b| {
-        b.iter(|| {
-            sim::run::generate(&world, &world_text, &robot, &config, &out, &mut |_, _| {}).unwrap()
-        })
-    });
+    for duration in [60.0, 300.0] {
+        let mut config = sim::run::RunConfig {
+            duration_s: Some(duration),
+            ..Default::default()
+        };
+        profile.apply(&mut config, &robot).unwrap();
+        group.throughput(Throughput::Elements(duration as u64));
+        group.bench_function(format!("{duration} s, every effect on"), |b| {
+            b.iter(|| {
+                sim::run::generate(&world, &world_text, &robot, &config, &out, &mut |_, _| {})
+                    .unwrap()
+            })
+        });
+    }
     group.finish();
 }
 

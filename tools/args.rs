@@ -91,6 +91,10 @@ pub struct CompareArgs {
     /// Keep the logs and maps in this folder (default: a temporary one, removed).
     #[arg(long = "work-dir")]
     pub work_dir: Option<PathBuf>,
+    /// A realism profile (worlds/profiles/*.toml) for the calibration drives and
+    /// runs: sensor model, robot field, world, distortion; --world overrides its world.
+    #[arg(long, conflicts_with = "suite")]
+    pub profile: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]

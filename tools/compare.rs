@@ -24,21 +24,26 @@ pub fn run(args: CompareArgs) -> Result<()> {
     if let Some(suite) = &args.suite {
         return crate::suite::run(suite, &args);
     }
-    let scene = Scene::load(args.world.as_deref(), None)?;
+    // A profile's world and realism, --world over its world.
+    let profile = match &args.profile {
+        Some(path) => sim::profile::Profile::from_file(path)?,
+        None => Default::default(),
+    }
+    .under(sim::profile::Profile {
+        world: args.world.clone(),
+        ..Default::default()
+    });
+    let scene = Scene::load(profile.world.as_deref(), None)?;
     scene.world.survey_route()?;
+    let recipe = Recipe::default().with_profile(&profile, &scene.robot)?;
     let temporary = args.work_dir.is_none();
     let dir = args.work_dir.clone().unwrap_or_else(|| {
         std::env::temp_dir().join(format!("magsim-compare-{}", std::process::id()))
     });
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let result = lab::compare::compare(
-        &scene,
-        &Recipe::default(),
-        args.seeds,
-        args.duration,
-        &dir,
-        &|line| eprintln!("{line}"),
-    );
+    let result = lab::compare::compare(&scene, &recipe, args.seeds, args.duration, &dir, &|line| {
+        eprintln!("{line}")
+    });
     if temporary {
         let _ = std::fs::remove_dir_all(&dir);
     }

@@ -11,28 +11,24 @@ pub fn run(args: GenerateArgs) -> Result<()> {
             "--duration must be a positive number of seconds, got {d}"
         );
     }
+    if let Some(n) = args.noise_ut {
+        anyhow::ensure!(
+            n.is_finite() && n >= 0.0,
+            "--noise-ut must be a finite σ ≥ 0 µT, got {n}"
+        );
+    }
     // A profile fills what the flags leave unset.
     let profile = match &args.profile {
         Some(path) => sim::profile::Profile::from_file(path)?,
         None => Default::default(),
-    };
-    let noise_ut = args.noise_ut.or(profile.noise_ut).unwrap_or(0.2);
-    anyhow::ensure!(
-        noise_ut.is_finite() && noise_ut >= 0.0,
-        "--noise-ut must be a finite σ ≥ 0 µT, got {noise_ut}"
-    );
-    let sensor_model = args
-        .sensor_model
-        .clone()
-        .or(profile.sensor_model)
-        .unwrap_or_else(|| "ideal".into());
-    let distortion = args
-        .distortion
-        .clone()
-        .or(profile.distortion)
-        .unwrap_or_else(|| "default".into());
-    let world_path = args.world.clone().or(profile.world);
-    let robot_field_path = args.robot_field.clone().or(profile.robot_field);
+    }
+    .under(sim::profile::Profile {
+        sensor_model: args.sensor_model.clone(),
+        robot_field: args.robot_field.clone(),
+        world: args.world.clone(),
+        distortion: args.distortion.clone(),
+        noise_ut: args.noise_ut,
+    });
     magsim_msgs::atomic::check_writable(&args.out)?;
     let timing = sim::timing::Timing::parse(&args.timing)?;
     // Recorder timing rewrites the ideal log: it is generated next to the output
@@ -46,26 +42,18 @@ pub fn run(args: GenerateArgs) -> Result<()> {
             name.into()
         }
     };
-    let (world, world_text) = sim::world::World::load(world_path.as_deref())?;
+    let (world, world_text) = sim::world::World::load(profile.world.as_deref())?;
     let robot = match &args.robot {
         Some(path) => sim::robot::Robot::from_file(path)?,
         None => sim::robot::Robot::scout_mini(),
     };
-    let config = sim::run::RunConfig {
+    let mut config = sim::run::RunConfig {
         route: args.route.clone(),
         seed: args.seed,
         duration_s: args.duration,
-        distortion: distortion
-            .parse()
-            .unwrap_or(sim::sensors::DistortionSpec::Default),
-        noise_ut,
-        sensor_model: sim::sensor_model::SensorModel::resolve(&sensor_model)?,
-        robot_field: robot_field_path
-            .as_deref()
-            .map(|p| sim::robot_field::RobotField::from_file(p, &robot))
-            .transpose()?,
         ..Default::default()
     };
+    profile.apply(&mut config, &robot)?;
     // Resolve the route early so a typo fails before any work.
     match &config.route {
         Some(name) => world.route(name).map(|_| ())?,

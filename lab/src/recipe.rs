@@ -98,6 +98,12 @@ pub struct Recipe {
     pub calibration_seed_offset: u64,
     /// Distortions of the calibration drive and the run (one robot's sensors).
     pub distortion: DistortionSpec,
+    /// The readout, the ideal readout's σ (µT) and the robot's own field of the
+    /// calibration drive and the run (a realism profile's, `sim::profile`); the
+    /// survey's robot is a calibrated mapping robot with the ideal readout.
+    pub sensor_model: Option<sim::sensor_model::SensorModel>,
+    pub noise_ut: f64,
+    pub robot_field: Option<sim::robot_field::RobotField>,
 }
 
 impl Default for Recipe {
@@ -108,6 +114,9 @@ impl Default for Recipe {
             calibration_drive_s: 120.0,
             calibration_seed_offset: 1000,
             distortion: DistortionSpec::Default,
+            sensor_model: None,
+            noise_ut: RunConfig::default().noise_ut,
+            robot_field: None,
         }
     }
 }
@@ -130,9 +139,14 @@ pub struct SeedRun {
 }
 
 impl Recipe {
-    /// Drive the world's survey route with calibrated sensors into `out`.
+    /// Drive the world's survey route with calibrated sensors into `out`, in the
+    /// building as surveyed: without its movers, mains field and changes
+    /// (`sim::changes::as_surveyed`).
     pub fn survey(&self, scene: &Scene, out: &Path) -> Result<RunSummary> {
-        scene.generate(
+        Ok(sim::run::generate(
+            &sim::changes::as_surveyed(&scene.world),
+            &scene.world_text,
+            &scene.robot,
             &RunConfig {
                 route: Some(scene.world.survey_route()?.name.clone()),
                 seed: self.survey_seed,
@@ -140,7 +154,8 @@ impl Recipe {
                 ..Default::default()
             },
             out,
-        )
+            &mut |_, _| {},
+        )?)
     }
 
     /// The GP map of a survey log, and what the regression used.
@@ -170,12 +185,33 @@ impl Recipe {
         })
     }
 
+    /// This recipe with a realism profile's sensor model, σ, distortion and robot
+    /// field (the robot's wheels place its motors) where the profile names them.
+    pub fn with_profile(
+        self,
+        profile: &sim::profile::Profile,
+        robot: &sim::robot::Robot,
+    ) -> Result<Self> {
+        let mut config = self.run_config(0, None);
+        profile.apply(&mut config, robot)?;
+        Ok(Self {
+            distortion: config.distortion,
+            sensor_model: config.sensor_model,
+            noise_ut: config.noise_ut,
+            robot_field: config.robot_field,
+            ..self
+        })
+    }
+
     /// The run config of run seed `seed` (`duration_s`: None drives the route once).
     pub fn run_config(&self, seed: u64, duration_s: Option<f64>) -> RunConfig {
         RunConfig {
             seed,
             duration_s,
             distortion: self.distortion.clone(),
+            sensor_model: self.sensor_model.clone(),
+            noise_ut: self.noise_ut,
+            robot_field: self.robot_field.clone(),
             ..Default::default()
         }
     }

@@ -116,6 +116,48 @@ impl Profile {
     }
 }
 
+impl Profile {
+    /// This profile under `over`: each value `over` sets replaces this one's (the
+    /// command line's flags over a profile's keys).
+    pub fn under(self, over: Profile) -> Profile {
+        Profile {
+            sensor_model: over.sensor_model.or(self.sensor_model),
+            robot_field: over.robot_field.or(self.robot_field),
+            world: over.world.or(self.world),
+            distortion: over.distortion.or(self.distortion),
+            noise_ut: over.noise_ut.or(self.noise_ut),
+        }
+    }
+
+    /// Set what the profile names on a run's settings (the world aside, which the
+    /// caller loads): the sensor model, the robot field (placed on `robot`'s
+    /// wheels), the distortion and the ideal sensor's σ; the rest stays.
+    pub fn apply(
+        &self,
+        config: &mut crate::run::RunConfig,
+        robot: &crate::robot::Robot,
+    ) -> Result<()> {
+        if let Some(name) = &self.sensor_model {
+            config.sensor_model = crate::sensor_model::SensorModel::resolve(name)?;
+        }
+        if let Some(path) = &self.robot_field {
+            config.robot_field = Some(crate::robot_field::RobotField::from_file(path, robot)?);
+        }
+        if let Some(d) = &self.distortion {
+            config.distortion = d.parse().unwrap_or_else(|never| match never {});
+        }
+        if let Some(n) = self.noise_ut {
+            if !(n.is_finite() && n >= 0.0) {
+                return Err(Error::Invalid {
+                    what: format!("the ideal sensor's σ must be a finite number ≥ 0 µT, got {n}"),
+                });
+            }
+            config.noise_ut = n;
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -123,7 +165,7 @@ mod tests {
     #[test]
     fn the_shipped_profiles_load_and_bad_ones_name_file_and_line() {
         let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../worlds/profiles");
-        for name in ["ideal", "lab-grade", "consumer", "busy-floor"] {
+        for name in ["ideal", "lab-grade", "consumer", "busy-floor", "everything"] {
             let p = Profile::from_file(&Path::new(dir).join(format!("{name}.toml")));
             assert!(p.is_ok(), "{name}: {p:?}");
         }

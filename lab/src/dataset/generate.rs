@@ -231,18 +231,22 @@ impl Runner<'_> {
     fn run(&self, r: &Run) -> Result<()> {
         let t0 = Instant::now();
         let path = self.out.join(r.file());
-        let summary = sim::run::generate(
-            &r.world.world,
-            &r.world.text,
-            self.robot,
-            &r.config(),
-            &path,
-            &mut |_, _| {},
-        )
-        .map_err(|e| Error::Run {
-            id: r.id.clone(),
-            source: Box::new(e.into()),
-        })?;
+        let summary = r
+            .config(self.robot)
+            .and_then(|config| {
+                sim::run::generate(
+                    &r.world.world,
+                    &r.world.text,
+                    self.robot,
+                    &config,
+                    &path,
+                    &mut |_, _| {},
+                )
+            })
+            .map_err(|e| Error::Run {
+                id: r.id.clone(),
+                source: Box::new(e.into()),
+            })?;
         let (sha256, size) = hash_file(&path).map_err(Error::file("read back", &path))?;
         let simulated_s = summary.duration_s;
         self.book.insert(r.entry(sha256, size, summary))?;

@@ -50,6 +50,12 @@ pub struct RunEntry {
     pub sha256: String,
     pub size_bytes: u64,
     pub summary: sim::run::RunSummary,
+    /// The spec's realism profile (`profile = "…"`, relative to the spec) and the
+    /// sha256 of its bytes; absent without one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub profile: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub profile_sha256: Option<String>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -77,6 +83,7 @@ impl RunEntry {
         &Option<String>,
         u64,
         Option<u64>,
+        (&Option<String>, &Option<String>),
     ) {
         (
             &self.id,
@@ -88,6 +95,7 @@ impl RunEntry {
             &self.distortion_sha256,
             self.noise_ut.to_bits(),
             self.requested_duration_s.map(f64::to_bits),
+            (&self.profile, &self.profile_sha256),
         )
     }
 }
@@ -119,6 +127,8 @@ impl Run<'_> {
             sha256,
             size_bytes,
             summary,
+            profile: self.profile.map(|p| p.entry.clone()),
+            profile_sha256: self.profile.map(|p| p.sha256.clone()),
         }
     }
 

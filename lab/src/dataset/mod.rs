@@ -14,6 +14,7 @@
 mod generate;
 pub mod manifest;
 mod merge;
+mod profile;
 pub mod spec;
 
 use std::path::Path;

@@ -25,6 +25,7 @@ struct SpecFile {
     distortions: Option<Spanned<Vec<Spanned<String>>>>,
     noise_ut: Option<Spanned<Vec<Spanned<f64>>>>,
     duration_s: Option<Spanned<Vec<Spanned<f64>>>>,
+    profile: Option<Spanned<String>>,
 }
 
 #[derive(Deserialize)]
@@ -59,6 +60,8 @@ pub struct Spec {
     pub noise_ut: Vec<f64>,
     /// `None`: the route once.
     pub durations_s: Vec<Option<f64>>,
+    /// A realism profile for every run ([`super::profile`]).
+    pub profile: Option<super::profile::SpecProfile>,
 }
 
 pub struct SpecWorld {
@@ -91,6 +94,7 @@ pub struct Run<'a> {
     pub distortion: &'a SpecDistortion,
     pub noise_ut: f64,
     pub duration_s: Option<f64>,
+    pub profile: Option<&'a super::profile::SpecProfile>,
 }
 
 impl Run<'_> {
@@ -98,21 +102,26 @@ impl Run<'_> {
         format!("{}.mcap", self.id)
     }
 
-    /// The settings `magsim generate` would build from the same options.
-    pub fn config(&self) -> sim::run::RunConfig {
-        sim::run::RunConfig {
+    /// The settings `magsim generate` would build from the same options (the
+    /// profile's robot field placed on `robot`).
+    pub fn config(&self, robot: &sim::robot::Robot) -> sim::Result<sim::run::RunConfig> {
+        let mut config = sim::run::RunConfig {
             route: Some(self.route.clone()),
             seed: self.seed,
             duration_s: self.duration_s,
             distortion: self.distortion.spec.clone(),
             noise_ut: self.noise_ut,
             ..Default::default()
+        };
+        if let Some(p) = self.profile {
+            p.realism().apply(&mut config, robot)?;
         }
+        Ok(config)
     }
 }
 
 /// The spec file being read: where its errors point, where its files are.
-struct Source<'a> {
+pub(super) struct Source<'a> {
     path: &'a Path,
     text: &'a str,
 }
@@ -128,12 +137,12 @@ impl Source<'_> {
         }
     }
 
-    fn error_at(&self, span: Range<usize>, message: impl Into<String>) -> Error {
+    pub(super) fn error_at(&self, span: Range<usize>, message: impl Into<String>) -> Error {
         self.error(Some(span), message)
     }
 
     /// A file the spec names: relative to the spec's folder.
-    fn beside(&self, entry: &str) -> PathBuf {
+    pub(super) fn beside(&self, entry: &str) -> PathBuf {
         self.path.parent().unwrap_or(Path::new("")).join(entry)
     }
 
@@ -218,15 +227,23 @@ impl Spec {
         }
         let worlds = worlds(&parsed.worlds, src)?;
         let routes = routes(parsed.routes.as_ref(), &parsed.worlds, &worlds, src)?;
+        let profile = super::profile::profile(parsed.profile.as_ref(), src)?;
+        let (default_distortion, default_noise) = super::profile::defaults(profile.as_ref());
         let spec = Spec {
             name,
             sha256: sha256_hex(src.text.as_bytes()),
             routes,
             seeds: seeds(&parsed.seeds, src)?,
-            distortions: distortions(parsed.distortions.as_ref(), sensors, src)?,
-            noise_ut: noise_levels(parsed.noise_ut.as_ref(), src)?,
+            distortions: distortions(
+                parsed.distortions.as_ref(),
+                &default_distortion,
+                sensors,
+                src,
+            )?,
+            noise_ut: noise_levels(parsed.noise_ut.as_ref(), default_noise, src)?,
             durations_s: durations(parsed.duration_s.as_ref(), src)?,
             worlds,
+            profile,
         };
         spec.check_run_list(src)?;
         Ok(spec)
@@ -296,6 +313,7 @@ impl Spec {
                                     distortion,
                                     noise_ut,
                                     duration_s,
+                                    profile: self.profile.as_ref(),
                                 });
                             }
                         }
@@ -419,14 +437,15 @@ fn seeds(seeds: &Spanned<Seeds>, src: &Source) -> Result<Vec<u64>> {
     }
 }
 
-/// `distortions` (default: `["default"]`): built-in names or distortion files; no two
-/// with one label.
+/// `distortions` (default: `[default]`, the profile's or "default"): built-in names
+/// or distortion files; no two with one label.
 fn distortions(
     list: Option<&Spanned<Vec<Spanned<String>>>>,
+    default: &str,
     sensors: usize,
     src: &Source,
 ) -> Result<Vec<SpecDistortion>> {
-    let default = Spanned::new(0..0, vec![Spanned::new(0..0, "default".into())]);
+    let default = Spanned::new(0..0, vec![Spanned::new(0..0, default.to_string())]);
     let mut distortions: Vec<SpecDistortion> = Vec::new();
     for entry in src.checked(list.unwrap_or(&default), "distortions", |s: &String| {
         s.clone()
@@ -477,9 +496,14 @@ fn distortion(entry: &Spanned<String>, sensors: usize, src: &Source) -> Result<S
     })
 }
 
-/// `noise_ut` (default: `[0.2]`): finite σ ≥ 0 µT, no repeats; −0 is 0.
-fn noise_levels(list: Option<&Spanned<Vec<Spanned<f64>>>>, src: &Source) -> Result<Vec<f64>> {
-    let default = Spanned::new(0..0, vec![Spanned::new(0..0, 0.2)]);
+/// `noise_ut` (default: `[default]`, the profile's or 0.2): finite σ ≥ 0 µT, no
+/// repeats; −0 is 0.
+fn noise_levels(
+    list: Option<&Spanned<Vec<Spanned<f64>>>>,
+    default: f64,
+    src: &Source,
+) -> Result<Vec<f64>> {
+    let default = Spanned::new(0..0, vec![Spanned::new(0..0, default)]);
     let noise_ut = src.checked(list.unwrap_or(&default), "noise_ut", |v: &f64| {
         OrdF64::of(*v)
     })?;
