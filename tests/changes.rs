@@ -91,17 +91,14 @@ fn from_a_change_on_the_sensors_read_the_world_as_changed() {
             let map_from_sensor = pose.1.pose.to_isometry() * sensor.base_from_sensor;
             let p = map_from_sensor.translation.vector;
             let p = [p.x, p.y, p.z];
-            let after = if pose.0 as f64 * 1e-9 + 1e-9 >= REMOVED_AT_S {
-                &both
-            } else {
-                &pallet_only
-            };
+            let removed = pose.0 as f64 * 1e-9 + 1e-9 >= REMOVED_AT_S;
+            let after = if removed { &both } else { &pallet_only };
             let (a, b) = (after.field(p), before.field(p));
             let want = map_from_sensor.rotation.inverse()
                 * nalgebra::Vector3::new(a[0] - b[0], a[1] - b[1], a[2] - b[2]);
             let got = common::vec3(&d.1.magnetic_field);
             worst = worst.max((got - want).norm());
-            if after as *const _ == &both as *const _ {
+            if removed {
                 largest_after = largest_after.max(want.norm());
             }
             // C = I, b = 0, σ = 0: the reading is the surveyed field plus the change's.

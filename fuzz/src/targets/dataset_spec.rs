@@ -50,8 +50,13 @@ pub fn run(data: &[u8]) -> Outcome {
     let path = dir.join("spec.toml");
     match lab::dataset::spec::Spec::from_str(text, &path, 8) {
         Ok(spec) => {
+            let robot = sim::robot::Robot::scout_mini();
             for run in spec.runs() {
-                let config = run.config();
+                // A profile's robot-field file is read at configuration (against
+                // the run's robot), not by the spec's validation.
+                let Ok(config) = run.config(&robot) else {
+                    return "run config: the profile's robot field".into();
+                };
                 assert!(
                     config
                         .duration_s
