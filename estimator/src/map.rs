@@ -1,20 +1,25 @@
 //! Magnetic grid maps: B (µT, `map` frame) on a regular grid over the floor at a
-//! few heights, read by bilinear interpolation in (x, y) and linear in z, with the
-//! interpolant's exact gradient (paper IV-A: "bilinear interpolation on the grid").
+//! few heights, read by bilinear interpolation in (x, y) and linear in z (paper
+//! IV-A: "bilinear interpolation on the grid"). The gradient is the model's own
+//! where the map holds it (a fitted GP map stores the posterior mean's analytic
+//! Jacobian at every node, interpolated like the values), else the interpolant's
+//! exact gradient.
 //!
 //! A map file is an MCAP with a metadata record `magsim_map` (what it is: extent,
 //! resolution, heights, units, frame, how it was made) and an attachment `grid`
-//! holding the values as little-endian f64, index order (z, y, x, component). It is
-//! validated when loaded.
+//! holding the values as little-endian f64, index order (z, y, x, component), and
+//! optionally `sigma` (one σ per node) and `gradient` (nine ∂B_a/∂p_b per node,
+//! row-major). It is validated when loaded.
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use nalgebra::{Matrix3, Vector3};
+pub use interp::MapSample;
 
 use crate::error::{Error, Result, IN_MEMORY};
 
 mod header;
+mod interp;
 
 use header::Header;
 pub use header::{
@@ -26,6 +31,12 @@ pub const MAP_METADATA: &str = "magsim_map";
 const GRID_ATTACHMENT: &str = "grid";
 /// Optional: the per-node σ (µT), f64 little-endian, index (z * ny + y) * nx + x.
 const SIGMA_ATTACHMENT: &str = "sigma";
+/// Optional: the per-node Jacobian (µT/m), nine f64 per node, `∂B_a/∂p_b` at
+/// `a * 3 + b`, same node order.
+const GRADIENT_ATTACHMENT: &str = "gradient";
+/// Largest gradient a map may hold, µT/m (a field's largest value over the least
+/// node spacing would overflow nothing, but no magnetic floor comes near 10⁹).
+const MAX_MAP_GRADIENT_UT_PER_M: f64 = 1e9;
 
 /// The map's σ off its extent, µT: the largest field a map may hold, so a
 /// reading's weight there (σ_reading² / σ², 2.5·10⁻¹³ for 0.5 µT) is nil and an
@@ -51,15 +62,10 @@ pub struct GridMap {
     /// per node for all three components), where the map knows it (a GP map);
     /// `None` for an exact map.
     pub sigma_ut: Option<Vec<f64>>,
-}
-
-/// B and its gradient at a point: `grad[(a, b)] = ∂B_a/∂p_b` (µT/m).
-#[derive(Clone, Copy, Debug)]
-pub struct MapSample {
-    pub b_ut: Vector3<f64>,
-    pub grad: Matrix3<f64>,
-    /// The map's own uncertainty there, µT (0 for an exact map).
-    pub sigma_ut: f64,
+    /// The model's Jacobian at each node, `∂B_a/∂p_b` at `a * 3 + b` (µT/m), where
+    /// the model gives it analytically (a fitted GP map); `None` uses the
+    /// interpolant's own gradient.
+    pub gradient_ut_per_m: Option<Vec<[f64; 9]>>,
 }
 
 impl GridMap {
@@ -102,6 +108,7 @@ impl GridMap {
             values_ut,
             source: source.into(),
             sigma_ut: None,
+            gradient_ut_per_m: None,
         }
     }
 
@@ -123,101 +130,6 @@ impl GridMap {
     pub fn contains(&self, x: f64, y: f64) -> bool {
         let [[x0, x1], [y0, y1]] = self.extent();
         x >= x0 && x <= x1 && y >= y0 && y <= y1
-    }
-
-    fn node(&self, ix: usize, iy: usize, iz: usize) -> Vector3<f64> {
-        Vector3::from(self.values_ut[(iz * self.ny + iy) * self.nx + ix])
-    }
-
-    /// B and gradient at `p`; off the grid's extent, the nearest edge value with no
-    /// gradient and σ [`OFF_MAP_SIGMA_UT`] (a reading there carries no information).
-    pub fn sample_at(&self, p: [f64; 3]) -> MapSample {
-        let r = self.resolution_m;
-        let fx = ((p[0] - self.origin_m[0]) / r).clamp(0.0, (self.nx - 1) as f64);
-        let fy = ((p[1] - self.origin_m[1]) / r).clamp(0.0, (self.ny - 1) as f64);
-        let ix = (fx.floor() as usize).min(self.nx.saturating_sub(2));
-        let iy = (fy.floor() as usize).min(self.ny.saturating_sub(2));
-        let (u, v) = (fx - ix as f64, fy - iy as f64);
-        let layer = |iz: usize| {
-            let (b00, b10, b01, b11) = (
-                self.node(ix, iy, iz),
-                self.node(ix + 1, iy, iz),
-                self.node(ix, iy + 1, iz),
-                self.node(ix + 1, iy + 1, iz),
-            );
-            let b = b00 * ((1.0 - u) * (1.0 - v))
-                + b10 * (u * (1.0 - v))
-                + b01 * ((1.0 - u) * v)
-                + b11 * (u * v);
-            let dx = ((b10 - b00) * (1.0 - v) + (b11 - b01) * v) / r;
-            let dy = ((b01 - b00) * (1.0 - u) + (b11 - b10) * u) / r;
-            (b, dx, dy)
-        };
-        let nz = self.heights_m.len();
-        let (b, dx, dy, dz) = if nz == 1 {
-            let (b, dx, dy) = layer(0);
-            (b, dx, dy, Vector3::zeros())
-        } else {
-            let iz = self
-                .heights_m
-                .partition_point(|&h| h <= p[2])
-                .clamp(1, nz - 1)
-                - 1;
-            let (z0, z1) = (self.heights_m[iz], self.heights_m[iz + 1]);
-            let w = ((p[2] - z0) / (z1 - z0)).clamp(0.0, 1.0);
-            let (b0, dx0, dy0) = layer(iz);
-            let (b1, dx1, dy1) = layer(iz + 1);
-            (
-                b0 * (1.0 - w) + b1 * w,
-                dx0 * (1.0 - w) + dx1 * w,
-                dy0 * (1.0 - w) + dy1 * w,
-                (b1 - b0) / (z1 - z0),
-            )
-        };
-        let sigma_ut = match &self.sigma_ut {
-            Some(sig) => {
-                let layer = |iz: usize| {
-                    let at = |x: usize, y: usize| {
-                        sig.get((iz * self.ny + y) * self.nx + x)
-                            .copied()
-                            .unwrap_or(0.0)
-                    };
-                    at(ix, iy) * (1.0 - u) * (1.0 - v)
-                        + at(ix + 1, iy) * u * (1.0 - v)
-                        + at(ix, iy + 1) * (1.0 - u) * v
-                        + at(ix + 1, iy + 1) * u * v
-                };
-                if nz == 1 {
-                    layer(0)
-                } else {
-                    let iz = self
-                        .heights_m
-                        .partition_point(|&h| h <= p[2])
-                        .clamp(1, nz - 1)
-                        - 1;
-                    let w = ((p[2] - self.heights_m[iz])
-                        / (self.heights_m[iz + 1] - self.heights_m[iz]))
-                        .clamp(0.0, 1.0);
-                    layer(iz) * (1.0 - w) + layer(iz + 1) * w
-                }
-            }
-            None => 0.0,
-        };
-        if !self.contains(p[0], p[1]) {
-            // Off the map the field is unknown: the clamped edge value stays, with
-            // no gradient (no pose information) and σ = OFF_MAP_SIGMA_UT, so every
-            // estimator weighs such a reading at nothing.
-            return MapSample {
-                b_ut: b,
-                grad: Matrix3::zeros(),
-                sigma_ut: OFF_MAP_SIGMA_UT,
-            };
-        }
-        MapSample {
-            b_ut: b,
-            grad: Matrix3::from_columns(&[dx, dy, dz]),
-            sigma_ut,
-        }
     }
 
     /// Write the map as an MCAP file (temporary name, then renamed).
@@ -282,6 +194,20 @@ impl GridMap {
                 log_time: 0,
                 create_time: 0,
                 name: SIGMA_ATTACHMENT.into(),
+                media_type: "application/octet-stream".into(),
+                data: data.into(),
+            })
+            .map_err(map_err)?;
+        }
+        if let Some(gradient) = &self.gradient_ut_per_m {
+            let data: Vec<u8> = gradient
+                .iter()
+                .flat_map(|g| g.iter().flat_map(|v| v.to_le_bytes()))
+                .collect();
+            w.attach(&mcap::Attachment {
+                log_time: 0,
+                create_time: 0,
+                name: GRADIENT_ATTACHMENT.into(),
                 media_type: "application/octet-stream".into(),
                 data: data.into(),
             })
@@ -379,6 +305,15 @@ impl GridMap {
                 "sigma values must be in [0, {MAX_MAP_FIELD_UT}] µT"
             )));
         }
+        let gradient = attachment(GRADIENT_ATTACHMENT, 9)?;
+        if let Some(i) = gradient.as_ref().and_then(|g| {
+            g.iter()
+                .position(|v| !(-MAX_MAP_GRADIENT_UT_PER_M..=MAX_MAP_GRADIENT_UT_PER_M).contains(v))
+        }) {
+            return Err(bad(format!(
+                "gradient value {i} is not within ±{MAX_MAP_GRADIENT_UT_PER_M:e} µT/m"
+            )));
+        }
         Ok(Self {
             origin_m: header.origin_m,
             resolution_m: header.resolution_m,
@@ -388,6 +323,11 @@ impl GridMap {
             values_ut: values.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
             source: meta.get("source").cloned().unwrap_or_default(),
             sigma_ut,
+            gradient_ut_per_m: gradient.map(|g| {
+                g.chunks_exact(9)
+                    .map(|c| std::array::from_fn(|k| c[k]))
+                    .collect()
+            }),
         })
     }
 }
@@ -395,6 +335,7 @@ impl GridMap {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Vector3;
 
     /// A smooth analytic field to test interpolation against.
     fn field(p: [f64; 3]) -> [f64; 3] {
@@ -437,7 +378,16 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("magsim-map-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("m.mcap");
-        let map = GridMap::sample([1.0, 2.0], 0.5, 4, 3, vec![0.2], "truth", field);
+        let mut map = GridMap::sample([1.0, 2.0], 0.5, 4, 3, vec![0.2], "truth", field);
+        map.write(&path, BTreeMap::new()).unwrap();
+        assert_eq!(GridMap::read(&path).unwrap(), map);
+        // With σ and the model's Jacobian per node too.
+        map.sigma_ut = Some((0..12).map(|k| 0.1 * k as f64).collect());
+        map.gradient_ut_per_m = Some(
+            (0..12)
+                .map(|k| std::array::from_fn(|i| (k * 9 + i) as f64))
+                .collect(),
+        );
         map.write(&path, BTreeMap::new()).unwrap();
         assert_eq!(GridMap::read(&path).unwrap(), map);
         let bytes = std::fs::read(&path).unwrap();
