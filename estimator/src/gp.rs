@@ -23,7 +23,9 @@ use rand_distr::{Distribution, Normal};
 use crate::error::{Error, Result};
 use crate::map::GridMap;
 
+mod dense;
 pub mod fit;
+mod local_length;
 pub mod model;
 pub mod pipeline;
 mod prior_mean;
@@ -418,11 +420,11 @@ fn regress_block(
     for d in 0..m {
         kmat[(d, d)] += config.sigma_n_ut.powi(2);
     }
-    let Some(chol) = kmat.cholesky() else {
+    let Some(chol) = dense::Factor::new(&kmat) else {
         return prior_only(nodes);
     };
     let alphas: Vec<DVector<f64>> = (0..3)
-        .map(|c| chol.solve(&DVector::from_iterator(m, residuals.iter().map(|r| r[c]))))
+        .map(|c| chol.solve_vector(&DVector::from_iterator(m, residuals.iter().map(|r| r[c]))))
         .collect();
     nodes
         .into_iter()
@@ -509,5 +511,6 @@ fn assemble(
         values_ut: values,
         source: source.into(),
         sigma_ut: Some(sigma),
+        gradient_ut_per_m: None,
     }
 }

@@ -22,7 +22,9 @@
 use nalgebra::Vector3;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
+use rayon::prelude::*;
 
+use super::dense::Factor;
 use super::model::{gram, Hyper, MapModel};
 
 /// Windows the likelihood is summed over, and samples per window.
@@ -94,31 +96,41 @@ pub fn fit(
         sigma_mean_ut: spread,
     };
     let prior = [PRIOR_LENGTH_M.ln(), spread.ln(), PRIOR_NOISE_UT.ln()];
-    let mut evaluations = 0;
-    let mut objective = |t: &[f64; 3]| -> f64 {
-        evaluations += 1;
+    // The windows' terms are computed in parallel and summed in order, so the
+    // optimum does not depend on the number of threads.
+    let objective = |t: &[f64; 3]| -> f64 {
         let h = hyper_of(t);
         let lp: f64 = (0..3)
             .map(|d| -0.5 * ((t[d] - prior[d]) / PRIOR_SIGMA_LN).powi(2))
             .sum();
-        lp + windows
-            .iter()
+        let terms: Vec<f64> = windows
+            .par_iter()
             .map(|w| log_marginal(model, &h, w, positions, fields, &mean))
-            .sum::<f64>()
+            .collect();
+        lp + terms.iter().sum::<f64>()
     };
     let mut t = [PRIOR_LENGTH_M.ln(), spread.ln(), PRIOR_NOISE_UT.ln()];
     let mut best = objective(&t);
+    let mut evaluations = 1;
     let mut step = std::f64::consts::LN_2;
     while step > 0.01 {
+        // The six moves (±step on each coordinate), evaluated together; the
+        // first best of them in this order is kept.
+        let moves: Vec<[f64; 3]> = (0..3)
+            .flat_map(|d| {
+                [step, -step].map(|s| {
+                    let mut c = t;
+                    c[d] += s;
+                    c
+                })
+            })
+            .collect();
+        let values: Vec<f64> = moves.par_iter().map(&objective).collect();
+        evaluations += moves.len();
         let mut improved = None;
-        for d in 0..3 {
-            for s in [step, -step] {
-                let mut c = t;
-                c[d] += s;
-                let v = objective(&c);
-                if v > improved.map_or(best, |(b, _)| b) {
-                    improved = Some((v, c));
-                }
+        for (v, c) in values.into_iter().zip(moves) {
+            if v > improved.map_or(best, |(b, _)| b) {
+                improved = Some((v, c));
             }
         }
         match improved {
@@ -149,10 +161,10 @@ pub fn log_marginal(
     let noise = |_: usize| h.sigma_n_ut.powi(2);
     let k = gram(model, h, idx, positions, &noise);
     let dim = k.nrows();
-    let Some(chol) = k.cholesky() else {
+    let Some(chol) = Factor::new(&k) else {
         return f64::NEG_INFINITY;
     };
-    let log_det: f64 = chol.l_dirty().diagonal().iter().map(|d| 2.0 * d.ln()).sum();
+    let log_det = chol.log_det();
     let two_pi = (2.0 * std::f64::consts::PI).ln();
     let n = idx.len();
     if model == MapModel::CurlFree {
@@ -161,7 +173,7 @@ pub fn log_marginal(
             idx.iter()
                 .flat_map(|&t| (fields[t] - mean).iter().copied().collect::<Vec<_>>()),
         );
-        -0.5 * y.dot(&chol.solve(&y)) - 0.5 * log_det - 0.5 * dim as f64 * two_pi
+        -0.5 * y.dot(&chol.solve_vector(&y)) - 0.5 * log_det - 0.5 * dim as f64 * two_pi
     } else {
         (0..3)
             .map(|c| {
@@ -169,7 +181,7 @@ pub fn log_marginal(
                     n,
                     idx.iter().map(|&t| fields[t][c] - mean[c]),
                 );
-                -0.5 * y.dot(&chol.solve(&y)) - 0.5 * log_det - 0.5 * dim as f64 * two_pi
+                -0.5 * y.dot(&chol.solve_vector(&y)) - 0.5 * log_det - 0.5 * dim as f64 * two_pi
             })
             .sum()
     }

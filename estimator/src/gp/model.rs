@@ -23,6 +23,7 @@ use std::str::FromStr;
 
 use nalgebra::{DMatrix, Matrix3, Vector3};
 
+use super::dense::Factor;
 use super::{Blocks, GpConfig, Layout};
 use crate::map::GridMap;
 
@@ -39,8 +40,12 @@ pub enum MapModel {
 
 impl MapModel {
     pub const NAMES: &'static str = "se-fixed, se, curl-free";
-    /// The model `magsim map` and the recipe use unless told otherwise.
-    pub const DEFAULT: MapModel = MapModel::SeFixed;
+    /// The model `magsim map` and the recipe use unless told otherwise: the
+    /// curl-free GP. It has the lowest held-out |B| RMSE on every survey measured
+    /// (README "Maps") and, on the suite's 1 m-pitch hall, turns RoSLAC's
+    /// divergence (5.6 m with `se-fixed`) into 0.14 m; on the warehouse it costs
+    /// nothing in ATE and about 0.08 µT of e_θ.
+    pub const DEFAULT: MapModel = MapModel::CurlFree;
 }
 
 impl fmt::Display for MapModel {
@@ -232,14 +237,11 @@ fn posterior_var(
     p: &Vector3<f64>,
     idx: &[usize],
     positions: &[Vector3<f64>],
-    chol: &nalgebra::Cholesky<f64, nalgebra::Dyn>,
+    chol: &Factor,
 ) -> f64 {
     let ks = cross(model, h, p, idx, positions);
     let prior = h.sigma_mean_ut.powi(2) + h.sigma_f_ut.powi(2);
-    let v = chol
-        .l()
-        .solve_lower_triangular(&ks.transpose())
-        .unwrap_or_else(|| ks.transpose() * 0.0);
+    let v = chol.solve_lower(&ks.transpose());
     // Mean over the components of the posterior variance (for `se` one value serves all three).
     let explained = v.column_iter().map(|c| c.norm_squared()).sum::<f64>() / v.ncols() as f64;
     (prior - explained).max(0.0)
@@ -278,8 +280,8 @@ fn local_hyper(h: &Hyper, train: &[usize], data: &Thinned) -> Hyper {
 /// Nodes to predict: (flat index, position m).
 type Nodes = Vec<(usize, Vector3<f64>)>;
 
-/// Nodes of one block: (flat index, value µT, σ µT).
-type BlockOut = Vec<(usize, [f64; 3], f64)>;
+/// Nodes of one block: (flat index, value µT, σ µT, Jacobian µT/m row-major).
+type BlockOut = Vec<(usize, [f64; 3], f64, [f64; 9])>;
 
 /// One block by a fitted model: the posterior mean at its nodes from the window's
 /// thinned points, and σ from the points nearest each group of nodes.
@@ -301,20 +303,22 @@ fn regress_block(
             p.x >= x0 && p.x < x1 && p.y >= y0 && p.y < y1
         })
         .collect();
-    let local = local_hyper(h, &inner, data);
+    let centre = Vector3::new(0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.0);
+    let block = local_hyper(h, &inner, data);
+    let local = super::local_length::choose(model, &block, train, data, mean, &centre);
     let h = &local;
     let prior_sigma = (h.sigma_mean_ut.powi(2) + h.sigma_f_ut.powi(2)).sqrt();
     let prior_only = |nodes: Vec<(usize, Vector3<f64>)>| -> BlockOut {
         nodes
             .into_iter()
-            .map(|(k, _)| (k, (*mean).into(), prior_sigma))
+            .map(|(k, _)| (k, (*mean).into(), prior_sigma, [0.0; 9]))
             .collect()
     };
     if train.is_empty() {
         return prior_only(nodes);
     }
     let noise = |t: usize| h.sigma_n_ut.powi(2) / data.counts[t];
-    let Some(chol) = gram(model, h, train, &data.positions, &noise).cholesky() else {
+    let Some(chol) = Factor::new(&gram(model, h, train, &data.positions, &noise)) else {
         return prior_only(nodes);
     };
     let n = train.len();
@@ -344,21 +348,36 @@ fn regress_block(
     };
     let mut hyper_no_mean = *h;
     hyper_no_mean.sigma_mean_ut = 0.0;
-    let predict = |p: &Vector3<f64>| -> Vector3<f64> {
+    // The posterior mean and its analytic Jacobian (the constant parts have none):
+    // for `se`, ∂k/∂p_c = −k r_c/ℓ²; for `curl-free`, with B = e(α − r (r·α)/ℓ²),
+    // ∂B_i/∂p_c = (e/ℓ²)(−r_c α_i − r_i α_c − δ_ic (r·α) + r_i r_c (r·α)/ℓ²), which
+    // is symmetric (the field of a potential).
+    let l2 = h.length_m.powi(2);
+    let predict = |p: &Vector3<f64>| -> (Vector3<f64>, Matrix3<f64>) {
         let mut b = mean + offset;
+        let mut jac = Matrix3::zeros();
         for (a, &t) in train.iter().enumerate() {
-            let q = &data.positions[t];
-            if (p - q).norm_squared() > cut2 {
+            let r = p - data.positions[t];
+            let r2 = r.norm_squared();
+            if r2 > cut2 {
                 continue;
             }
+            let e = hyper_no_mean.sigma_f_ut.powi(2) * (-r2 / (2.0 * l2)).exp();
             if model == MapModel::CurlFree {
-                b += curl_free_kernel(&hyper_no_mean, p, q) * alpha.fixed_view::<3, 1>(3 * a, 0);
+                let al: Vector3<f64> = alpha.fixed_view::<3, 1>(3 * a, 0).into_owned();
+                let s = r.dot(&al);
+                b += (al - r * (s / l2)) * e;
+                jac += (-(al * r.transpose()) - r * al.transpose()
+                    + Matrix3::identity() * -s
+                    + r * r.transpose() * (s / l2))
+                    * (e / l2);
             } else {
-                let k = se_kernel(&hyper_no_mean, p, q);
-                b += Vector3::new(alpha[(a, 0)], alpha[(a, 1)], alpha[(a, 2)]) * k;
+                let al = Vector3::new(alpha[(a, 0)], alpha[(a, 1)], alpha[(a, 2)]);
+                b += al * e;
+                jac -= al * r.transpose() * (e / l2);
             }
         }
-        b
+        (b, jac)
     };
     // σ per group of nodes (a square of `group_m` over all layers): one factor of
     // the points nearest the group's centre serves all its nodes.
@@ -387,13 +406,15 @@ fn regress_block(
             .collect();
         near.select_nth_unstable_by(k_sigma - 1, |a, b| a.0.total_cmp(&b.0));
         let idx: Vec<usize> = near[..k_sigma].iter().map(|&(_, t)| t).collect();
-        let local = gram(model, h, &idx, &data.positions, &noise).cholesky();
+        let local = Factor::new(&gram(model, h, &idx, &data.positions, &noise));
         for (k, p) in members {
             let var = match &local {
                 Some(l) => posterior_var(model, h, &p, &idx, &data.positions, l),
                 None => prior_sigma.powi(2),
             };
-            out.push((k, predict(&p).into(), var.sqrt()));
+            let (b, jac) = predict(&p);
+            let row_major = std::array::from_fn(|i| jac[(i / 3, i % 3)]);
+            out.push((k, b.into(), var.sqrt(), row_major));
         }
     }
     out
@@ -445,12 +466,30 @@ pub fn regress_fitted(
         })
         .collect();
     let prior_sigma = (h.sigma_mean_ut.powi(2) + h.sigma_f_ut.powi(2)).sqrt();
-    super::assemble(
+    // Nodes no block wrote keep the prior: the mean field, with no gradient.
+    let mut gradient = vec![[0.0; 9]; layout.nx * layout.ny * heights_m.len()];
+    let values = results
+        .into_iter()
+        .map(|block| {
+            block
+                .into_iter()
+                .map(|(k, b, s, g)| {
+                    if let Some(slot) = gradient.get_mut(k) {
+                        *slot = g;
+                    }
+                    (k, b, s)
+                })
+                .collect()
+        })
+        .collect();
+    let mut map = super::assemble(
         &layout,
         heights_m,
-        results,
+        values,
         mean,
         prior_sigma,
         &model.to_string(),
-    )
+    );
+    map.gradient_ut_per_m = Some(gradient);
+    map
 }

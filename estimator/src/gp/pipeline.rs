@@ -78,12 +78,15 @@ pub fn make_map(
         let map = regress(positions, fields, resolution_m, heights_m, &config);
         return (map, fixed_hyper(&config), "fixed hyperparameters".into());
     }
+    let started = std::time::Instant::now();
     let f = fit(model, positions, fields, config.block_m, seed);
+    let fit_s = started.elapsed().as_secs_f64();
     let h = f.hyper;
-    let note = format!(
-        "fitted ℓ {:.3} m, σ_f {:.3} µT, σ_n {:.3} µT (σ_mean {:.3} µT) on {} windows, {} evaluations, log ML {:.1}",
+    let mut note = format!(
+        "fitted ℓ {:.3} m, σ_f {:.3} µT, σ_n {:.3} µT (σ_mean {:.3} µT) on {} windows, {} evaluations, log ML {:.1}, in {fit_s:.1} s",
         h.length_m, h.sigma_f_ut, h.sigma_n_ut, h.sigma_mean_ut, f.windows, f.evaluations, f.objective
     );
+    let started = std::time::Instant::now();
     let map = regress_fitted(
         model,
         &h,
@@ -93,6 +96,7 @@ pub fn make_map(
         heights_m,
         &config,
     );
+    note += &format!("; regression {:.1} s", started.elapsed().as_secs_f64());
     (map, h, note)
 }
 

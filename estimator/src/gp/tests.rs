@@ -2,7 +2,7 @@
 //! the floor (a source-free, curl-free field where the sensors are), surveyed by
 //! synthetic lines, no log involved.
 
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 
@@ -178,4 +178,74 @@ fn lines_are_found_and_thinned_to_twice_the_pitch() {
     let keep = lines.keep_every(2);
     assert_eq!(keep, (0..9).map(|l| l % 2 == 0).collect::<Vec<_>>());
     assert!(lines.keep_every(1).iter().all(|&k| k));
+}
+
+/// A fitted map stores its model's analytic Jacobian at the nodes: between nodes
+/// its horizontal columns are nearer the true field's than the bilinear
+/// interpolant's (piecewise constant, so off by O(spacing)). From a survey at one
+/// height the `se` model knows nothing of ∂B/∂z (2.6 µT/m RMSE on ∂B_x,y/∂z,
+/// analytic or not); the curl-free one knows ∂B_x/∂z and ∂B_y/∂z (0.60 µT/m:
+/// its Jacobian is symmetric, ∂B_x/∂z = ∂B_z/∂x, as a potential's must be, and
+/// its layers carry the same, so the layers' difference is as good), though not
+/// ∂B_z/∂z (the prior is curl-free, not also divergence-free).
+#[test]
+fn fitted_maps_carry_the_models_analytic_gradient() {
+    let (pos, field, _, _) = survey(0.5, 7);
+    let true_grad = |p: Vector3<f64>| {
+        Matrix3::from_fn(|a, b| {
+            let mut d = Vector3::zeros();
+            d[b] = 1e-6;
+            (dipole_field(&(p + d))[a] - dipole_field(&(p - d))[a]) / 2e-6
+        })
+    };
+    for model in [MapModel::Se, MapModel::CurlFree] {
+        let (map, _, _) = make_map(model, &pos, &field, 0.1, &[0.1, 0.2, 0.3], 3);
+        let jacobians = map
+            .gradient_ut_per_m
+            .clone()
+            .expect("a fitted map holds its gradient");
+        let mut interpolant = map.clone();
+        interpolant.gradient_ut_per_m = None;
+        // Squared errors per column (∂/∂x, ∂/∂y, ∂/∂z): analytic, interpolant.
+        let (mut analytic, mut by_interpolant) = ([0.0; 3], [0.0; 3]);
+        // And of ∂B_x/∂z, ∂B_y/∂z.
+        let (mut vertical_a, mut vertical_b) = (0.0, 0.0);
+        // Points off the nodes over the surveyed square's inside, at the sensors' height.
+        let n = 400;
+        for i in 0..n {
+            let p = Vector3::new(
+                0.5 + 3.0 * ((i as f64 * 0.618_034) % 1.0),
+                0.5 + 3.0 * ((i as f64 * 0.414_214) % 1.0),
+                0.2,
+            );
+            let truth = true_grad(p);
+            let ea = map.sample_at(p.into()).grad - truth;
+            let eb = interpolant.sample_at(p.into()).grad - truth;
+            vertical_a += (ea[(0, 2)].powi(2) + ea[(1, 2)].powi(2)) / (2 * n) as f64;
+            vertical_b += (eb[(0, 2)].powi(2) + eb[(1, 2)].powi(2)) / (2 * n) as f64;
+            for c in 0..3 {
+                analytic[c] += ea.column(c).norm_squared() / (3 * n) as f64;
+                by_interpolant[c] += eb.column(c).norm_squared() / (3 * n) as f64;
+            }
+        }
+        let rms = |v: [f64; 3]| v.map(f64::sqrt);
+        let (a, b) = (rms(analytic), rms(by_interpolant));
+        let (va, vb) = (f64::sqrt(vertical_a), f64::sqrt(vertical_b));
+        eprintln!("{model}: gradient RMSE per column {a:.3?} µT/m analytic, {b:.3?} by the interpolant; ∂B_x,y/∂z {va:.3} vs {vb:.3}");
+        let horizontal = |v: [f64; 3]| (v[0] + v[1]).sqrt();
+        assert!(
+            horizontal(analytic) < horizontal(by_interpolant),
+            "{model}: horizontal {a:?} vs {b:?}"
+        );
+        if model == MapModel::CurlFree {
+            assert!(va < 1.0 && vb < 1.0, "curl-free ∂B_x,y/∂z: {va} vs {vb}");
+            for j in &jacobians {
+                let m = Matrix3::from_row_slice(j);
+                assert!(
+                    (m - m.transpose()).norm() <= 1e-9 * m.norm().max(1.0),
+                    "{m}"
+                );
+            }
+        }
+    }
 }

@@ -1,0 +1,106 @@
+//! A block's own length scale. One ℓ fitted over the floor suits its typical
+//! window; a floor with smooth and sharp parts (a slab mesh ending at a steel-free
+//! bay, a rebar edge) has blocks whose field changes over a fraction of it, and a
+//! map smoothed there moves the estimate (the flat hall: 0.3 m off at the mesh's
+//! edge with ℓ = 0.62 m, where the fixed 0.25 m kept 0.03 m). Each block picks ℓ
+//! from the floor's value times [`FACTORS`] by its window's own marginal
+//! likelihood (the points nearest the block, the same prior the map uses), with a
+//! log-normal prior of σ [`PRIOR_SIGMA_LN`] around the floor's ℓ, so a block
+//! moves only when its own data say so.
+
+use nalgebra::{DVector, Vector3};
+
+use super::dense::Factor;
+use super::model::{gram, Hyper, MapModel, Thinned};
+
+/// Candidate multiples of the floor's ℓ.
+const FACTORS: [f64; 3] = [0.5, std::f64::consts::FRAC_1_SQRT_2, 1.0];
+/// Prior σ of ln(ℓ_block/ℓ_floor): a factor 2 is 1.4σ.
+const PRIOR_SIGMA_LN: f64 = 0.5;
+/// Points the choice is made on (the nearest to the block's centre): a system of
+/// n (se) or 3n (curl-free), a tenth of the block's own solve or less.
+const POINTS_SE: usize = 250;
+const POINTS_CURL_FREE: usize = 110;
+
+/// Log marginal likelihood of the thinned points `idx` (residuals about `mean`).
+fn log_marginal(
+    model: MapModel,
+    h: &Hyper,
+    idx: &[usize],
+    data: &Thinned,
+    mean: &Vector3<f64>,
+) -> f64 {
+    let noise = |t: usize| h.sigma_n_ut.powi(2) / data.counts[t];
+    let Some(chol) = Factor::new(&gram(model, h, idx, &data.positions, &noise)) else {
+        return f64::NEG_INFINITY;
+    };
+    let fit = if model == MapModel::CurlFree {
+        let y = DVector::from_iterator(
+            3 * idx.len(),
+            idx.iter()
+                .flat_map(|&t| (data.fields[t] - mean).iter().copied().collect::<Vec<_>>()),
+        );
+        y.dot(&chol.solve_vector(&y))
+    } else {
+        (0..3)
+            .map(|c| {
+                let y = DVector::from_iterator(
+                    idx.len(),
+                    idx.iter().map(|&t| data.fields[t][c] - mean[c]),
+                );
+                y.dot(&chol.solve_vector(&y))
+            })
+            .sum()
+    };
+    let copies = if model == MapModel::CurlFree {
+        1.0
+    } else {
+        3.0
+    };
+    -0.5 * fit - 0.5 * copies * chol.log_det()
+}
+
+/// The block's hyperparameters with ℓ chosen from its window `train` (its
+/// centre `centre`); `h` as given when the window is too small to tell.
+pub fn choose(
+    model: MapModel,
+    h: &Hyper,
+    train: &[usize],
+    data: &Thinned,
+    mean: &Vector3<f64>,
+    centre: &Vector3<f64>,
+) -> Hyper {
+    let limit = if model == MapModel::CurlFree {
+        POINTS_CURL_FREE
+    } else {
+        POINTS_SE
+    };
+    if train.len() < 8 {
+        return *h;
+    }
+    let mut near: Vec<(f64, usize)> = train
+        .iter()
+        .map(|&t| ((data.positions[t] - centre).xy().norm_squared(), t))
+        .collect();
+    let k = limit.min(near.len());
+    near.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0));
+    let idx: Vec<usize> = near[..k].iter().map(|&(_, t)| t).collect();
+    let score = |f: f64| {
+        let candidate = Hyper {
+            length_m: h.length_m * f,
+            ..*h
+        };
+        log_marginal(model, &candidate, &idx, data, mean) - 0.5 * (f.ln() / PRIOR_SIGMA_LN).powi(2)
+    };
+    let best = FACTORS
+        .iter()
+        .map(|&f| (score(f), f))
+        .fold(
+            (f64::NEG_INFINITY, 1.0),
+            |b, c| if c.0 > b.0 { c } else { b },
+        );
+    Hyper {
+        length_m: h.length_m * best.1,
+        ..*h
+    }
+}
