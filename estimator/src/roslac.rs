@@ -407,10 +407,20 @@ impl Roslac {
             Search::Found(pose) => {
                 self.since_handover = Some((0.0, search.attempt));
                 self.search = None;
-                self.pose = pose;
-                self.good = Some((pose, odom));
+                // The found pose replaces dead reckoning only if it explains the
+                // last window's readings better: a loss declared from a map's
+                // error (a strong floor's field under-fitted) leaves dead
+                // reckoning as consistent as any pose, and a particle search on
+                // that map then finds a wrong place as readily as the right one.
+                let window = self.window(&odom);
+                let found = self.window_fit(&pose, &window).q;
+                let dead_reckoned = self.window_fit(&prediction, &window).q;
+                if found < dead_reckoned {
+                    self.pose = pose;
+                    self.relocalizations += 1;
+                }
+                self.good = Some((self.pose, odom));
                 self.health.reset();
-                self.relocalizations += 1;
             }
             Search::GaveUp => {
                 let attempt = search.attempt + 1;
