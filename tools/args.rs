@@ -102,6 +102,10 @@ pub struct CompareArgs {
     /// runs: sensor model, robot field, world, distortion; --world overrides its world.
     #[arg(long, conflicts_with = "suite")]
     pub profile: Option<PathBuf>,
+    /// The survey maps' field model (as `magsim map --model`): se-fixed, se or
+    /// curl-free.
+    #[arg(long = "map-model", default_value_t = estimator::gp::model::MapModel::DEFAULT)]
+    pub map_model: estimator::gp::model::MapModel,
 }
 
 #[derive(Args, Debug)]

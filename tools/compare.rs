@@ -35,7 +35,8 @@ pub fn run(args: CompareArgs) -> Result<()> {
     });
     let scene = Scene::load(profile.world.as_deref(), None)?;
     scene.world.survey_route()?;
-    let recipe = Recipe::default().with_profile(&profile, &scene.robot)?;
+    let mut recipe = Recipe::default().with_profile(&profile, &scene.robot)?;
+    recipe.map.model = args.map_model;
     let temporary = args.work_dir.is_none();
     let dir = args.work_dir.clone().unwrap_or_else(|| {
         std::env::temp_dir().join(format!("magsim-compare-{}", std::process::id()))

@@ -17,9 +17,14 @@ pub fn run(suite: &Path, args: &CompareArgs) -> Result<()> {
         std::env::temp_dir().join(format!("magsim-suite-{}", std::process::id()))
     });
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let result = lab::suite::compare_suite(&suite, args.duration, args.shard, &dir, &|l| {
-        eprintln!("{l}")
-    });
+    let result = lab::suite::compare_suite(
+        &suite,
+        args.duration,
+        args.shard,
+        args.map_model,
+        &dir,
+        &|l| eprintln!("{l}"),
+    );
     if args.work_dir.is_none() {
         let _ = std::fs::remove_dir_all(&dir);
     }

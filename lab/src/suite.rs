@@ -127,9 +127,18 @@ pub fn compare_suite(
     suite: &Suite,
     duration_s: Option<f64>,
     shard: Option<Shard>,
+    map_model: estimator::gp::model::MapModel,
     dir: &Path,
     progress: Progress,
 ) -> Result<Vec<SuiteRow>> {
+    // Every run of the suite uses maps of this model.
+    let base = Recipe {
+        map: crate::recipe::MapSettings {
+            model: map_model,
+            ..Default::default()
+        },
+        ..Recipe::default()
+    };
     let mut rows = Vec::new();
     for (index, entry) in suite.entries.iter().enumerate() {
         if shard.is_some_and(|s| !s.takes(index)) {
@@ -137,10 +146,10 @@ pub fn compare_suite(
         }
         let world_path = suite.path_of(entry);
         let (world, text) = World::load(Some(&world_path))?;
-        // Keyed by the file's bytes too: a changed world is never resumed from
-        // another's rows.
+        // Keyed by the file's bytes and the map model too: a changed world or
+        // another model is never resumed from another's rows.
         let sha = crate::dataset::spec::sha256_hex(text.as_bytes());
-        let world_dir = dir.join(format!("{}-{}", world.name, &sha[..12]));
+        let world_dir = dir.join(format!("{}-{}-{map_model}", world.name, &sha[..12]));
         let cells: Vec<PathBuf> = DISTORTIONS
             .iter()
             .map(|d| world_dir.join(d).join("rows.json"))
@@ -165,7 +174,7 @@ pub fn compare_suite(
         progress(&format!("suite: {}: survey and map …", world.name));
         std::fs::create_dir_all(&world_dir)
             .map_err(|e| Error::invalid(format!("cannot create {}: {e}", world_dir.display())))?;
-        let surveyed = Recipe::default().survey_and_map(&scene, &world_dir);
+        let surveyed = base.survey_and_map(&scene, &world_dir);
         for (d, cell) in pending {
             let failed = |what: String| SuiteRow {
                 world: world.name.clone(),
@@ -190,7 +199,7 @@ pub fn compare_suite(
             ));
             let recipe = Recipe {
                 distortion: d.parse().unwrap_or_else(|never| match never {}),
-                ..Recipe::default()
+                ..base.clone()
             };
             let cell_dir = world_dir.join(d);
             std::fs::create_dir_all(&cell_dir).map_err(|e| {
