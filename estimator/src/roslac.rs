@@ -130,6 +130,9 @@ pub struct Roslac {
     confirmed: RlsState,
     pending: RlsState,
     tracked_since_snapshot_m: f64,
+    /// Snapshots taken so far: until one holds a learnt θ (two), the
+    /// calibration is still converging from the prior.
+    snapshots: u32,
 }
 
 /// Windows of tracking travel between calibration snapshots (see
@@ -185,6 +188,7 @@ impl Roslac {
                 theta: vec![Calibration::identity(); n],
             },
             tracked_since_snapshot_m: 0.0,
+            snapshots: 0,
             config,
         }
     }
@@ -528,21 +532,18 @@ impl Localizer for Roslac {
         self.pose = pose;
         // The consistency test gates the calibration and detects a loss.
         let fit = self.window_fit(&pose, &window);
+        // From the raw readings' prior θ (C = I, b = 0) the first windows are
+        // inconsistent because θ is wrong, not the pose, and only the RLS can make
+        // them consistent: until a learnt θ has been confirmed, a degraded window
+        // still feeds it (withholding it there kept the suite's real-lab run
+        // degraded until it was declared lost, 3.5 s in, and relocalized wrongly).
+        // A window inconsistent past `lost_q` is still a loss.
+        let calibrating = self.snapshots < 2;
         match self.health.update(fit, moved_m, self.config.window_m) {
             // 4. RLS post-filter (Eq. 22–25), only from a consistent window.
-            TrackState::Tracking => {
-                self.post_filter(readings_ut, degeneracy.degenerate());
-                self.good = Some((self.pose, odom));
-                self.tracked_since_snapshot_m += moved_m;
-                if self.tracked_since_snapshot_m >= self.config.window_m * SNAPSHOT_WINDOWS {
-                    let now = RlsState {
-                        a: self.rls_a.clone(),
-                        c: self.rls_c.clone(),
-                        theta: self.rls.clone(),
-                    };
-                    self.confirmed = std::mem::replace(&mut self.pending, now);
-                    self.tracked_since_snapshot_m = 0.0;
-                }
+            TrackState::Tracking => self.feed_calibration(readings_ut, &degeneracy, odom, moved_m),
+            TrackState::Degraded if calibrating => {
+                self.feed_calibration(readings_ut, &degeneracy, odom, moved_m)
             }
             TrackState::Degraded => {}
             TrackState::Lost => {
@@ -566,6 +567,30 @@ impl Localizer for Roslac {
 }
 
 impl Roslac {
+    /// A window trusted for the calibration: the RLS post-filter (Eq. 22–25), the
+    /// pose kept as the last good one, and the snapshots' travel.
+    fn feed_calibration(
+        &mut self,
+        readings_ut: &[Option<Vector3<f64>>],
+        degeneracy: &Degeneracy,
+        odom: Planar,
+        moved_m: f64,
+    ) {
+        self.post_filter(readings_ut, degeneracy.degenerate());
+        self.good = Some((self.pose, odom));
+        self.tracked_since_snapshot_m += moved_m;
+        if self.tracked_since_snapshot_m >= self.config.window_m * SNAPSHOT_WINDOWS {
+            let now = RlsState {
+                a: self.rls_a.clone(),
+                c: self.rls_c.clone(),
+                theta: self.rls.clone(),
+            };
+            self.confirmed = std::mem::replace(&mut self.pending, now);
+            self.tracked_since_snapshot_m = 0.0;
+            self.snapshots += 1;
+        }
+    }
+
     fn estimate(&self, residual_ut: f64, degeneracy: Option<Degeneracy>) -> Estimate {
         Estimate {
             pose: self.pose,
