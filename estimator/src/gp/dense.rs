@@ -5,7 +5,7 @@
 //! matrices; each call copies into faer's layout (O(n²), against O(n³) work).
 
 use faer::linalg::solvers::Solve;
-use faer::{Mat, Par, Side};
+use faer::{Mat, Side};
 use nalgebra::{DMatrix, DVector};
 
 /// L Lᵀ = K of a symmetric positive-definite matrix.
@@ -40,17 +40,6 @@ impl Factor {
         DVector::from_fn(y.len(), |i, _| x[(i, 0)])
     }
 
-    /// L⁻¹ B (so that ‖L⁻¹ b‖² = bᵀ K⁻¹ b).
-    pub fn solve_lower(&self, b: &DMatrix<f64>) -> DMatrix<f64> {
-        let mut x = to_faer(b);
-        faer::linalg::triangular_solve::solve_lower_triangular_in_place(
-            self.llt.L(),
-            x.as_mut(),
-            Par::Seq,
-        );
-        from_faer(&x)
-    }
-
     /// ln det K.
     pub fn log_det(&self) -> f64 {
         let l = self.llt.L();
@@ -71,8 +60,6 @@ mod tests {
         let ours = Factor::new(&k).unwrap();
         let theirs = k.clone().cholesky().unwrap();
         assert!((ours.solve(&b) - theirs.solve(&b)).norm() < 1e-10);
-        let lower = theirs.l().solve_lower_triangular(&b).unwrap();
-        assert!((ours.solve_lower(&b) - lower).norm() < 1e-10);
         let y = b.column(1).into_owned();
         assert!((ours.solve_vector(&y) - theirs.solve(&y)).norm() < 1e-10);
         assert!((ours.log_det() - k.determinant().ln()).abs() < 1e-10);

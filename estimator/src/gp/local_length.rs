@@ -7,6 +7,16 @@
 //! likelihood (the points nearest the block, the same prior the map uses), with a
 //! log-normal prior of σ [`PRIOR_SIGMA_LN`] around the floor's ℓ, so a block
 //! moves only when its own data say so.
+//!
+//! The cost, measured: the window's likelihood sees the field along survey lines,
+//! not across them, so a block that shortens ℓ for detail along its lines also
+//! interpolates less between them. Held-out |B| RMSE on lines between the kept
+//! ones rose on the southern suite warehouse from 1.31 to 1.93 µT (mild: 0.51 to
+//! 0.56; the paper's warehouse fell from 0.78 to 0.75), while RoSLAC's suite runs
+//! there did not change (0.075 / 0.076 m). Longer values (1.41) are not offered:
+//! with them the dipole test's 3σ coverage fell to 97.5 %. Only the shortening
+//! of a sharp edge is wanted; a choice by cross-validation between lines would
+//! separate the two and is not built.
 
 use nalgebra::{DVector, Vector3};
 

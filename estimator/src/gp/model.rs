@@ -237,11 +237,16 @@ fn posterior_var(
     p: &Vector3<f64>,
     idx: &[usize],
     positions: &[Vector3<f64>],
-    chol: &Factor,
+    chol: &nalgebra::Cholesky<f64, nalgebra::Dyn>,
 ) -> f64 {
     let ks = cross(model, h, p, idx, positions);
     let prior = h.sigma_mean_ut.powi(2) + h.sigma_f_ut.powi(2);
-    let v = chol.solve_lower(&ks.transpose());
+    // (nalgebra here: these systems are 16–48 wide, where copying into faer's
+    // layout per node costs more than the solve.)
+    let v = chol
+        .l()
+        .solve_lower_triangular(&ks.transpose())
+        .unwrap_or_else(|| ks.transpose() * 0.0);
     // Mean over the components of the posterior variance (for `se` one value serves all three).
     let explained = v.column_iter().map(|c| c.norm_squared()).sum::<f64>() / v.ncols() as f64;
     (prior - explained).max(0.0)
@@ -406,7 +411,7 @@ fn regress_block(
             .collect();
         near.select_nth_unstable_by(k_sigma - 1, |a, b| a.0.total_cmp(&b.0));
         let idx: Vec<usize> = near[..k_sigma].iter().map(|&(_, t)| t).collect();
-        let local = Factor::new(&gram(model, h, &idx, &data.positions, &noise));
+        let local = gram(model, h, &idx, &data.positions, &noise).cholesky();
         for (k, p) in members {
             let var = match &local {
                 Some(l) => posterior_var(model, h, &p, &idx, &data.positions, l),
