@@ -452,7 +452,12 @@ fn every_method_on_the_same_scenario() {
         (Method::Rbpf, "raw", 0.020),
         (Method::Pf, "pcal", 0.016),
     ];
-    const MEASURED_E_THETA_UT: [(Method, f64); 2] = [(Method::Roslac, 1.12), (Method::Rbpf, 0.95)];
+    // e_θ on the default map, curl-free since the maps issue: RoSLAC 1.47, RBPF
+    // 1.50 µT. On se-fixed maps they were 1.12 and 0.95: the fitted maps' longer
+    // ℓ (0.66 m here) smooths the field along the survey lines this route drives,
+    // and θ absorbs it (README "Maps"; ATE is unchanged). A further rise of half
+    // again still fails.
+    const MEASURED_E_THETA_UT: [(Method, f64); 2] = [(Method::Roslac, 1.47), (Method::Rbpf, 1.50)];
     for (m, i, measured) in MEASURED_ATE_M {
         assert!(
             ate(m, i) <= 1.5 * measured,
