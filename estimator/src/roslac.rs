@@ -42,6 +42,7 @@ use nalgebra::{Matrix3, SVector, Vector3};
 mod config;
 mod health;
 mod recovery;
+mod snapshot;
 #[cfg(test)]
 mod tests;
 
@@ -58,6 +59,8 @@ use crate::pf::Placement;
 use crate::sensor_model::{field_only, predict, SensorPrediction};
 use health::{Health, WindowFit};
 use recovery::{Relocalizer, Search};
+use snapshot::RlsState;
+pub use snapshot::SNAPSHOT_WINDOWS;
 
 /// Gradient of ½ Σ ‖C B_raw + b − g‖² / n with respect to C and b (Eq. 17 without
 /// the regularisation).
@@ -133,19 +136,6 @@ pub struct Roslac {
     /// Snapshots taken so far: until one holds a learnt θ (two), the
     /// calibration is still converging from the prior.
     snapshots: u32,
-}
-
-/// Windows of tracking travel between calibration snapshots (see
-/// `Roslac::confirmed`): a loss is declared within a window or two of the drift
-/// that causes it, so a snapshot this old predates it.
-pub const SNAPSHOT_WINDOWS: f64 = 4.0;
-
-/// The RLS post-filter's state.
-#[derive(Clone)]
-struct RlsState {
-    a: Vec<M12>,
-    c: Vec<magsim_msgs::calibration::V12>,
-    theta: Vec<Calibration>,
 }
 
 impl Roslac {
@@ -567,30 +557,6 @@ impl Localizer for Roslac {
 }
 
 impl Roslac {
-    /// A window trusted for the calibration: the RLS post-filter (Eq. 22–25), the
-    /// pose kept as the last good one, and the snapshots' travel.
-    fn feed_calibration(
-        &mut self,
-        readings_ut: &[Option<Vector3<f64>>],
-        degeneracy: &Degeneracy,
-        odom: Planar,
-        moved_m: f64,
-    ) {
-        self.post_filter(readings_ut, degeneracy.degenerate());
-        self.good = Some((self.pose, odom));
-        self.tracked_since_snapshot_m += moved_m;
-        if self.tracked_since_snapshot_m >= self.config.window_m * SNAPSHOT_WINDOWS {
-            let now = RlsState {
-                a: self.rls_a.clone(),
-                c: self.rls_c.clone(),
-                theta: self.rls.clone(),
-            };
-            self.confirmed = std::mem::replace(&mut self.pending, now);
-            self.tracked_since_snapshot_m = 0.0;
-            self.snapshots += 1;
-        }
-    }
-
     fn estimate(&self, residual_ut: f64, degeneracy: Option<Degeneracy>) -> Estimate {
         Estimate {
             pose: self.pose,
