@@ -184,7 +184,7 @@ fn lines_are_found_and_thinned_to_twice_the_pitch() {
 /// its horizontal columns are nearer the true field's than the bilinear
 /// interpolant's (piecewise constant, so off by O(spacing)). From a survey at one
 /// height the `se` model knows nothing of ∂B/∂z (2.6 µT/m RMSE on ∂B_x,y/∂z,
-/// analytic or not); the curl-free one knows ∂B_x/∂z and ∂B_y/∂z (0.60 µT/m:
+/// analytic or not); the curl-free one knows ∂B_x/∂z and ∂B_y/∂z (0.32 µT/m:
 /// its Jacobian is symmetric, ∂B_x/∂z = ∂B_z/∂x, as a potential's must be, and
 /// its layers carry the same, so the layers' difference is as good), though not
 /// ∂B_z/∂z (the prior is curl-free, not also divergence-free).
