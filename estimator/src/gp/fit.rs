@@ -105,7 +105,10 @@ pub fn fit(
             .sum();
         let terms: Vec<f64> = windows
             .par_iter()
-            .map(|w| log_marginal(model, &h, w, positions, fields, &mean))
+            .map(|w| {
+                let noise = |_: usize| h.sigma_n_ut.powi(2);
+                log_marginal(model, &h, w, (positions, fields), &mean, &noise)
+            })
             .collect();
         lp + terms.iter().sum::<f64>()
     };
@@ -149,17 +152,17 @@ pub fn fit(
     }
 }
 
-/// Log marginal likelihood of one window's samples (residuals about `mean`).
+/// Log marginal likelihood of the samples `idx` (residuals about `mean`), each
+/// with noise variance `noise_var(index)`.
 pub fn log_marginal(
     model: MapModel,
     h: &Hyper,
     idx: &[usize],
-    positions: &[Vector3<f64>],
-    fields: &[Vector3<f64>],
+    (positions, fields): (&[Vector3<f64>], &[Vector3<f64>]),
     mean: &Vector3<f64>,
+    noise_var: &dyn Fn(usize) -> f64,
 ) -> f64 {
-    let noise = |_: usize| h.sigma_n_ut.powi(2);
-    let k = gram(model, h, idx, positions, &noise);
+    let k = gram(model, h, idx, positions, noise_var);
     let dim = k.nrows();
     let Some(chol) = Factor::new(&k) else {
         return f64::NEG_INFINITY;

@@ -18,10 +18,10 @@
 //! of a sharp edge is wanted; a choice by cross-validation between lines would
 //! separate the two and is not built.
 
-use nalgebra::{DVector, Vector3};
+use nalgebra::Vector3;
 
-use super::dense::Factor;
-use super::model::{gram, Hyper, MapModel, Thinned};
+use super::fit::log_marginal;
+use super::model::{Hyper, MapModel, Thinned};
 
 /// Candidate multiples of the floor's ℓ.
 const FACTORS: [f64; 3] = [0.5, std::f64::consts::FRAC_1_SQRT_2, 1.0];
@@ -31,44 +31,6 @@ const PRIOR_SIGMA_LN: f64 = 0.5;
 /// n (se) or 3n (curl-free), a tenth of the block's own solve or less.
 const POINTS_SE: usize = 250;
 const POINTS_CURL_FREE: usize = 110;
-
-/// Log marginal likelihood of the thinned points `idx` (residuals about `mean`).
-fn log_marginal(
-    model: MapModel,
-    h: &Hyper,
-    idx: &[usize],
-    data: &Thinned,
-    mean: &Vector3<f64>,
-) -> f64 {
-    let noise = |t: usize| h.sigma_n_ut.powi(2) / data.counts[t];
-    let Some(chol) = Factor::new(&gram(model, h, idx, &data.positions, &noise)) else {
-        return f64::NEG_INFINITY;
-    };
-    let fit = if model == MapModel::CurlFree {
-        let y = DVector::from_iterator(
-            3 * idx.len(),
-            idx.iter()
-                .flat_map(|&t| (data.fields[t] - mean).iter().copied().collect::<Vec<_>>()),
-        );
-        y.dot(&chol.solve_vector(&y))
-    } else {
-        (0..3)
-            .map(|c| {
-                let y = DVector::from_iterator(
-                    idx.len(),
-                    idx.iter().map(|&t| data.fields[t][c] - mean[c]),
-                );
-                y.dot(&chol.solve_vector(&y))
-            })
-            .sum()
-    };
-    let copies = if model == MapModel::CurlFree {
-        1.0
-    } else {
-        3.0
-    };
-    -0.5 * fit - 0.5 * copies * chol.log_det()
-}
 
 /// The block's hyperparameters with ℓ chosen from its window `train` (its
 /// centre `centre`); `h` as given when the window is too small to tell.
@@ -100,7 +62,11 @@ pub fn choose(
             length_m: h.length_m * f,
             ..*h
         };
-        log_marginal(model, &candidate, &idx, data, mean) - 0.5 * (f.ln() / PRIOR_SIGMA_LN).powi(2)
+        // A thinned point averages `counts` samples: noise σ_n²/count.
+        let noise = |t: usize| candidate.sigma_n_ut.powi(2) / data.counts[t];
+        let data = (data.positions.as_slice(), data.fields.as_slice());
+        log_marginal(model, &candidate, &idx, data, mean, &noise)
+            - 0.5 * (f.ln() / PRIOR_SIGMA_LN).powi(2)
     };
     let best = FACTORS
         .iter()

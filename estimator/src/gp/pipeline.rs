@@ -1,9 +1,9 @@
 //! `magsim map --survey`: samples, lines kept and held out, hyperparameters,
 //! the map, and its validation.
 //!
-//! With a hold-out, the map that is validated is made (fit and regression) from
-//! the training lines only; the map returned and written is then made again from
-//! every kept line, so it uses all the data the user gave it.
+//! The map returned and written is made from every kept line, so it uses all the
+//! data the user gave it; `--validate LOG` and thinned lines test that map itself,
+//! and only a hold-out makes a second map, from the training lines alone.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -144,64 +144,18 @@ pub fn build(survey: &Path, job: &MapJob) -> Result<MapOutcome> {
             what: "no survey readings left after thinning the lines".into(),
         });
     }
-    let validation = if let Some(log) = &job.validate {
-        let exact = GpConfig {
-            pose_sigma_m: 0.0,
-            pose_sigma_rad: 0.0,
-            ..config
-        };
-        let v = survey_samples(log, &exact, job.seed)?;
-        let (map, h, _) = make_map(
-            job.model,
-            &positions,
-            &fields,
-            job.resolution_m,
-            &job.heights_m,
-            job.seed,
-        );
-        let (metrics, residuals) = evaluate(&map, h.sigma_n_ut, &v.positions, &v.fields);
-        Some(Validation {
-            against: format!("{} (calibrated readings at its true poses)", log.display()),
-            metrics,
-            residuals,
-        })
-    } else if job.lines_every > 1 && kept_lines.len() < lines.count {
-        // The lines thinned away are the natural test: they lie between the kept
-        // ones, where a map of the thinner survey must interpolate. The map
-        // validated is then the final one (made from every kept line).
-        None
-    } else if job.holdout_every > 0 && kept_lines.len() >= 2 {
-        let k = job.holdout_every;
-        let held: Vec<bool> = {
-            let mut held = vec![false; lines.count];
-            for (i, &l) in kept_lines.iter().enumerate() {
-                held[l] = (i + 1) % k == 0;
-            }
-            held
-        };
-        let is_held = |k: usize| line_of(k).is_some_and(|l| held[l]);
-        let (train_p, train_b) = pick(&s.positions, &s.fields, |k| kept(k) && !is_held(k));
-        let (test_p, test_b) = pick(&s.positions, &s.fields, |k| kept(k) && is_held(k));
-        let (map, h, _) = make_map(
-            job.model,
-            &train_p,
-            &train_b,
-            job.resolution_m,
-            &job.heights_m,
-            job.seed,
-        );
-        let (metrics, residuals) = evaluate(&map, h.sigma_n_ut, &test_p, &test_b);
-        Some(Validation {
-            against: format!(
-                "{} held-out lines (every {k}-th kept line; map made from the other {})",
-                held.iter().filter(|&&h| h).count(),
-                kept_lines.len() - held.iter().filter(|&&h| h).count()
-            ),
-            metrics,
-            residuals,
-        })
-    } else {
-        None
+    // A second log to validate against is read first, so a bad one fails before
+    // any regression.
+    let other = match &job.validate {
+        Some(log) => {
+            let exact = GpConfig {
+                pose_sigma_m: 0.0,
+                pose_sigma_rad: 0.0,
+                ..config
+            };
+            Some((log, survey_samples(log, &exact, job.seed)?))
+        }
+        None => None,
     };
     let started = std::time::Instant::now();
     let (map, hyper, note) = make_map(
@@ -213,21 +167,61 @@ pub fn build(survey: &Path, job: &MapJob) -> Result<MapOutcome> {
         job.seed,
     );
     let map_s = started.elapsed().as_secs_f64();
-    let validation = match validation {
-        None if job.validate.is_none() && job.lines_every > 1 && kept_lines.len() < lines.count => {
-            let dropped = |k: usize| line_of(k).is_some_and(|l| !keep[l]);
-            let (test_p, test_b) = pick(&s.positions, &s.fields, dropped);
-            let (metrics, residuals) = evaluate(&map, hyper.sigma_n_ut, &test_p, &test_b);
-            Some(Validation {
-                against: format!(
-                    "the {} lines thinned away (between the kept ones)",
-                    lines.count - kept_lines.len()
-                ),
-                metrics,
-                residuals,
-            })
-        }
-        v => v,
+    let validation = if let Some((log, v)) = &other {
+        // Another log tests the final map itself (made from every kept line).
+        let (metrics, residuals) = evaluate(&map, hyper.sigma_n_ut, &v.positions, &v.fields);
+        Some(Validation {
+            against: format!("{} (calibrated readings at its true poses)", log.display()),
+            metrics,
+            residuals,
+        })
+    } else if job.lines_every > 1 && kept_lines.len() < lines.count {
+        // The lines thinned away are the natural test: they lie between the kept
+        // ones, where the final map of the thinner survey must interpolate.
+        let dropped = |k: usize| line_of(k).is_some_and(|l| !keep[l]);
+        let (test_p, test_b) = pick(&s.positions, &s.fields, dropped);
+        let (metrics, residuals) = evaluate(&map, hyper.sigma_n_ut, &test_p, &test_b);
+        Some(Validation {
+            against: format!(
+                "the {} lines thinned away (between the kept ones)",
+                lines.count - kept_lines.len()
+            ),
+            metrics,
+            residuals,
+        })
+    } else if job.holdout_every > 0 && kept_lines.len() >= 2 {
+        // Held-out lines need a first map made without them.
+        let k = job.holdout_every;
+        let held: Vec<bool> = {
+            let mut held = vec![false; lines.count];
+            for (i, &l) in kept_lines.iter().enumerate() {
+                held[l] = (i + 1) % k == 0;
+            }
+            held
+        };
+        let is_held = |k: usize| line_of(k).is_some_and(|l| held[l]);
+        let (train_p, train_b) = pick(&s.positions, &s.fields, |k| kept(k) && !is_held(k));
+        let (test_p, test_b) = pick(&s.positions, &s.fields, |k| kept(k) && is_held(k));
+        let (held_map, h, _) = make_map(
+            job.model,
+            &train_p,
+            &train_b,
+            job.resolution_m,
+            &job.heights_m,
+            job.seed,
+        );
+        let (metrics, residuals) = evaluate(&held_map, h.sigma_n_ut, &test_p, &test_b);
+        Some(Validation {
+            against: format!(
+                "{} held-out lines (every {k}-th kept line; map made from the other {})",
+                held.iter().filter(|&&h| h).count(),
+                kept_lines.len() - held.iter().filter(|&&h| h).count()
+            ),
+            metrics,
+            residuals,
+        })
+    } else {
+        None
     };
     report.push(format!(
         "model {}: {note}; map from all {} kept samples in {map_s:.1} s",
