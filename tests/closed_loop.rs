@@ -326,6 +326,29 @@ fn estimator_survives_damaged_and_incomplete_input() {
         "{text}"
     );
     assert!(text.contains("carry no information"), "{text}");
+    // Each frame says how many sensors were off the map at its estimate: the map
+    // covers [20, 21.9]², so most of the route is off it.
+    let diagnostics: Vec<(u64, magsim_msgs::EstimatorDiagnostics)> = common::decode_all(
+        &common::read_log(&out),
+        magsim_msgs::topics::ESTIMATE_DIAGNOSTICS,
+    );
+    let off = diagnostics
+        .iter()
+        .filter(|(_, d)| d.off_map_sensors > 0)
+        .count();
+    assert!(off > 0 && diagnostics.iter().all(|(_, d)| d.off_map_sensors <= 8));
+    assert!(
+        text.contains(&format!("{off} of {} estimates", diagnostics.len())),
+        "{text}"
+    );
+    // On a map that covers the route, none is.
+    let covered = dir.path().join("covered.est.mcap");
+    estimate(&log, map, &covered, &[]).unwrap();
+    let diagnostics: Vec<(u64, magsim_msgs::EstimatorDiagnostics)> = common::decode_all(
+        &common::read_log(&covered),
+        magsim_msgs::topics::ESTIMATE_DIAGNOSTICS,
+    );
+    assert!(diagnostics.iter().all(|(_, d)| d.off_map_sensors == 0));
 }
 
 #[test]
@@ -619,6 +642,11 @@ fn recorder_timing_keeps_the_ate_and_skips_only_dropped_readings() {
     };
     let (_, ideal) = run("ideal");
     let (said, recorder) = run("recorder");
+    // The same log with each reading at its own stamp (odometry interpolated to it).
+    let log = dir.path().join("timing-recorder.mcap");
+    let est = dir.path().join("timing-recorder-own.mcap");
+    estimate(&log, map, &est, &["--own-stamps"]).expect("estimate --own-stamps");
+    let own = score_cli(&log, &est, &[]);
     let ate = |s: &serde_json::Value| s["ate_m"].as_f64().unwrap();
     eprintln!("ideal {ideal}\nrecorder {recorder}\n{said}");
     let dropped: u64 = said
@@ -640,5 +668,83 @@ fn recorder_timing_keeps_the_ate_and_skips_only_dropped_readings() {
     assert!(
         (b - a).abs() <= 0.10 * a,
         "ATE ideal {a:.4} m, recorder {b:.4} m"
+    );
+    // At own stamps a drop is seen as a gap in its sensor's stamps, so a drop of a
+    // sensor's very last reading is not seen: at most one per sensor goes uncounted.
+    let sensors = 8;
+    let skipped = own["skipped"].as_u64().unwrap();
+    assert!(
+        skipped <= dropped && skipped + sensors >= dropped,
+        "own stamps: {skipped} skipped of {dropped} dropped"
+    );
+    assert!(own["outside_truth"].as_u64().unwrap() <= sensors);
+    // One reading per frame is a different run, not only a different timing
+    // (8 % better here): held to no worse than 10 %.
+    let c = ate(&own);
+    assert!(c <= 1.10 * a, "ATE ideal {a:.4} m, own stamps {c:.4} m");
+}
+
+/// The same must-show on a log that magsim did not retime: a magsim log rewritten
+/// by the Python `mcap` package the way a recorder writes a bag (latency 0–3 ms,
+/// sensor i stamped i × 0.5 ms late, 1 % of readings and odometry dropped;
+/// tests/python/retime_log.py). The ATE stays within 10 % of the ideal-timing
+/// ATE on the same run, in frames and at own stamps, and only dropped readings
+/// are skipped.
+#[test]
+fn a_log_retimed_outside_magsim_keeps_the_ate() {
+    if std::env::var_os("MAGSIM_SKIP_PYTHON").is_some() {
+        eprintln!("MAGSIM_SKIP_PYTHON set: skipped");
+        return;
+    }
+    let (dir, map) = gp_map();
+    let (ideal, _) = common::generate(
+        dir.path(),
+        "retime-ideal.mcap",
+        &RunConfig {
+            seed: 37,
+            duration_s: Some(40.0),
+            ..Default::default()
+        },
+    );
+    let retimed = dir.path().join("retime-recorded.mcap");
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/retime_log.py");
+    let out = Command::new("python3")
+        .args([script, ideal.to_str().unwrap(), retimed.to_str().unwrap()])
+        .args(["--seed", "2"])
+        .output()
+        .expect("python3 (pip install -r tests/python/requirements.txt)");
+    assert!(
+        out.status.success(),
+        "retime_log.py: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let said: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let dropped = said["dropped_readings"].as_u64().unwrap();
+    assert!(dropped > 0 && said["dropped_odometry"].as_u64().unwrap() > 0);
+    let score = |log: &Path, name: &str, extra: &[&str]| {
+        let est = dir.path().join(name);
+        estimate(log, map, &est, extra).expect("estimate");
+        score_cli(log, &est, &[])
+    };
+    let base = score(&ideal, "retime-ideal.est.mcap", &[]);
+    let framed = score(&retimed, "retime-framed.est.mcap", &[]);
+    let own = score(&retimed, "retime-own.est.mcap", &["--own-stamps"]);
+    eprintln!("ideal {base}\nretimed {framed}\nown stamps {own}");
+    let a = base["ate_m"].as_f64().unwrap();
+    let b = framed["ate_m"].as_f64().unwrap();
+    assert!(
+        (b - a).abs() <= 0.10 * a,
+        "ATE ideal {a:.4} m, retimed {b:.4} m"
+    );
+    // At own stamps a frame is one reading, so the method takes 8 small updates
+    // where it took one: a different run, not only a different timing (it came
+    // out 8–10 % better on seeds 31 and 37). Held to no worse than 10 %.
+    let c = own["ate_m"].as_f64().unwrap();
+    assert!(c <= 1.10 * a, "ATE ideal {a:.4} m, own stamps {c:.4} m");
+    assert_eq!(framed["skipped"].as_u64(), Some(dropped));
+    let skipped = own["skipped"].as_u64().unwrap();
+    assert!(
+        skipped <= dropped && skipped + 8 >= dropped,
+        "{skipped} of {dropped}"
     );
 }

@@ -119,3 +119,41 @@ fn magpylib_agrees_with_the_disturbance_truth() {
     );
     assert!(stdout.contains("magpylib agrees"));
 }
+
+/// A `std_msgs/Float32MultiArray` magnetometer array encoded by
+/// `mcap-ros2-support` (tests/python/write_mag_array.py) decodes in magsim as it
+/// was written: its data offset skipped, 3 values per sensor, the field's size.
+#[test]
+fn a_multi_array_written_by_mcap_ros2_decodes_as_written() {
+    if std::env::var_os("MAGSIM_SKIP_PYTHON").is_some() {
+        eprintln!("MAGSIM_SKIP_PYTHON set: skipped");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("array.mcap");
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/python/write_mag_array.py"
+    );
+    let out = Command::new("python3")
+        .args([script, log.to_str().unwrap()])
+        .output()
+        .expect("python3 (pip install -r tests/python/requirements.txt)");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let inspection = estimator::log::inspect::inspect(&log).unwrap();
+    let t = &inspection.topics[0];
+    assert_eq!(t.schema, "std_msgs/msg/Float32MultiArray");
+    assert_eq!((t.messages, t.values_per_message), (10, Some(6)));
+    let norm = |v: [f64; 3]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let (a, b) = (norm([20.0, 0.0, -44.0]), norm([21.0, 1.0, -43.0]));
+    let median = t.median_field_norm.unwrap();
+    assert!(
+        (median - a).abs() < 1e-4 || (median - b).abs() < 1e-4,
+        "{median}"
+    );
+    assert!((t.rate_hz.unwrap() - 100.0).abs() < 1e-9);
+}

@@ -146,6 +146,9 @@ pub struct MapArgs {
     /// Pictures: a directory, or FILE.png (then FILE-sigma.png, FILE-residuals.png beside it).
     #[arg(long)]
     pub report: Option<PathBuf>,
+    /// How the survey (and --validate) log is read: its stamps and its layout.
+    #[command(flatten)]
+    pub read: ReadArgs,
 }
 
 #[derive(Args, Debug)]
@@ -170,17 +173,46 @@ pub struct EstimateArgs {
     /// defaults.
     #[arg(long = "roslac-config")]
     pub roslac_config: Option<PathBuf>,
+    #[command(flatten)]
+    pub read: ReadArgs,
+    /// Output estimate log (.mcap).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// How a log's robot input is read (`estimate`, `map --survey`).
+#[derive(Args, Debug)]
+pub struct ReadArgs {
     /// Readings whose header stamps lie within this of a frame's first reading
     /// form one frame, ms (default: half the reading period, from the stamps).
-    #[arg(long = "frame-tolerance-ms")]
+    #[arg(long = "frame-tolerance-ms", conflicts_with = "own_stamps")]
     pub frame_tolerance_ms: Option<f64>,
+    /// Use each reading at its own header stamp (frames of equal stamps only;
+    /// drops counted from gaps in each sensor's stamps) instead of grouping.
+    #[arg(long = "own-stamps")]
+    pub own_stamps: bool,
     /// Input profile (TOML): topics, frames, units of a log not in magsim's contract
     /// (`magsim inspect` suggests one).
     #[arg(long)]
     pub profile: Option<PathBuf>,
-    /// Output estimate log (.mcap).
-    #[arg(long)]
-    pub out: PathBuf,
+}
+
+impl ReadArgs {
+    pub fn options(&self) -> anyhow::Result<estimator::log::ReadOptions> {
+        Ok(estimator::log::ReadOptions {
+            frame_tolerance_ns: self
+                .frame_tolerance_ms
+                .map(estimator::log::stamps::tolerance_ns_of_ms)
+                .transpose()?,
+            own_stamps: self.own_stamps,
+            profile: self
+                .profile
+                .as_deref()
+                .map(estimator::log::InputProfile::from_file)
+                .transpose()?
+                .map(std::sync::Arc::new),
+        })
+    }
 }
 
 #[derive(Args, Debug)]

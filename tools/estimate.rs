@@ -16,18 +16,7 @@ pub fn run(args: EstimateArgs) -> Result<()> {
             Some(path) => estimator::roslac::RoslacConfig::from_file(path)?,
             None => Default::default(),
         },
-        read: estimator::log::ReadOptions {
-            frame_tolerance_ns: args
-                .frame_tolerance_ms
-                .map(estimator::log::stamps::tolerance_ns_of_ms)
-                .transpose()?,
-            profile: args
-                .profile
-                .as_deref()
-                .map(estimator::log::InputProfile::from_file)
-                .transpose()?
-                .map(std::sync::Arc::new),
-        },
+        read: args.read.options()?,
         ..Default::default()
     };
     let outcome = estimate_files(&args.log, &args.map, args.precalibration.as_deref(), config)?;

@@ -46,6 +46,7 @@ pub fn run(args: MapArgs) -> Result<()> {
             holdout_every: args.holdout_lines,
             lines_every: args.survey_lines_every,
             validate: args.validate.clone(),
+            read: args.read.options()?,
         };
         let outcome =
             build(survey, &job).with_context(|| format!("mapping {}", survey.display()))?;

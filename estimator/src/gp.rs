@@ -138,9 +138,14 @@ pub struct SurveySamples {
 }
 
 /// Training samples from a survey log.
-pub fn survey_samples(path: &Path, config: &GpConfig, seed: u64) -> Result<SurveySamples> {
-    let input = crate::log::read_robot_input(path)?;
-    let truth = crate::log::read_truth(path)?;
+pub fn survey_samples(
+    path: &Path,
+    config: &GpConfig,
+    seed: u64,
+    read: &crate::log::ReadOptions,
+) -> Result<SurveySamples> {
+    let input = crate::log::read_robot_input_with(path, read)?;
+    let truth = crate::log::read_truth_with(path, read.profile.as_deref())?;
     // The mapping robot is calibrated beforehand: its readings are corrected with
     // the survey's true θ (identity for a survey recorded with ideal sensors).
     let calibration: Vec<Calibration> = input

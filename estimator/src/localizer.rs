@@ -186,6 +186,9 @@ pub struct Run {
     /// driver has no ground truth to reset to, so this stays 0; it is carried so the
     /// estimate log and the score report it from the run, not from a constant.
     pub resets: u64,
+    /// Per frame, the sensors off the map's extent at the estimated pose (their
+    /// readings carried no information); filled by the session, which has the map.
+    pub off_map_sensors: Vec<u8>,
 }
 
 /// Odometry at `t` by linear interpolation (yaw unwrapped between samples).
@@ -213,7 +216,7 @@ pub fn drive(localizer: &mut dyn Localizer, input: &RobotInput) -> Run {
     let mut run = Run::default();
     for frame in &input.frames {
         let odom = odometry_at(&input.odometry, frame.t_ns);
-        run.skipped_readings += frame.readings_ut.iter().filter(|r| r.is_none()).count() as u64;
+        run.skipped_readings += u64::from(frame.skipped);
         let started = std::time::Instant::now();
         let estimate = localizer.step(odom, &frame.readings_ut);
         run.frame_ms.push(started.elapsed().as_secs_f64() * 1e3);

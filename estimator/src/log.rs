@@ -58,6 +58,9 @@ pub struct ReadReport {
     pub missing_readings: u64,
     /// The tolerance readings were grouped into frames with, ns (robot input).
     pub frame_tolerance_ns: u64,
+    /// MagneticField messages on a profile's array topic whose frame is not one
+    /// of the array's (skipped, counted).
+    pub unknown_frames: u64,
 }
 
 impl ReadReport {
@@ -66,17 +69,21 @@ impl ReadReport {
         let parts: Vec<String> = [
             (
                 self.wrong_schema,
-                "of the wrong message type on a contract topic (skipped)",
+                "of the wrong message type on a topic read (skipped)",
             ),
             (self.out_of_order, "out of time order (used in time order)"),
             (self.duplicated, "duplicated at one time (the first kept)"),
+            (
+                self.unknown_frames,
+                "on a magnetometer array topic in a frame the profile does not list (skipped)",
+            ),
         ]
         .iter()
         .filter(|(n, _)| *n > 0)
         .map(|(n, what)| format!("{n} messages {what}"))
         .chain((self.missing_readings > 0).then(|| {
             format!(
-                "{} readings missing from their frames (dropped or late)",
+                "{} readings missing (dropped, or too late for their frame)",
                 self.missing_readings
             )
         }))
@@ -295,6 +302,10 @@ pub struct Extrinsic {
 pub struct Frame {
     pub t_ns: u64,
     pub readings_ut: Vec<Option<Vector3<f64>>>,
+    /// Readings this frame lacks or cannot use: empty or not finite slots; with
+    /// [`ReadOptions::own_stamps`], not finite readings and the drops found just
+    /// before it (an empty slot is then another instant's, not a loss).
+    pub skipped: u32,
 }
 
 /// Planar wheel odometry sample: pose of `base_link` in `odom`.

@@ -68,6 +68,11 @@ pub struct GridMap {
     pub gradient_ut_per_m: Option<Vec<[f64; 9]>>,
 }
 
+/// Whether (x, y) lies in an extent [[x0, x1], [y0, y1]] ([`GridMap::extent`]).
+pub fn within(&[[x0, x1], [y0, y1]]: &[[f64; 2]; 2], x: f64, y: f64) -> bool {
+    x >= x0 && x <= x1 && y >= y0 && y <= y1
+}
+
 impl GridMap {
     /// Sample `field_ut(p)` at every node.
     pub fn sample(
@@ -128,8 +133,7 @@ impl GridMap {
 
     /// Whether (x, y) lies inside the grid.
     pub fn contains(&self, x: f64, y: f64) -> bool {
-        let [[x0, x1], [y0, y1]] = self.extent();
-        x >= x0 && x <= x1 && y >= y0 && y <= y1
+        within(&self.extent(), x, y)
     }
 
     /// Write the map as an MCAP file (temporary name, then renamed).

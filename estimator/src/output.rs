@@ -9,7 +9,6 @@ use std::path::Path;
 use magsim_msgs as msgs;
 
 use crate::error::Result;
-use crate::localizer::Estimate;
 use crate::session::Outcome;
 
 /// Calibration messages every this many frames (1 s at 100 Hz), and at the end.
@@ -23,22 +22,21 @@ pub struct Provenance<'a> {
     pub precalibration: Option<&'a Path>,
 }
 
-/// One frame's `magsim_msgs/msg/EstimatorDiagnostics` (NaN and false where the
+/// Frame `k`'s `magsim_msgs/msg/EstimatorDiagnostics` (NaN and false where the
 /// method reports no conditioning).
 pub fn diagnostics(
     header: msgs::Header,
-    method: &str,
-    e: &Estimate,
-    frame_ms: f64,
-    skipped_readings: u32,
+    outcome: &Outcome,
+    k: usize,
 ) -> msgs::EstimatorDiagnostics {
+    let e = &outcome.run.estimates[k];
     let d = e.degeneracy;
     msgs::EstimatorDiagnostics {
         header,
-        method: method.to_string(),
-        frame_ms,
+        method: outcome.method.name().to_string(),
+        frame_ms: outcome.run.frame_ms[k],
         residual_ut: e.residual_ut,
-        skipped_readings,
+        skipped_readings: outcome.input.frames[k].skipped,
         gradient_ut_per_m: msgs::FixedF64(
             d.map_or([f64::NAN; 2], |d| d.conditioning.gradients_ut_per_m),
         ),
@@ -55,6 +53,7 @@ pub fn diagnostics(
             .map_or(String::new(), |h| h.state.name().to_string()),
         consistency: e.health.map_or(f64::NAN, |h| h.consistency),
         residual_sigma_ut: e.health.map_or(f64::NAN, |h| h.sigma_r_ut),
+        off_map_sensors: outcome.run.off_map_sensors.get(k).copied().unwrap_or(0),
     }
 }
 
@@ -64,15 +63,6 @@ pub fn map_header(t_ns: u64) -> msgs::Header {
         stamp: msgs::Time::from_nanos(t_ns),
         frame_id: "map".into(),
     }
-}
-
-/// Readings of frame `k` the method could not use (missing or not finite).
-pub fn skipped_in_frame(outcome: &Outcome, k: usize) -> u32 {
-    outcome.input.frames[k]
-        .readings_ut
-        .iter()
-        .filter(|r| r.is_none())
-        .count() as u32
 }
 
 /// Write the estimate log of `outcome` to `out`.
@@ -113,25 +103,13 @@ pub fn write_estimate_log(out: &Path, outcome: &Outcome, from: &Provenance) -> R
     log.metadata("magsim_estimate", meta)?;
     let frames = outcome.input.frame_ids();
     let last = run.estimates.len().saturating_sub(1);
-    for (k, ((t_ns, e), ms)) in run
-        .t_ns
-        .iter()
-        .zip(&run.estimates)
-        .zip(&run.frame_ms)
-        .enumerate()
-    {
+    for (k, (t_ns, e)) in run.t_ns.iter().zip(&run.estimates).enumerate() {
         let pose = msgs::PoseStamped {
             header: map_header(*t_ns),
             pose: msgs::Pose::from_isometry(&e.pose.at_height(*z0)),
         };
         log.write(msgs::topics::ESTIMATE_POSE, *t_ns, &pose)?;
-        let diag = diagnostics(
-            map_header(*t_ns),
-            method.name(),
-            e,
-            *ms,
-            skipped_in_frame(outcome, k),
-        );
+        let diag = diagnostics(map_header(*t_ns), outcome, k);
         log.write(msgs::topics::ESTIMATE_DIAGNOSTICS, *t_ns, &diag)?;
         if method.estimates_calibration() && (k % CALIBRATION_EVERY_FRAMES == 0 || k == last) {
             for (frame, c) in frames.iter().zip(&e.calibration) {

@@ -11,7 +11,7 @@
 use std::path::Path;
 
 use magsim_msgs::Calibration;
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, Vector3};
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 
@@ -179,8 +179,10 @@ pub fn estimate(
         }
     }
     let (start, z0) = start_pose(first_pose, &config.start_noise, config.seed)?;
-    let coverage = coverage(&input, &map, &start)?;
+    let dead_reckoned_off = dead_reckoned_off_map(&input, &map, &start)?;
+    let extent = map.extent();
     let extrinsics = input.extrinsics();
+    let levers: Vec<Vector3<f64>> = extrinsics.iter().map(|(_, p)| *p).collect();
     let mut localizer: Box<dyn Localizer> = match config.method {
         Method::Roslac => Box::new(
             crate::roslac::Roslac::new(config.roslac.clone(), map, extrinsics, start, z0)
@@ -211,8 +213,14 @@ pub fn estimate(
         )),
     };
     let mut run = drive(localizer.as_mut(), &input);
+    run.off_map_sensors = run
+        .estimates
+        .iter()
+        .map(|e| off_map_sensors(&extent, &e.pose, &levers))
+        .collect();
     run.warnings.extend(odometry_gaps(&input));
-    run.warnings.extend(coverage);
+    run.warnings
+        .extend(coverage(&input, &extent, &start, dead_reckoned_off, &run));
     if let Some(pre) = &config.precalibration {
         for e in &mut run.estimates {
             for (c, p) in e.calibration.iter_mut().zip(pre) {
@@ -266,34 +274,63 @@ fn odometry_gaps(input: &RobotInput) -> Option<String> {
     })
 }
 
-/// How much of the dead-reckoned route from the start lies off the map, as one
-/// warning (`None` if none does). Not a refusal: off the map the readings carry no
-/// information ([`crate::map::OFF_MAP_SIGMA_UT`]) and the estimate follows
-/// odometry there.
-fn coverage(input: &RobotInput, map: &GridMap, start: &Planar) -> Result<Option<String>> {
+/// Dead-reckoned odometry poses (from the start) off the map's extent.
+fn dead_reckoned_off_map(input: &RobotInput, map: &GridMap, start: &Planar) -> Result<usize> {
     let Some(&o0) = input.odometry.first() else {
         return Err(Error::Invalid {
             what: "no wheel odometry: the estimators need it between readings".into(),
         });
     };
     let origin = Planar::new(o0.x, o0.y, o0.yaw);
-    let outside = input
+    Ok(input
         .odometry
         .iter()
         .filter(|o| {
             let p = start.compose(&origin.between(&Planar::new(o.x, o.y, o.yaw)));
             !map.contains(p.x, p.y)
         })
-        .count();
-    Ok((outside > 0 || !map.contains(start.x, start.y)).then(|| {
+        .count())
+}
+
+/// Sensors off the map's extent with the base at `pose` (their readings carry no
+/// information there: [`crate::map::OFF_MAP_SIGMA_UT`]).
+fn off_map_sensors(extent: &[[f64; 2]; 2], pose: &Planar, levers: &[Vector3<f64>]) -> u8 {
+    let (s, c) = pose.yaw.sin_cos();
+    levers
+        .iter()
+        .filter(|p| {
+            let x = pose.x + c * p.x - s * p.y;
+            let y = pose.y + s * p.x + c * p.y;
+            !crate::map::within(extent, x, y)
+        })
+        .count()
+        .min(usize::from(u8::MAX)) as u8
+}
+
+/// How much of the run lies off the map, as one warning (`None` if none does):
+/// the dead-reckoned route from the start, and the estimates with a sensor off
+/// the map (flagged per frame in `/estimate/diagnostics`). Not a refusal: off the
+/// map the readings carry no information ([`crate::map::OFF_MAP_SIGMA_UT`]) and
+/// the estimate follows odometry there.
+fn coverage(
+    input: &RobotInput,
+    extent: &[[f64; 2]; 2],
+    start: &Planar,
+    dead_reckoned_off: usize,
+    run: &Run,
+) -> Option<String> {
+    let estimates_off = run.off_map_sensors.iter().filter(|&&n| n > 0).count();
+    let start_on = crate::map::within(extent, start.x, start.y);
+    (dead_reckoned_off > 0 || estimates_off > 0 || !start_on).then(|| {
         format!(
-            "{outside} of {} odometry poses (dead-reckoned from the start{}) lie off the map's extent {:?}: readings there carry no information (map σ {} µT) and the estimate follows odometry",
+            "{dead_reckoned_off} of {} odometry poses (dead-reckoned from the start{}) and {estimates_off} of {} estimates (a sensor off it: off_map_sensors in /estimate/diagnostics) lie off the map's extent {:?}: readings there carry no information (map σ {} µT) and the estimate follows odometry",
             input.odometry.len(),
-            if map.contains(start.x, start.y) { "" } else { ", which is itself off the map" },
-            map.extent(),
+            if start_on { "" } else { ", which is itself off the map" },
+            run.estimates.len(),
+            extent,
             crate::map::OFF_MAP_SIGMA_UT
         )
-    }))
+    })
 }
 
 /// [`estimate`] from files: the log (readings, odometry, extrinsics, and its first
@@ -355,6 +392,7 @@ mod tests {
                 .map(|k| Frame {
                     t_ns: k * 10_000_000,
                     readings_ut: Vec::new(),
+                    skipped: 0,
                 })
                 .collect(),
             odometry,

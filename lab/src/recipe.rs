@@ -171,6 +171,7 @@ impl Recipe {
             holdout_every: 0,
             lines_every: 1,
             validate: None,
+            read: Default::default(),
         };
         let outcome = estimator::gp::pipeline::build(survey, &job)?;
         Ok((outcome.map, outcome.report.join("; ")))

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use estimator::localizer::Planar;
-use estimator::output::{diagnostics, map_header, skipped_in_frame};
+use estimator::output::{diagnostics, map_header};
 use estimator::session::{Method, Outcome};
 use magsim_msgs as msgs;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
@@ -114,13 +114,7 @@ pub fn write_view(
                 Method::Pf => error.pf_m = err,
             }
             if *m == Method::Roslac {
-                let d = diagnostics(
-                    map_header(*t),
-                    m.name(),
-                    e,
-                    o.run.frame_ms[i],
-                    skipped_in_frame(o, i),
-                );
+                let d = diagnostics(map_header(*t), o, i);
                 log.write("/estimate/roslac/diagnostics", *t, &d)?;
             }
         }

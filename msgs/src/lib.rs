@@ -298,6 +298,36 @@ pub struct JointState {
     pub effort: Vec<f64>,
 }
 
+/// `std_msgs/msg/MultiArrayDimension`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MultiArrayDimension {
+    pub label: String,
+    pub size: u32,
+    pub stride: u32,
+}
+
+/// `std_msgs/msg/MultiArrayLayout`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MultiArrayLayout {
+    pub dim: Vec<MultiArrayDimension>,
+    pub data_offset: u32,
+}
+
+/// `std_msgs/msg/Float64MultiArray` (no header: stamped by log time; some
+/// magnetometer arrays publish all their sensors in one such message).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Float64MultiArray {
+    pub layout: MultiArrayLayout,
+    pub data: Vec<f64>,
+}
+
+/// `std_msgs/msg/Float32MultiArray`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Float32MultiArray {
+    pub layout: MultiArrayLayout,
+    pub data: Vec<f32>,
+}
+
 /// `geometry_msgs/msg/Transform`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Transform {
@@ -362,6 +392,9 @@ pub struct EstimatorDiagnostics {
     pub consistency: f64,
     /// The reading scale the method weighs residuals with, µT (NaN if not reported).
     pub residual_sigma_ut: f64,
+    /// Sensors off the map's extent at the estimated pose: their readings carried
+    /// no information in this frame (the estimate followed odometry for them).
+    pub off_map_sensors: u8,
 }
 
 /// `nav_msgs/msg/MapMetaData`.
@@ -414,6 +447,8 @@ ros_message! {
     MagneticField => MAGNETIC_FIELD,
     Odometry => ODOMETRY,
     JointState => JOINT_STATE,
+    Float64MultiArray => FLOAT64_MULTI_ARRAY,
+    Float32MultiArray => FLOAT32_MULTI_ARRAY,
     TfMessage => TF_MESSAGE,
     PoseStamped => POSE_STAMPED,
     MagnetometerCalibration => MAGNETOMETER_CALIBRATION,

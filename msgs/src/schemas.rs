@@ -87,6 +87,33 @@ pub const JOINT_STATE: Schema = Schema {
     ),
 };
 
+macro_rules! multi_array_deps {
+    () => {
+        concat!(
+            sep!("std_msgs/MultiArrayLayout"),
+            "MultiArrayDimension[] dim\nuint32 data_offset\n",
+            sep!("std_msgs/MultiArrayDimension"),
+            "string label\nuint32 size\nuint32 stride\n"
+        )
+    };
+}
+
+pub const FLOAT64_MULTI_ARRAY: Schema = Schema {
+    name: "std_msgs/msg/Float64MultiArray",
+    text: concat!(
+        "MultiArrayLayout layout\nfloat64[] data\n",
+        multi_array_deps!()
+    ),
+};
+
+pub const FLOAT32_MULTI_ARRAY: Schema = Schema {
+    name: "std_msgs/msg/Float32MultiArray",
+    text: concat!(
+        "MultiArrayLayout layout\nfloat32[] data\n",
+        multi_array_deps!()
+    ),
+};
+
 pub const TF_MESSAGE: Schema = Schema {
     name: "tf2_msgs/msg/TFMessage",
     text: concat!(
@@ -111,7 +138,7 @@ pub const MAGNETOMETER_CALIBRATION: Schema = Schema {
 pub const ESTIMATOR_DIAGNOSTICS: Schema = Schema {
     name: "magsim_msgs/msg/EstimatorDiagnostics",
     text: concat!(
-        "std_msgs/Header header\nstring method\nfloat64 frame_ms\nfloat64 residual_ut\nuint32 skipped_readings\nfloat64[2] gradient_ut_per_m\nfloat64[2] weakest_direction\nfloat64[2] information_per_m2\nfloat64 yaw_gradient_ut_per_rad\nuint8 suppressed_directions\nbool degenerate\nstring state\nfloat64 consistency\nfloat64 residual_sigma_ut\n",
+        "std_msgs/Header header\nstring method\nfloat64 frame_ms\nfloat64 residual_ut\nuint32 skipped_readings\nfloat64[2] gradient_ut_per_m\nfloat64[2] weakest_direction\nfloat64[2] information_per_m2\nfloat64 yaw_gradient_ut_per_rad\nuint8 suppressed_directions\nbool degenerate\nstring state\nfloat64 consistency\nfloat64 residual_sigma_ut\nuint8 off_map_sensors\n",
         header_deps!()
     ),
 };

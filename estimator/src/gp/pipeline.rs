@@ -31,6 +31,8 @@ pub struct MapJob {
     pub lines_every: usize,
     /// Validate against this log instead of held-out lines.
     pub validate: Option<PathBuf>,
+    /// How the survey and the validation log are read (stamps, input profile).
+    pub read: crate::log::ReadOptions,
 }
 
 /// A validation's result.
@@ -115,7 +117,7 @@ fn pick(
 /// Build a map from `survey` as `job` says.
 pub fn build(survey: &Path, job: &MapJob) -> Result<MapOutcome> {
     let config = GpConfig::default();
-    let s = survey_samples(survey, &config, job.seed)?;
+    let s = survey_samples(survey, &config, job.seed, &job.read)?;
     let mut report = vec![s.report.clone()];
     let lines = detect_lines(&s.track);
     let keep = lines.keep_every(job.lines_every);
@@ -153,7 +155,7 @@ pub fn build(survey: &Path, job: &MapJob) -> Result<MapOutcome> {
                 pose_sigma_rad: 0.0,
                 ..config
             };
-            Some((log, survey_samples(log, &exact, job.seed)?))
+            Some((log, survey_samples(log, &exact, job.seed, &job.read)?))
         }
         None => None,
     };

@@ -13,7 +13,7 @@ use magsim_msgs as msgs;
 use msgs::RosMessage;
 use serde::Serialize;
 
-use super::profile::{GroundTruth, InputProfile, Magnetometer, Units};
+use super::profile::{GroundTruth, InputProfile, Magnetometer, MagnetometerArray, Units};
 use super::{read_messages_typed, stamps, ReadReport};
 use crate::error::Result;
 
@@ -39,8 +39,13 @@ pub struct TopicSummary {
     pub longest_gap_s: Option<f64>,
     /// Header frame ids seen (and an Odometry's child frame).
     pub frame_ids: BTreeSet<String>,
-    /// Median |B| of a MagneticField topic in the message's units (T for ROS).
+    /// Median |B| of a MagneticField topic (or of a MultiArray's rows of three) in
+    /// the message's units (T for ROS).
     pub median_field_norm: Option<f64>,
+    /// Median number of values of a Float64/Float32MultiArray topic (3 per sensor
+    /// for a magnetometer array).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub values_per_message: Option<usize>,
 }
 
 /// One transform on a tf topic.
@@ -67,6 +72,24 @@ struct Acc {
     offsets_ns: Vec<i64>,
     frame_ids: BTreeSet<String>,
     norms: Vec<f64>,
+    values: Vec<usize>,
+}
+
+/// The values of a Float64/Float32MultiArray message after its data offset.
+fn multi_array_of(schema: &str, data: &[u8]) -> Option<Vec<f64>> {
+    let (offset, values) = if schema == msgs::Float64MultiArray::SCHEMA.name {
+        let m = msgs::decode::<msgs::Float64MultiArray>(data).ok()?;
+        (m.layout.data_offset, m.data)
+    } else if schema == msgs::Float32MultiArray::SCHEMA.name {
+        let m = msgs::decode::<msgs::Float32MultiArray>(data).ok()?;
+        (
+            m.layout.data_offset,
+            m.data.iter().map(|&v| f64::from(v)).collect(),
+        )
+    } else {
+        return None;
+    };
+    values.get(offset as usize..).map(<[f64]>::to_vec)
 }
 
 /// Header stamp and frame of a message of a type that opens with a Header, and
@@ -127,13 +150,21 @@ pub fn inspect(path: &Path) -> Result<Inspection> {
                     });
                 }
             }
+        } else if let Some(values) = multi_array_of(schema, data) {
+            acc.values.push(values.len());
+            acc.norms.extend(
+                values
+                    .chunks_exact(3)
+                    .map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt())
+                    .filter(|n| n.is_finite()),
+            );
         } else if let Some((header, child, norm)) = header_of(schema, data) {
             if header.stamp != msgs::Time::default() && header.stamp.sec >= 0 {
                 let stamp = header.stamp.to_nanos();
                 acc.stamps.push(stamp);
                 acc.offsets_ns.push(t as i64 - stamp as i64);
             }
-            if acc.frame_ids.len() < 16 {
+            if acc.frame_ids.len() < 64 {
                 acc.frame_ids.insert(header.frame_id);
                 acc.frame_ids.extend(child);
             }
@@ -175,6 +206,7 @@ fn summarise(topic: String, mut acc: Acc) -> TopicSummary {
         v.get(v.len() / 2).copied()
     };
     acc.norms.sort_by(f64::total_cmp);
+    acc.values.sort_unstable();
     TopicSummary {
         topic,
         schema: acc.schema,
@@ -188,6 +220,7 @@ fn summarise(topic: String, mut acc: Acc) -> TopicSummary {
         longest_gap_s: long.iter().max().map(|&d| d as f64 * 1e-9),
         frame_ids: acc.frame_ids,
         median_field_norm: acc.norms.get(acc.norms.len() / 2).copied(),
+        values_per_message: acc.values.get(acc.values.len() / 2).copied(),
     }
 }
 
@@ -204,9 +237,12 @@ pub fn units_of(norm: f64) -> Option<Units> {
 }
 
 /// A profile for reading the inspected log: its MagneticField topics (not
-/// `/truth/*`) in name order, the Odometry topic not named as truth, the tf topics,
-/// the robot frame the odometry moves, a pose topic named as truth, the units
-/// from the field's size.
+/// `/truth/*`) in name order — a topic with one frame a `[[magnetometer]]`, one
+/// with several a `[[magnetometer_array]]` of them — and a MultiArray topic named
+/// `mag…` as an array of the tf tree's leaf frames named `mag…` when they are as
+/// many as its rows of three; the Odometry topic not named as truth, the tf topics,
+/// the robot frame the odometry moves, a pose topic named as truth, the units from
+/// the field's size.
 pub fn suggest_profile(inspection: &Inspection) -> InputProfile {
     let of_type = |name: &str| {
         inspection
@@ -258,23 +294,57 @@ pub fn suggest_profile(inspection: &Inspection) -> InputProfile {
             ..Default::default()
         };
     }
-    let contract = mags
-        .iter()
-        .all(|t| t.topic.starts_with(msgs::topics::MAG_PREFIX))
+    let multi: Vec<&TopicSummary> = of_type(msgs::Float64MultiArray::SCHEMA.name)
+        .into_iter()
+        .chain(of_type(msgs::Float32MultiArray::SCHEMA.name))
+        .filter(|t| t.topic.to_lowercase().contains("mag"))
+        .collect();
+    let contract = multi.is_empty()
+        && mags
+            .iter()
+            .all(|t| t.topic.starts_with(msgs::topics::MAG_PREFIX) && t.frame_ids.len() <= 1)
         && profile.odometry_topic == msgs::topics::ODOM
         && profile.base_frame == "base_link";
     if !contract {
-        profile.magnetometers = mags
+        let (single, several): (Vec<&TopicSummary>, Vec<&TopicSummary>) =
+            mags.iter().partition(|t| t.frame_ids.len() <= 1);
+        profile.magnetometers = single
             .iter()
             .map(|t| Magnetometer {
                 topic: t.topic.clone(),
-                frame_id: (t.frame_ids.len() == 1)
-                    .then(|| t.frame_ids.iter().next().cloned())
-                    .flatten(),
+                frame_id: t.frame_ids.iter().next().cloned(),
             })
             .collect();
+        profile.arrays = several
+            .iter()
+            .map(|t| MagnetometerArray {
+                topic: t.topic.clone(),
+                frame_ids: t.frame_ids.iter().cloned().collect(),
+            })
+            .collect();
+        let claimed: BTreeSet<String> = mags.iter().flat_map(|t| t.frame_ids.clone()).collect();
+        let parents: BTreeSet<&str> = inspection.tf.iter().map(|e| e.parent.as_str()).collect();
+        let leaves: Vec<String> = inspection
+            .tf
+            .iter()
+            .map(|e| &e.child)
+            .filter(|c| !parents.contains(c.as_str()) && !claimed.contains(*c))
+            .filter(|c| c.to_lowercase().contains("mag"))
+            .cloned()
+            .collect::<BTreeSet<_>>()
+            .into_iter()
+            .collect();
+        for t in &multi {
+            if t.values_per_message == Some(3 * leaves.len()) && !leaves.is_empty() {
+                profile.arrays.push(MagnetometerArray {
+                    topic: t.topic.clone(),
+                    frame_ids: leaves.clone(),
+                });
+            }
+        }
         profile.units = mags
             .iter()
+            .chain(multi.iter())
             .filter_map(|t| t.median_field_norm)
             .map(units_of)
             .next()

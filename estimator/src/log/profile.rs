@@ -14,12 +14,22 @@
 //! topic = "/sensors/mag_array/a"
 //! frame_id = "mag_a"                         # default: the messages' header frame_id
 //!
+//! [[magnetometer_array]]                     # then these sensors, in this order
+//! topic = "/mag_array"                       # several sensors on one topic:
+//! frame_ids = ["mag_b", "mag_c"]             # their frames on the tf tree
+//!
 //! [ground_truth]                             # for score (and the start pose)
 //! topic = "/vicon/pose"                      # PoseStamped or Odometry (by the channel's type)
 //! # or: tf_parent = "map", tf_child = "base_link" on the tf topics
 //! ```
 //!
-//! No profile (or one without `[[magnetometer]]`) is magsim's own contract:
+//! A `[[magnetometer_array]]` topic carries either `sensor_msgs/MagneticField`
+//! messages of several sensors, each message one sensor by its header `frame_id`,
+//! or `std_msgs/Float64MultiArray` / `Float32MultiArray` messages holding x, y, z
+//! of every sensor in `frame_ids` order (3 values per sensor after `data_offset`).
+//! A MultiArray has no header: its readings are stamped with their log time.
+//!
+//! No profile (or one without magnetometers) is magsim's own contract:
 //! `/mag/<i>` with `base_link → mag_<i>` on `/tf_static`, `/odom`,
 //! `/ground_truth/pose` (docs/log-contract.md). Each sensor's extrinsic is the
 //! composition of the transforms from `base_frame` down to its frame
@@ -67,6 +77,16 @@ pub struct Magnetometer {
     pub frame_id: Option<String>,
 }
 
+/// Several magnetometers on one topic (see the module doc).
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct MagnetometerArray {
+    pub topic: String,
+    /// The sensors' frames on the tf tree, in the order they are numbered (and,
+    /// for a MultiArray, the order of their x, y, z in `data`).
+    pub frame_ids: Vec<String>,
+}
+
 /// Where the ground truth is.
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
@@ -104,6 +124,9 @@ pub struct InputProfile {
     pub units: Units,
     #[serde(rename = "magnetometer", skip_serializing_if = "Vec::is_empty")]
     pub magnetometers: Vec<Magnetometer>,
+    /// Topics carrying several sensors; numbered after `magnetometers`.
+    #[serde(rename = "magnetometer_array", skip_serializing_if = "Vec::is_empty")]
+    pub arrays: Vec<MagnetometerArray>,
     pub ground_truth: GroundTruth,
 }
 
@@ -115,6 +138,7 @@ impl Default for InputProfile {
             tf_topics: vec![magsim_msgs::topics::TF_STATIC.into(), "/tf".into()],
             units: Units::T,
             magnetometers: Vec::new(),
+            arrays: Vec::new(),
             ground_truth: GroundTruth::default(),
         }
     }
@@ -141,20 +165,45 @@ impl InputProfile {
                 .unwrap_or_default();
             format!("{line}: {}", e.message().trim())
         })?;
-        for (i, m) in profile.magnetometers.iter().enumerate() {
-            if profile.magnetometers[..i]
-                .iter()
-                .any(|o| o.topic == m.topic)
-            {
-                return Err(format!(": magnetometer topic {} appears twice", m.topic));
+        let topics: Vec<&str> = profile
+            .magnetometers
+            .iter()
+            .map(|m| m.topic.as_str())
+            .chain(profile.arrays.iter().map(|a| a.topic.as_str()))
+            .collect();
+        for (i, t) in topics.iter().enumerate() {
+            if topics[..i].contains(t) {
+                return Err(format!(": magnetometer topic {t} appears twice"));
             }
+        }
+        let frames: Vec<&str> = profile
+            .magnetometers
+            .iter()
+            .filter_map(|m| m.frame_id.as_deref())
+            .chain(
+                profile
+                    .arrays
+                    .iter()
+                    .flat_map(|a| a.frame_ids.iter().map(String::as_str)),
+            )
+            .collect();
+        for (i, f) in frames.iter().enumerate() {
+            if frames[..i].contains(f) {
+                return Err(format!(": magnetometer frame {f} appears twice"));
+            }
+        }
+        if let Some(a) = profile.arrays.iter().find(|a| a.frame_ids.is_empty()) {
+            return Err(format!(
+                ": [[magnetometer_array]] {} needs its sensors' frame_ids",
+                a.topic
+            ));
         }
         let default = InputProfile::default();
         let input_keys_set = profile.base_frame != default.base_frame
             || profile.odometry_topic != default.odometry_topic
             || profile.units != default.units;
-        if profile.magnetometers.is_empty() && input_keys_set {
-            return Err(": base_frame, odometry_topic and units need [[magnetometer]] entries (without them the log is read as magsim's contract: /mag/<i>, /odom, /tf_static)".into());
+        if profile.is_contract() && input_keys_set {
+            return Err(": base_frame, odometry_topic and units need [[magnetometer]] or [[magnetometer_array]] entries (without them the log is read as magsim's contract: /mag/<i>, /odom, /tf_static)".into());
         }
         if profile.ground_truth.tf_parent.is_some() != profile.ground_truth.tf_child.is_some() {
             return Err(": [ground_truth] needs both tf_parent and tf_child, or neither".into());
@@ -162,10 +211,15 @@ impl InputProfile {
         Ok(profile)
     }
 
-    /// The robot input is magsim's own contract (no `[[magnetometer]]`): read by
+    /// The robot input is magsim's own contract (no magnetometers named): read by
     /// the contract's reader.
     pub fn is_contract(&self) -> bool {
-        self.magnetometers.is_empty()
+        self.magnetometers.is_empty() && self.arrays.is_empty()
+    }
+
+    /// How many sensors the profile names.
+    pub fn sensor_count(&self) -> usize {
+        self.magnetometers.len() + self.arrays.iter().map(|a| a.frame_ids.len()).sum::<usize>()
     }
 
     /// The ground truth is the contract's `/ground_truth/pose` (and `/truth/calibration`).

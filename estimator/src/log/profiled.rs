@@ -14,6 +14,79 @@ use super::profile::{InputProfile, TfTree};
 use super::{read_messages_from, rigid, stamps, Extrinsic, OdomSample, ReadOptions, RobotInput};
 use crate::error::{Error, Result, IN_MEMORY};
 
+/// Where a magnetometer topic's readings go: one sensor, or the sensors of an
+/// array numbered from `first` (see [`super::profile`]).
+enum Route<'a> {
+    Sensor(usize),
+    Array {
+        first: usize,
+        frame_ids: &'a [String],
+    },
+}
+
+/// The readings of one array message: its header stamp (`None`: a MultiArray,
+/// which has none) and each reading's sensor (its place in the array) and field.
+struct ArrayReadings {
+    stamp: Option<msgs::Time>,
+    rows: Vec<(usize, Vector3<f64>)>,
+}
+
+/// Why an array message gave no readings.
+enum ArrayError {
+    /// A message type an array topic cannot carry.
+    WrongType,
+    /// It does not decode, or does not hold 3 values per sensor.
+    Undecodable,
+}
+
+/// The readings of one array message, by its type (a MagneticField of a frame
+/// the array does not list gives none and is counted in `unknown_frames`).
+fn array_readings(
+    schema: &str,
+    data: &[u8],
+    frame_ids: &[String],
+    unknown_frames: &mut u64,
+) -> std::result::Result<ArrayReadings, ArrayError> {
+    use msgs::RosMessage;
+    let unstamped = |data: &[f64], offset: u32| {
+        let data = data.get(offset as usize..).unwrap_or_default();
+        if data.len() != 3 * frame_ids.len() {
+            return Err(ArrayError::Undecodable);
+        }
+        let rows = data
+            .chunks_exact(3)
+            .enumerate()
+            .map(|(j, v)| (j, Vector3::new(v[0], v[1], v[2])))
+            .collect();
+        Ok(ArrayReadings { stamp: None, rows })
+    };
+    let undecodable = |_| ArrayError::Undecodable;
+    if schema == msgs::MagneticField::SCHEMA.name {
+        let m = msgs::decode::<msgs::MagneticField>(data).map_err(undecodable)?;
+        let f = m.magnetic_field;
+        let rows = match frame_ids.iter().position(|id| *id == m.header.frame_id) {
+            Some(j) => vec![(j, Vector3::new(f.x, f.y, f.z))],
+            None => {
+                *unknown_frames += 1;
+                Vec::new()
+            }
+        };
+        Ok(ArrayReadings {
+            stamp: Some(m.header.stamp),
+            rows,
+        })
+    } else if schema == msgs::Float64MultiArray::SCHEMA.name {
+        let m = msgs::decode::<msgs::Float64MultiArray>(data).map_err(undecodable)?;
+        unstamped(&m.data, m.layout.data_offset)
+    } else if schema == msgs::Float32MultiArray::SCHEMA.name {
+        let m = msgs::decode::<msgs::Float32MultiArray>(data).map_err(undecodable)?;
+        let wide: Vec<f64> = m.data.iter().map(|&v| f64::from(v)).collect();
+        unstamped(&wide, m.layout.data_offset)
+    } else {
+        Err(ArrayError::WrongType)
+    }
+}
+
 /// Yaw of a quaternion (ZYX).
 fn yaw_of(q: &msgs::Quaternion) -> f64 {
     (2.0 * (q.w * q.z + q.x * q.y)).atan2(1.0 - 2.0 * (q.y * q.y + q.z * q.z))
@@ -44,41 +117,70 @@ pub(super) fn robot_input(
         path: path.into(),
         what,
     };
-    let index: BTreeMap<&str, usize> = profile
+    let mut index: BTreeMap<&str, Route> = profile
         .magnetometers
         .iter()
         .enumerate()
-        .map(|(i, m)| (m.topic.as_str(), i))
+        .map(|(i, m)| (m.topic.as_str(), Route::Sensor(i)))
         .collect();
-    let n = profile.magnetometers.len();
+    let mut first = profile.magnetometers.len();
+    for a in &profile.arrays {
+        index.insert(
+            &a.topic,
+            Route::Array {
+                first,
+                frame_ids: &a.frame_ids,
+            },
+        );
+        first += a.frame_ids.len();
+    }
+    let n = profile.sensor_count();
     let to_ut = profile.units.to_ut();
     let mut header_frames: Vec<Option<String>> = vec![None; n];
     let mut readings = Vec::new();
     let mut odometry = Vec::new();
     let mut tree = TfTree::default();
     let mut order = stamps::StampOrder::default();
-    let (mut undecodable, mut non_finite) = (0, 0);
+    let (mut undecodable, mut non_finite, mut wrong_schema, mut unknown_frames) = (0, 0, 0, 0);
     let odom_key = usize::MAX;
-    let mut report = read_messages_from(reader, len, |topic, _, t, data| {
-        if let Some(&i) = index.get(topic) {
-            let Ok(m) = msgs::decode::<msgs::MagneticField>(data) else {
-                undecodable += 1;
-                return;
-            };
-            let f = m.magnetic_field;
-            let b = Vector3::new(f.x, f.y, f.z) * to_ut;
+    let mut report = read_messages_from(reader, len, |topic, schema, t, data| {
+        let mut push = |i: usize, stamp: Option<msgs::Time>, field: Vector3<f64>| {
+            let b = field * to_ut;
             let finite = b.iter().all(|v| v.is_finite());
             non_finite += u64::from(!finite);
-            if header_frames[i].is_none() {
-                header_frames[i] = Some(m.header.frame_id.clone());
-            }
-            let t_ns = stamps::stamp_or_log_time(m.header.stamp, t);
+            let t_ns = stamp.map_or(t, |s| stamps::stamp_or_log_time(s, t));
             order.see(i, t_ns);
             readings.push(stamps::Reading {
                 t_ns,
                 sensor: i,
                 value_ut: finite.then_some(b),
             });
+        };
+        if let Some(route) = index.get(topic) {
+            match *route {
+                Route::Sensor(i) => {
+                    let Ok(m) = msgs::decode::<msgs::MagneticField>(data) else {
+                        undecodable += 1;
+                        return;
+                    };
+                    if header_frames[i].is_none() {
+                        header_frames[i] = Some(m.header.frame_id.clone());
+                    }
+                    let f = m.magnetic_field;
+                    push(i, Some(m.header.stamp), Vector3::new(f.x, f.y, f.z));
+                }
+                Route::Array { first, frame_ids } => {
+                    match array_readings(schema, data, frame_ids, &mut unknown_frames) {
+                        Ok(ArrayReadings { stamp, rows }) => {
+                            for (j, b) in rows {
+                                push(first + j, stamp, b);
+                            }
+                        }
+                        Err(ArrayError::WrongType) => wrong_schema += 1,
+                        Err(ArrayError::Undecodable) => undecodable += 1,
+                    }
+                }
+            }
         } else if topic == profile.odometry_topic {
             let Ok(o) = msgs::decode::<msgs::Odometry>(data) else {
                 undecodable += 1;
@@ -105,8 +207,10 @@ pub(super) fn robot_input(
         }
     })?;
     report.undecodable = undecodable;
+    report.wrong_schema = wrong_schema;
+    report.unknown_frames = unknown_frames;
     report.out_of_order = order.out_of_order;
-    let mut sensors = Vec::with_capacity(n);
+    let mut placed: Vec<(String, &str)> = Vec::with_capacity(n);
     for (i, m) in profile.magnetometers.iter().enumerate() {
         let frame = m
             .frame_id
@@ -118,11 +222,18 @@ pub(super) fn robot_input(
                     m.topic
                 ))
             })?;
+        placed.push((frame, &m.topic));
+    }
+    for a in &profile.arrays {
+        placed.extend(a.frame_ids.iter().map(|f| (f.clone(), a.topic.as_str())));
+    }
+    let mut sensors = Vec::with_capacity(n);
+    for (frame, topic) in placed {
         let base_from_sensor = tree.resolve(&profile.base_frame, &frame).ok_or_else(|| {
             missing(format!(
                 "no tf chain {} → {frame} for {} on {} (frames on tf: {})",
                 profile.base_frame,
-                m.topic,
+                topic,
                 profile.tf_topics.join(", "),
                 tree.edges
                     .iter()
@@ -150,6 +261,7 @@ pub(super) fn robot_input(
                 .magnetometers
                 .iter()
                 .map(|m| m.topic.as_str())
+                .chain(profile.arrays.iter().map(|a| a.topic.as_str()))
                 .collect::<Vec<_>>()
                 .join(", ")
         )));

@@ -22,6 +22,12 @@ pub struct ReadOptions {
     /// Readings within this of a frame's first reading belong to it, ns. `None`:
     /// half the reading period estimated from the stamps.
     pub frame_tolerance_ns: Option<u64>,
+    /// Each reading at its own stamp: a frame holds only the readings of one
+    /// instant (equal stamps), so sensors sampled in sequence each get the pose of
+    /// their own instant (odometry interpolated to it) instead of the frame's mean
+    /// stamp. Slots a frame leaves empty are then not missing readings; drops are
+    /// found from gaps in each sensor's own stamps. Overrides the tolerance.
+    pub own_stamps: bool,
     /// Topics, frames and units of a log that is not in magsim's contract
     /// ([`super::profile`]); `None`: the contract.
     pub profile: Option<std::sync::Arc<super::profile::InputProfile>>,
@@ -124,19 +130,46 @@ pub(super) fn group(
             .collect::<Vec<_>>(),
     );
     // One reading alone has no period: every stamp is then its own frame.
-    let tolerance = options
-        .frame_tolerance_ns
-        .or(period.map(|p| p / 2))
-        .unwrap_or(0);
+    let tolerance = if options.own_stamps {
+        0
+    } else {
+        options
+            .frame_tolerance_ns
+            .or(period.map(|p| p / 2))
+            .unwrap_or(0)
+    };
+    let mut gaps = if options.own_stamps {
+        drops_by_gaps(&readings)
+    } else {
+        BTreeMap::new()
+    };
+    let dropped: u64 = gaps.values().sum();
     report.frame_tolerance_ns = tolerance;
     let mut frames = Vec::new();
     let mut open: Option<(u64, Vec<Option<Reading>>)> = None;
-    let close = |(_, slots): (u64, Vec<Option<Reading>>), frames: &mut Vec<Frame>| {
+    let own = options.own_stamps;
+    let mut close = |(_, slots): (u64, Vec<Option<Reading>>), frames: &mut Vec<Frame>| {
         let stamps: Vec<u64> = slots.iter().flatten().map(|r| r.t_ns).collect();
         let sum: u128 = stamps.iter().map(|&t| u128::from(t)).sum();
+        let t_ns = (sum / stamps.len() as u128) as u64;
+        let readings_ut: Vec<Option<Vector3<f64>>> =
+            slots.iter().map(|r| r.and_then(|r| r.value_ut)).collect();
+        // A frame's skipped readings: its empty and unusable slots; at own stamps,
+        // its unusable readings and the drops found just before it.
+        let skipped = if own {
+            let unusable = slots
+                .iter()
+                .flatten()
+                .filter(|r| r.value_ut.is_none())
+                .count();
+            unusable as u64 + gaps.remove(&t_ns).unwrap_or(0)
+        } else {
+            readings_ut.iter().filter(|r| r.is_none()).count() as u64
+        };
         frames.push(Frame {
-            t_ns: (sum / stamps.len() as u128) as u64,
-            readings_ut: slots.iter().map(|r| r.and_then(|r| r.value_ut)).collect(),
+            t_ns,
+            readings_ut,
+            skipped: skipped as u32,
         });
     };
     for r in readings {
@@ -156,12 +189,40 @@ pub(super) fn group(
     if let Some(frame) = open.take() {
         close(frame, &mut frames);
     }
-    report.missing_readings = frames
-        .iter()
-        .map(|f| f.readings_ut.len() as u64)
-        .sum::<u64>()
-        .saturating_sub(placed);
+    report.missing_readings = if own {
+        dropped
+    } else {
+        frames
+            .iter()
+            .map(|f| f.readings_ut.len() as u64)
+            .sum::<u64>()
+            .saturating_sub(placed)
+    };
     frames
+}
+
+/// Readings missing from each sensor's own sequence of stamps: a step of k
+/// periods (k ≥ 2, rounded; the period is the sensor's median step) lost k − 1.
+/// Keyed by the stamp of the reading after the gap, where the loss is reported.
+fn drops_by_gaps(readings: &[Reading]) -> BTreeMap<u64, u64> {
+    let mut by_sensor: BTreeMap<usize, Vec<u64>> = BTreeMap::new();
+    for r in readings {
+        by_sensor.entry(r.sensor).or_default().push(r.t_ns);
+    }
+    let mut gaps = BTreeMap::new();
+    for stamps in by_sensor.values() {
+        let mut steps: Vec<u64> = stamps.windows(2).map(|w| w[1] - w[0]).collect();
+        let Some(period) = median(&mut steps).filter(|&p| p > 0) else {
+            continue;
+        };
+        for w in stamps.windows(2) {
+            let k = ((w[1] - w[0]) as f64 / period as f64).round() as u64;
+            if k >= 2 {
+                *gaps.entry(w[1]).or_insert(0) += k - 1;
+            }
+        }
+    }
+    gaps
 }
 
 /// The pose between `a` at `ta` and `b` at `tb` at `t` (linear in position,

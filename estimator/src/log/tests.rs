@@ -198,8 +198,28 @@ fn readings_are_grouped_by_stamp_within_half_a_period() {
         ..Default::default()
     };
     let split = read_robot_input_with(&path, &narrow).unwrap();
+    let own = ReadOptions {
+        own_stamps: true,
+        ..Default::default()
+    };
+    let own = read_robot_input_with(&path, &own).unwrap();
     std::fs::remove_file(&path).ok();
     assert_eq!(split.frames.len(), 59);
+    // At own stamps every reading is a frame at its stamp; the empty slots are
+    // other instants', and the one drop is found in sensor 1's stamps and
+    // reported at its next reading.
+    assert_eq!(own.frames.len(), 59);
+    assert_eq!(own.report.missing_readings, 1);
+    let after_drop = (dropped.0 as u64 + 1) * period + dropped.1 as u64 * skew;
+    for f in &own.frames {
+        assert_eq!(f.readings_ut.iter().flatten().count(), 1);
+        assert_eq!(
+            f.skipped,
+            u32::from(f.t_ns == after_drop),
+            "frame at {}",
+            f.t_ns
+        );
+    }
     let r = &input.report;
     assert_eq!(input.frames.len(), 20, "one frame per instant");
     assert_eq!(r.frame_tolerance_ns, period / 2);
@@ -214,6 +234,7 @@ fn readings_are_grouped_by_stamp_within_half_a_period() {
         let expected_t = k as u64 * period + skew;
         assert_eq!(f.t_ns, expected_t, "frame {k} at its readings' mean stamp");
         assert_eq!(present, if k == dropped.0 { 2 } else { 3 });
+        assert_eq!(f.skipped as usize, 3 - present);
         assert!(f
             .readings_ut
             .iter()
