@@ -144,8 +144,12 @@ pub fn survey_samples(
     seed: u64,
     read: &crate::log::ReadOptions,
 ) -> Result<SurveySamples> {
-    let input = crate::log::read_robot_input_with(path, read)?;
-    let truth = crate::log::read_truth_with(path, read.profile.as_deref())?;
+    // Two walks of the log, one per core (the survey log is the largest input).
+    let (input, truth) = rayon::join(
+        || crate::log::read_robot_input_with(path, read),
+        || crate::log::read_truth_with(path, read.profile.as_deref()),
+    );
+    let (input, truth) = (input?, truth?);
     // The mapping robot is calibrated beforehand: its readings are corrected with
     // the survey's true θ (identity for a survey recorded with ideal sensors).
     let calibration: Vec<Calibration> = input

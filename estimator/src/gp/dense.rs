@@ -24,7 +24,13 @@ fn from_faer(m: &Mat<f64>) -> DMatrix<f64> {
 impl Factor {
     /// The factor, or `None` if `k` is not (numerically) positive definite.
     pub fn new(k: &DMatrix<f64>) -> Option<Self> {
-        let llt = to_faer(k).llt(Side::Lower).ok()?;
+        Self::from_lower(to_faer(k))
+    }
+
+    /// The factor of the symmetric matrix whose lower triangle (diagonal
+    /// included) `k` holds; its upper triangle is not read.
+    pub fn from_lower(k: Mat<f64>) -> Option<Self> {
+        let llt = k.llt(Side::Lower).ok()?;
         Some(Self { llt })
     }
 

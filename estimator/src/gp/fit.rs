@@ -24,8 +24,7 @@ use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rayon::prelude::*;
 
-use super::dense::Factor;
-use super::model::{gram, Hyper, MapModel};
+use super::model::{gram_dim, gram_factor, Hyper, MapModel};
 
 /// Windows the likelihood is summed over, and samples per window.
 const FIT_WINDOWS: usize = 12;
@@ -162,9 +161,8 @@ pub fn log_marginal(
     mean: &Vector3<f64>,
     noise_var: &dyn Fn(usize) -> f64,
 ) -> f64 {
-    let k = gram(model, h, idx, positions, noise_var);
-    let dim = k.nrows();
-    let Some(chol) = Factor::new(&k) else {
+    let dim = gram_dim(model, idx.len());
+    let Some(chol) = gram_factor(model, h, idx, positions, noise_var) else {
         return f64::NEG_INFINITY;
     };
     let log_det = chol.log_det();

@@ -170,8 +170,57 @@ pub fn curl_free_kernel(h: &Hyper, a: &Vector3<f64>, b: &Vector3<f64>) -> Matrix
     Matrix3::identity() * (h.sigma_mean_ut.powi(2) + e) - r * r.transpose() * (e / l2)
 }
 
-/// The dense covariance of the observations at `idx` plus their noise: n × n for
-/// `se`, 3n × 3n (point-major) for `curl-free`.
+/// The size of the covariance of the observations at `n` points: n for `se`, 3n
+/// for `curl-free`.
+pub fn gram_dim(model: MapModel, n: usize) -> usize {
+    if model == MapModel::CurlFree {
+        3 * n
+    } else {
+        n
+    }
+}
+
+/// Every entry (row ≥ column) of the lower triangle of the covariance of the
+/// observations at `idx` plus their noise, through `set(row, column, value)`:
+/// n × n for `se`, 3n × 3n (point-major) for `curl-free`.
+fn fill_gram_lower(
+    model: MapModel,
+    h: &Hyper,
+    idx: &[usize],
+    positions: &[Vector3<f64>],
+    noise_var: &dyn Fn(usize) -> f64,
+    mut set: impl FnMut(usize, usize, f64),
+) {
+    let n = idx.len();
+    for a in 0..n {
+        let v = noise_var(idx[a]);
+        if model == MapModel::CurlFree {
+            for b in 0..=a {
+                let blk = curl_free_kernel(h, &positions[idx[a]], &positions[idx[b]]);
+                for i in 0..3 {
+                    // The diagonal block is symmetric: its upper part is not needed.
+                    let j_end = if a == b { i + 1 } else { 3 };
+                    for j in 0..j_end {
+                        let noise = if a == b && i == j { v } else { 0.0 };
+                        set(3 * a + i, 3 * b + j, blk[(i, j)] + noise);
+                    }
+                }
+            }
+        } else {
+            for b in 0..a {
+                set(a, b, se_kernel(h, &positions[idx[a]], &positions[idx[b]]));
+            }
+            set(
+                a,
+                a,
+                se_kernel(h, &positions[idx[a]], &positions[idx[a]]) + v,
+            );
+        }
+    }
+}
+
+/// The dense covariance of the observations at `idx` plus their noise (see
+/// [`fill_gram_lower`]), both triangles.
 pub fn gram(
     model: MapModel,
     h: &Hyper,
@@ -179,34 +228,29 @@ pub fn gram(
     positions: &[Vector3<f64>],
     noise_var: &dyn Fn(usize) -> f64,
 ) -> DMatrix<f64> {
-    let n = idx.len();
-    if model == MapModel::CurlFree {
-        let mut k = DMatrix::zeros(3 * n, 3 * n);
-        for a in 0..n {
-            for b in 0..=a {
-                let blk = curl_free_kernel(h, &positions[idx[a]], &positions[idx[b]]);
-                for i in 0..3 {
-                    for j in 0..3 {
-                        k[(3 * a + i, 3 * b + j)] = blk[(i, j)];
-                        k[(3 * b + j, 3 * a + i)] = blk[(i, j)];
-                    }
-                }
-            }
-            let v = noise_var(idx[a]);
-            for i in 0..3 {
-                k[(3 * a + i, 3 * a + i)] += v;
-            }
-        }
-        k
-    } else {
-        let mut k = DMatrix::from_fn(n, n, |a, b| {
-            se_kernel(h, &positions[idx[a]], &positions[idx[b]])
-        });
-        for a in 0..n {
-            k[(a, a)] += noise_var(idx[a]);
-        }
-        k
-    }
+    let dim = gram_dim(model, idx.len());
+    let mut k = DMatrix::zeros(dim, dim);
+    fill_gram_lower(model, h, idx, positions, noise_var, |i, j, v| {
+        k[(i, j)] = v;
+        k[(j, i)] = v;
+    });
+    k
+}
+
+/// The Cholesky factor of that covariance, built straight into the factor's own
+/// layout from its lower triangle (no second copy of a 1050 × 1050 system);
+/// `None` if it is not numerically positive definite.
+pub fn gram_factor(
+    model: MapModel,
+    h: &Hyper,
+    idx: &[usize],
+    positions: &[Vector3<f64>],
+    noise_var: &dyn Fn(usize) -> f64,
+) -> Option<Factor> {
+    let dim = gram_dim(model, idx.len());
+    let mut k = faer::Mat::<f64>::zeros(dim, dim);
+    fill_gram_lower(model, h, idx, positions, noise_var, |i, j, v| k[(i, j)] = v);
+    Factor::from_lower(k)
 }
 
 /// Cross-covariance rows of node `p` against the points `idx`: 3 × n·(1|3).
@@ -230,26 +274,42 @@ fn cross(
     }
 }
 
-/// Posterior variance of each component at `p` from a factor of the observations `idx`.
-fn posterior_var(
+/// Posterior variance, the mean over the components, at each of `nodes` from a
+/// factor of the observations `idx` (for `se` one value serves all three).
+fn posterior_vars(
     model: MapModel,
     h: &Hyper,
-    p: &Vector3<f64>,
+    nodes: &[(usize, Vector3<f64>)],
     idx: &[usize],
     positions: &[Vector3<f64>],
     chol: &nalgebra::Cholesky<f64, nalgebra::Dyn>,
-) -> f64 {
-    let ks = cross(model, h, p, idx, positions);
+) -> Vec<f64> {
     let prior = h.sigma_mean_ut.powi(2) + h.sigma_f_ut.powi(2);
-    // (nalgebra here: these systems are 16–48 wide, where copying into faer's
-    // layout per node costs more than the solve.)
-    let v = chol
-        .l()
-        .solve_lower_triangular(&ks.transpose())
-        .unwrap_or_else(|| ks.transpose() * 0.0);
-    // Mean over the components of the posterior variance (for `se` one value serves all three).
-    let explained = v.column_iter().map(|c| c.norm_squared()).sum::<f64>() / v.ncols() as f64;
-    (prior - explained).max(0.0)
+    // Every node's cross-covariance as columns of one right-hand side, solved at
+    // once. (nalgebra here: these systems are 16–48 wide, where copying into
+    // faer's layout costs more than the solve.)
+    let per_node = if model == MapModel::CurlFree { 3 } else { 1 };
+    let dim = gram_dim(model, idx.len());
+    let mut rhs = DMatrix::zeros(dim, per_node * nodes.len());
+    for (m, (_, p)) in nodes.iter().enumerate() {
+        let ks = cross(model, h, p, idx, positions);
+        rhs.columns_mut(per_node * m, per_node)
+            .copy_from(&ks.transpose());
+    }
+    let Some(v) = chol.l().solve_lower_triangular(&rhs) else {
+        return vec![prior; nodes.len()];
+    };
+    (0..nodes.len())
+        .map(|m| {
+            let explained = v
+                .columns(per_node * m, per_node)
+                .column_iter()
+                .map(|c| c.norm_squared())
+                .sum::<f64>()
+                / per_node as f64;
+            (prior - explained).max(0.0)
+        })
+        .collect()
 }
 
 /// A window's hyperparameters: the fitted ones, with σ_f raised to the window's
@@ -323,7 +383,7 @@ fn regress_block(
         return prior_only(nodes);
     }
     let noise = |t: usize| h.sigma_n_ut.powi(2) / data.counts[t];
-    let Some(chol) = Factor::new(&gram(model, h, train, &data.positions, &noise)) else {
+    let Some(chol) = gram_factor(model, h, train, &data.positions, &noise) else {
         return prior_only(nodes);
     };
     let n = train.len();
@@ -358,31 +418,51 @@ fn regress_block(
     // ∂B_i/∂p_c = (e/ℓ²)(−r_c α_i − r_i α_c − δ_ic (r·α) + r_i r_c (r·α)/ℓ²), which
     // is symmetric (the field of a potential).
     let l2 = h.length_m.powi(2);
+    // The points and their weights as plain arrays: the loop below runs for every
+    // node against every point of the window and is the regression's inner loop.
+    let points: Vec<[f64; 3]> = train.iter().map(|&t| data.positions[t].into()).collect();
+    let weights: Vec<[f64; 3]> = (0..n)
+        .map(|a| {
+            if model == MapModel::CurlFree {
+                [alpha[3 * a], alpha[3 * a + 1], alpha[3 * a + 2]]
+            } else {
+                [alpha[(a, 0)], alpha[(a, 1)], alpha[(a, 2)]]
+            }
+        })
+        .collect();
+    let sf2 = hyper_no_mean.sigma_f_ut.powi(2);
     let predict = |p: &Vector3<f64>| -> (Vector3<f64>, Matrix3<f64>) {
-        let mut b = mean + offset;
-        let mut jac = Matrix3::zeros();
-        for (a, &t) in train.iter().enumerate() {
-            let r = p - data.positions[t];
-            let r2 = r.norm_squared();
+        let base = mean + offset;
+        let mut b = [base.x, base.y, base.z];
+        let mut jac = [[0.0; 3]; 3];
+        for (x, al) in points.iter().zip(&weights) {
+            let r = [p.x - x[0], p.y - x[1], p.z - x[2]];
+            let r2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
             if r2 > cut2 {
                 continue;
             }
-            let e = hyper_no_mean.sigma_f_ut.powi(2) * (-r2 / (2.0 * l2)).exp();
+            let e = sf2 * (-r2 / (2.0 * l2)).exp();
+            let w = e / l2;
             if model == MapModel::CurlFree {
-                let al: Vector3<f64> = alpha.fixed_view::<3, 1>(3 * a, 0).into_owned();
-                let s = r.dot(&al);
-                b += (al - r * (s / l2)) * e;
-                jac += (-(al * r.transpose()) - r * al.transpose()
-                    + Matrix3::identity() * -s
-                    + r * r.transpose() * (s / l2))
-                    * (e / l2);
+                let s = r[0] * al[0] + r[1] * al[1] + r[2] * al[2];
+                let q = s / l2;
+                for i in 0..3 {
+                    b[i] += (al[i] - r[i] * q) * e;
+                    for j in 0..3 {
+                        jac[i][j] += (r[i] * r[j] * q - al[i] * r[j] - r[i] * al[j]) * w;
+                    }
+                    jac[i][i] -= s * w;
+                }
             } else {
-                let al = Vector3::new(alpha[(a, 0)], alpha[(a, 1)], alpha[(a, 2)]);
-                b += al * e;
-                jac -= al * r.transpose() * (e / l2);
+                for i in 0..3 {
+                    b[i] += al[i] * e;
+                    for j in 0..3 {
+                        jac[i][j] -= al[i] * r[j] * w;
+                    }
+                }
             }
         }
-        (b, jac)
+        (Vector3::from(b), Matrix3::from_fn(|i, j| jac[i][j]))
     };
     // σ per group of nodes (a square of `group_m` over all layers): one factor of
     // the points nearest the group's centre serves all its nodes.
@@ -412,11 +492,11 @@ fn regress_block(
         near.select_nth_unstable_by(k_sigma - 1, |a, b| a.0.total_cmp(&b.0));
         let idx: Vec<usize> = near[..k_sigma].iter().map(|&(_, t)| t).collect();
         let local = gram(model, h, &idx, &data.positions, &noise).cholesky();
-        for (k, p) in members {
-            let var = match &local {
-                Some(l) => posterior_var(model, h, &p, &idx, &data.positions, l),
-                None => prior_sigma.powi(2),
-            };
+        let variances = match &local {
+            Some(l) => posterior_vars(model, h, &members, &idx, &data.positions, l),
+            None => vec![prior_sigma.powi(2); members.len()],
+        };
+        for ((k, p), var) in members.into_iter().zip(variances) {
             let (b, jac) = predict(&p);
             let row_major = std::array::from_fn(|i| jac[(i / 3, i % 3)]);
             out.push((k, b.into(), var.sqrt(), row_major));
