@@ -373,6 +373,15 @@ fn estimator_survives_damaged_and_incomplete_input() {
         worst < 1e-6,
         "off the map the estimate moved {worst} m from odometry in a step"
     );
+    // RBPF there: no reading weighs a particle or teaches its θ, so θ stays the
+    // prior (I, 0) to the last bit.
+    let rbpf = dir.path().join("small-map-rbpf.est.mcap");
+    estimate(&log, &small, &rbpf, &["--method", "rbpf"]).expect("RBPF off the map");
+    let (track, _) = EstimateTrack::read(&rbpf).unwrap();
+    let identity = magsim_msgs::Calibration::identity().vector();
+    for (frame, theta) in track.calibration.expect("RBPF reports θ") {
+        assert_eq!(theta.vector(), identity, "{frame}: θ taught off the map");
+    }
     // On a map that covers the route, none is.
     let covered = dir.path().join("covered.est.mcap");
     estimate(&log, map, &covered, &[]).unwrap();

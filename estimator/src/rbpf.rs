@@ -5,7 +5,10 @@
 //! The measurement is linear in θ: the map's field at the particle's sensor pose
 //! equals H(B_raw) θ plus noise. H depends only on the raw reading, so with a
 //! constant noise every particle's covariance and gain evolve identically: one
-//! covariance per sensor is kept and only the means are per particle.
+//! covariance per sensor is kept and only the means are per particle. (A particle
+//! whose sensor is off the map skips that reading: the map has no field there.
+//! Using the map's σ in the noise instead was measured and not adopted: README,
+//! "RBPF and the map's σ".)
 
 use magsim_msgs::calibration::{regressor, Calibration, M12, V12};
 use nalgebra::{Matrix3, SMatrix, Vector3};
@@ -104,8 +107,13 @@ impl Rbpf {
                 let mut means = this.means[k].clone();
                 for (i, g) in gains.iter().enumerate() {
                     let Some((h, gain, s_inv)) = g else { continue };
-                    let (expected, _) =
+                    let (expected, map_sigma) =
                         field_only(&this.map, &this.set.poses[k], this.z0, &this.extrinsics[i]);
+                    // Off the map there is no field to compare with: the reading
+                    // neither weighs the particle nor teaches its θ.
+                    if map_sigma >= crate::map::OFF_MAP_SIGMA_UT {
+                        continue;
+                    }
                     // Innovation of the linear model: expected map value vs H θ.
                     let nu = expected - h * means[i];
                     log_l -= 0.5 * (nu.transpose() * s_inv * nu)[(0, 0)];

@@ -23,7 +23,7 @@
 //!   toward 0, which would bias the scale.
 //! - Each frame's descent starts from the RLS estimate (all data so far) rather than
 //!   from the previous window's, and Gauss-Newton uses the descended θ.
-//! - The RLS prior is θ = (I, 0) with a weak information `rls_prior`, and the RLS
+//! - The RLS prior is θ = (I, 0) with a weak information (`prior_c`, `prior_b_ut`), and the RLS
 //!   forgets slowly (`rls_forgetting`, memory ≈ 50 m) so that the first,
 //!   uncalibrated metres do not bias θ for ever.
 //! - Residuals are weighted by the map's own σ where it has one (a GP map), with a
@@ -109,7 +109,7 @@ pub struct Roslac {
     last_odom: Option<Planar>,
     travelled_m: f64,
     history: std::collections::VecDeque<Past>,
-    /// RLS information matrix and vector per sensor.
+    /// RLS information matrix and vector per sensor, prior included.
     rls_a: Vec<M12>,
     rls_c: Vec<magsim_msgs::calibration::V12>,
     rls: Vec<Calibration>,
@@ -148,7 +148,14 @@ impl Roslac {
         z0: f64,
     ) -> Self {
         let n = extrinsics.len();
-        let prior = config.rls_prior;
+        let prior = M12::from_diagonal(&magsim_msgs::calibration::V12::from_fn(|k, _| {
+            let sigma = if k < 9 {
+                config.prior_c
+            } else {
+                config.prior_b_ut
+            };
+            (config.residual_sigma_ut / sigma).powi(2)
+        }));
         let theta0 = Calibration::identity().vector();
         Self {
             map,
@@ -158,8 +165,8 @@ impl Roslac {
             last_odom: None,
             travelled_m: 0.0,
             history: Default::default(),
-            rls_a: vec![M12::identity() * prior; n],
-            rls_c: vec![theta0 * prior; n],
+            rls_a: vec![prior; n],
+            rls_c: vec![prior * theta0; n],
             rls: vec![Calibration::identity(); n],
             health: Health::new(config.health.clone(), config.residual_sigma_ut),
             search: None,
@@ -168,13 +175,13 @@ impl Roslac {
             relocalizations: 0,
             seed: 0,
             confirmed: RlsState {
-                a: vec![M12::identity() * prior; n],
-                c: vec![theta0 * prior; n],
+                a: vec![prior; n],
+                c: vec![prior * theta0; n],
                 theta: vec![Calibration::identity(); n],
             },
             pending: RlsState {
-                a: vec![M12::identity() * prior; n],
-                c: vec![theta0 * prior; n],
+                a: vec![prior; n],
+                c: vec![prior * theta0; n],
                 theta: vec![Calibration::identity(); n],
             },
             tracked_since_snapshot_m: 0.0,

@@ -307,9 +307,10 @@ fn off_map_sensors(extent: &[[f64; 2]; 2], pose: &Planar, levers: &[Vector3<f64>
         .min(usize::from(u8::MAX)) as u8
 }
 
-/// How much of the run lies off the map, as one warning (`None` if none does):
-/// the dead-reckoned route from the start, and the estimates with a sensor off
-/// the map (flagged per frame in `/estimate/diagnostics`). Not a refusal: off the
+/// How much of the run lies off the map, as one warning (`None` if no estimate
+/// does and the start is on it): the estimates with a sensor off the map (flagged
+/// per frame in `/estimate/diagnostics`), and the dead-reckoned route from the
+/// start for comparison. Not a refusal: off the
 /// map the readings carry no information ([`crate::map::OFF_MAP_SIGMA_UT`]) and
 /// the estimate follows odometry there.
 fn coverage(
@@ -321,7 +322,9 @@ fn coverage(
 ) -> Option<String> {
     let estimates_off = run.off_map_sensors.iter().filter(|&&n| n > 0).count();
     let start_on = crate::map::within(extent, start.x, start.y);
-    (dead_reckoned_off > 0 || estimates_off > 0 || !start_on).then(|| {
+    // Dead reckoning drifts off a map's edge where the estimate stays on it: only
+    // estimates (or the start) off the map are worth a warning.
+    (estimates_off > 0 || !start_on).then(|| {
         format!(
             "{dead_reckoned_off} of {} odometry poses (dead-reckoned from the start{}) and {estimates_off} of {} estimates (a sensor off it: off_map_sensors in /estimate/diagnostics) lie off the map's extent {:?}: readings there carry no information (map σ {} µT) and the estimate follows odometry",
             input.odometry.len(),

@@ -44,8 +44,18 @@ pub struct RoslacConfig {
     /// Prior σ on the odometry prediction per frame, m and rad. Defaults 0.01, 0.003.
     pub prior_xy_m: f64,
     pub prior_yaw_rad: f64,
-    /// Information of the RLS prior θ = (I, 0), per parameter. Default 1.
-    pub rls_prior: f64,
+    /// σ of the RLS prior θ = (I, 0): of C's entries (dimensionless) and of b
+    /// (µT). In the RLS's units (information per σ_r⁻², σ_r starting at
+    /// `residual_sigma_ut`) a parameter of prior σ s has information
+    /// (`residual_sigma_ut` / s)². Defaults 0.5 and 0.5 (information 1 on every
+    /// parameter, the first stage's setting). They state b far tighter than real
+    /// hard iron (tens of µT, which RBPF's prior states): with 0.15 and 30 the
+    /// suite's lost runs go away (README, "Knowing when it is lost"), but on the
+    /// flat hall the start, where b and the pose are confounded, wanders to
+    /// 0.45 m and the run's ATE rises from 0.080 to 0.13 m, so the physical prior
+    /// is not the default yet.
+    pub prior_c: f64,
+    pub prior_b_ut: f64,
     /// Huber threshold on the normalised residual. Default 2.
     pub huber_k: f64,
     /// RLS forgetting factor per frame. Default 0.9998: a memory of about 5000
@@ -101,7 +111,8 @@ impl Default for RoslacConfig {
             residual_sigma_ut: 0.5,
             prior_xy_m: 0.01,
             prior_yaw_rad: 0.003,
-            rls_prior: 1.0,
+            prior_c: 0.5,
+            prior_b_ut: 0.5,
             huber_k: 2.0,
             rls_forgetting: 0.9998,
             degenerate_gradient_ut_per_m: DEGENERATE_GRADIENT_UT_PER_M,
