@@ -180,8 +180,21 @@ fn rewrite(log: &Path, out: &Path, layout: Layout) {
     w.finish().unwrap();
 }
 
-fn ate_m(out: &Output) -> f64 {
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+/// `magsim score --json`'s ATE of `estimate` against `log`, read through `profile`
+/// if one is given.
+fn ate_m(log: &Path, estimate: &Path, profile: Option<&Path>) -> f64 {
+    let mut args = vec![
+        "score",
+        "--log",
+        s(log),
+        "--estimate",
+        s(estimate),
+        "--json",
+    ];
+    if let Some(profile) = profile {
+        args.extend(["--profile", s(profile)]);
+    }
+    let v: serde_json::Value = serde_json::from_slice(&magsim(&args).stdout).unwrap();
     v["ate_m"].as_f64().unwrap()
 }
 
@@ -261,39 +274,18 @@ fn another_layout_runs_through_inspect_estimate_and_score_with_a_profile() {
         "--out",
         s(&p("bag.est.mcap")),
     ]);
-    let before = ate_m(&magsim(&[
-        "score",
-        "--log",
-        s(&p("run.mcap")),
-        "--estimate",
-        s(&p("run.est.mcap")),
-        "--json",
-    ]));
-    let after = ate_m(&magsim(&[
-        "score",
-        "--log",
-        s(&p("bag.mcap")),
-        "--profile",
-        s(&p("profile.toml")),
-        "--estimate",
-        s(&p("bag.est.mcap")),
-        "--json",
-    ]));
+    let before = ate_m(&p("run.mcap"), &p("run.est.mcap"), None);
+    let after = ate_m(&p("bag.mcap"), &p("bag.est.mcap"), Some(&p("profile.toml")));
     // The truth taken from the tf edge map → base_link instead scores the same.
     let mut tf_truth = estimator::log::InputProfile::from_file(&p("profile.toml")).unwrap();
     tf_truth.ground_truth.tf_parent = Some("map".into());
     tf_truth.ground_truth.tf_child = Some("base_link".into());
     std::fs::write(p("tf_truth.toml"), tf_truth.to_text()).unwrap();
-    let via_tf = ate_m(&magsim(&[
-        "score",
-        "--log",
-        s(&p("bag.mcap")),
-        "--profile",
-        s(&p("tf_truth.toml")),
-        "--estimate",
-        s(&p("bag.est.mcap")),
-        "--json",
-    ]));
+    let via_tf = ate_m(
+        &p("bag.mcap"),
+        &p("bag.est.mcap"),
+        Some(&p("tf_truth.toml")),
+    );
     assert!(
         (via_tf - after).abs() < 1e-9,
         "truth on tf: {via_tf} vs {after}"
@@ -302,16 +294,11 @@ fn another_layout_runs_through_inspect_estimate_and_score_with_a_profile() {
     let mut odometry_truth = estimator::log::InputProfile::from_file(&p("profile.toml")).unwrap();
     odometry_truth.ground_truth.topic = "/vicon/odom".into();
     std::fs::write(p("odom_truth.toml"), odometry_truth.to_text()).unwrap();
-    let via_odometry = ate_m(&magsim(&[
-        "score",
-        "--log",
-        s(&p("bag.mcap")),
-        "--profile",
-        s(&p("odom_truth.toml")),
-        "--estimate",
-        s(&p("bag.est.mcap")),
-        "--json",
-    ]));
+    let via_odometry = ate_m(
+        &p("bag.mcap"),
+        &p("bag.est.mcap"),
+        Some(&p("odom_truth.toml")),
+    );
     assert!(
         (via_odometry - after).abs() < 1e-9,
         "truth as Odometry: {via_odometry} vs {after}"
