@@ -108,3 +108,64 @@ fn map_validates_reports_and_refuses_bad_input() {
         assert!(!d.join("bad.mcap").exists());
     }
 }
+
+/// A survey recorded with recorder timing maps from as many samples at its
+/// readings' own stamps as in frames: with one reading per frame the sample
+/// spacing is kept per sensor (it was per frame, and kept one sensor in eight).
+#[test]
+fn a_survey_at_own_stamps_keeps_every_sensors_samples() {
+    let dir = tempfile::tempdir().unwrap();
+    let survey = dir.path().join("survey.mcap");
+    let s = |p: &std::path::Path| p.to_str().unwrap().to_string();
+    let (ok, _, err) = magsim(&[
+        "generate",
+        "--route",
+        "survey",
+        "--duration",
+        "30",
+        "--distortion",
+        "identity",
+        "--timing",
+        "recorder",
+        "--seed",
+        "13",
+        "--quiet",
+        "--out",
+        &s(&survey),
+    ]);
+    assert!(ok, "{err}");
+    let samples = |extra: &[&str]| -> usize {
+        let out = dir.path().join("map.mcap");
+        let mut args = vec![
+            "map",
+            "--survey",
+            &s(&survey),
+            "--model",
+            "se-fixed",
+            "--holdout-lines",
+            "0",
+            "--resolution",
+            "0.25",
+            "--out",
+            &s(&out),
+        ]
+        .into_iter()
+        .map(String::from)
+        .collect::<Vec<_>>();
+        args.extend(extra.iter().map(|a| a.to_string()));
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let (ok, _, err) = magsim(&args);
+        assert!(ok, "{err}");
+        let line = err
+            .lines()
+            .find(|l| l.contains("training samples"))
+            .expect("report");
+        line.split(' ').next().unwrap().parse().unwrap()
+    };
+    let (framed, own) = (samples(&[]), samples(&["--own-stamps"]));
+    eprintln!("{framed} samples in frames, {own} at own stamps");
+    assert!(
+        (own as f64 - framed as f64).abs() <= 0.05 * framed as f64,
+        "{own} samples at own stamps vs {framed} in frames"
+    );
+}

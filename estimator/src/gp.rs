@@ -166,25 +166,32 @@ pub fn survey_samples(
     let mut lidar = LidarNoise::new(config, seed);
     let (mut positions, mut fields, mut frame_of, mut track) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let mut last: Option<Vector3<f64>> = None;
+    // A sensor's reading is taken once the robot has moved `sample_spacing_m` since
+    // that sensor's last one: with frames of all sensors (the usual case) every
+    // sensor is due at once; with each reading at its own stamp, one per frame.
+    let mut last: Vec<Option<Vector3<f64>>> = vec![None; input.sensors.len()];
     for frame in &input.frames {
         let Some(pose) = truth.pose_at(frame.t_ns) else {
             continue;
         };
         let p = pose.translation.vector;
-        if last.is_some_and(|l| (p - l).norm() < config.sample_spacing_m) {
+        let due: Vec<usize> = (0..input.sensors.len())
+            .filter(|&i| frame.readings_ut[i].is_some())
+            .filter(|&i| last[i].is_none_or(|l| (p - l).norm() >= config.sample_spacing_m))
+            .collect();
+        if due.is_empty() {
             continue;
         }
-        last = Some(p);
         let lidar_pose = lidar.perturb(&pose);
         let t = lidar_pose.translation.vector;
         let (_, _, yaw) = lidar_pose.rotation.euler_angles();
         track.push([t.x, t.y, yaw]);
-        for (i, s) in input.sensors.iter().enumerate() {
+        for i in due {
             let Some(raw) = frame.readings_ut[i] else {
                 continue;
             };
-            let map_from_sensor = lidar_pose * s.base_from_sensor;
+            last[i] = Some(p);
+            let map_from_sensor = lidar_pose * input.sensors[i].base_from_sensor;
             positions.push(map_from_sensor.translation.vector);
             frame_of.push(track.len() - 1);
             fields.push(map_from_sensor.rotation * calibration[i].apply(&raw));
