@@ -1,0 +1,41 @@
+#!/usr/bin/env bash
+# Re-run one method over the cells a `magsim compare --suite --work-dir DIR` left
+# behind (each world's map.mcap, each distortion's run.mcap and pcal.toml), on raw
+# and p-cal input, with the suite's start-noise seed 1; print one line per cell:
+#   world distortion input ATE_m e_theta_uT longest_over_1m_s
+# For comparing an estimator change on the suite in a minute instead of re-making
+# the suite's logs and maps.
+#
+#   scripts/suite_cells.sh DIR [--binary PATH] [--method roslac|pf|rbpf] [-- ESTIMATE_ARGS...]
+#   e.g. scripts/suite_cells.sh work --method roslac -- --roslac-config phys.toml
+set -euo pipefail
+dir=${1:?usage: suite_cells.sh DIR [--binary PATH] [--method M] [-- ESTIMATE_ARGS...]}
+shift
+bin=magsim
+method=roslac
+while [ $# -gt 0 ]; do
+  case $1 in
+    --binary) bin=$2; shift 2 ;;
+    --method) method=$2; shift 2 ;;
+    --) shift; break ;;
+    *) echo "suite_cells.sh: unknown argument $1" >&2; exit 2 ;;
+  esac
+done
+est=$(mktemp --suffix=.mcap)
+trap 'rm -f "$est"' EXIT
+for world in "$dir"/*/; do
+  [ -f "$world/map.mcap" ] || continue
+  for cell in "$world"*/; do
+    [ -f "$cell/run.mcap" ] || continue
+    for input in raw pcal; do
+      pre=()
+      [ $input = pcal ] && pre=(--precalibration "$cell/pcal.toml")
+      "$bin" estimate --method "$method" --seed 1 --log "$cell/run.mcap" --map "$world/map.mcap" \
+        "${pre[@]}" "$@" --out "$est" >/dev/null 2>&1
+      "$bin" score --log "$cell/run.mcap" --estimate "$est" --json 2>/dev/null |
+        python3 -c "import json, sys; d = json.load(sys.stdin); e = d['calib_error_ut']
+print('$(basename "$world") $(basename "$cell") $input', round(d['ate_m'], 4),
+      '-' if e is None else round(e, 3), d['longest_over_1m_s'])"
+    done
+  done
+done
