@@ -51,8 +51,10 @@ pub struct RoslacConfig {
     /// parameter, the first stage's setting). They state b far tighter than real
     /// hard iron (tens of µT, which RBPF's prior states): with 0.15 and 30 the
     /// suite's lost runs go away (README, "Knowing when it is lost"), but on the
-    /// flat hall the start, where b and the pose are confounded, wanders to
-    /// 0.45 m and the run's ATE rises from 0.080 to 0.13 m, so the physical prior
+    /// flat hall a heading error of 1–2° builds up at the start (a common z-rotation
+    /// of the sensors is a heading gauge the field cannot fix, and with b free the
+    /// early windows move along it), the estimate walks 0.45 m sideways in the flat
+    /// stretch and the run's ATE rises from 0.080 to 0.13 m, so the physical prior
     /// is not the default yet.
     pub prior_c: f64,
     pub prior_b_ut: f64,
