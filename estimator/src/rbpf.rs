@@ -5,8 +5,9 @@
 //! The measurement is linear in θ: the map's field at the particle's sensor pose
 //! equals H(B_raw) θ plus noise. H depends only on the raw reading, so with a
 //! constant noise every particle's covariance and gain evolve identically: one
-//! covariance per sensor is kept and only the means are per particle. (A particle
-//! whose sensor is off the map skips that reading: the map has no field there.
+//! covariance per sensor is kept and only the means are per particle. (A sensor
+//! off the map at the estimate is left out of the frame for every particle and for
+//! the covariance: the map has no field there.
 //! Using the map's σ in the noise instead was measured and not adopted: README,
 //! "RBPF and the map's σ".)
 
@@ -91,6 +92,14 @@ impl Rbpf {
         let s2 = self.set.config.reading_sigma_ut.powi(2);
         let gains: Vec<Option<Gain>> = (0..self.extrinsics.len())
             .map(|i| {
+                // Off the map (at the estimate) there is no field to compare with:
+                // the reading weighs no particle and teaches no θ, and the shared
+                // covariance does not shrink.
+                let (_, map_sigma) =
+                    field_only(&self.map, &self.set.estimate, self.z0, &self.extrinsics[i]);
+                if map_sigma >= crate::map::OFF_MAP_SIGMA_UT {
+                    return None;
+                }
                 let raw = readings[i]?;
                 let h = regressor(&raw);
                 let s = h * self.covariances[i] * h.transpose() + Matrix3::identity() * s2;
@@ -107,13 +116,8 @@ impl Rbpf {
                 let mut means = this.means[k].clone();
                 for (i, g) in gains.iter().enumerate() {
                     let Some((h, gain, s_inv)) = g else { continue };
-                    let (expected, map_sigma) =
+                    let (expected, _) =
                         field_only(&this.map, &this.set.poses[k], this.z0, &this.extrinsics[i]);
-                    // Off the map there is no field to compare with: the reading
-                    // neither weighs the particle nor teaches its θ.
-                    if map_sigma >= crate::map::OFF_MAP_SIGMA_UT {
-                        continue;
-                    }
                     // Innovation of the linear model: expected map value vs H θ.
                     let nu = expected - h * means[i];
                     log_l -= 0.5 * (nu.transpose() * s_inv * nu)[(0, 0)];
