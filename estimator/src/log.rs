@@ -44,8 +44,8 @@ pub struct ReadReport {
     pub damage: Option<String>,
     /// The metadata records met on the way (name → entries).
     pub metadata: BTreeMap<String, BTreeMap<String, String>>,
-    /// Messages on a topic of the contract whose channel has another message type
-    /// (skipped, counted).
+    /// Messages on a topic read (the contract's, or a profile's) whose channel has
+    /// a message type that topic cannot carry (skipped, counted).
     pub wrong_schema: u64,
     /// Messages whose log time is earlier than the one before on the same topic
     /// (used in time order, counted); for robot input, readings and odometry whose
@@ -54,7 +54,9 @@ pub struct ReadReport {
     /// Readings or odometry with the same stamp as one before on the same topic
     /// (the first is kept, the others counted).
     pub duplicated: u64,
-    /// Sensor slots of the frames with no reading (a dropped or late message).
+    /// Readings missing (a dropped or late message): the sensor slots of the frames
+    /// with no reading; with [`ReadOptions::own_stamps`], the readings lost in gaps
+    /// of each sensor's own stamps.
     pub missing_readings: u64,
     /// The tolerance readings were grouped into frames with, ns (robot input).
     pub frame_tolerance_ns: u64,

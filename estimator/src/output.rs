@@ -53,7 +53,7 @@ pub fn diagnostics(
             .map_or(String::new(), |h| h.state.name().to_string()),
         consistency: e.health.map_or(f64::NAN, |h| h.consistency),
         residual_sigma_ut: e.health.map_or(f64::NAN, |h| h.sigma_r_ut),
-        off_map_sensors: outcome.run.off_map_sensors.get(k).copied().unwrap_or(0),
+        off_map_sensors: outcome.run.off_map_sensors[k],
     }
 }
 

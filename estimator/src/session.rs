@@ -295,13 +295,12 @@ fn dead_reckoned_off_map(input: &RobotInput, map: &GridMap, start: &Planar) -> R
 /// Sensors off the map's extent with the base at `pose` (their readings carry no
 /// information there: [`crate::map::OFF_MAP_SIGMA_UT`]).
 fn off_map_sensors(extent: &[[f64; 2]; 2], pose: &Planar, levers: &[Vector3<f64>]) -> u8 {
-    let (s, c) = pose.yaw.sin_cos();
+    let r = crate::localizer::rot_z(pose.yaw);
     levers
         .iter()
-        .filter(|p| {
-            let x = pose.x + c * p.x - s * p.y;
-            let y = pose.y + s * p.x + c * p.y;
-            !crate::map::within(extent, x, y)
+        .filter(|lever| {
+            let p = r * *lever;
+            !crate::map::within(extent, pose.x + p.x, pose.y + p.y)
         })
         .count()
         .min(usize::from(u8::MAX)) as u8

@@ -75,23 +75,6 @@ struct Acc {
     values: Vec<usize>,
 }
 
-/// The values of a Float64/Float32MultiArray message after its data offset.
-fn multi_array_of(schema: &str, data: &[u8]) -> Option<Vec<f64>> {
-    let (offset, values) = if schema == msgs::Float64MultiArray::SCHEMA.name {
-        let m = msgs::decode::<msgs::Float64MultiArray>(data).ok()?;
-        (m.layout.data_offset, m.data)
-    } else if schema == msgs::Float32MultiArray::SCHEMA.name {
-        let m = msgs::decode::<msgs::Float32MultiArray>(data).ok()?;
-        (
-            m.layout.data_offset,
-            m.data.iter().map(|&v| f64::from(v)).collect(),
-        )
-    } else {
-        return None;
-    };
-    values.get(offset as usize..).map(<[f64]>::to_vec)
-}
-
 /// Header stamp and frame of a message of a type that opens with a Header, and
 /// its child frame (Odometry) or field norm (MagneticField).
 fn header_of(schema: &str, data: &[u8]) -> Option<(msgs::Header, Option<String>, Option<f64>)> {
@@ -150,7 +133,7 @@ pub fn inspect(path: &Path) -> Result<Inspection> {
                     });
                 }
             }
-        } else if let Some(values) = multi_array_of(schema, data) {
+        } else if let Some(values) = super::profiled::multi_array_values(schema, data).flatten() {
             acc.values.push(values.len());
             acc.norms.extend(
                 values

@@ -39,6 +39,28 @@ enum ArrayError {
     Undecodable,
 }
 
+/// The values after the data offset of a `Float64MultiArray` / `Float32MultiArray`
+/// message (`inspect` summarises them too): `None` for another type, `Some(None)`
+/// for one that does not decode or whose offset lies beyond its data.
+pub(super) fn multi_array_values(schema: &str, data: &[u8]) -> Option<Option<Vec<f64>>> {
+    use msgs::RosMessage;
+    let decoded = if schema == msgs::Float64MultiArray::SCHEMA.name {
+        msgs::decode::<msgs::Float64MultiArray>(data)
+            .ok()
+            .map(|m| (m.layout.data_offset, m.data))
+    } else if schema == msgs::Float32MultiArray::SCHEMA.name {
+        msgs::decode::<msgs::Float32MultiArray>(data).ok().map(|m| {
+            (
+                m.layout.data_offset,
+                m.data.iter().map(|&v| f64::from(v)).collect(),
+            )
+        })
+    } else {
+        return None;
+    };
+    Some(decoded.and_then(|(offset, values)| values.get(offset as usize..).map(<[f64]>::to_vec)))
+}
+
 /// The readings of one array message, by its type (a MagneticField of a frame
 /// the array does not list gives none and is counted in `unknown_frames`).
 fn array_readings(
@@ -48,21 +70,8 @@ fn array_readings(
     unknown_frames: &mut u64,
 ) -> std::result::Result<ArrayReadings, ArrayError> {
     use msgs::RosMessage;
-    let unstamped = |data: &[f64], offset: u32| {
-        let data = data.get(offset as usize..).unwrap_or_default();
-        if data.len() != 3 * frame_ids.len() {
-            return Err(ArrayError::Undecodable);
-        }
-        let rows = data
-            .chunks_exact(3)
-            .enumerate()
-            .map(|(j, v)| (j, Vector3::new(v[0], v[1], v[2])))
-            .collect();
-        Ok(ArrayReadings { stamp: None, rows })
-    };
-    let undecodable = |_| ArrayError::Undecodable;
     if schema == msgs::MagneticField::SCHEMA.name {
-        let m = msgs::decode::<msgs::MagneticField>(data).map_err(undecodable)?;
+        let m = msgs::decode::<msgs::MagneticField>(data).map_err(|_| ArrayError::Undecodable)?;
         let f = m.magnetic_field;
         let rows = match frame_ids.iter().position(|id| *id == m.header.frame_id) {
             Some(j) => vec![(j, Vector3::new(f.x, f.y, f.z))],
@@ -71,20 +80,21 @@ fn array_readings(
                 Vec::new()
             }
         };
-        Ok(ArrayReadings {
+        return Ok(ArrayReadings {
             stamp: Some(m.header.stamp),
             rows,
-        })
-    } else if schema == msgs::Float64MultiArray::SCHEMA.name {
-        let m = msgs::decode::<msgs::Float64MultiArray>(data).map_err(undecodable)?;
-        unstamped(&m.data, m.layout.data_offset)
-    } else if schema == msgs::Float32MultiArray::SCHEMA.name {
-        let m = msgs::decode::<msgs::Float32MultiArray>(data).map_err(undecodable)?;
-        let wide: Vec<f64> = m.data.iter().map(|&v| f64::from(v)).collect();
-        unstamped(&wide, m.layout.data_offset)
-    } else {
-        Err(ArrayError::WrongType)
+        });
     }
+    let values = multi_array_values(schema, data)
+        .ok_or(ArrayError::WrongType)?
+        .filter(|v| v.len() == 3 * frame_ids.len())
+        .ok_or(ArrayError::Undecodable)?;
+    let rows = values
+        .chunks_exact(3)
+        .enumerate()
+        .map(|(j, v)| (j, Vector3::new(v[0], v[1], v[2])))
+        .collect();
+    Ok(ArrayReadings { stamp: None, rows })
 }
 
 /// Yaw of a quaternion (ZYX).
@@ -207,7 +217,7 @@ pub(super) fn robot_input(
         }
     })?;
     report.undecodable = undecodable;
-    report.wrong_schema = wrong_schema;
+    report.wrong_schema += wrong_schema;
     report.unknown_frames = unknown_frames;
     report.out_of_order = order.out_of_order;
     let mut placed: Vec<(String, &str)> = Vec::with_capacity(n);

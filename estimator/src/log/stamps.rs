@@ -7,7 +7,10 @@
 //! readings whose stamps lie within a tolerance of the frame's first reading — by
 //! default half the reading period, estimated from the stamps themselves (any
 //! spread below half a period cannot be confused with the next sample) — and is
-//! stamped with the mean of its readings' stamps.
+//! stamped with the mean of its readings' stamps. Or, with
+//! [`ReadOptions::own_stamps`], each reading is used at its own stamp: a frame is
+//! the readings of one instant, and drops are found from gaps in each sensor's
+//! stamps.
 
 use std::collections::BTreeMap;
 
@@ -109,8 +112,8 @@ pub(crate) fn median(v: &mut [u64]) -> Option<u64> {
 
 /// Group readings into frames of `n` sensors (see the module doc). Readings of a
 /// sensor at a stamp it already has are duplicates (the first kept, counted in
-/// `report.duplicated`); sensor slots a frame lacks are counted in
-/// `report.missing_readings`.
+/// `report.duplicated`); sensor slots a frame lacks (at own stamps: readings lost
+/// in gaps of a sensor's stamps) are counted in `report.missing_readings`.
 pub(super) fn group(
     mut readings: Vec<Reading>,
     n: usize,
