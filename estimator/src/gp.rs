@@ -175,9 +175,9 @@ pub fn survey_samples(
             continue;
         };
         let p = pose.translation.vector;
-        let due: Vec<usize> = (0..input.sensors.len())
-            .filter(|&i| frame.readings_ut[i].is_some())
-            .filter(|&i| last[i].is_none_or(|l| (p - l).norm() >= config.sample_spacing_m))
+        let due: Vec<(usize, Vector3<f64>)> = (0..input.sensors.len())
+            .filter_map(|i| frame.readings_ut[i].map(|raw| (i, raw)))
+            .filter(|&(i, _)| last[i].is_none_or(|l| (p - l).norm() >= config.sample_spacing_m))
             .collect();
         if due.is_empty() {
             continue;
@@ -186,10 +186,7 @@ pub fn survey_samples(
         let t = lidar_pose.translation.vector;
         let (_, _, yaw) = lidar_pose.rotation.euler_angles();
         track.push([t.x, t.y, yaw]);
-        for i in due {
-            let Some(raw) = frame.readings_ut[i] else {
-                continue;
-            };
+        for (i, raw) in due {
             last[i] = Some(p);
             let map_from_sensor = lidar_pose * input.sensors[i].base_from_sensor;
             positions.push(map_from_sensor.translation.vector);

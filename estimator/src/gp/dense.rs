@@ -1,8 +1,10 @@
-//! The dense Cholesky factor every GP solve uses, by `faer`: its blocked
-//! factorisation of a window's 1050 × 1050 curl-free system is about 4.6 times
-//! nalgebra's (18 ms against 82 ms on one core of the 2-core CI machine), and the
-//! regression is mostly such factorisations. Inputs and outputs stay nalgebra
-//! matrices; each call copies into faer's layout (O(n²), against O(n³) work).
+//! The dense Cholesky factor of the large GP systems (a window's, a likelihood's),
+//! by `faer`: its blocked factorisation of a window's 1050 × 1050 curl-free system
+//! is about 4.6 times nalgebra's (18 ms against 82 ms on one core of the 2-core CI
+//! machine), and the regression is mostly such factorisations. The small σ systems
+//! stay on nalgebra. [`Factor::from_lower`] takes a matrix built in faer's layout
+//! (`gp::model::gram_factor`); [`Factor::new`] and the solves copy nalgebra
+//! matrices in and out (O(n²), against O(n³) work).
 
 use faer::linalg::solvers::Solve;
 use faer::{Mat, Side};

@@ -1,7 +1,7 @@
 //! Hyperparameters by maximum a-posteriori marginal likelihood on the survey.
 //!
-//! The log marginal likelihood of a model (`model::gram`, the same prior the map
-//! uses) is summed over a seeded sample of windows — squares of the block side
+//! The log marginal likelihood of a model (`model::gram_factor`, the same prior the
+//! map uses) is summed over a seeded sample of windows — squares of the block side
 //! holding enough samples, each randomly subsampled — and maximised over
 //! (ln ℓ, ln σ_f, ln σ_n) by a coordinate search in log space: each coordinate is
 //! moved by ±step, the best improving move kept; when no move improves, the step

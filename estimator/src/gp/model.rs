@@ -253,27 +253,6 @@ pub fn gram_factor(
     Factor::from_lower(k)
 }
 
-/// Cross-covariance rows of node `p` against the points `idx`: 3 × n·(1|3).
-fn cross(
-    model: MapModel,
-    h: &Hyper,
-    p: &Vector3<f64>,
-    idx: &[usize],
-    positions: &[Vector3<f64>],
-) -> DMatrix<f64> {
-    let n = idx.len();
-    if model == MapModel::CurlFree {
-        let mut k = DMatrix::zeros(3, 3 * n);
-        for (a, &t) in idx.iter().enumerate() {
-            let blk = curl_free_kernel(h, p, &positions[t]);
-            k.fixed_view_mut::<3, 3>(0, 3 * a).copy_from(&blk);
-        }
-        k
-    } else {
-        DMatrix::from_fn(1, n, |_, a| se_kernel(h, p, &positions[idx[a]]))
-    }
-}
-
 /// Posterior variance, the mean over the components, at each of `nodes` from a
 /// factor of the observations `idx` (for `se` one value serves all three).
 fn posterior_vars(
@@ -285,18 +264,25 @@ fn posterior_vars(
     chol: &nalgebra::Cholesky<f64, nalgebra::Dyn>,
 ) -> Vec<f64> {
     let prior = h.sigma_mean_ut.powi(2) + h.sigma_f_ut.powi(2);
-    // Every node's cross-covariance as columns of one right-hand side, solved at
-    // once. (nalgebra here: these systems are 16–48 wide, where copying into
-    // faer's layout costs more than the solve.)
+    // Every node's cross-covariance with the points as columns of one right-hand
+    // side, solved at once. (nalgebra here: these systems are 16–48 wide, too
+    // small for faer's blocked solve to pay for copying them into its layout.)
     let per_node = if model == MapModel::CurlFree { 3 } else { 1 };
     let dim = gram_dim(model, idx.len());
     let mut rhs = DMatrix::zeros(dim, per_node * nodes.len());
     for (m, (_, p)) in nodes.iter().enumerate() {
-        let ks = cross(model, h, p, idx, positions);
-        rhs.columns_mut(per_node * m, per_node)
-            .copy_from(&ks.transpose());
+        for (a, &t) in idx.iter().enumerate() {
+            if model == MapModel::CurlFree {
+                // The block is even in p − x, so symmetric: its transpose is itself.
+                let blk = curl_free_kernel(h, p, &positions[t]);
+                rhs.fixed_view_mut::<3, 3>(3 * a, 3 * m).copy_from(&blk);
+            } else {
+                rhs[(a, m)] = se_kernel(h, p, &positions[t]);
+            }
+        }
     }
-    let Some(v) = chol.l().solve_lower_triangular(&rhs) else {
+    // The factor's upper triangle is never read by the lower-triangular solve.
+    let Some(v) = chol.l_dirty().solve_lower_triangular(&rhs) else {
         return vec![prior; nodes.len()];
     };
     (0..nodes.len())
@@ -348,8 +334,9 @@ type Nodes = Vec<(usize, Vector3<f64>)>;
 /// Nodes of one block: (flat index, value µT, σ µT, Jacobian µT/m row-major).
 type BlockOut = Vec<(usize, [f64; 3], f64, [f64; 9])>;
 
-/// One block by a fitted model: the posterior mean at its nodes from the window's
-/// thinned points, and σ from the points nearest each group of nodes.
+/// One block by a fitted model, with the block's own ℓ ([`super::local_length`]):
+/// the posterior mean and its Jacobian at its nodes from the window's thinned
+/// points, and σ from the points nearest each group of nodes.
 #[allow(clippy::too_many_arguments)]
 fn regress_block(
     model: MapModel,
@@ -411,8 +398,6 @@ fn regress_block(
     } else {
         Vector3::from_iterator((0..3).map(|c| alpha.column(c).sum())) * h.sigma_mean_ut.powi(2)
     };
-    let mut hyper_no_mean = *h;
-    hyper_no_mean.sigma_mean_ut = 0.0;
     // The posterior mean and its analytic Jacobian (the constant parts have none):
     // for `se`, ∂k/∂p_c = −k r_c/ℓ²; for `curl-free`, with B = e(α − r (r·α)/ℓ²),
     // ∂B_i/∂p_c = (e/ℓ²)(−r_c α_i − r_i α_c − δ_ic (r·α) + r_i r_c (r·α)/ℓ²), which
@@ -430,9 +415,10 @@ fn regress_block(
             }
         })
         .collect();
-    let sf2 = hyper_no_mean.sigma_f_ut.powi(2);
-    let predict = |p: &Vector3<f64>| -> (Vector3<f64>, Matrix3<f64>) {
-        let base = mean + offset;
+    let sf2 = h.sigma_f_ut.powi(2);
+    let base = mean + offset;
+    // The posterior mean at `p` and its Jacobian, row-major.
+    let predict = |p: &Vector3<f64>| -> ([f64; 3], [f64; 9]) {
         let mut b = [base.x, base.y, base.z];
         let mut jac = [[0.0; 3]; 3];
         for (x, al) in points.iter().zip(&weights) {
@@ -462,7 +448,7 @@ fn regress_block(
                 }
             }
         }
-        (Vector3::from(b), Matrix3::from_fn(|i, j| jac[i][j]))
+        (b, std::array::from_fn(|k| jac[k / 3][k % 3]))
     };
     // σ per group of nodes (a square of `group_m` over all layers): one factor of
     // the points nearest the group's centre serves all its nodes.
@@ -498,8 +484,7 @@ fn regress_block(
         };
         for ((k, p), var) in members.into_iter().zip(variances) {
             let (b, jac) = predict(&p);
-            let row_major = std::array::from_fn(|i| jac[(i / 3, i % 3)]);
-            out.push((k, b.into(), var.sqrt(), row_major));
+            out.push((k, b, var.sqrt(), jac));
         }
     }
     out
