@@ -22,19 +22,23 @@ while [ $# -gt 0 ]; do
   esac
 done
 est=$(mktemp --suffix=.mcap)
-trap 'rm -f "$est"' EXIT
+trap 'rm -f "$est" "$est.err"' EXIT
 for world in "$dir"/*/; do
   [ -f "$world/map.mcap" ] || continue
   for cell in "$world"*/; do
     [ -f "$cell/run.mcap" ] || continue
     for input in raw pcal; do
-      pre=()
-      [ $input = pcal ] && pre=(--precalibration "$cell/pcal.toml")
-      "$bin" estimate --method "$method" --seed 1 --log "$cell/run.mcap" --map "$world/map.mcap" \
-        "${pre[@]}" "$@" --out "$est" >/dev/null 2>&1
-      "$bin" score --log "$cell/run.mcap" --estimate "$est" --json 2>/dev/null |
+      pre=(--seed 1)
+      [ $input = pcal ] && pre+=(--precalibration "$cell/pcal.toml")
+      label="$(basename "$world") $(basename "$cell") $input"
+      if ! "$bin" estimate --method "$method" --log "$cell/run.mcap" --map "$world/map.mcap" \
+        "${pre[@]}" "$@" --out "$est" >/dev/null 2>"$est.err"; then
+        echo "$label: estimate failed: $(tail -1 "$est.err")" >&2
+        continue
+      fi
+      "$bin" score --log "$cell/run.mcap" --estimate "$est" --json |
         python3 -c "import json, sys; d = json.load(sys.stdin); e = d['calib_error_ut']
-print('$(basename "$world") $(basename "$cell") $input', round(d['ate_m'], 4),
+print('$label', round(d['ate_m'], 4),
       '-' if e is None else round(e, 3), d['longest_over_1m_s'])"
     done
   done

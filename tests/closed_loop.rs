@@ -108,11 +108,24 @@ fn closed_loop(name: &str, config: RunConfig) -> estimator::score::Score {
     s
 }
 
-/// Measured on these scenarios (the aisles once, from identity): default
-/// distortions seed 21, random distortions seed 22, and `compare --duration 40`
-/// seed 1. Each bound is 1.5× its measurement: the seed-to-seed spread of
-/// `compare --seeds 3` on the warehouse is about ±15 %, so only a regression of half
-/// again fails.
+/// At own stamps a drop is found as a gap in its sensor's stamps, so the drop of a
+/// sensor's very last reading is not seen: at most one per sensor goes uncounted,
+/// and none is counted that was not dropped.
+fn assert_own_stamps_skip_only_drops(own: &serde_json::Value, dropped: u64, sensors: u64) {
+    let skipped = own["skipped"].as_u64().unwrap();
+    assert!(
+        skipped <= dropped && skipped + sensors >= dropped,
+        "own stamps: {skipped} skipped of {dropped} dropped"
+    );
+}
+
+/// Measured on these scenarios (the aisles once, from identity) on the first
+/// stage's `se-fixed` maps: default distortions seed 21, random distortions seed
+/// 22, and `compare --duration 40` seed 1. Each bound is 1.5× its measurement: the
+/// seed-to-seed spread of `compare --seeds 3` on the warehouse is about ±15 %, so
+/// only a regression of half again fails. The bounds were kept when the default
+/// map became `curl-free`, which gives seed 21 0.0301 m / 1.090 µT and seed 22
+/// 0.0370 m / 1.350 µT (within them; the e_θ cost of that map is in the README).
 const DEFAULT_ATE_M: f64 = 0.030;
 const DEFAULT_E_THETA_UT: f64 = 0.92;
 const RANDOM_ATE_M: f64 = 0.035;
@@ -155,8 +168,7 @@ fn magsim_ate_equals_evo_ate() {
         .arg("--help")
         .output()
         .is_ok_and(|o| o.status.success());
-    if std::env::var_os("MAGSIM_SKIP_PYTHON").is_some() {
-        eprintln!("MAGSIM_SKIP_PYTHON set: skipped");
+    if common::python_skipped() {
         return;
     }
     assert!(have_evo, "evo_ape is needed: pip install -r tests/python/requirements.txt (or set MAGSIM_SKIP_PYTHON=1)");
@@ -336,7 +348,16 @@ fn estimator_survives_damaged_and_incomplete_input() {
         .iter()
         .filter(|(_, d)| d.off_map_sensors > 0)
         .count();
-    assert!(off > 0 && diagnostics.iter().all(|(_, d)| d.off_map_sensors <= 8));
+    let n_sensors = estimator::log::read_robot_input(&log)
+        .unwrap()
+        .sensors
+        .len();
+    assert!(
+        off > 0
+            && diagnostics
+                .iter()
+                .all(|(_, d)| usize::from(d.off_map_sensors) <= n_sensors)
+    );
     assert!(
         text.contains(&format!("{off} of {} estimates", diagnostics.len())),
         "{text}"
@@ -364,10 +385,15 @@ fn estimator_survives_damaged_and_incomplete_input() {
         let odometry = |t| estimator::localizer::odometry_at(&input.odometry, t);
         let moved = odometry(poses[k - 1].0).between(&odometry(poses[k].0));
         let estimated = poses[k - 1].1.between(&poses[k].1);
-        worst = worst.max((moved.x - estimated.x).hypot(moved.y - estimated.y));
+        let heading = estimator::localizer::wrap(moved.yaw - estimated.yaw).abs();
+        worst = worst
+            .max((moved.x - estimated.x).hypot(moved.y - estimated.y))
+            .max(heading);
         followed += 1;
     }
-    eprintln!("off the map: {followed} steps, worst departure from odometry {worst:.2e} m");
+    eprintln!(
+        "off the map: {followed} steps, worst departure from odometry {worst:.2e} (m or rad)"
+    );
     assert!(followed > 100, "{followed} steps wholly off the map");
     assert!(
         worst < 1e-6,
@@ -710,19 +736,13 @@ fn recorder_timing_keeps_the_ate_and_skips_only_dropped_readings() {
         (b - a).abs() <= 0.10 * a,
         "ATE ideal {a:.4} m, recorder {b:.4} m"
     );
-    // At own stamps a drop is seen as a gap in its sensor's stamps, so a drop of a
-    // sensor's very last reading is not seen: at most one per sensor goes uncounted.
     let sensors = 8;
-    let skipped = own["skipped"].as_u64().unwrap();
-    assert!(
-        skipped <= dropped && skipped + sensors >= dropped,
-        "own stamps: {skipped} skipped of {dropped} dropped"
-    );
+    assert_own_stamps_skip_only_drops(&own, dropped, sensors);
     assert!(own["outside_truth"].as_u64().unwrap() <= sensors);
-    // One reading per frame is a different run, not only a different timing
-    // (8 % better here): held to no worse than 10 %.
+    // One reading per frame is a different run, not only a different timing: it
+    // came out 8 % better here (10 % on seed 37 below), held to no worse than ideal.
     let c = ate(&own);
-    assert!(c <= 1.10 * a, "ATE ideal {a:.4} m, own stamps {c:.4} m");
+    assert!(c <= a, "ATE ideal {a:.4} m, own stamps {c:.4} m");
 }
 
 /// The same must-show on a log that magsim did not retime: a magsim log rewritten
@@ -733,8 +753,7 @@ fn recorder_timing_keeps_the_ate_and_skips_only_dropped_readings() {
 /// are skipped.
 #[test]
 fn a_log_retimed_outside_magsim_keeps_the_ate() {
-    if std::env::var_os("MAGSIM_SKIP_PYTHON").is_some() {
-        eprintln!("MAGSIM_SKIP_PYTHON set: skipped");
+    if common::python_skipped() {
         return;
     }
     let (dir, map) = gp_map();
@@ -779,15 +798,11 @@ fn a_log_retimed_outside_magsim_keeps_the_ate() {
     );
     // At own stamps a frame is one reading, so the method takes 8 small updates
     // where it took one: a different run, not only a different timing (it came
-    // out 8–10 % better on seeds 31 and 37). Held to no worse than 10 %.
+    // out 8–10 % better on seeds 31 and 37). Held to no worse than ideal.
     let c = own["ate_m"].as_f64().unwrap();
-    assert!(c <= 1.10 * a, "ATE ideal {a:.4} m, own stamps {c:.4} m");
+    assert!(c <= a, "ATE ideal {a:.4} m, own stamps {c:.4} m");
     assert_eq!(framed["skipped"].as_u64(), Some(dropped));
-    let skipped = own["skipped"].as_u64().unwrap();
-    assert!(
-        skipped <= dropped && skipped + 8 >= dropped,
-        "{skipped} of {dropped}"
-    );
+    assert_own_stamps_skip_only_drops(&own, dropped, 8);
 }
 
 /// The Scout Mini's URDF with only the magnetometers `keep` (renumbered
@@ -851,7 +866,8 @@ fn one_and_four_sensor_robots_localize_and_calibrate() {
             log.to_str().unwrap(),
         ])
         .expect("generate");
-        // Dead reckoning from the estimators' start, with the identity θ.
+        // Dead reckoning from the true start (stricter than from the estimators'
+        // noisy one), with the identity θ.
         let input = estimator::log::read_robot_input(&log).unwrap();
         assert_eq!(input.sensors.len(), keep.len());
         let truth = estimator::log::read_truth(&log).unwrap();

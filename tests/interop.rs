@@ -5,10 +5,11 @@
 
 use std::process::Command;
 
+mod common;
+
 #[test]
 fn python_tools_decode_the_log_and_magpylib_agrees_with_the_truth_field() {
-    if std::env::var_os("MAGSIM_SKIP_PYTHON").is_some() {
-        eprintln!("MAGSIM_SKIP_PYTHON set: skipped");
+    if common::python_skipped() {
         return;
     }
     let have = Command::new("python3")
@@ -72,8 +73,7 @@ fn python_tools_decode_the_log_and_magpylib_agrees_with_the_truth_field() {
 /// kinematics from their documentation).
 #[test]
 fn magpylib_agrees_with_the_disturbance_truth() {
-    if std::env::var_os("MAGSIM_SKIP_PYTHON").is_some() {
-        eprintln!("MAGSIM_SKIP_PYTHON set: skipped");
+    if common::python_skipped() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
@@ -125,8 +125,7 @@ fn magpylib_agrees_with_the_disturbance_truth() {
 /// was written: its data offset skipped, 3 values per sensor, the field's size.
 #[test]
 fn a_multi_array_written_by_mcap_ros2_decodes_as_written() {
-    if std::env::var_os("MAGSIM_SKIP_PYTHON").is_some() {
-        eprintln!("MAGSIM_SKIP_PYTHON set: skipped");
+    if common::python_skipped() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
@@ -150,10 +149,27 @@ fn a_multi_array_written_by_mcap_ros2_decodes_as_written() {
     assert_eq!((t.messages, t.values_per_message), (10, Some(6)));
     let norm = |v: [f64; 3]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
     let (a, b) = (norm([20.0, 0.0, -44.0]), norm([21.0, 1.0, -43.0]));
+    // Ten rows of each norm: the median is the upper middle one, `a` (the leading
+    // values, if the offset were not skipped, would make the summary differ).
     let median = t.median_field_norm.unwrap();
-    assert!(
-        (median - a).abs() < 1e-4 || (median - b).abs() < 1e-4,
-        "{median}"
-    );
+    assert!((median - a).abs() < 1e-4 && b < a, "{median}");
     assert!((t.rate_hz.unwrap() - 100.0).abs() < 1e-9);
+    // And every message's values, decoded, are the ones written.
+    let mut decoded = 0;
+    estimator::log::read_messages(&log, |_, _, data| {
+        let m = magsim_msgs::decode::<magsim_msgs::Float32MultiArray>(data).unwrap();
+        assert_eq!(m.layout.data_offset, 3);
+        assert_eq!(
+            (
+                m.layout.dim.len(),
+                m.layout.dim[0].size,
+                m.layout.dim[1].stride
+            ),
+            (2, 2, 3)
+        );
+        assert_eq!(&m.data[3..], &[20.0, 0.0, -44.0, 21.0, 1.0, -43.0]);
+        decoded += 1;
+    })
+    .unwrap();
+    assert_eq!(decoded, 10);
 }

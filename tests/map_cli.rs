@@ -111,7 +111,8 @@ fn map_validates_reports_and_refuses_bad_input() {
 
 /// A survey recorded with recorder timing maps from as many samples at its
 /// readings' own stamps as in frames: with one reading per frame the sample
-/// spacing is kept per sensor (it was per frame, and kept one sensor in eight).
+/// spacing is kept per sensor (it was per frame, and kept one sensor in eight:
+/// 1111 samples instead of 7628 on a 60 s survey; now 7842 against 7700).
 #[test]
 fn a_survey_at_own_stamps_keeps_every_sensors_samples() {
     let dir = tempfile::tempdir().unwrap();
@@ -134,38 +135,41 @@ fn a_survey_at_own_stamps_keeps_every_sensors_samples() {
         &s(&survey),
     ]);
     assert!(ok, "{err}");
-    let samples = |extra: &[&str]| -> usize {
-        let out = dir.path().join("map.mcap");
-        let mut args = vec![
-            "map",
-            "--survey",
-            &s(&survey),
-            "--model",
-            "se-fixed",
-            "--holdout-lines",
-            "0",
-            "--resolution",
-            "0.25",
-            "--out",
-            &s(&out),
-        ]
-        .into_iter()
-        .map(String::from)
-        .collect::<Vec<_>>();
-        args.extend(extra.iter().map(|a| a.to_string()));
-        let args: Vec<&str> = args.iter().map(String::as_str).collect();
-        let (ok, _, err) = magsim(&args);
-        assert!(ok, "{err}");
-        let line = err
-            .lines()
-            .find(|l| l.contains("training samples"))
-            .expect("report");
-        line.split(' ').next().unwrap().parse().unwrap()
+    let samples = |own_stamps: bool| {
+        let read = estimator::log::ReadOptions {
+            own_stamps,
+            ..Default::default()
+        };
+        let config = estimator::gp::GpConfig::default();
+        estimator::gp::survey_samples(&survey, &config, 0, &read)
+            .unwrap()
+            .positions
+            .len()
     };
-    let (framed, own) = (samples(&[]), samples(&["--own-stamps"]));
+    let (framed, own) = (samples(false), samples(true));
     eprintln!("{framed} samples in frames, {own} at own stamps");
     assert!(
         (own as f64 - framed as f64).abs() <= 0.05 * framed as f64,
         "{own} samples at own stamps vs {framed} in frames"
+    );
+    // The command takes the option.
+    let out = dir.path().join("map.mcap");
+    let (ok, _, err) = magsim(&[
+        "map",
+        "--survey",
+        &s(&survey),
+        "--model",
+        "se-fixed",
+        "--holdout-lines",
+        "0",
+        "--resolution",
+        "0.25",
+        "--own-stamps",
+        "--out",
+        &s(&out),
+    ]);
+    assert!(
+        ok && err.contains(&format!("{own} training samples")),
+        "{err}"
     );
 }

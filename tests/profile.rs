@@ -327,7 +327,9 @@ fn suggested(bag: &Path, out: &Path) -> estimator::log::InputProfile {
         "inspect's text and JSON suggest one profile"
     );
     let topics = json["inspection"]["topics"].as_array().unwrap();
-    assert!(topics.iter().any(|t| t["topic"] == "/sensors/mag_array"));
+    let listed = |topic: &str| topics.iter().any(|t| t["topic"] == topic);
+    assert!(profile.magnetometers.iter().all(|m| listed(&m.topic)));
+    assert!(profile.arrays.iter().all(|a| listed(&a.topic)));
     profile
 }
 
@@ -359,12 +361,12 @@ fn magnetometer_arrays_on_one_topic_read_as_the_sensors_do() {
         estimator::log::read_robot_input_with(bag, &options).unwrap()
     };
     rewrite(&p("run.mcap"), &p("per.mcap"), Layout::TopicPerSensor);
-    suggested_per(&p("per.mcap"), &p("per.toml"));
+    suggested(&p("per.mcap"), &p("per.toml"));
     let per = read(&p("per.mcap"), &p("per.toml"));
     for (layout, name, tolerance_ut) in [
         (Layout::OneTopic, "one", 1e-9),
         // f32 keeps 24 bits: ~3e-6 of a 60 µT reading.
-        (Layout::MultiArray, "multi", 1e-3),
+        (Layout::MultiArray, "multi", 1e-5),
     ] {
         let bag = p(&format!("{name}.mcap"));
         rewrite(&p("run.mcap"), &bag, layout);
@@ -376,6 +378,7 @@ fn magnetometer_arrays_on_one_topic_read_as_the_sensors_do() {
         }
         let input = read(&bag, &p(&format!("{name}.toml")));
         assert_eq!(input.frames.len(), per.frames.len(), "{name}");
+        assert_eq!(input.sensors.len(), per.sensors.len(), "{name}");
         assert_eq!(input.report.missing_readings, 0, "{name}");
         for (a, b) in per.sensors.iter().zip(&input.sensors) {
             assert_eq!(a.frame_id, b.frame_id);
@@ -412,17 +415,13 @@ fn magnetometer_arrays_on_one_topic_read_as_the_sensors_do() {
     assert!(e.to_string().contains("no magnetometer readings"), "{e}");
 }
 
-fn suggested_per(bag: &Path, out: &Path) {
-    let text = String::from_utf8(magsim(&["inspect", "--log", s(bag)]).stdout).unwrap();
-    std::fs::write(out, &text).unwrap();
-}
-
 /// `map --survey --profile`: a survey in the other layout maps as the original.
 #[test]
 fn a_survey_read_through_a_profile_maps_as_the_original() {
     let dir = tempfile::tempdir().unwrap();
     let p = |name: &str| dir.path().join(name);
-    // Ideal sensors: the bag carries no /truth/calibration for the mapper to use.
+    // A run of the aisles as the "survey" (any drive maps where it went); ideal
+    // sensors, since the bag carries no /truth/calibration for the mapper to use.
     magsim(&[
         "generate",
         "--seed",
@@ -436,7 +435,7 @@ fn a_survey_read_through_a_profile_maps_as_the_original() {
         s(&p("survey.mcap")),
     ]);
     rewrite(&p("survey.mcap"), &p("bag.mcap"), Layout::TopicPerSensor);
-    suggested_per(&p("bag.mcap"), &p("bag.toml"));
+    suggested(&p("bag.mcap"), &p("bag.toml"));
     let map = |survey: &Path, out: &Path, extra: &[&str]| {
         let mut args = vec![
             "map",

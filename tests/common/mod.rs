@@ -9,6 +9,16 @@ use std::path::{Path, PathBuf};
 use magsim_msgs as msgs;
 use sim::run::{RunConfig, RunSummary};
 
+/// `MAGSIM_SKIP_PYTHON` is set: the tests that need the Python tools skip (and say
+/// so); without it they require them (`pip install -r tests/python/requirements.txt`).
+pub fn python_skipped() -> bool {
+    let skipped = std::env::var_os("MAGSIM_SKIP_PYTHON").is_some();
+    if skipped {
+        eprintln!("MAGSIM_SKIP_PYTHON set: skipped");
+    }
+    skipped
+}
+
 /// Run the magsim program: (success, stdout, stderr).
 pub fn magsim(args: &[&str]) -> (bool, String, String) {
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_magsim"))
