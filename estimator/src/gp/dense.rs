@@ -6,13 +6,16 @@
 //! (`gp::model::gram_factor`); [`Factor::new`] and the solves copy nalgebra
 //! matrices in and out (O(n²), against O(n³) work).
 
-use faer::linalg::solvers::Solve;
-use faer::{Mat, Side};
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt;
+use faer::{Conj, Mat};
 use nalgebra::{DMatrix, DVector};
 
-/// L Lᵀ = K of a symmetric positive-definite matrix.
+/// L Lᵀ = K of a symmetric positive-definite matrix: L in the lower triangle of
+/// the matrix K was given in (factored in place: a window's system is 4.4 MB,
+/// and faer's `Llt` would allocate, clear and copy a second one), zeros above.
 pub struct Factor {
-    llt: faer::linalg::solvers::Llt<f64>,
+    l: Mat<f64>,
 }
 
 fn to_faer(m: &DMatrix<f64>) -> Mat<f64> {
@@ -26,32 +29,67 @@ fn from_faer(m: &Mat<f64>) -> DMatrix<f64> {
 impl Factor {
     /// The factor, or `None` if `k` is not (numerically) positive definite.
     pub fn new(k: &DMatrix<f64>) -> Option<Self> {
-        Self::from_lower(to_faer(k))
+        Self::from_lower(Mat::from_fn(k.nrows(), k.ncols(), |i, j| {
+            if i >= j {
+                k[(i, j)]
+            } else {
+                0.0
+            }
+        }))
     }
 
     /// The factor of the symmetric matrix whose lower triangle (diagonal
-    /// included) `k` holds; its upper triangle is not read.
-    pub fn from_lower(k: Mat<f64>) -> Option<Self> {
-        let llt = k.llt(Side::Lower).ok()?;
-        Some(Self { llt })
+    /// included) `k` holds; its upper triangle must be zero.
+    pub fn from_lower(mut k: Mat<f64>) -> Option<Self> {
+        let par = faer::get_global_parallelism();
+        let mut mem = MemBuffer::new(llt::factor::cholesky_in_place_scratch::<f64>(
+            k.nrows(),
+            par,
+            Default::default(),
+        ));
+        llt::factor::cholesky_in_place(
+            k.as_mut(),
+            Default::default(),
+            par,
+            MemStack::new(&mut mem),
+            Default::default(),
+        )
+        .ok()?;
+        Some(Self { l: k })
+    }
+
+    /// K⁻¹ B in place (B has K's rows).
+    fn solve_in_place(&self, mut b: Mat<f64>) -> Mat<f64> {
+        let par = faer::get_global_parallelism();
+        let mut mem = MemBuffer::new(llt::solve::solve_in_place_scratch::<f64>(
+            self.l.nrows(),
+            b.ncols(),
+            par,
+        ));
+        llt::solve::solve_in_place_with_conj(
+            self.l.as_ref(),
+            Conj::No,
+            b.as_mut(),
+            par,
+            MemStack::new(&mut mem),
+        );
+        b
     }
 
     /// K⁻¹ B.
     pub fn solve(&self, b: &DMatrix<f64>) -> DMatrix<f64> {
-        from_faer(&self.llt.solve(to_faer(b)))
+        from_faer(&self.solve_in_place(to_faer(b)))
     }
 
     /// K⁻¹ y.
     pub fn solve_vector(&self, y: &DVector<f64>) -> DVector<f64> {
-        let rhs = Mat::from_fn(y.len(), 1, |i, _| y[i]);
-        let x = self.llt.solve(rhs);
+        let x = self.solve_in_place(Mat::from_fn(y.len(), 1, |i, _| y[i]));
         DVector::from_fn(y.len(), |i, _| x[(i, 0)])
     }
 
     /// ln det K.
     pub fn log_det(&self) -> f64 {
-        let l = self.llt.L();
-        (0..l.nrows()).map(|i| 2.0 * l[(i, i)].ln()).sum()
+        (0..self.l.nrows()).map(|i| 2.0 * self.l[(i, i)].ln()).sum()
     }
 }
 
