@@ -155,6 +155,12 @@ fn print_table(
             score.calib_error_ut.unwrap_or(f64::NAN),
             per_sensor.join(" ")
         );
+        if let (Some(a), Some(deg)) = (
+            score.calib_error_aligned_ut,
+            score.calib_aligned_rotation_deg,
+        ) {
+            println!("  up to a common heading rotation ({deg:+.2}°): e_θ {a:.3} µT mean");
+        }
     } else {
         println!(
             "  calibration: not scored ({})",

@@ -23,7 +23,11 @@
 //!   toward 0, which would bias the scale.
 //! - Each frame's descent starts from the RLS estimate (all data so far) rather than
 //!   from the previous window's, and Gauss-Newton uses the descended θ.
-//! - The RLS prior is θ = (I, 0) with a weak information (`prior_c`, `prior_b_ut`), and the RLS
+//! - The array's common rotation about base z, which no reading can tell from a
+//!   heading error, is held at the mounting ([`gauge`]), and the readings steer
+//!   the heading only once the array has turned by a right angle
+//!   (`heading_after_turn_rad`: before, a free hard iron absorbs a heading error).
+//! - The RLS prior is θ = (I, 0) with the range of real soft and hard iron (`prior_c`, `prior_b_ut`), and the RLS
 //!   forgets slowly (`rls_forgetting`, memory ≈ 50 m) so that the first,
 //!   uncalibrated metres do not bias θ for ever.
 //! - Residuals are weighted by the map's own σ where it has one (a GP map), with a
@@ -40,6 +44,7 @@
 use nalgebra::{Matrix3, SVector, Vector3};
 
 mod config;
+mod gauge;
 mod health;
 mod recovery;
 mod snapshot;
@@ -47,6 +52,7 @@ mod snapshot;
 mod tests;
 
 pub use config::{RoslacConfig, DEGENERATE_GRADIENT_UT_PER_M};
+pub use gauge::HeadingGauge;
 pub use health::{HealthConfig, TrackState};
 pub use recovery::RecoveryConfig;
 
@@ -87,6 +93,24 @@ struct Past {
     travelled_m: f64,
 }
 
+impl Past {
+    fn present(&self) -> usize {
+        self.readings.iter().flatten().count()
+    }
+}
+
+/// How many frames make one instant of the whole array: 1 when frames hold
+/// every sensor's reading (a dropped one here and there included), `n` when
+/// each holds one (`--own-stamps`). The window's length bound counts instants,
+/// so reading each sensor at its own stamp does not cut the window to a fifth
+/// of its distance.
+fn frames_per_instant(sensors: usize, frames: usize, readings: usize) -> usize {
+    if readings == 0 {
+        return 1;
+    }
+    ((sensors * frames) as f64 / readings as f64).round().max(1.0) as usize
+}
+
 /// One window sample for one sensor: sensor pose in the current base frame and the
 /// raw reading.
 #[derive(Clone, Copy)]
@@ -109,6 +133,8 @@ pub struct Roslac {
     last_odom: Option<Planar>,
     travelled_m: f64,
     history: std::collections::VecDeque<Past>,
+    /// Readings held in `history`.
+    history_readings: usize,
     /// RLS information matrix and vector per sensor, prior included.
     rls_a: Vec<M12>,
     rls_c: Vec<magsim_msgs::calibration::V12>,
@@ -136,6 +162,10 @@ pub struct Roslac {
     /// Snapshots taken so far: until one holds a learnt θ (two), the
     /// calibration is still converging from the prior.
     snapshots: u32,
+    /// Odometry's turning since the start (the sum of |Δψ|), rad.
+    turned_rad: f64,
+    /// The held heading gauge, in the RLS's current information.
+    gauge: HeadingGauge,
 }
 
 impl Roslac {
@@ -157,6 +187,7 @@ impl Roslac {
             (config.residual_sigma_ut / sigma).powi(2)
         }));
         let theta0 = Calibration::identity().vector();
+        let rotations: Vec<Matrix3<f64>> = extrinsics.iter().map(|(r, _)| *r).collect();
         Self {
             map,
             extrinsics,
@@ -165,6 +196,7 @@ impl Roslac {
             last_odom: None,
             travelled_m: 0.0,
             history: Default::default(),
+            history_readings: 0,
             rls_a: vec![prior; n],
             rls_c: vec![prior * theta0; n],
             rls: vec![Calibration::identity(); n],
@@ -186,6 +218,8 @@ impl Roslac {
             },
             tracked_since_snapshot_m: 0.0,
             snapshots: 0,
+            turned_rad: 0.0,
+            gauge: HeadingGauge::new(&rotations, &vec![prior; n]),
             config,
         }
     }
@@ -306,6 +340,9 @@ impl Roslac {
             // odometry prior alone carries the pose there.
             degeneracy = Degeneracy::of(&info, self.config.degenerate_gradient_ut_per_m, sigma_r);
             let mut keep = Matrix3::identity();
+            if self.holds_yaw() {
+                keep[(2, 2)] = 0.0;
+            }
             for k in 0..degeneracy.suppressed as usize {
                 let u = degeneracy.conditioning.directions.column(k);
                 let u = Vector3::new(u[0], u[1], 0.0);
@@ -358,6 +395,12 @@ impl Roslac {
             }
         }
         WindowFit::of(&r2, &sig, self.health.sigma_r_ut())
+    }
+
+    /// Whether the heading is odometry's alone this frame: until the array has
+    /// turned by `heading_after_turn_rad` ([`RoslacConfig`]).
+    fn holds_yaw(&self) -> bool {
+        self.turned_rad < self.config.heading_after_turn_rad
     }
 
     /// The pose a search starts from: the last tracking pose moved by odometry since.
@@ -463,6 +506,10 @@ impl Roslac {
                 self.rls[i] = Calibration::from_vector(&theta);
             }
         }
+        if self.config.hold_heading_gauge {
+            self.gauge.learn(&self.rls_a);
+            self.gauge.hold(&mut self.rls);
+        }
     }
 }
 
@@ -489,6 +536,7 @@ impl Localizer for Roslac {
         // 1. Predict with the odometry increment.
         let increment = self.last_odom.map(|o| o.between(&odom)).unwrap_or_default();
         let moved_m = (increment.x.powi(2) + increment.y.powi(2)).sqrt();
+        self.turned_rad += increment.yaw.abs();
         self.travelled_m += moved_m;
         self.last_odom = Some(odom);
         let prediction = self.pose.compose(&increment);
@@ -498,8 +546,13 @@ impl Localizer for Roslac {
             readings: readings_ut.to_vec(),
             travelled_m: self.travelled_m,
         });
-        while self.history.len() > self.config.max_window_frames {
-            self.history.pop_front();
+        self.history_readings += readings_ut.iter().flatten().count();
+        let per_instant =
+            frames_per_instant(readings_ut.len(), self.history.len(), self.history_readings);
+        while self.history.len() > self.config.max_window_frames * per_instant {
+            if let Some(old) = self.history.pop_front() {
+                self.history_readings -= old.present();
+            }
         }
         if let Some((since, _)) = self.since_handover.as_mut() {
             *since += moved_m;
@@ -519,6 +572,9 @@ impl Localizer for Roslac {
             // a. calibration by gradient descent (Eq. 15–17), warm-started from the RLS θ
             for (theta, samples) in calib.iter_mut().zip(&window) {
                 self.descend(theta, samples, &pose);
+            }
+            if self.config.hold_heading_gauge {
+                self.gauge.hold(&mut calib);
             }
             // b. pose by Gauss-Newton (Eq. 18–21)
             let (x, r, d) = self.gauss_newton(pose, &prediction, &window, &calib);
@@ -547,6 +603,7 @@ impl Localizer for Roslac {
                 // Back to the calibration from before the drift.
                 let RlsState { a, c, theta } = self.confirmed.clone();
                 (self.rls_a, self.rls_c, self.rls) = (a, c, theta);
+                self.gauge.learn(&self.rls_a);
                 self.pending = self.confirmed.clone();
                 self.tracked_since_snapshot_m = 0.0;
                 let attempt = match self.since_handover {

@@ -61,6 +61,9 @@ pub struct Truth {
     /// Each sensor's true θ over time (log time ns): one entry, or one a second
     /// while a sensor model's offsets drift (docs/log-contract.md).
     pub calibration_history: BTreeMap<String, BTreeMap<u64, Calibration>>,
+    /// Each sensor's rotation in `base_link` (`/tf_static`), by frame id: what
+    /// scoring needs to align θ by a common heading rotation.
+    pub mountings: BTreeMap<String, nalgebra::Matrix3<f64>>,
     pub report: ReadReport,
     /// Poses and θ that were not finite (a NaN, a zero quaternion): dropped, counted.
     pub non_finite: u64,
@@ -118,8 +121,24 @@ fn truth_from(reader: impl Read, len: u64) -> Result<Truth> {
     let mut calibration = BTreeMap::new();
     let mut history: BTreeMap<String, BTreeMap<u64, Calibration>> = BTreeMap::new();
     let mut non_finite = 0;
+    let mut mountings = BTreeMap::new();
     let report = read_messages_from(reader, len, |topic, _, t, data| {
-        if topic == msgs::topics::GROUND_TRUTH_POSE {
+        if topic == msgs::topics::TF_STATIC {
+            if let Ok(tf) = msgs::decode::<msgs::TfMessage>(data) {
+                for t in tf.transforms {
+                    let pose = msgs::Pose {
+                        position: t.transform.translation,
+                        orientation: t.transform.rotation,
+                    };
+                    if t.header.frame_id == "base_link" && t.child_frame_id.starts_with("mag_") {
+                        if let Some(p) = rigid(&pose) {
+                            let r = p.rotation.to_rotation_matrix().into_inner();
+                            mountings.insert(t.child_frame_id.clone(), r);
+                        }
+                    }
+                }
+            }
+        } else if topic == msgs::topics::GROUND_TRUTH_POSE {
             if let Ok(p) = msgs::decode::<msgs::PoseStamped>(data) {
                 match rigid(&p.pose) {
                     Some(pose) => {
@@ -152,6 +171,7 @@ fn truth_from(reader: impl Read, len: u64) -> Result<Truth> {
     truth.poses = poses;
     truth.calibration = calibration;
     truth.calibration_history = history;
+    truth.mountings = mountings;
     truth.report = report;
     truth.non_finite = non_finite;
     Ok(truth)

@@ -23,7 +23,10 @@ pub struct RoslacConfig {
     /// Frames of the window used (evenly subsampled). Default 12.
     pub window_samples: usize,
     /// Frames kept at most in the window (a robot turning in place makes no
-    /// distance). Default 150.
+    /// distance), counted in instants of the whole array: with each reading at
+    /// its own stamp (one reading a frame) the bound is multiplied by the
+    /// sensors, or the window would shrink to 19 instants (0.2 m at 1 m/s; own
+    /// stamps' ATE was 12–20 % worse than framed for it). Default 150.
     pub max_window_frames: usize,
     /// Outer alternations of calibration and pose. Default 2.
     pub alternations: usize,
@@ -47,17 +50,31 @@ pub struct RoslacConfig {
     /// σ of the RLS prior θ = (I, 0): of C's entries (dimensionless) and of b
     /// (µT). In the RLS's units (information per σ_r⁻², σ_r starting at
     /// `residual_sigma_ut`) a parameter of prior σ s has information
-    /// (`residual_sigma_ut` / s)². Defaults 0.5 and 0.5 (information 1 on every
-    /// parameter, the first stage's setting). They state b far tighter than real
-    /// hard iron (tens of µT, which RBPF's prior states): with 0.15 and 30 the
-    /// suite's lost runs go away (README, "Knowing when it is lost"), but on the
-    /// flat hall a heading error of 1–2° builds up at the start (a common z-rotation
-    /// of the sensors is a heading gauge the field cannot fix, and with b free the
-    /// early windows move along it), the estimate walks 0.45 m sideways in the flat
-    /// stretch and the run's ATE rises from 0.080 to 0.13 m, so the physical prior
-    /// is not the default yet.
+    /// (`residual_sigma_ut` / s)². Defaults 0.15 and 30 µT: the range of real soft
+    /// and hard iron (scale errors of some per cent to 15 %, cross-axis terms up
+    /// to 0.1; a chassis and motors give biases of tens of µT), the range RBPF's
+    /// prior states too. The first stage's 0.5 and 0.5 µT (information 1 on every
+    /// parameter) held b near zero, so a window that fitted the wrong place moved
+    /// C instead and the run was lost for good (the suite's plant, 7.8–22 m).
+    /// A free b needs the two heading settings below.
     pub prior_c: f64,
     pub prior_b_ut: f64,
+    /// Hold the array's common rotation about base z at the prior (see
+    /// [`super::hold_heading_gauge`]). Default true.
+    pub hold_heading_gauge: bool,
+    /// The readings move the heading only once odometry has turned the array by
+    /// this much since the start (the sum of |Δψ|), rad; until then the heading
+    /// is the start pose's carried by odometry. Default π/2: seen from one
+    /// direction, a sensor's hard iron b (free under the physical prior) and a
+    /// heading error δ give the same readings (b absorbs δ × B_h, B_h the
+    /// horizontal field); once the sensor frame has turned by a right angle
+    /// against the field, b (fixed in the sensor) and the field's direction
+    /// (fixed in the world) are told apart. On the flat hall, whose route drives
+    /// 14 m straight before turning, letting the readings steer the heading from
+    /// the first frame builds a 1–2° error there and walks the estimate 0.45 m
+    /// sideways in the flat stretch (ATE 0.13 m against 0.065 m; π/4 and π give
+    /// 0.065 and 0.066 m). 0 lets the readings steer the heading from the start.
+    pub heading_after_turn_rad: f64,
     /// Huber threshold on the normalised residual. Default 2.
     pub huber_k: f64,
     /// RLS forgetting factor per frame. Default 0.9998: a memory of about 5000
@@ -113,8 +130,10 @@ impl Default for RoslacConfig {
             residual_sigma_ut: 0.5,
             prior_xy_m: 0.01,
             prior_yaw_rad: 0.003,
-            prior_c: 0.5,
-            prior_b_ut: 0.5,
+            prior_c: 0.15,
+            prior_b_ut: 30.0,
+            hold_heading_gauge: true,
+            heading_after_turn_rad: std::f64::consts::FRAC_PI_2,
             huber_k: 2.0,
             rls_forgetting: 0.9998,
             degenerate_gradient_ut_per_m: DEGENERATE_GRADIENT_UT_PER_M,

@@ -1,0 +1,146 @@
+//! Holding the heading gauge: keep the array's mean rotation about the base's z
+//! axis at the prior's (zero: C = I; a pre-calibration has already been applied
+//! to the readings, so its mounting stays as it was).
+//!
+//! Rotating every sensor's calibrated output by one angle about base z changes
+//! the readings exactly as a heading error does, in any field, up to the lever
+//! arms' small share: from the readings alone the heading and that common
+//! rotation are one unknown, fixed only by the start pose and odometry. Left
+//! free, map errors and the early, uncalibrated windows move θ along it and the
+//! heading follows (on the suite's plant, 4–19° within two minutes, and 1 m
+//! off). The extrinsics state the mounting, so the calibration is not let
+//! re-mount the array. Each sensor's base-z rotation ω_i = ½(M₁₀ − M₀₁), M =
+//! R_i C_i R_iᵀ (R_i its rotation in `base_link`), is linear in θ_i: ω_i =
+//! g_iᵀ θ_i. The held θ is the least-squares one under Σ_i g_iᵀ θ_i = 0 in each
+//! sensor's information `a_i` (the RLS's): θ_i − a_i⁻¹ g_i λ, λ = Σ g_iᵀ θ_i /
+//! Σ g_iᵀ a_i⁻¹ g_i, so the move goes where the data constrain θ least (not a
+//! rigid rotation of every sensor, which would fight what they do fix). What
+//! this gives up is the true mean rotation of the mounting errors, which nothing
+//! on the robot measures: for the generator's random distortions (off-diagonal
+//! terms up to 0.1 on eight sensors) it is 0.8° RMS.
+
+use magsim_msgs::calibration::{Calibration, M12, V12};
+use nalgebra::Matrix3;
+
+/// The gauge's row g_i of every sensor and its move a_i⁻¹ g_i in the current
+/// information (`None` where that is singular).
+#[derive(Clone, Debug)]
+pub struct HeadingGauge {
+    rows: Vec<V12>,
+    moves: Vec<Option<V12>>,
+    /// Σ g_iᵀ a_i⁻¹ g_i.
+    spread: f64,
+}
+
+impl HeadingGauge {
+    /// For sensors of rotations `rotations` in `base_link` and the information
+    /// `information` of their θ.
+    pub fn new(rotations: &[Matrix3<f64>], information: &[M12]) -> Self {
+        let mut gauge = Self {
+            rows: rotations.iter().map(row).collect(),
+            moves: Vec::new(),
+            spread: 0.0,
+        };
+        gauge.learn(information);
+        gauge
+    }
+
+    /// The moves in a new information (once per RLS update, not per use).
+    pub fn learn(&mut self, information: &[M12]) {
+        self.moves = self
+            .rows
+            .iter()
+            .zip(information)
+            .map(|(g, a)| a.cholesky().map(|c| c.solve(g)))
+            .collect();
+        self.spread = self
+            .rows
+            .iter()
+            .zip(&self.moves)
+            .filter_map(|(g, m)| m.map(|m| g.dot(&m)))
+            .sum();
+    }
+
+    /// The mean base-z rotation of `calib`, rad (small-angle).
+    pub fn rotation(&self, calib: &[Calibration]) -> f64 {
+        let sum: f64 = self
+            .rows
+            .iter()
+            .zip(calib)
+            .map(|(g, theta)| g.dot(&theta.vector()))
+            .sum();
+        sum / self.rows.len().max(1) as f64
+    }
+
+    /// `calib` moved, least-squares in the information, to the held gauge.
+    pub fn hold(&self, calib: &mut [Calibration]) {
+        if self.spread <= 0.0 {
+            return;
+        }
+        let lambda = self.rotation(calib) * self.rows.len() as f64 / self.spread;
+        for (theta, m) in calib.iter_mut().zip(&self.moves) {
+            if let Some(m) = m {
+                *theta = Calibration::from_vector(&(theta.vector() - m * lambda));
+            }
+        }
+    }
+}
+
+/// g with ω = gᵀ θ for a sensor of rotation `r` in `base_link`: ω = ½(M₁₀ − M₀₁)
+/// of M = r C rᵀ, θ's twelve numbers being the rows of C, then b.
+fn row(r: &Matrix3<f64>) -> V12 {
+    let mut g = V12::zeros();
+    for j in 0..3 {
+        for k in 0..3 {
+            g[3 * j + k] = 0.5 * (r[(1, j)] * r[(0, k)] - r[(0, j)] * r[(1, k)]);
+        }
+    }
+    g
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::localizer::rot_z;
+
+    fn rx(a: f64) -> Matrix3<f64> {
+        let (s, c) = a.sin_cos();
+        Matrix3::new(1.0, 0.0, 0.0, 0.0, c, -s, 0.0, s, c)
+    }
+
+    /// Every sensor's output turned by one angle about base z is measured as
+    /// that angle, whatever the mounting, and held back to zero; a change that
+    /// does not turn the array (a scale, a bias) is left alone.
+    #[test]
+    fn a_common_base_z_rotation_is_measured_and_removed() {
+        let rotations = [
+            Matrix3::identity(),
+            rx(std::f64::consts::FRAC_PI_2),
+            rot_z(0.7) * rx(0.3),
+        ];
+        let gauge = HeadingGauge::new(&rotations, &[M12::identity(); 3]);
+        let turn = 0.01;
+        let mut calib: Vec<Calibration> = rotations
+            .iter()
+            .map(|r| Calibration {
+                c: r.transpose() * rot_z(turn) * r,
+                b_ut: nalgebra::Vector3::new(5.0, -3.0, 2.0),
+            })
+            .collect();
+        assert!((gauge.rotation(&calib) - turn.sin()).abs() < 1e-12);
+        gauge.hold(&mut calib);
+        assert!(gauge.rotation(&calib).abs() < 1e-12);
+        let mut plain = vec![
+            Calibration {
+                c: Matrix3::from_diagonal(&nalgebra::Vector3::new(1.1, 0.9, 1.05)),
+                b_ut: nalgebra::Vector3::new(20.0, 0.0, -7.0),
+            };
+            3
+        ];
+        let before = plain.clone();
+        gauge.hold(&mut plain);
+        for (a, b) in plain.iter().zip(&before) {
+            assert!(a.error_to(b).total_ut < 1e-12);
+        }
+    }
+}
