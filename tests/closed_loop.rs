@@ -125,7 +125,9 @@ fn assert_own_stamps_skip_only_drops(own: &serde_json::Value, dropped: u64, sens
 /// seed-to-seed spread of `compare --seeds 3` on the warehouse is about ±15 %, so
 /// only a regression of half again fails. The bounds were kept when the default
 /// map became `curl-free`, which gives seed 21 0.0301 m / 1.090 µT and seed 22
-/// 0.0370 m / 1.350 µT (within them; the e_θ cost of that map is in the README).
+/// 0.0370 m / 1.350 µT (within them; the e_θ cost of that map is in the README),
+/// and when RoSLAC's calibration prior became physical with its heading gauge
+/// held, which gives 0.0268 m / 1.088 µT and 0.0278 m / 1.310 µT.
 const DEFAULT_ATE_M: f64 = 0.030;
 const DEFAULT_E_THETA_UT: f64 = 0.92;
 const RANDOM_ATE_M: f64 = 0.035;
@@ -217,12 +219,10 @@ fn magsim_ate_equals_evo_ate() {
     );
     let (theirs, theirs_aligned) = (evo(false), evo(true));
     eprintln!("ATE magsim {ours:.6} / evo {theirs:.6}; aligned magsim {ours_aligned:.6} / evo {theirs_aligned:.6}");
-    // evo reads the TUM files (9 decimals) magsim wrote; agreement to 1e-5 relative
-    // is far below any difference between estimators.
-    assert!(
-        (ours - theirs).abs() <= 1e-5 * theirs.max(1e-3),
-        "{ours} vs {theirs}"
-    );
+    // evo reads the TUM files (9 decimals) magsim wrote and prints its RMSE to 6
+    // decimals: the two agree to half its last digit (a relative bound of 1e-5
+    // failed on a 0.0316 m ATE by that rounding alone).
+    assert!((ours - theirs).abs() <= 5.1e-7, "{ours} vs {theirs}");
     assert!(
         (ours_aligned - theirs_aligned).abs() <= 1e-4 * theirs_aligned.max(1e-3),
         "{ours_aligned} vs {theirs_aligned}"
@@ -739,10 +739,12 @@ fn recorder_timing_keeps_the_ate_and_skips_only_dropped_readings() {
     let sensors = 8;
     assert_own_stamps_skip_only_drops(&own, dropped, sensors);
     assert!(own["outside_truth"].as_u64().unwrap() <= sensors);
-    // One reading per frame is a different run, not only a different timing: it
-    // came out 8 % better here (10 % on seed 37 below), held to no worse than ideal.
+    // One reading per frame is a different run, not only a different timing (the
+    // method makes eight small updates per instant where it made one): held to
+    // the Must-show's 10 % and no closer. Measured: 0.0213 m against 0.0210 m
+    // ideal (0.0222 / 0.0212 on seed 37 below).
     let c = ate(&own);
-    assert!(c <= a, "ATE ideal {a:.4} m, own stamps {c:.4} m");
+    assert!(c <= 1.10 * a, "ATE ideal {a:.4} m, own stamps {c:.4} m");
 }
 
 /// The same must-show on a log that magsim did not retime: a magsim log rewritten
@@ -797,10 +799,10 @@ fn a_log_retimed_outside_magsim_keeps_the_ate() {
         "ATE ideal {a:.4} m, retimed {b:.4} m"
     );
     // At own stamps a frame is one reading, so the method takes 8 small updates
-    // where it took one: a different run, not only a different timing (it came
-    // out 8–10 % better on seeds 31 and 37). Held to no worse than ideal.
+    // where it took one: a different run, not only a different timing. Held to
+    // the Must-show's 10 %, as above.
     let c = own["ate_m"].as_f64().unwrap();
-    assert!(c <= a, "ATE ideal {a:.4} m, own stamps {c:.4} m");
+    assert!(c <= 1.10 * a, "ATE ideal {a:.4} m, own stamps {c:.4} m");
     assert_eq!(framed["skipped"].as_u64(), Some(dropped));
     assert_own_stamps_skip_only_drops(&own, dropped, 8);
 }

@@ -7,7 +7,8 @@
 //! constant noise every particle's covariance and gain evolve identically: one
 //! covariance per sensor is kept and only the means are per particle. (A sensor
 //! off the map at the estimate is left out of the frame for every particle and for
-//! the covariance: the map has no field there.
+//! the covariance: the map has no field there. The array's mean rotation about
+//! base z, which reads as a heading error, is bounded as RoSLAC bounds it.
 //! Using the map's σ in the noise instead was measured and not adopted: README,
 //! "RBPF and the map's σ".)
 
@@ -30,6 +31,15 @@ pub struct RbpfConfig {
     /// Prior σ of b, µT. Default 30: hard-iron offsets of sensors on a robot chassis
     /// are tens of µT.
     pub prior_b_ut: f64,
+    /// How far each particle's mean base-z rotation of the array may leave the
+    /// mounting, rad (`None`: free): RoSLAC's heading gauge
+    /// ([`crate::roslac::HeadingGauge`]), held the same way in the Kalman
+    /// filters' covariance, after each update. Default 1°, RoSLAC's. Measured:
+    /// the suite's arctic plant 0.41–0.54 m → 0.39–0.43 m (its one run beyond
+    /// 1 m for 8.7 s gone), warehouse seeds 21, 22, 27 0.0212 / 0.0239 / 0.0226 m
+    /// → 0.0198 / 0.0221 / 0.0213 m (e_θ 1.41 / 1.44 / 1.13 → 1.40 / 1.29 /
+    /// 1.24 µT); held at 0 the plant is 0.34–0.39 m, warehouse seed 27 0.036 m.
+    pub heading_gauge_bound_rad: Option<f64>,
 }
 
 impl Default for RbpfConfig {
@@ -38,6 +48,7 @@ impl Default for RbpfConfig {
             particles: ParticleConfig::default(),
             prior_c: 0.15,
             prior_b_ut: 30.0,
+            heading_gauge_bound_rad: Some(1f64.to_radians()),
         }
     }
 }
@@ -56,6 +67,7 @@ pub struct Rbpf {
     covariances: Vec<M12>,
     /// The weighted mean θ, recomputed only when the particles change.
     calibration: Vec<Calibration>,
+    gauge: Option<(crate::roslac::HeadingGauge, f64)>,
 }
 
 impl Rbpf {
@@ -77,6 +89,12 @@ impl Rbpf {
             };
         }
         let particles = config.particles.particles;
+        let rotations: Vec<Matrix3<f64>> = extrinsics.iter().map(|(r, _)| *r).collect();
+        let gauge = config.heading_gauge_bound_rad.map(|bound| {
+            let mut g = crate::roslac::HeadingGauge::new(&rotations, &[]);
+            g.learn_covariance(&vec![p0; n]);
+            (g, bound)
+        });
         Self {
             set: ParticleSet::new(config.particles, start),
             map,
@@ -85,6 +103,7 @@ impl Rbpf {
             means: vec![vec![theta0; n]; particles],
             covariances: vec![p0; n],
             calibration: vec![Calibration::identity(); n],
+            gauge,
         }
     }
 
@@ -140,6 +159,14 @@ impl Rbpf {
         }
         if let Some(picks) = picks {
             self.means = picks.iter().map(|&k| self.means[k].clone()).collect();
+        }
+        if let Some((gauge, bound)) = self.gauge.as_mut() {
+            gauge.learn_covariance(&self.covariances);
+            let (gauge, bound) = (&*gauge, *bound);
+            self.means
+                .par_iter_mut()
+                .with_min_len(64)
+                .for_each(|m| gauge.hold_vectors(m, bound));
         }
     }
 

@@ -108,7 +108,9 @@ fn frames_per_instant(sensors: usize, frames: usize, readings: usize) -> usize {
     if readings == 0 {
         return 1;
     }
-    ((sensors * frames) as f64 / readings as f64).round().max(1.0) as usize
+    ((sensors * frames) as f64 / readings as f64)
+        .round()
+        .max(1.0) as usize
 }
 
 /// One window sample for one sensor: sensor pose in the current base frame and the
@@ -508,7 +510,8 @@ impl Roslac {
         }
         if self.config.hold_heading_gauge {
             self.gauge.learn(&self.rls_a);
-            self.gauge.hold(&mut self.rls);
+            self.gauge
+                .hold(&mut self.rls, self.config.heading_gauge_bound_rad);
         }
     }
 }
@@ -574,7 +577,11 @@ impl Localizer for Roslac {
                 self.descend(theta, samples, &pose);
             }
             if self.config.hold_heading_gauge {
-                self.gauge.hold(&mut calib);
+                // A window cannot tell a heading error from a common rotation:
+                // its θ keeps the long-run (RLS) one's, which may move within
+                // the bound over many windows, turns and odometry.
+                self.gauge
+                    .hold_at(&mut calib, self.gauge.rotation(&self.rls));
             }
             // b. pose by Gauss-Newton (Eq. 18–21)
             let (x, r, d) = self.gauss_newton(pose, &prediction, &window, &calib);

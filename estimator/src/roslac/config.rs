@@ -59,9 +59,21 @@ pub struct RoslacConfig {
     /// A free b needs the two heading settings below.
     pub prior_c: f64,
     pub prior_b_ut: f64,
-    /// Hold the array's common rotation about base z at the prior (see
-    /// [`super::hold_heading_gauge`]). Default true.
+    /// Hold the array's mean rotation about base z near the mounting (see
+    /// [`super::gauge`]). Default true.
     pub hold_heading_gauge: bool,
+    /// How far the long-run (RLS) θ's mean rotation may leave the mounting, rad;
+    /// a window's θ keeps the RLS's. Default 1°: the mean of real sensors'
+    /// misalignments (cross-axis terms of some per cent and mounting tolerances;
+    /// the generator's random distortions give 0.84° RMS over eight sensors, its
+    /// default set 0.28°). Measured on the suite and the warehouse (raw and
+    /// p-cal, `estimate` + `score`): held at 0, the warehouse runs whose true mean
+    /// rotation is 1–1.7° lose 0.4 µT of e_θ (random distortions, seeds 22, 26,
+    /// 27: 1.74 / 1.78 / 1.45 µT against 1.37 / 1.32 / 0.93); at 2.15° the arctic
+    /// plant's worst run is 0.38 m (0.23 m); with the window's θ bounded alike
+    /// instead of held at the RLS's, the mild suite warehouse is 0.13 m (0.07 m)
+    /// and the flat hall's error leaves dead reckoning's in its flat stretch.
+    pub heading_gauge_bound_rad: f64,
     /// The readings move the heading only once odometry has turned the array by
     /// this much since the start (the sum of |Δψ|), rad; until then the heading
     /// is the start pose's carried by odometry. Default π/2: seen from one
@@ -133,6 +145,7 @@ impl Default for RoslacConfig {
             prior_c: 0.15,
             prior_b_ut: 30.0,
             hold_heading_gauge: true,
+            heading_gauge_bound_rad: 1f64.to_radians(),
             heading_after_turn_rad: std::f64::consts::FRAC_PI_2,
             huber_k: 2.0,
             rls_forgetting: 0.9998,

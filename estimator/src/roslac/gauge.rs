@@ -1,23 +1,23 @@
 //! Holding the heading gauge: keep the array's mean rotation about the base's z
-//! axis at the prior's (zero: C = I; a pre-calibration has already been applied
-//! to the readings, so its mounting stays as it was).
+//! axis within a bound of the mounting (C = I; a pre-calibration has already
+//! been applied to the readings, so its mounting stays as it was).
 //!
 //! Rotating every sensor's calibrated output by one angle about base z changes
 //! the readings exactly as a heading error does, in any field, up to the lever
 //! arms' small share: from the readings alone the heading and that common
 //! rotation are one unknown, fixed only by the start pose and odometry. Left
 //! free, map errors and the early, uncalibrated windows move θ along it and the
-//! heading follows (on the suite's plant, 4–19° within two minutes, and 1 m
-//! off). The extrinsics state the mounting, so the calibration is not let
-//! re-mount the array. Each sensor's base-z rotation ω_i = ½(M₁₀ − M₀₁), M =
-//! R_i C_i R_iᵀ (R_i its rotation in `base_link`), is linear in θ_i: ω_i =
-//! g_iᵀ θ_i. The held θ is the least-squares one under Σ_i g_iᵀ θ_i = 0 in each
-//! sensor's information `a_i` (the RLS's): θ_i − a_i⁻¹ g_i λ, λ = Σ g_iᵀ θ_i /
-//! Σ g_iᵀ a_i⁻¹ g_i, so the move goes where the data constrain θ least (not a
-//! rigid rotation of every sensor, which would fight what they do fix). What
-//! this gives up is the true mean rotation of the mounting errors, which nothing
-//! on the robot measures: for the generator's random distortions (off-diagonal
-//! terms up to 0.1 on eight sensors) it is 0.8° RMS.
+//! heading follows (on the suite's arctic plant, 4–19° within two minutes, and
+//! 1 m off). The extrinsics state the mounting, so the calibration may turn the
+//! array only as far as real misalignments go (`heading_gauge_bound_rad`), and a
+//! window's descent, which cannot tell the two apart at all, not at all.
+//! Each sensor's base-z rotation ω_i = ½(M₁₀ − M₀₁), M = R_i C_i R_iᵀ (R_i its
+//! rotation in `base_link`), is linear in θ_i: ω_i = g_iᵀ θ_i. θ is moved to
+//! a mean rotation ω* least-squares in each sensor's information `a_i` (the
+//! RLS's): θ_i − a_i⁻¹ g_i λ, λ = (Σ g_iᵀ θ_i − n ω*) / Σ g_iᵀ a_i⁻¹ g_i, so the
+//! move goes where the data constrain θ least. (A rigid turn of every
+//! sensor instead fights what the data do fix: each frame the RLS turns back and
+//! the heading runs away, 4–16 m off on the warehouse.)
 
 use magsim_msgs::calibration::{Calibration, M12, V12};
 use nalgebra::Matrix3;
@@ -72,12 +72,66 @@ impl HeadingGauge {
         sum / self.rows.len().max(1) as f64
     }
 
-    /// `calib` moved, least-squares in the information, to the held gauge.
-    pub fn hold(&self, calib: &mut [Calibration]) {
+    /// The moves in a covariance (a Kalman filter's: a_i⁻¹ = P_i).
+    pub fn learn_covariance(&mut self, covariance: &[M12]) {
+        self.moves = covariance
+            .iter()
+            .zip(&self.rows)
+            .map(|(p, g)| Some(p * g))
+            .collect();
+        self.spread = self
+            .rows
+            .iter()
+            .zip(&self.moves)
+            .filter_map(|(g, m)| m.map(|m| g.dot(&m)))
+            .sum();
+    }
+
+    /// θ vectors (one per sensor) moved, least-squares in the information, to
+    /// within `bound_rad` of the mounting: [`HeadingGauge::hold`] on a Kalman
+    /// filter's means, without going through [`Calibration`].
+    pub fn hold_vectors(&self, thetas: &mut [V12], bound_rad: f64) {
         if self.spread <= 0.0 {
             return;
         }
-        let lambda = self.rotation(calib) * self.rows.len() as f64 / self.spread;
+        let n = self.rows.len() as f64;
+        let omega = self
+            .rows
+            .iter()
+            .zip(thetas.iter())
+            .map(|(g, t)| g.dot(t))
+            .sum::<f64>()
+            / n;
+        let excess = omega - omega.clamp(-bound_rad, bound_rad);
+        if excess == 0.0 {
+            return;
+        }
+        let lambda = excess * n / self.spread;
+        for (t, m) in thetas.iter_mut().zip(&self.moves) {
+            if let Some(m) = m {
+                *t -= m * lambda;
+            }
+        }
+    }
+
+    /// `calib` moved, least-squares in the information, to within `bound_rad`
+    /// of the mounting (0: onto it).
+    pub fn hold(&self, calib: &mut [Calibration], bound_rad: f64) {
+        let omega = self.rotation(calib);
+        self.hold_at(calib, omega.clamp(-bound_rad, bound_rad));
+    }
+
+    /// `calib` moved, least-squares in the information, to the mean rotation
+    /// `target_rad`.
+    pub fn hold_at(&self, calib: &mut [Calibration], target_rad: f64) {
+        if self.spread <= 0.0 {
+            return;
+        }
+        let excess = self.rotation(calib) - target_rad;
+        if excess == 0.0 {
+            return;
+        }
+        let lambda = excess * self.rows.len() as f64 / self.spread;
         for (theta, m) in calib.iter_mut().zip(&self.moves) {
             if let Some(m) = m {
                 *theta = Calibration::from_vector(&(theta.vector() - m * lambda));
@@ -128,7 +182,10 @@ mod tests {
             })
             .collect();
         assert!((gauge.rotation(&calib) - turn.sin()).abs() < 1e-12);
-        gauge.hold(&mut calib);
+        let mut bounded = calib.clone();
+        gauge.hold(&mut bounded, 0.004);
+        assert!((gauge.rotation(&bounded) - 0.004).abs() < 1e-12);
+        gauge.hold(&mut calib, 0.0);
         assert!(gauge.rotation(&calib).abs() < 1e-12);
         let mut plain = vec![
             Calibration {
@@ -138,7 +195,7 @@ mod tests {
             3
         ];
         let before = plain.clone();
-        gauge.hold(&mut plain);
+        gauge.hold(&mut plain, 0.0);
         for (a, b) in plain.iter().zip(&before) {
             assert!(a.error_to(b).total_ut < 1e-12);
         }
