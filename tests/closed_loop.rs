@@ -847,7 +847,10 @@ fn robot_with_sensors(keep: &[usize]) -> String {
 /// only through its own heading changes and field variation, and none of the
 /// others' readings constrain it. Measured on seeds 41–43 (60 s): one sensor
 /// RoSLAC 0.054–0.057 m / 2.46–2.67 µT, RBPF 0.038–0.041 m / 1.26–1.57 µT; four
-/// sensors RoSLAC 0.030–0.031 m / 1.15–1.23 µT, RBPF 0.029–0.031 m / 0.94–1.07 µT.
+/// sensors RoSLAC 0.030–0.031 m / 1.15–1.23 µT, RBPF 0.029–0.031 m / 0.94–1.07 µT;
+/// with the physical calibration prior and the heading gauge bounded, seed 41:
+/// one sensor RoSLAC 0.0435 m / 1.17 µT, RBPF 0.0386 m / 1.31 µT; four RoSLAC
+/// 0.0311 m / 0.97 µT, RBPF 0.0339 m / 1.26 µT.
 #[test]
 fn one_and_four_sensor_robots_localize_and_calibrate() {
     let (dir, map) = gp_map();
