@@ -47,71 +47,45 @@ impl HeadingGauge {
 
     /// The moves in a new information (once per RLS update, not per use).
     pub fn learn(&mut self, information: &[M12]) {
-        self.moves = self
+        let moves = self
             .rows
             .iter()
             .zip(information)
             .map(|(g, a)| a.cholesky().map(|c| c.solve(g)))
             .collect();
-        self.spread = self
-            .rows
-            .iter()
-            .zip(&self.moves)
-            .filter_map(|(g, m)| m.map(|m| g.dot(&m)))
-            .sum();
-    }
-
-    /// The mean base-z rotation of `calib`, rad (small-angle).
-    pub fn rotation(&self, calib: &[Calibration]) -> f64 {
-        let sum: f64 = self
-            .rows
-            .iter()
-            .zip(calib)
-            .map(|(g, theta)| g.dot(&theta.vector()))
-            .sum();
-        sum / self.rows.len().max(1) as f64
+        self.set_moves(moves);
     }
 
     /// The moves in a covariance (a Kalman filter's: a_i⁻¹ = P_i).
     pub fn learn_covariance(&mut self, covariance: &[M12]) {
-        self.moves = covariance
+        let moves = self
+            .rows
             .iter()
-            .zip(&self.rows)
-            .map(|(p, g)| Some(p * g))
+            .zip(covariance)
+            .map(|(g, p)| Some(p * g))
             .collect();
+        self.set_moves(moves);
+    }
+
+    fn set_moves(&mut self, moves: Vec<Option<V12>>) {
         self.spread = self
             .rows
             .iter()
-            .zip(&self.moves)
+            .zip(&moves)
             .filter_map(|(g, m)| m.map(|m| g.dot(&m)))
             .sum();
+        self.moves = moves;
     }
 
-    /// θ vectors (one per sensor) moved, least-squares in the information, to
-    /// within `bound_rad` of the mounting: [`HeadingGauge::hold`] on a Kalman
-    /// filter's means, without going through [`Calibration`].
-    pub fn hold_vectors(&self, thetas: &mut [V12], bound_rad: f64) {
-        if self.spread <= 0.0 {
-            return;
-        }
-        let n = self.rows.len() as f64;
-        let omega = self
-            .rows
-            .iter()
-            .zip(thetas.iter())
-            .map(|(g, t)| g.dot(t))
-            .sum::<f64>()
-            / n;
-        let excess = omega - omega.clamp(-bound_rad, bound_rad);
-        if excess == 0.0 {
-            return;
-        }
-        let lambda = excess * n / self.spread;
-        for (t, m) in thetas.iter_mut().zip(&self.moves) {
-            if let Some(m) = m {
-                *t -= m * lambda;
-            }
-        }
+    /// The mean base-z rotation of `calib`, rad (small-angle).
+    pub fn rotation(&self, calib: &[Calibration]) -> f64 {
+        let thetas: Vec<V12> = calib.iter().map(Calibration::vector).collect();
+        self.mean_rotation(&thetas)
+    }
+
+    fn mean_rotation(&self, thetas: &[V12]) -> f64 {
+        let sum: f64 = self.rows.iter().zip(thetas).map(|(g, t)| g.dot(t)).sum();
+        sum / self.rows.len().max(1) as f64
     }
 
     /// `calib` moved, least-squares in the information, to within `bound_rad`
@@ -124,17 +98,32 @@ impl HeadingGauge {
     /// `calib` moved, least-squares in the information, to the mean rotation
     /// `target_rad`.
     pub fn hold_at(&self, calib: &mut [Calibration], target_rad: f64) {
+        let mut thetas: Vec<V12> = calib.iter().map(Calibration::vector).collect();
+        self.move_to(&mut thetas, target_rad);
+        for (c, t) in calib.iter_mut().zip(&thetas) {
+            *c = Calibration::from_vector(t);
+        }
+    }
+
+    /// [`HeadingGauge::hold`] on θ vectors (a Kalman filter's means, one per
+    /// sensor), without going through [`Calibration`].
+    pub fn hold_vectors(&self, thetas: &mut [V12], bound_rad: f64) {
+        let omega = self.mean_rotation(thetas);
+        self.move_to(thetas, omega.clamp(-bound_rad, bound_rad));
+    }
+
+    fn move_to(&self, thetas: &mut [V12], target_rad: f64) {
         if self.spread <= 0.0 {
             return;
         }
-        let excess = self.rotation(calib) - target_rad;
+        let excess = self.mean_rotation(thetas) - target_rad;
         if excess == 0.0 {
             return;
         }
         let lambda = excess * self.rows.len() as f64 / self.spread;
-        for (theta, m) in calib.iter_mut().zip(&self.moves) {
+        for (t, m) in thetas.iter_mut().zip(&self.moves) {
             if let Some(m) = m {
-                *theta = Calibration::from_vector(&(theta.vector() - m * lambda));
+                *t -= m * lambda;
             }
         }
     }
