@@ -56,7 +56,7 @@ pub struct RoslacConfig {
     /// prior states too. The first stage's 0.5 and 0.5 µT (information 1 on every
     /// parameter) held b near zero, so a window that fitted the wrong place moved
     /// C instead and the run was lost for good (the suite's plant, 7.8–22 m).
-    /// A free b needs the two heading settings below.
+    /// A free b needs the heading settings below.
     pub prior_c: f64,
     pub prior_b_ut: f64,
     /// Hold the array's mean rotation about base z near the mounting (see
@@ -69,10 +69,10 @@ pub struct RoslacConfig {
     /// default set 0.28°). Measured on the suite and the warehouse (raw and
     /// p-cal, `estimate` + `score`): held at 0, the warehouse runs whose true mean
     /// rotation is 1–1.7° lose 0.4 µT of e_θ (random distortions, seeds 22, 26,
-    /// 27: 1.74 / 1.78 / 1.45 µT against 1.37 / 1.32 / 0.93); at 2.15° the arctic
-    /// plant's worst run is 0.38 m (0.23 m); with the window's θ bounded alike
-    /// instead of held at the RLS's, the mild suite warehouse is 0.13 m (0.07 m)
-    /// and the flat hall's error leaves dead reckoning's in its flat stretch.
+    /// 27: 1.74 / 1.78 / 1.45 µT against 1.37 / 1.32 / 0.93). With the window's θ
+    /// bounded alike instead of held at the RLS's, the mild suite warehouse was
+    /// 0.13 m (now 0.07 m), the flat hall's error left dead reckoning's in its flat
+    /// stretch, and a bound of 2.15° gave the arctic plant 0.38 m (now 0.23 m).
     pub heading_gauge_bound_rad: f64,
     /// The readings move the heading only once odometry has turned the array by
     /// this much since the start (the sum of |Δψ|), rad; until then the heading
@@ -84,8 +84,9 @@ pub struct RoslacConfig {
     /// (fixed in the world) are told apart. On the flat hall, whose route drives
     /// 14 m straight before turning, letting the readings steer the heading from
     /// the first frame builds a 1–2° error there and walks the estimate 0.45 m
-    /// sideways in the flat stretch (ATE 0.13 m against 0.065 m; π/4 and π give
-    /// 0.065 and 0.066 m). 0 lets the readings steer the heading from the start.
+    /// sideways in the flat stretch (ATE 0.13 m against 0.065 m with the gauge
+    /// held at 0; π/4 and π gave 0.065 and 0.066 m; 0.074 m with today's
+    /// settings). 0 lets the readings steer the heading from the start.
     pub heading_after_turn_rad: f64,
     /// Huber threshold on the normalised residual. Default 2.
     pub huber_k: f64,
