@@ -91,7 +91,7 @@ impl Rbpf {
         let particles = config.particles.particles;
         let rotations: Vec<Matrix3<f64>> = extrinsics.iter().map(|(r, _)| *r).collect();
         let gauge = config.heading_gauge_bound_rad.map(|bound| {
-            let mut g = crate::roslac::HeadingGauge::new(&rotations, &[]);
+            let mut g = crate::roslac::HeadingGauge::new(&rotations);
             g.learn_covariance(&vec![p0; n]);
             (g, bound)
         });

@@ -50,6 +50,7 @@ mod recovery;
 mod snapshot;
 #[cfg(test)]
 mod tests;
+mod window;
 
 pub use config::{RoslacConfig, DEGENERATE_GRADIENT_UT_PER_M};
 pub use gauge::HeadingGauge;
@@ -58,7 +59,7 @@ pub use recovery::RecoveryConfig;
 
 use magsim_msgs::calibration::{regressor, Calibration, M12};
 
-use crate::localizer::{rot_z, Degeneracy, Estimate, Localizer, Planar};
+use crate::localizer::{Degeneracy, Estimate, Localizer, Planar};
 use crate::map::GridMap;
 use crate::observability::PoseInformation;
 use crate::pf::Placement;
@@ -67,6 +68,7 @@ use health::{Health, WindowFit};
 use recovery::{Relocalizer, Search};
 use snapshot::RlsState;
 pub use snapshot::SNAPSHOT_WINDOWS;
+use window::{History, Past, Sample};
 
 /// Gradient of ½ Σ ‖C B_raw + b − g‖² / n with respect to C and b (Eq. 17 without
 /// the regularisation).
@@ -85,45 +87,6 @@ pub fn calibration_gradient(
     (grad_c / n, grad_b / n)
 }
 
-/// A past frame kept for the sequence.
-#[derive(Clone)]
-struct Past {
-    odom: Planar,
-    readings: Vec<Option<Vector3<f64>>>,
-    travelled_m: f64,
-}
-
-impl Past {
-    fn present(&self) -> usize {
-        self.readings.iter().flatten().count()
-    }
-}
-
-/// How many frames make one instant of the whole array: 1 when frames hold
-/// every sensor's reading (a dropped one here and there included), `n` when
-/// each holds one (`--own-stamps`). The window's length bound counts instants,
-/// so reading each sensor at its own stamp does not cut the window to a fifth
-/// of its distance.
-fn frames_per_instant(sensors: usize, frames: usize, readings: usize) -> usize {
-    if readings == 0 {
-        return 1;
-    }
-    ((sensors * frames) as f64 / readings as f64)
-        .round()
-        .max(1.0) as usize
-}
-
-/// One window sample for one sensor: sensor pose in the current base frame and the
-/// raw reading.
-#[derive(Clone, Copy)]
-struct Sample {
-    /// Rotation of the sensor in the current `base_link` (before the yaw of x).
-    r_in_base: Matrix3<f64>,
-    /// Position of the sensor in the current `base_link`.
-    p_in_base: Vector3<f64>,
-    raw_ut: Vector3<f64>,
-}
-
 /// The RoSLAC localizer.
 pub struct Roslac {
     config: RoslacConfig,
@@ -134,9 +97,7 @@ pub struct Roslac {
     pose: Planar,
     last_odom: Option<Planar>,
     travelled_m: f64,
-    history: std::collections::VecDeque<Past>,
-    /// Readings held in `history`.
-    history_readings: usize,
+    history: History,
     /// RLS information matrix and vector per sensor, prior included.
     rls_a: Vec<M12>,
     rls_c: Vec<magsim_msgs::calibration::V12>,
@@ -197,8 +158,7 @@ impl Roslac {
             pose: start,
             last_odom: None,
             travelled_m: 0.0,
-            history: Default::default(),
-            history_readings: 0,
+            history: History::default(),
             rls_a: vec![prior; n],
             rls_c: vec![prior * theta0; n],
             rls: vec![Calibration::identity(); n],
@@ -221,7 +181,11 @@ impl Roslac {
             tracked_since_snapshot_m: 0.0,
             snapshots: 0,
             turned_rad: 0.0,
-            gauge: HeadingGauge::new(&rotations, &vec![prior; n]),
+            gauge: {
+                let mut gauge = HeadingGauge::new(&rotations);
+                gauge.learn(&vec![prior; n]);
+                gauge
+            },
             config,
         }
     }
@@ -234,36 +198,8 @@ impl Roslac {
 
     /// Gather the window: frames within `window_m` of odometry, subsampled.
     fn window(&self, odom: &Planar) -> Vec<Vec<Sample>> {
-        let n = self.extrinsics.len();
-        let mut per_sensor = vec![Vec::new(); n];
-        let frames: Vec<&Past> = self
-            .history
-            .iter()
-            .rev()
-            .take_while(|p| {
-                self.travelled_m - p.travelled_m <= self.config.window_m
-                    && crate::localizer::wrap(odom.yaw - p.odom.yaw).abs() <= self.config.window_rad
-            })
-            .collect();
-        let k = self.config.window_samples.max(1);
-        let step = (frames.len() as f64 / k as f64).max(1.0);
-        let mut f = 0.0;
-        while (f as usize) < frames.len() {
-            let past = frames[f as usize];
-            let rel = odom.between(&past.odom); // past frame in the current base frame
-            let (r_rel, t_rel) = (rot_z(rel.yaw), Vector3::new(rel.x, rel.y, 0.0));
-            for (i, (r_m, p_m)) in self.extrinsics.iter().enumerate() {
-                if let Some(raw) = past.readings[i] {
-                    per_sensor[i].push(Sample {
-                        r_in_base: r_rel * r_m,
-                        p_in_base: t_rel + r_rel * p_m,
-                        raw_ut: raw,
-                    });
-                }
-            }
-            f += step;
-        }
-        per_sensor
+        self.history
+            .window(odom, self.travelled_m, &self.extrinsics, &self.config)
     }
 
     /// Predicted field in the sensor frame for a window sample at pose `x`, its
@@ -504,12 +440,15 @@ impl Roslac {
             };
             self.rls_a[i] = self.rls_a[i] * f + hm.transpose() * hm * weight;
             self.rls_c[i] = self.rls_c[i] * f + hm.transpose() * g * weight;
-            if let Some(theta) = self.rls_a[i].cholesky().map(|c| c.solve(&self.rls_c[i])) {
-                self.rls[i] = Calibration::from_vector(&theta);
+            let factor = self.rls_a[i].cholesky();
+            if let Some(c) = &factor {
+                self.rls[i] = Calibration::from_vector(&c.solve(&self.rls_c[i]));
+            }
+            if self.config.hold_heading_gauge {
+                self.gauge.learn_sensor(i, factor.as_ref());
             }
         }
         if self.config.hold_heading_gauge {
-            self.gauge.learn(&self.rls_a);
             self.gauge
                 .hold(&mut self.rls, self.config.heading_gauge_bound_rad);
         }
@@ -544,19 +483,14 @@ impl Localizer for Roslac {
         self.last_odom = Some(odom);
         let prediction = self.pose.compose(&increment);
         self.good.get_or_insert((self.pose, odom));
-        self.history.push_back(Past {
-            odom,
-            readings: readings_ut.to_vec(),
-            travelled_m: self.travelled_m,
-        });
-        self.history_readings += readings_ut.iter().flatten().count();
-        let per_instant =
-            frames_per_instant(readings_ut.len(), self.history.len(), self.history_readings);
-        while self.history.len() > self.config.max_window_frames * per_instant {
-            if let Some(old) = self.history.pop_front() {
-                self.history_readings -= old.present();
-            }
-        }
+        self.history.push(
+            Past {
+                odom,
+                readings: readings_ut.to_vec(),
+                travelled_m: self.travelled_m,
+            },
+            self.config.max_window_frames,
+        );
         if let Some((since, _)) = self.since_handover.as_mut() {
             *since += moved_m;
         }

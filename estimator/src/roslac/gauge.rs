@@ -20,7 +20,7 @@
 //! the heading runs away, 4–16 m off on the warehouse.)
 
 use magsim_msgs::calibration::{Calibration, M12, V12};
-use nalgebra::Matrix3;
+use nalgebra::{Cholesky, Const, Matrix3};
 
 /// The gauge's row g_i of every sensor and its move a_i⁻¹ g_i in the current
 /// information (`None` where that is singular).
@@ -33,48 +33,46 @@ pub struct HeadingGauge {
 }
 
 impl HeadingGauge {
-    /// For sensors of rotations `rotations` in `base_link` and the information
-    /// `information` of their θ.
-    pub fn new(rotations: &[Matrix3<f64>], information: &[M12]) -> Self {
-        let mut gauge = Self {
+    /// For sensors of rotations `rotations` in `base_link`; it holds nothing
+    /// until it has learnt their θ's information or covariance.
+    pub fn new(rotations: &[Matrix3<f64>]) -> Self {
+        Self {
             rows: rotations.iter().map(row).collect(),
-            moves: Vec::new(),
+            moves: vec![None; rotations.len()],
             spread: 0.0,
-        };
-        gauge.learn(information);
-        gauge
+        }
     }
 
-    /// The moves in a new information (once per RLS update, not per use).
+    /// The moves in a new information of every sensor.
     pub fn learn(&mut self, information: &[M12]) {
-        let moves = self
-            .rows
-            .iter()
-            .zip(information)
-            .map(|(g, a)| a.cholesky().map(|c| c.solve(g)))
-            .collect();
-        self.set_moves(moves);
+        for (i, a) in information.iter().enumerate() {
+            self.moves[i] = a.cholesky().map(|c| c.solve(&self.rows[i]));
+        }
+        self.spread = self.spread_of_moves();
+    }
+
+    /// Sensor `i`'s move from the Cholesky factor of its new information (`None`
+    /// if singular): the RLS has just factored it to solve for θ.
+    pub fn learn_sensor(&mut self, i: usize, factor: Option<&Cholesky<f64, Const<12>>>) {
+        self.moves[i] = factor.map(|c| c.solve(&self.rows[i]));
+        self.spread = self.spread_of_moves();
     }
 
     /// The moves in a covariance (a Kalman filter's: a_i⁻¹ = P_i).
     pub fn learn_covariance(&mut self, covariance: &[M12]) {
-        let moves = self
-            .rows
-            .iter()
-            .zip(covariance)
-            .map(|(g, p)| Some(p * g))
-            .collect();
-        self.set_moves(moves);
+        for (i, p) in covariance.iter().enumerate() {
+            self.moves[i] = Some(p * self.rows[i]);
+        }
+        self.spread = self.spread_of_moves();
     }
 
-    fn set_moves(&mut self, moves: Vec<Option<V12>>) {
-        self.spread = self
-            .rows
+    /// Σ g_iᵀ a_i⁻¹ g_i.
+    fn spread_of_moves(&self) -> f64 {
+        self.rows
             .iter()
-            .zip(&moves)
+            .zip(&self.moves)
             .filter_map(|(g, m)| m.map(|m| g.dot(&m)))
-            .sum();
-        self.moves = moves;
+            .sum()
     }
 
     /// The mean base-z rotation of `calib`, rad (small-angle).
@@ -161,7 +159,8 @@ mod tests {
             rx(std::f64::consts::FRAC_PI_2),
             rot_z(0.7) * rx(0.3),
         ];
-        let gauge = HeadingGauge::new(&rotations, &[M12::identity(); 3]);
+        let mut gauge = HeadingGauge::new(&rotations);
+        gauge.learn(&[M12::identity(); 3]);
         let turn = 0.01;
         let mut calib: Vec<Calibration> = rotations
             .iter()

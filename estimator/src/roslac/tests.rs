@@ -1,5 +1,5 @@
 use super::*;
-use crate::localizer::wrap;
+use crate::localizer::{rot_z, wrap};
 
 #[test]
 fn calibration_gradient_matches_finite_differences() {

@@ -1,0 +1,112 @@
+//! The sequence (paper Eq. 12–14): the frames kept, and the window of samples
+//! placed relative to the current frame by odometry.
+
+use std::collections::VecDeque;
+
+use nalgebra::{Matrix3, Vector3};
+
+use super::RoslacConfig;
+use crate::localizer::{rot_z, Planar};
+
+/// A past frame kept for the sequence.
+#[derive(Clone)]
+pub(super) struct Past {
+    pub(super) odom: Planar,
+    pub(super) readings: Vec<Option<Vector3<f64>>>,
+    pub(super) travelled_m: f64,
+}
+
+impl Past {
+    fn present(&self) -> usize {
+        self.readings.iter().flatten().count()
+    }
+}
+
+/// How many frames make one instant of the whole array: 1 when frames hold
+/// every sensor's reading (a dropped one here and there included), `n` when
+/// each holds one (`--own-stamps`). The window's length bound counts instants,
+/// so reading each sensor at its own stamp does not cut the window to a fifth
+/// of its distance.
+fn frames_per_instant(sensors: usize, frames: usize, readings: usize) -> usize {
+    if readings == 0 {
+        return 1;
+    }
+    ((sensors * frames) as f64 / readings as f64)
+        .round()
+        .max(1.0) as usize
+}
+
+/// One window sample for one sensor: sensor pose in the current base frame and the
+/// raw reading.
+#[derive(Clone, Copy)]
+pub(super) struct Sample {
+    /// Rotation of the sensor in the current `base_link` (before the yaw of x).
+    pub(super) r_in_base: Matrix3<f64>,
+    /// Position of the sensor in the current `base_link`.
+    pub(super) p_in_base: Vector3<f64>,
+    pub(super) raw_ut: Vector3<f64>,
+}
+
+/// The frames kept for the sequence, at most `max_window_frames` instants.
+#[derive(Default)]
+pub(super) struct History {
+    frames: VecDeque<Past>,
+    /// Readings held in `frames`.
+    readings: usize,
+}
+
+impl History {
+    /// Keep `past`, dropping the oldest frames beyond `max_instants` instants.
+    pub(super) fn push(&mut self, past: Past, max_instants: usize) {
+        let sensors = past.readings.len();
+        self.readings += past.present();
+        self.frames.push_back(past);
+        let per_instant = frames_per_instant(sensors, self.frames.len(), self.readings);
+        while self.frames.len() > max_instants * per_instant {
+            if let Some(old) = self.frames.pop_front() {
+                self.readings -= old.present();
+            }
+        }
+    }
+
+    /// The window at odometry `odom` after `travelled_m` of travel: the frames
+    /// within `window_m` and `window_rad`, evenly subsampled to `window_samples`,
+    /// each sensor's samples placed in the current base frame.
+    pub(super) fn window(
+        &self,
+        odom: &Planar,
+        travelled_m: f64,
+        extrinsics: &[(Matrix3<f64>, Vector3<f64>)],
+        config: &RoslacConfig,
+    ) -> Vec<Vec<Sample>> {
+        let mut per_sensor = vec![Vec::new(); extrinsics.len()];
+        let frames: Vec<&Past> = self
+            .frames
+            .iter()
+            .rev()
+            .take_while(|p| {
+                travelled_m - p.travelled_m <= config.window_m
+                    && crate::localizer::wrap(odom.yaw - p.odom.yaw).abs() <= config.window_rad
+            })
+            .collect();
+        let k = config.window_samples.max(1);
+        let step = (frames.len() as f64 / k as f64).max(1.0);
+        let mut f = 0.0;
+        while (f as usize) < frames.len() {
+            let past = frames[f as usize];
+            let rel = odom.between(&past.odom); // past frame in the current base frame
+            let (r_rel, t_rel) = (rot_z(rel.yaw), Vector3::new(rel.x, rel.y, 0.0));
+            for (i, (r_m, p_m)) in extrinsics.iter().enumerate() {
+                if let Some(raw) = past.readings[i] {
+                    per_sensor[i].push(Sample {
+                        r_in_base: r_rel * r_m,
+                        p_in_base: t_rel + r_rel * p_m,
+                        raw_ut: raw,
+                    });
+                }
+            }
+            f += step;
+        }
+        per_sensor
+    }
+}
