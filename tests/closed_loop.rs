@@ -64,29 +64,6 @@ fn estimate(log: &Path, map: &Path, out: &Path, extra: &[&str]) -> Result<String
     magsim(&args)
 }
 
-/// `magsim score --log LOG --estimate EST --json [EXTRA...]`.
-fn score_cli(log: &Path, estimate: &Path, extra: &[&str]) -> serde_json::Value {
-    let mut args = vec![
-        "score",
-        "--log",
-        log.to_str().unwrap(),
-        "--estimate",
-        estimate.to_str().unwrap(),
-        "--json",
-    ];
-    args.extend_from_slice(extra);
-    let out = Command::new(env!("CARGO_BIN_EXE_magsim"))
-        .args(&args)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("score JSON")
-}
-
 /// Generate a warehouse run, run RoSLAC over it from identity (the library's
 /// session, as `magsim estimate` runs it) and score it.
 fn closed_loop(name: &str, config: RunConfig) -> estimator::score::Score {
@@ -187,7 +164,7 @@ fn magsim_ate_equals_evo_ate() {
     let est = dir.path().join("evo.est.mcap");
     estimate(&log, map, &est, &[]).unwrap();
     let tum = dir.path().join("tum");
-    let s = score_cli(&log, &est, &["--tum-dir", tum.to_str().unwrap()]);
+    let s = common::score_json(&log, &est, &["--tum-dir", tum.to_str().unwrap()]);
     let evo = |align: bool| -> f64 {
         let mut args = vec![
             "tum".to_string(),
@@ -478,7 +455,7 @@ fn nan_and_missing_readings_are_skipped_and_counted() {
     let est = dir.path().join("gaps.est.mcap");
     let text = estimate(&gaps, map, &est, &[]).unwrap();
     assert!(text.contains("non-finite"), "{text}");
-    let s = score_cli(&gaps, &est, &[]);
+    let s = common::score_json(&gaps, &est, &[]);
     assert!(nans > 0 && dropped > 0);
     assert_eq!(
         s["skipped"].as_u64().unwrap(),
@@ -705,7 +682,7 @@ fn recorder_timing_keeps_the_ate_and_skips_only_dropped_readings() {
         .expect("generate");
         let est = dir.path().join(format!("timing-{timing}-estimate.mcap"));
         estimate(&log, map, &est, &[]).expect("estimate");
-        (out, score_cli(&log, &est, &[]))
+        (out, common::score_json(&log, &est, &[]))
     };
     let (_, ideal) = run("ideal");
     let (said, recorder) = run("recorder");
@@ -713,7 +690,7 @@ fn recorder_timing_keeps_the_ate_and_skips_only_dropped_readings() {
     let log = dir.path().join("timing-recorder.mcap");
     let est = dir.path().join("timing-recorder-own.mcap");
     estimate(&log, map, &est, &["--own-stamps"]).expect("estimate --own-stamps");
-    let own = score_cli(&log, &est, &[]);
+    let own = common::score_json(&log, &est, &[]);
     let ate = |s: &serde_json::Value| s["ate_m"].as_f64().unwrap();
     eprintln!("ideal {ideal}\nrecorder {recorder}\n{said}");
     let dropped: u64 = said
@@ -786,7 +763,7 @@ fn a_log_retimed_outside_magsim_keeps_the_ate() {
     let score = |log: &Path, name: &str, extra: &[&str]| {
         let est = dir.path().join(name);
         estimate(log, map, &est, extra).expect("estimate");
-        score_cli(log, &est, &[])
+        common::score_json(log, &est, &[])
     };
     let base = score(&ideal, "retime-ideal.est.mcap", &[]);
     let framed = score(&retimed, "retime-framed.est.mcap", &[]);
@@ -908,7 +885,7 @@ fn one_and_four_sensor_robots_localize_and_calibrate() {
         for method in ["roslac", "rbpf"] {
             let est = dir.path().join(format!("{name}-{method}.est.mcap"));
             estimate(&log, map, &est, &["--method", method]).expect("estimate");
-            let s = score_cli(&log, &est, &[]);
+            let s = common::score_json(&log, &est, &[]);
             let (ate, e_theta) = (
                 s["ate_m"].as_f64().unwrap(),
                 s["calib_error_ut"].as_f64().unwrap(),

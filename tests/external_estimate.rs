@@ -4,6 +4,8 @@
 //! ways; bad TUM lines and ambiguous topics are one clear error. One short run
 //! (20 s) on a true-field map keeps this file to a few seconds.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;
@@ -101,13 +103,7 @@ fn score_run(estimate: &Path, extra: &[&str]) -> Output {
 
 /// [`score_run`] with `--json`, which must succeed → the JSON.
 fn score_json(estimate: &Path, extra: &[&str]) -> serde_json::Value {
-    let out = score_run(estimate, &[extra, &["--json"]].concat());
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("score JSON")
+    common::score_json(&fixture().log, estimate, extra)
 }
 
 fn ate(v: &serde_json::Value) -> f64 {

@@ -5,6 +5,8 @@
 //! and the line, a failure exit and no output file. One 20 s run on a true-field
 //! map keeps this file to a few seconds.
 
+mod common;
+
 use std::path::Path;
 use std::process::{Command, Output};
 
@@ -36,16 +38,9 @@ fn s(p: &Path) -> &str {
 }
 
 fn ate_m(log: &Path, estimate: &Path) -> f64 {
-    let json = ok(&[
-        "score",
-        "--log",
-        s(log),
-        "--estimate",
-        s(estimate),
-        "--json",
-    ]);
-    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
-    v["ate_m"].as_f64().unwrap()
+    common::score_json(log, estimate, &[])["ate_m"]
+        .as_f64()
+        .unwrap()
 }
 
 #[test]

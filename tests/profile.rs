@@ -10,6 +10,8 @@
 //! apart by frame) and as one `Float32MultiArray` per instant in µT reads to the
 //! same readings; a survey read through a profile maps as the original does.
 
+mod common;
+
 use std::path::Path;
 use std::process::{Command, Output};
 
@@ -183,19 +185,13 @@ fn rewrite(log: &Path, out: &Path, layout: Layout) {
 /// `magsim score --json`'s ATE of `estimate` against `log`, read through `profile`
 /// if one is given.
 fn ate_m(log: &Path, estimate: &Path, profile: Option<&Path>) -> f64 {
-    let mut args = vec![
-        "score",
-        "--log",
-        s(log),
-        "--estimate",
-        s(estimate),
-        "--json",
-    ];
-    if let Some(profile) = profile {
-        args.extend(["--profile", s(profile)]);
-    }
-    let v: serde_json::Value = serde_json::from_slice(&magsim(&args).stdout).unwrap();
-    v["ate_m"].as_f64().unwrap()
+    let extra = match profile {
+        Some(profile) => vec!["--profile", s(profile)],
+        None => vec![],
+    };
+    common::score_json(log, estimate, &extra)["ate_m"]
+        .as_f64()
+        .unwrap()
 }
 
 #[test]

@@ -32,6 +32,27 @@ pub fn magsim(args: &[&str]) -> (bool, String, String) {
     )
 }
 
+/// `magsim score --log LOG --estimate ESTIMATE --json EXTRA...`, which must
+/// succeed: its JSON.
+pub fn score_json(log: &Path, estimate: &Path, extra: &[&str]) -> serde_json::Value {
+    let mut args = vec![
+        "score",
+        "--log",
+        log.to_str().unwrap(),
+        "--estimate",
+        estimate.to_str().unwrap(),
+        "--json",
+    ];
+    args.extend_from_slice(extra);
+    let (ok, out, err) = magsim(&args);
+    assert!(
+        ok && !err.contains("panicked"),
+        "magsim {}: {err}",
+        args.join(" ")
+    );
+    serde_json::from_str(&out).expect("score JSON")
+}
+
 /// Generate a warehouse run into `dir/name`.
 pub fn generate(dir: &Path, name: &str, config: &RunConfig) -> (PathBuf, RunSummary) {
     let out = dir.join(name);
