@@ -37,3 +37,76 @@ fn a_mover_route_through_a_rack_is_one_line_naming_file_and_line() {
     );
     assert_eq!(err.trim().lines().count(), 1, "{err}");
 }
+
+/// A sensor that converts x, y and z one after another reads a 50 Hz mains field at
+/// each axis's own instant. Noise-free, 1 nT counts, identity distortion, at 100 Hz
+/// (a third of 10 ms per axis) in the warehouse with a 20 µT uniform horizontal mains field (x and
+/// y, the axes sampled before the stamp, see it):
+/// each reading's axis k is the building's field interpolated to t − τ_k between
+/// steps (as for any field) plus the mains field at t − τ_k. Interpolating the mains
+/// too, as the readout did, misses it by up to 8.4 µT here (at 100 Hz steps a 50 Hz sine is the
+/// same at every step up to sign, so its interpolant is a fraction of the wave).
+#[test]
+fn sequential_axes_read_the_mains_field_at_their_own_instants() {
+    use magsim_msgs as msgs;
+    let dir = tempfile::tempdir().unwrap();
+    let (amplitude_ut, frequency_hz, phase_rad) = (20.0, 50.0, 1.2);
+    let world_text = format!(
+        "{}\n[mains]\namplitude_ut = {amplitude_ut}\nfrequency_hz = {frequency_hz}\n\
+         phase_rad = {phase_rad}\ndirection = [1.0, 0.5, 0.0]\n",
+        sim::world::WAREHOUSE_TOML
+    );
+    let world_path = dir.path().join("mains.toml");
+    std::fs::write(&world_path, &world_text).unwrap();
+    let scene = lab::recipe::Scene::load(Some(&world_path), None).unwrap();
+    let model = sim::sensor_model::from_str(
+        "noise_rms_ut = 0.0\nlsb_ut = 0.001\nrange_ut = 800\nrate_hz = 100\nsequential_axes = true\n",
+        "sequential",
+    )
+    .unwrap();
+    let lags: Vec<f64> = (0..3).map(|k| model.axis_lag_s(k)).collect();
+    let config = sim::run::RunConfig {
+        seed: 3,
+        duration_s: Some(2.0),
+        sensor_model: Some(model),
+        distortion: sim::sensors::DistortionSpec::Identity,
+        ..Default::default()
+    };
+    let out = dir.path().join("run.mcap");
+    scene.generate(&config, &out).unwrap();
+    let log = common::read_log(&out);
+    let wave = |t: f64| amplitude_ut * (std::f64::consts::TAU * frequency_hz * t + phase_rad).sin();
+    let stamp = |h: &msgs::Header| h.stamp.sec as f64 + h.stamp.nanosec as f64 * 1e-9;
+    let (mut worst, mut compared) = (0.0f64, 0);
+    for i in 0..8 {
+        let raw = common::decode_all::<msgs::MagneticField>(&log, &msgs::mag_topic(i));
+        let truth = common::decode_all::<msgs::MagneticField>(&log, &msgs::truth_mag_topic(i));
+        let mains =
+            common::decode_all::<msgs::MagneticField>(&log, &format!("/truth/disturbance/{i}"));
+        assert_eq!(raw.len(), truth.len());
+        for s in 1..raw.len() {
+            let t = stamp(&raw[s].1.header);
+            let dt = t - stamp(&raw[s - 1].1.header);
+            // The mains field's direction in the sensor frame, from its truth at the
+            // stamp (well away from the wave's zeros).
+            if wave(t).abs() < 0.3 * amplitude_ut {
+                continue;
+            }
+            let unit = common::vec3(&mains[s].1.magnetic_field) * 1e6 / wave(t);
+            let (now, before) = (
+                common::vec3(&truth[s].1.magnetic_field) * 1e6,
+                common::vec3(&truth[s - 1].1.magnetic_field) * 1e6,
+            );
+            let read = common::vec3(&raw[s].1.magnetic_field) * 1e6;
+            for k in 0..3 {
+                let w = lags[k] / dt;
+                let expected = now[k] * (1.0 - w) + before[k] * w + unit[k] * wave(t - lags[k]);
+                worst = worst.max((read[k] - expected).abs());
+                compared += 1;
+            }
+        }
+    }
+    assert!(compared > 1000, "{compared} axis readings compared");
+    // Half a count plus the rounding of the sums.
+    assert!(worst < 0.0006, "worst axis error {worst} µT");
+}

@@ -178,6 +178,16 @@ impl<'a> Sources<'a> {
 }
 
 impl Instant<'_> {
+    /// The mains field alone at `p_in_map_m`, `lag_s` before this instant, T in
+    /// `map`; `None` for a world without mains. A sensor that converts its axes one
+    /// after another reads each at its own instant (the readout's
+    /// [`crate::sensor_model::Readout::read_lagged`]).
+    pub fn mains_t(&self, p_in_map_m: [f64; 3], lag_s: f64) -> Option<[f64; 3]> {
+        self.sources
+            .mains
+            .map(|m| m.field_t(p_in_map_m, self.t_s - lag_s))
+    }
+
     /// Their field at `p_in_map_m`, T in `map`: the mains', the movers', the
     /// changes' in that order.
     pub fn field_t(&self, p_in_map_m: [f64; 3]) -> [f64; 3] {

@@ -13,6 +13,12 @@
 //!   → counts · LSB      back to µT, then tesla in the log
 //! ```
 //!
+//! Sequential axes see the field at their own instants: the field of the building,
+//! the robot and the movers, which changes over centimetres of travel, is
+//! interpolated between the physics steps around t − τ_k; a mains field, which
+//! changes sign within a 10 ms step, is evaluated at t − τ_k itself
+//! ([`Readout::read_lagged`]).
+//!
 //! The offset changes θ's b: `B_env = C (r − o) + b = C r + (b − C o)`, so the true
 //! calibration at time t is `(C, b − C o(t))` ([`crate::sensor_model::Readout::calibration_at`]),
 //! which the run writes to `/truth/calibration` at 1 Hz when the offset moves.

@@ -263,10 +263,25 @@ impl<'a> SensorStage<'a> {
                     self.noise_variance_t2,
                 ),
                 // Between a slower sensor's samples nothing is published.
-                Some(readout) => match readout.read(i, t_s, distortion.distort(&b_read_ut)) {
-                    Some(raw) => (raw, readout.model().variance_t2()),
-                    None => continue,
-                },
+                Some(readout) => {
+                    let fast =
+                        lagged_mains(readout, disturbances.as_ref(), &map_from_sensor, distortion);
+                    let read = match fast {
+                        // The mains' part, taken at each axis's instant, out of what is
+                        // interpolated.
+                        Some((now_ut, lagged_raw_ut)) => readout.read_lagged(
+                            i,
+                            t_s,
+                            distortion.distort(&(b_read_ut - now_ut)),
+                            Some(lagged_raw_ut),
+                        ),
+                        None => readout.read(i, t_s, distortion.distort(&b_read_ut)),
+                    };
+                    match read {
+                        Some(raw) => (raw, readout.model().variance_t2()),
+                        None => continue,
+                    }
+                }
             };
             let header = msgs::Header {
                 stamp,
@@ -428,4 +443,37 @@ fn write_odometry(
         },
     )?;
     Ok(())
+}
+
+/// For a readout that converts its axes one after another in a world with a mains
+/// field: the mains field at the sensor now (µT, sensor frame) and, per axis k, the
+/// raw reading's mains part at axis k's own instant, stamp − τ_k. The readout
+/// interpolates the rest of the field between physics steps, which is exact enough
+/// for fields that change over centimetres of travel but not for a 50 Hz wave,
+/// which changes sign within a 10 ms step (at 100 Hz steps a 50 Hz sine
+/// interpolated between steps is zero at every lag). `None` otherwise.
+fn lagged_mains(
+    readout: &Readout,
+    disturbances: Option<&crate::disturbance::Instant<'_>>,
+    map_from_sensor: &Isometry3<f64>,
+    distortion: &Calibration,
+) -> Option<(Vector3<f64>, Vector3<f64>)> {
+    let model = readout.model();
+    let now = disturbances?;
+    if !model.sequential_axes {
+        return None;
+    }
+    let p = map_from_sensor.translation.vector;
+    let in_sensor_ut = |lag_s: f64| {
+        now.mains_t([p.x, p.y, p.z], lag_s)
+            .map(|b| map_from_sensor.rotation.inverse() * Vector3::from(b) * 1e6)
+    };
+    let now_ut = in_sensor_ut(0.0)?;
+    // The distortion is affine: its linear part C⁻¹ maps a field change to a raw one.
+    let c_inv = distortion.c.try_inverse()?;
+    let lagged = Vector3::from_fn(|k, _| {
+        let lag = model.axis_lag_s(k);
+        (c_inv * in_sensor_ut(lag).unwrap_or(now_ut))[k]
+    });
+    Some((now_ut, lagged))
 }

@@ -132,6 +132,22 @@ impl Readout {
     /// Called for every sensor at every step (the previous value feeds the axes
     /// sampled before the stamp); `None` when no new sample completed this step.
     pub fn read(&mut self, i: usize, t_s: f64, ideal_raw_ut: Vector3<f64>) -> Option<Vector3<f64>> {
+        self.read_lagged(i, t_s, ideal_raw_ut, None)
+    }
+
+    /// [`Readout::read`] for a field with a part too fast to interpolate over a
+    /// physics step (a 50/60 Hz mains field changes sign within 10 ms): `slow_raw_ut`
+    /// is the rest, interpolated to each axis's instant as in `read`, and
+    /// `fast_raw_ut[k]` the fast part's axis k (raw units, µT) already taken at axis
+    /// k's own instant, stamp minus [`SensorModel::axis_lag_s`].
+    pub fn read_lagged(
+        &mut self,
+        i: usize,
+        t_s: f64,
+        slow_raw_ut: Vector3<f64>,
+        fast_raw_ut: Option<Vector3<f64>>,
+    ) -> Option<Vector3<f64>> {
+        let ideal_raw_ut = slow_raw_ut;
         let previous = self.sensors[i].previous_ut.replace(ideal_raw_ut);
         if !self.published {
             return None;
@@ -152,6 +168,10 @@ impl Readout {
             let z: f64 = StandardNormal.sample(&mut self.rng);
             self.model.noise_rms_ut[k] * z
         });
+        let sampled = match fast_raw_ut {
+            Some(fast) => sampled + fast,
+            None => sampled,
+        };
         let raw = sampled + self.offset_ut(i, t_s) + noise;
         Some(quantise(raw, self.model.lsb_ut, self.model.range_ut))
     }
