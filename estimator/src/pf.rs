@@ -51,6 +51,7 @@ impl ParticleFilter {
             &self.calibration,
             readings,
             self.set.config.reading_sigma_ut,
+            0.0,
         );
         self.set.reweight(&log_ls);
     }
@@ -69,14 +70,20 @@ pub struct Placement<'a> {
 /// (−3/2 ln σ² per reading) is kept: σ differs between particles (a GP map is
 /// surer near its survey; off the map σ is huge), and without it a particle where
 /// the map knows nothing would fit every reading best.
+///
+/// `heading_spread_rad` adds (|B_map| · spread)² to each σ²: the field change that
+/// a heading error of that size makes, for a particle set whose poses lie that far
+/// apart (0 for none).
 pub fn log_likelihoods(
     poses: &[Planar],
     at: &Placement,
     calibration: &[Calibration],
     readings: &[Option<Vector3<f64>>],
     reading_sigma_ut: f64,
+    heading_spread_rad: f64,
 ) -> Vec<f64> {
     let s2 = reading_sigma_ut.powi(2);
+    let h2 = heading_spread_rad.powi(2);
     poses
         .par_iter()
         .with_min_len(64)
@@ -86,7 +93,10 @@ pub fn log_likelihoods(
                 let Some(raw) = raw else { continue };
                 let (expected, map_sigma) = field_only(at.map, pose, at.z0, &at.extrinsics[i]);
                 let r = calibration[i].apply(raw) - expected;
-                let var = s2 + map_sigma * map_sigma;
+                let mut var = s2 + map_sigma * map_sigma;
+                if h2 > 0.0 {
+                    var += expected.norm_squared() * h2;
+                }
                 log_l -= 0.5 * r.norm_squared() / var + 1.5 * var.ln();
             }
             log_l
@@ -116,5 +126,38 @@ impl Localizer for ParticleFilter {
             degeneracy: None,
             health: None,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Matrix3;
+
+    /// The heading spread widens each reading's σ² by (|B| · spread)²: with a
+    /// uniform 50 µT field and a reading 1 µT off, σ_r 0.3 µT and a spread of
+    /// 0.02 rad, the log-likelihood is that of σ² = 0.09 + 1.0 µT².
+    #[test]
+    fn the_heading_spread_widens_the_likelihood_by_the_field_it_turns() {
+        let b = [30.0, 0.0, -40.0];
+        let map = GridMap::sample([0.0, 0.0], 0.5, 5, 5, vec![0.1, 0.2], "uniform", |_| b);
+        let extrinsics: Vec<Mounting> = vec![(Matrix3::identity(), Vector3::new(0.0, 0.0, 0.1))];
+        let at = Placement {
+            map: &map,
+            extrinsics: &extrinsics,
+            z0: 0.0,
+        };
+        let pose = Planar::new(1.0, 1.0, 0.0);
+        let reading = vec![Some(Vector3::new(31.0, 0.0, -40.0))];
+        let calibration = vec![Calibration::identity()];
+        let log_l =
+            |spread: f64| log_likelihoods(&[pose], &at, &calibration, &reading, 0.3, spread)[0];
+        let expect = |var: f64| -0.5 / var - 1.5 * f64::ln(var);
+        assert!((log_l(0.0) - expect(0.09)).abs() < 1e-9, "{}", log_l(0.0));
+        assert!(
+            (log_l(0.02) - expect(0.09 + 1.0)).abs() < 1e-9,
+            "{}",
+            log_l(0.02)
+        );
     }
 }

@@ -388,18 +388,28 @@ impl Roslac {
             Search::Searching => {}
             Search::Found(pose) => {
                 self.since_handover = Some((0.0, search.attempt));
-                self.search = None;
                 // The found pose replaces dead reckoning only if it explains the
-                // last window's readings better: a loss declared from a map's
-                // error (a strong floor's field under-fitted) leaves dead
-                // reckoning as consistent as any pose, and a particle search on
-                // that map then finds a wrong place as readily as the right one.
-                let window = self.window(&odom);
-                let found = self.window_fit(&pose, &window).q;
-                let dead_reckoned = self.window_fit(&prediction, &window).q;
-                if found < dead_reckoned {
+                // search's readings as the model predicts and better than dead
+                // reckoning (recovery's module docs): a loss declared from a
+                // map's error or a field the map lacks leaves no pose consistent,
+                // and a particle search on that map then finds a wrong place as
+                // readily as the right one.
+                let degraded_q = self.health.config.degraded_q;
+                let hand_over =
+                    search.hands_over(pose, prediction, odom, &at, &self.rls, sigma_r, degraded_q);
+                self.search = None;
+                if hand_over {
                     self.pose = pose;
                     self.relocalizations += 1;
+                } else {
+                    // No pose explains the readings better: the residuals are the
+                    // floor's, not a wrong pose's, so the reading scale takes them,
+                    // at most doubling per search (a disturbance above `lost_q`
+                    // times the scale never teaches it, and would keep RoSLAC
+                    // lost for good).
+                    let window = self.window(&odom);
+                    let fit = self.window_fit(&prediction, &window);
+                    self.health.accept_scale(&fit);
                 }
                 self.good = Some((self.pose, odom));
                 self.health.reset();

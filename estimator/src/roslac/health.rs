@@ -136,6 +136,14 @@ pub struct Health {
     pub last: WindowFit,
 }
 
+/// The most one fruitless search multiplies σ_r by ([`Health::accept_scale`]): the
+/// window it takes the scale from may still be off (a wrong pose the search did
+/// not find), and on the suite's plant, whose map is wrong by 8 µT, that window's
+/// excess was 13 µT and left RoSLAC blind to the map for 40 m. Doubling per
+/// search reaches a persistent disturbance in a few searches (the robot's own
+/// field: from 0.26 µT to about 1 µT in two).
+const ACCEPT_SCALE_GROWTH: f64 = 2.0;
+
 /// σ_r never goes below this, µT: a numerical guard only (a reading scale of 1 nT
 /// is below any magnetometer's noise).
 const MIN_SCALE_UT: f64 = 1e-3;
@@ -187,6 +195,16 @@ impl Health {
         self.state
     }
 
+    /// Take a window's excess residual variance as the reading scale if it is
+    /// larger: after a search found no pose that explains the readings better than
+    /// the one these residuals are from.
+    pub fn accept_scale(&mut self, fit: &WindowFit) {
+        if fit.samples > 0 && fit.excess_var_ut2.is_finite() {
+            let most = self.scale_var_ut2 * ACCEPT_SCALE_GROWTH.powi(2);
+            self.scale_var_ut2 = self.scale_var_ut2.max(fit.excess_var_ut2.min(most));
+        }
+    }
+
     /// Start again after a relocalization: tracking, the scale kept.
     pub fn reset(&mut self) {
         self.state = TrackState::Tracking;
@@ -221,6 +239,28 @@ mod tests {
         }
         assert!((h.sigma_r_ut() - 0.3).abs() < 0.015, "{}", h.sigma_r_ut());
         assert_eq!(h.state(), TrackState::Tracking);
+    }
+
+    #[test]
+    fn a_fruitless_search_raises_the_scale_at_most_twofold() {
+        let mut h = Health::new(HealthConfig::default(), 0.25);
+        let fit = |excess_var_ut2: f64| WindowFit {
+            q: 40.0,
+            excess_var_ut2,
+            samples: 40,
+        };
+        // A window whose excess is (13 µT)²: 0.25 → 0.5 µT, not 13.
+        h.accept_scale(&fit(169.0));
+        assert!((h.sigma_r_ut() - 0.5).abs() < 1e-12, "{}", h.sigma_r_ut());
+        // Within the bound, the window's own excess; a smaller one leaves it.
+        h.accept_scale(&fit(0.36));
+        assert!((h.sigma_r_ut() - 0.6).abs() < 1e-12, "{}", h.sigma_r_ut());
+        h.accept_scale(&fit(0.01));
+        assert!((h.sigma_r_ut() - 0.6).abs() < 1e-12);
+        // An empty or non-finite window teaches nothing.
+        h.accept_scale(&WindowFit::default());
+        h.accept_scale(&fit(f64::NAN));
+        assert!((h.sigma_r_ut() - 0.6).abs() < 1e-12);
     }
 
     #[test]

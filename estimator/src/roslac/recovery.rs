@@ -17,6 +17,28 @@
 //!   position spread is below half the window length and the yaw spread below half
 //!   the window's turning bound. RoSLAC's Gauss–Newton, started there, has the
 //!   whole window's field to pull the pose in.
+//! - Weighed with each reading's σ widened by the field change of half the
+//!   particles' spacing in heading, (|B| · δψ/2)² with δψ the cube root of the
+//!   searched volume per particle (7.9 cm × 7.9 cm × 4.5° at the default density):
+//!   with the sensor's own σ alone (0.14 µT for an RM3100) the particle nearest
+//!   the truth, a couple of degrees off, misfits by 1–2 µT and loses to any pose
+//!   where a wrong map happens to fit, so the set collapsed onto wrong places
+//!   (warehouse, RM3100 readouts, seed 1: handed over 3.2 m off, ATE 4.96 m;
+//!   widened, 0.034 m).
+//! - Handed over only if the found pose explains the search's readings as the
+//!   model predicts and better than dead reckoning: both trajectories (the found
+//!   pose carried back by odometry, and the dead-reckoned one) are scored over
+//!   every frame the search weighed, with Huber's loss (k = 2). The found one must
+//!   be consistent (mean z² per component at most RoSLAC's `degraded_q`) and beat
+//!   dead reckoning by ln N for N particles (the best of N wrong poses gains about
+//!   that much from being chosen; a floor, not a significance level). A loss
+//!   declared where the readings carry a field the map lacks (the robot's motor
+//!   currents, a forklift) leaves no pose consistent; the particle set, which
+//!   must collapse onto some pose, would otherwise move a nearly right estimate
+//!   to the least wrong place. RoSLAC then resumes from dead reckoning and takes
+//!   the residuals into its reading scale ([`super::health::Health::accept_scale`]).
+//!   Warehouse, 180 s, seeds 1 / 2: the robot's own field 1.64 / 3.66 m → 0.083 /
+//!   0.078 m, the busy floor's forklift 5.14 / 1.51 → 0.052 / 0.055 m.
 
 use magsim_msgs::Calibration;
 use nalgebra::Vector3;
@@ -80,6 +102,10 @@ pub enum Search {
 pub struct Relocalizer {
     set: ParticleSet,
     travelled_m: f64,
+    /// Half the particles' spacing in heading, rad (module docs).
+    heading_spread_rad: f64,
+    /// Each weighed frame's odometry and raw readings, for the hand-over test.
+    frames: Vec<(Planar, Vec<Option<Vector3<f64>>>)>,
     /// The doublings this search used.
     pub attempt: u32,
 }
@@ -99,6 +125,7 @@ impl Relocalizer {
             ParticleConfig::default().particles,
             config.max_particles.max(1),
         );
+        let heading_spread_rad = (volume / particles as f64).cbrt() / 2.0;
         let set = ParticleSet::new(
             ParticleConfig {
                 particles,
@@ -112,6 +139,8 @@ impl Relocalizer {
         Self {
             set,
             travelled_m: 0.0,
+            heading_spread_rad,
+            frames: Vec::new(),
             attempt,
         }
     }
@@ -135,9 +164,17 @@ impl Relocalizer {
         };
         self.travelled_m += (increment.x.powi(2) + increment.y.powi(2)).sqrt();
         self.set.predict(&increment);
-        let log_ls = log_likelihoods(&self.set.poses, at, calibration, readings, sigma_r_ut);
+        let log_ls = log_likelihoods(
+            &self.set.poses,
+            at,
+            calibration,
+            readings,
+            sigma_r_ut,
+            self.heading_spread_rad,
+        );
         self.set.reweight(&log_ls);
         self.set.finish_update(&increment);
+        self.frames.push((odom, readings.to_vec()));
         let (sxy, syaw) = self.set.spread();
         // A set that has seen little floor may be narrow by chance (a few
         // particles took all the weight), not by evidence.
@@ -151,8 +188,169 @@ impl Relocalizer {
         }
     }
 
+    /// Whether to hand over to the pose `found` at odometry `odom` (now) rather
+    /// than keep `dead_reckoned` (module docs): the found trajectory must explain
+    /// the frames this search weighed as the model predicts (mean z² per component
+    /// at most `consistent_q`, RoSLAC's `degraded_q`) and better than dead
+    /// reckoning by more than chance among the particles allows. Both
+    /// trajectories move as odometry says.
+    #[allow(clippy::too_many_arguments)]
+    pub fn hands_over(
+        &self,
+        found: Planar,
+        dead_reckoned: Planar,
+        odom: Planar,
+        at: &Placement,
+        calibration: &[Calibration],
+        sigma_r_ut: f64,
+        consistent_q: f64,
+    ) -> bool {
+        let fit = |end: Planar| -> TrajectoryFit {
+            let mut total = TrajectoryFit::default();
+            for (o, readings) in &self.frames {
+                let pose = end.compose(&odom.between(o));
+                total.add(&robust_fit(&pose, at, calibration, readings, sigma_r_ut));
+            }
+            total
+        };
+        let (a, b) = (fit(found), fit(dead_reckoned));
+        let chance = (self.set.poses.len().max(1) as f64).ln();
+        a.readings > 0 && a.mean_q() <= consistent_q && a.log_l > b.log_l + chance
+    }
+
     /// Take the frame's odometry without weighing (the first frame of a search).
     pub fn follow(&mut self, odom: Planar) {
         self.set.advance(odom);
+    }
+}
+
+/// Huber's k for the hand-over test: residuals beyond k σ count linearly.
+const HANDOVER_HUBER_K: f64 = 2.0;
+
+/// A trajectory's fit to its readings: Huber log-likelihood, and the sum of
+/// squared normalised residuals for the consistency test.
+#[derive(Clone, Copy, Debug, Default)]
+struct TrajectoryFit {
+    log_l: f64,
+    z2: f64,
+    readings: usize,
+}
+
+impl TrajectoryFit {
+    fn add(&mut self, other: &TrajectoryFit) {
+        self.log_l += other.log_l;
+        self.z2 += other.z2;
+        self.readings += other.readings;
+    }
+
+    /// Mean z² per component, as RoSLAC's q.
+    fn mean_q(&self) -> f64 {
+        self.z2 / (3.0 * self.readings.max(1) as f64)
+    }
+}
+
+/// One frame's fit at `pose` with Huber's loss: a few readings the map
+/// or an unmodelled field (the robot's currents, a forklift) misses by several σ
+/// count linearly, so they cannot decide between two trajectories alone.
+fn robust_fit(
+    pose: &Planar,
+    at: &Placement,
+    calibration: &[Calibration],
+    readings: &[Option<Vector3<f64>>],
+    sigma_r_ut: f64,
+) -> TrajectoryFit {
+    let s2 = sigma_r_ut.powi(2);
+    let mut fit = TrajectoryFit::default();
+    for (i, raw) in readings.iter().enumerate() {
+        let Some(raw) = raw else { continue };
+        let (expected, map_sigma) =
+            crate::sensor_model::field_only(at.map, pose, at.z0, &at.extrinsics[i]);
+        let var = s2 + map_sigma * map_sigma;
+        let z2 = (calibration[i].apply(raw) - expected).norm_squared() / var;
+        let z = z2.sqrt();
+        let k = HANDOVER_HUBER_K;
+        let loss = if z <= k {
+            0.5 * z2
+        } else {
+            k * z - 0.5 * k * k
+        };
+        fit.log_l -= loss + 1.5 * var.ln();
+        fit.z2 += z2;
+        fit.readings += 1;
+    }
+    fit
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::map::GridMap;
+    use crate::sensor_model::{field_only, Mounting};
+    use nalgebra::Matrix3;
+
+    /// A floor with a field that varies over a metre, four sensors on a 0.2 m
+    /// circle, and a search whose frames are 2.5 m of straight driving read at
+    /// `truth` (the end pose) plus `offset_ut` on every reading.
+    fn scene(truth: Planar, offset_ut: f64) -> (GridMap, Vec<Mounting>, Relocalizer, Planar) {
+        let map = GridMap::sample(
+            [0.0, 0.0],
+            0.05,
+            200,
+            200,
+            vec![0.1, 0.2, 0.3],
+            "test",
+            |p| {
+                [
+                    20.0 + 6.0 * (2.0 * p[0]).sin(),
+                    4.0 * (1.5 * p[1]).cos() + 3.0 * (p[0] + p[1]).sin(),
+                    -40.0 + 5.0 * (1.3 * p[0] - 0.7 * p[1]).cos(),
+                ]
+            },
+        );
+        let extrinsics: Vec<Mounting> = (0..4)
+            .map(|k| {
+                let a = k as f64 * std::f64::consts::FRAC_PI_2;
+                (
+                    Matrix3::identity(),
+                    Vector3::new(0.2 * a.cos(), 0.2 * a.sin(), 0.1),
+                )
+            })
+            .collect();
+        let mut search = Relocalizer::start(&RecoveryConfig::default(), truth, 0, 1);
+        let now = Planar::new(2.5, 0.0, 0.0);
+        for k in 0..=50 {
+            let odom = Planar::new(0.05 * k as f64, 0.0, 0.0);
+            let pose = truth.compose(&now.between(&odom));
+            let readings = extrinsics
+                .iter()
+                .map(|m| Some(field_only(&map, &pose, 0.0, m).0.add_scalar(offset_ut)))
+                .collect();
+            search.frames.push((odom, readings));
+        }
+        (map, extrinsics, search, now)
+    }
+
+    #[test]
+    fn a_search_hands_over_only_to_a_consistent_and_better_pose() {
+        let truth = Planar::new(5.0, 5.0, 0.4);
+        let off = truth.compose(&Planar::new(0.0, 0.6, 0.05));
+        let calibration = vec![Calibration::identity(); 4];
+        let hands_over = |offset_ut: f64, found: Planar, dead: Planar| {
+            let (map, extrinsics, search, now) = scene(truth, offset_ut);
+            let at = Placement {
+                map: &map,
+                extrinsics: &extrinsics,
+                z0: 0.0,
+            };
+            search.hands_over(found, dead, now, &at, &calibration, 0.3, 4.0)
+        };
+        // The truth against a dead reckoning 0.6 m and 3° off: hand over.
+        assert!(hands_over(0.0, truth, off));
+        // A wrong place against the truth: keep dead reckoning.
+        assert!(!hands_over(0.0, off, truth));
+        // Every reading 3 µT off (a field the map lacks, 10 σ): the truth is
+        // still the better trajectory, but not a consistent one, so no pose
+        // is taken from this search.
+        assert!(!hands_over(3.0, truth, off));
     }
 }
