@@ -16,8 +16,8 @@
 set -euo pipefail
 work=${1:?usage: scripts/ablation.sh WORKDIR [SEEDS...]}
 shift
-seeds=("${@:-1}")
-[ "$#" -eq 0 ] && seeds=(1 2)
+seeds=("$@")
+if [ ${#seeds[@]} -eq 0 ]; then seeds=(1 2); fi
 root=$(cd "$(dirname "$0")/.." && pwd)
 magsim=${MAGSIM:-$root/target/release/magsim}
 mkdir -p "$work"

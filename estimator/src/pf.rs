@@ -64,16 +64,11 @@ pub struct Placement<'a> {
     pub z0: f64,
 }
 
-/// Each pose's log-likelihood of one frame's readings, each calibrated by its
-/// sensor's θ, against the map at the pose's sensor poses, with σ² =
-/// `reading_sigma_ut`² + the map's σ² there. The Gaussian's normaliser
-/// (−3/2 ln σ² per reading) is kept: σ differs between particles (a GP map is
-/// surer near its survey; off the map σ is huge), and without it a particle where
-/// the map knows nothing would fit every reading best.
-///
-/// `heading_spread_rad` adds (|B_map| · spread)² to each σ²: the field change that
-/// a heading error of that size makes, for a particle set whose poses lie that far
-/// apart (0 for none).
+/// Each pose's log-likelihood of one frame's readings (see [`residuals`] for
+/// what each reading's σ² holds). The Gaussian's normaliser (−3/2 ln σ² per
+/// reading) is kept: σ differs between particles (a GP map is surer near its
+/// survey; off the map σ is huge), and without it a particle where the map knows
+/// nothing would fit every reading best.
 pub fn log_likelihoods(
     poses: &[Planar],
     at: &Placement,
@@ -82,26 +77,45 @@ pub fn log_likelihoods(
     reading_sigma_ut: f64,
     heading_spread_rad: f64,
 ) -> Vec<f64> {
-    let s2 = reading_sigma_ut.powi(2);
-    let h2 = heading_spread_rad.powi(2);
     poses
         .par_iter()
         .with_min_len(64)
         .map(|pose| {
-            let mut log_l = 0.0;
-            for (i, raw) in readings.iter().enumerate() {
-                let Some(raw) = raw else { continue };
-                let (expected, map_sigma) = field_only(at.map, pose, at.z0, &at.extrinsics[i]);
-                let r = calibration[i].apply(raw) - expected;
-                let mut var = s2 + map_sigma * map_sigma;
-                if h2 > 0.0 {
-                    var += expected.norm_squared() * h2;
-                }
-                log_l -= 0.5 * r.norm_squared() / var + 1.5 * var.ln();
-            }
-            log_l
+            residuals(
+                pose,
+                at,
+                calibration,
+                readings,
+                reading_sigma_ut,
+                heading_spread_rad,
+            )
+            .map(|(r2, var)| -(0.5 * r2 / var + 1.5 * var.ln()))
+            .sum()
         })
         .collect()
+}
+
+/// Each present reading of one frame at `pose`, calibrated by its sensor's θ,
+/// against the map at its sensor's pose: the squared residual, µT², and its
+/// expected variance σ² = `reading_sigma_ut`² + the map's σ² there +
+/// (|B_map| · `heading_spread_rad`)², the field change that a heading error of
+/// that size makes (for a particle set whose poses lie that far apart; 0 for none).
+pub fn residuals<'a>(
+    pose: &'a Planar,
+    at: &'a Placement,
+    calibration: &'a [Calibration],
+    readings: &'a [Option<Vector3<f64>>],
+    reading_sigma_ut: f64,
+    heading_spread_rad: f64,
+) -> impl Iterator<Item = (f64, f64)> + 'a {
+    let (s2, h2) = (reading_sigma_ut.powi(2), heading_spread_rad.powi(2));
+    readings.iter().enumerate().filter_map(move |(i, raw)| {
+        let raw = raw.as_ref()?;
+        let (expected, map_sigma) = field_only(at.map, pose, at.z0, &at.extrinsics[i]);
+        let r = calibration[i].apply(raw) - expected;
+        let var = s2 + map_sigma * map_sigma + expected.norm_squared() * h2;
+        Some((r.norm_squared(), var))
+    })
 }
 
 impl Localizer for ParticleFilter {

@@ -46,7 +46,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::localizer::Planar;
 use crate::particles::{ParticleConfig, ParticleSet};
-use crate::pf::{log_likelihoods, Placement};
+use crate::pf::{log_likelihoods, residuals, Placement};
 
 /// Windows of travel a search sees before it may hand over: one window's
 /// readings fit many places of a floor (that is how RoSLAC got lost); four
@@ -259,14 +259,9 @@ fn robust_fit(
     readings: &[Option<Vector3<f64>>],
     sigma_r_ut: f64,
 ) -> TrajectoryFit {
-    let s2 = sigma_r_ut.powi(2);
     let mut fit = TrajectoryFit::default();
-    for (i, raw) in readings.iter().enumerate() {
-        let Some(raw) = raw else { continue };
-        let (expected, map_sigma) =
-            crate::sensor_model::field_only(at.map, pose, at.z0, &at.extrinsics[i]);
-        let var = s2 + map_sigma * map_sigma;
-        let z2 = (calibration[i].apply(raw) - expected).norm_squared() / var;
+    for (r2, var) in residuals(pose, at, calibration, readings, sigma_r_ut, 0.0) {
+        let z2 = r2 / var;
         let z = z2.sqrt();
         let k = HANDOVER_HUBER_K;
         let loss = if z <= k {

@@ -136,7 +136,7 @@ impl Readout {
     }
 
     /// [`Readout::read`] for a field with a part too fast to interpolate over a
-    /// physics step (a 50/60 Hz mains field changes sign within 10 ms): `slow_raw_ut`
+    /// physics step (a 50/60 Hz mains field changes sign within 10 ms): `ideal_raw_ut`
     /// is the rest, interpolated to each axis's instant as in `read`, and
     /// `fast_raw_ut[k]` the fast part's axis k (raw units, µT) already taken at axis
     /// k's own instant, stamp minus [`SensorModel::axis_lag_s`].
@@ -144,10 +144,9 @@ impl Readout {
         &mut self,
         i: usize,
         t_s: f64,
-        slow_raw_ut: Vector3<f64>,
+        ideal_raw_ut: Vector3<f64>,
         fast_raw_ut: Option<Vector3<f64>>,
     ) -> Option<Vector3<f64>> {
-        let ideal_raw_ut = slow_raw_ut;
         let previous = self.sensors[i].previous_ut.replace(ideal_raw_ut);
         if !self.published {
             return None;
