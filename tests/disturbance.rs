@@ -1,5 +1,6 @@
 //! The world's disturbances (`[[movers]]`, `[mains]`): a bad mover is refused with
-//! its file and line. Their field against magpylib is tests/interop.rs's.
+//! its file and line, a mover with a body is solid. Their field against magpylib is
+//! tests/interop.rs's.
 
 mod common;
 
@@ -11,9 +12,62 @@ fn a_mover_route_through_a_rack_is_one_line_naming_file_and_line() {
         "/worlds/warehouse-busy.toml"
     ))
     .unwrap();
-    // The forklift's aisle moved onto the west block's first row (y 5.9–8.1).
-    let bad = busy.replace("[[4.0, 20.0], [43.2, 20.0]]", "[[4.0, 7.0], [43.2, 7.0]]");
-    let path = dir.path().join("bad.toml");
+    // The forklift's aisle moved onto the west block's first row (y 5.9–8.1): with
+    // its body, and as a point (magnetic only, no size_m).
+    let bad = busy.replace("[[6.0, 20.9], [41.4, 20.9]]", "[[4.0, 7.0], [43.2, 7.0]]");
+    assert_ne!(
+        bad, busy,
+        "the forklift's route in warehouse-busy.toml changed"
+    );
+    let point = bad.replace("size_m = [2.2, 1.05, 2.1]\n", "");
+    assert_ne!(
+        point, bad,
+        "the forklift's size in warehouse-busy.toml changed"
+    );
+    for (text, says) in [(&bad, "body meets a Rack"), (&point, "crosses a Rack")] {
+        let path = dir.path().join("bad.toml");
+        std::fs::write(&path, text).unwrap();
+        let line = text
+            .lines()
+            .position(|l| l == "name = \"forklift\"")
+            .unwrap()
+            + 1;
+        let out = dir.path().join("run.mcap");
+        let (ok, _, err) = common::magsim(&[
+            "generate",
+            "--world",
+            path.to_str().unwrap(),
+            "--duration",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(!ok);
+        assert!(
+            err.contains(&format!("bad.toml:{line}: mover 'forklift'")) && err.contains(says),
+            "{err}"
+        );
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+    }
+}
+
+/// A mover's body is checked with its width: a forklift 1.05 m wide whose centre
+/// line keeps 0.4 m from a rack's face is refused, one line naming file and line.
+#[test]
+fn a_mover_body_too_wide_for_its_aisle_is_one_line_naming_file_and_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let busy = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/worlds/warehouse-busy.toml"
+    ))
+    .unwrap();
+    // The aisle at y = 20 spans 18.5–21.5 m: at y = 21.1 the body's side is at 21.625.
+    let bad = busy.replace("[[6.0, 20.9], [41.4, 20.9]]", "[[6.0, 21.1], [41.4, 21.1]]");
+    assert_ne!(
+        bad, busy,
+        "the forklift's route in warehouse-busy.toml changed"
+    );
+    let path = dir.path().join("wide.toml");
     std::fs::write(&path, &bad).unwrap();
     let line = bad
         .lines()
@@ -32,10 +86,61 @@ fn a_mover_route_through_a_rack_is_one_line_naming_file_and_line() {
     ]);
     assert!(!ok);
     assert!(
-        err.contains(&format!("bad.toml:{line}: mover 'forklift'")) && err.contains("crosses"),
+        err.contains(&format!("wide.toml:{line}: mover 'forklift'"))
+            && err.contains("1.05 m wide body meets a Rack"),
         "{err}"
     );
     assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(!out.exists());
+}
+
+/// A mover with a body is solid: parked on the aisle ahead of the robot, a 1 m box
+/// (its near face at x = 7.5 m) stops the robot, and the run reports the contact.
+/// Driving into it at 1 m/s, the robot slews and rides up its face, as it would
+/// into a rack, so `base_link` gets within 0.35 m of the face, the wheels' reach
+/// ahead, but never to it. Without `size_m` the same mover is magnetic only and the
+/// robot drives on through it, past x = 9.
+#[test]
+fn a_mover_with_a_body_blocks_the_robot() {
+    use magsim_msgs as msgs;
+    let robot = sim::robot::Robot::scout_mini();
+    let dir = tempfile::tempdir().unwrap();
+    let run = |size: &str| {
+        let text = format!(
+            "{}\n[[movers]]\nname = \"pallet\"\nroute_m = [[8.0, 9.6], [10.0, 9.6]]\n\
+             speed_mps = 1.0\nstart_s = 1000.0\nheight_m = 0.3\n\
+             moment_per_field_am2_per_ut = 0.1\n{size}",
+            sim::world::WAREHOUSE_TOML
+        );
+        let world = sim::world::World::from_str(&text).unwrap();
+        let config = sim::run::RunConfig {
+            duration_s: Some(8.0),
+            ..Default::default()
+        };
+        let out = dir.path().join("run.mcap");
+        let summary =
+            sim::run::generate(&world, &text, &robot, &config, &out, &mut |_, _| {}).unwrap();
+        let poses = common::decode_all::<msgs::PoseStamped>(
+            &common::read_log(&out),
+            msgs::topics::GROUND_TRUTH_POSE,
+        );
+        let furthest_x = poses
+            .iter()
+            .map(|(_, p)| p.pose.position.x)
+            .fold(f64::NEG_INFINITY, f64::max);
+        (summary, furthest_x)
+    };
+    let (blocked, furthest_x) = run("size_m = [1.0, 1.0, 1.0]\n");
+    assert!(
+        furthest_x < 7.5 && blocked.mover_contact_steps > 0,
+        "furthest x {furthest_x}: {blocked:?}"
+    );
+    assert_eq!(blocked.contact_steps, 0, "{blocked:?}");
+    let (through, furthest_x) = run("");
+    assert!(
+        furthest_x > 9.0 && through.mover_contact_steps == 0,
+        "furthest x {furthest_x}: {through:?}"
+    );
 }
 
 /// A sensor that converts x, y and z one after another reads a 50 Hz mains field at

@@ -97,5 +97,11 @@ pub fn run(args: GenerateArgs) -> Result<()> {
         summary.odom_error_per_100m,
         if summary.contact_steps > 0 { format!("; WARNING: the robot touched obstacles in {} steps", summary.contact_steps) } else { String::new() },
     );
+    if summary.mover_contact_steps > 0 {
+        eprintln!(
+            "WARNING: a mover struck the robot ({} steps in contact): the movers' routes and times cross the robot's",
+            summary.mover_contact_steps
+        );
+    }
     Ok(())
 }

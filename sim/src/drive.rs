@@ -246,11 +246,7 @@ impl Polyline {
     /// The point at arc length `s`, clamped to the ends.
     pub fn point_at(&self, s: f64) -> [f64; 2] {
         let s = s.clamp(0.0, self.length_m());
-        let i = self
-            .cumulative
-            .partition_point(|&c| c <= s)
-            .saturating_sub(1)
-            .min(self.points.len() - 2);
+        let i = self.segment_at(s);
         let (a, b) = (self.points[i], self.points[i + 1]);
         let len = self.cumulative[i + 1] - self.cumulative[i];
         let t = if len > 0.0 {
@@ -259,6 +255,22 @@ impl Polyline {
             0.0
         };
         [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]
+    }
+
+    /// The heading (rad, from +x) of the segment that holds arc length `s`, clamped
+    /// to the ends; 0 for a segment of no length.
+    pub fn heading_at(&self, s: f64) -> f64 {
+        let i = self.segment_at(s.clamp(0.0, self.length_m()));
+        let (a, b) = (self.points[i], self.points[i + 1]);
+        (b[1] - a[1]).atan2(b[0] - a[0])
+    }
+
+    /// The index of the segment that holds arc length `s` (already clamped).
+    fn segment_at(&self, s: f64) -> usize {
+        self.cumulative
+            .partition_point(|&c| c <= s)
+            .saturating_sub(1)
+            .min(self.points.len() - 2)
     }
 }
 

@@ -1,6 +1,6 @@
-//! rapier3d physics: the floor and the world's obstacles as fixed boxes, the robot
-//! from its URDF (rapier3d-urdf, impulse joints) with a force-based velocity motor
-//! on each wheel.
+//! rapier3d physics: the floor and the world's obstacles as fixed boxes, movers with
+//! a body as kinematic boxes driven along their routes, the robot from its URDF
+//! (rapier3d-urdf, impulse joints) with a force-based velocity motor on each wheel.
 //!
 //! Skid steering is left to the contact model: the wheels cannot steer, so every
 //! turn scrubs them sideways, the robot turns slower than a differential drive
@@ -87,7 +87,17 @@ pub struct Physics {
     ground: RigidBodyHandle,
     obstacle_boxes: Vec<(crate::world::Obstacle, ColliderHandle)>,
     wheels: Vec<WheelJoint>,
+    /// The movers that have a body ([`crate::disturbance::Mover::size_m`]).
+    movers: Vec<MoverBody>,
+    mover_colliders: HashSet<ColliderHandle>,
     config: PhysicsConfig,
+}
+
+/// A mover's kinematic box and the route that drives it.
+struct MoverBody {
+    body: RigidBodyHandle,
+    mover: crate::disturbance::Mover,
+    path: crate::drive::Polyline,
 }
 
 impl Physics {
@@ -165,6 +175,7 @@ impl Physics {
             &mut impulse_joints,
             &config,
         )?;
+        let (movers, mover_colliders) = insert_movers(world, &mut bodies, &mut colliders);
         let mut physics = Self {
             gravity: Vector::new(0.0, 0.0, -GRAVITY_MPS2),
             params,
@@ -184,6 +195,8 @@ impl Physics {
             ground,
             obstacle_boxes,
             wheels,
+            movers,
+            mover_colliders,
             config,
         };
         for w in 0..physics.wheels.len() {
@@ -318,9 +331,29 @@ impl Physics {
         }
     }
 
+    /// Drive the movers' bodies to where their routes have them at `t_s`, which the
+    /// next [`Physics::step`] reaches.
+    pub fn move_movers(&mut self, t_s: f64) {
+        for m in &self.movers {
+            let pose = mover_pose(m, t_s);
+            if let Some(body) = self.bodies.get_mut(m.body) {
+                body.set_next_kinematic_position(pose);
+            }
+        }
+    }
+
     /// Whether any part of the robot penetrates an obstacle (not merely comes within
     /// the contact prediction distance).
     pub fn touching_obstacle(&self) -> bool {
+        self.touching(&self.obstacle_colliders)
+    }
+
+    /// Whether any part of the robot penetrates a mover's body.
+    pub fn touching_mover(&self) -> bool {
+        !self.mover_colliders.is_empty() && self.touching(&self.mover_colliders)
+    }
+
+    fn touching(&self, others: &HashSet<ColliderHandle>) -> bool {
         self.robot_colliders.iter().any(|&c| {
             self.narrow_phase.contact_pairs_with(c).any(|pair| {
                 let other = if pair.collider1 == c {
@@ -328,7 +361,7 @@ impl Physics {
                 } else {
                     pair.collider1
                 };
-                self.obstacle_colliders.contains(&other)
+                others.contains(&other)
                     && pair
                         .manifolds()
                         .iter()
@@ -380,6 +413,50 @@ fn insert_building(
         .map(|o| (o, insert_box(&o, ground, bodies, colliders)))
         .collect();
     (ground, boxes)
+}
+
+/// A kinematic box per mover with a size, standing on the floor where its route has
+/// it at t = 0.
+fn insert_movers(
+    world: &World,
+    bodies: &mut RigidBodySet,
+    colliders: &mut ColliderSet,
+) -> (Vec<MoverBody>, HashSet<ColliderHandle>) {
+    let mut handles = HashSet::new();
+    let movers = world
+        .movers
+        .iter()
+        .filter_map(|mover| {
+            let [length, width, height] = mover.size_m?.map(|v| v as f32);
+            let mut placed = MoverBody {
+                body: RigidBodyHandle::invalid(),
+                mover: mover.clone(),
+                path: mover.path(),
+            };
+            placed.body = bodies.insert(
+                RigidBodyBuilder::kinematic_position_based().pose(mover_pose(&placed, 0.0)),
+            );
+            let collider = colliders.insert_with_parent(
+                ColliderBuilder::cuboid(length / 2.0, width / 2.0, height / 2.0)
+                    .translation(Vector::new(0.0, 0.0, height / 2.0))
+                    .friction(OBSTACLE_FRICTION),
+                placed.body,
+                bodies,
+            );
+            handles.insert(collider);
+            Some(placed)
+        })
+        .collect();
+    (movers, handles)
+}
+
+/// A mover body's pose at `t_s`: on the floor, heading along its route's segment.
+fn mover_pose(m: &MoverBody, t_s: f64) -> Pose {
+    let ([x, y], heading) = m.mover.floor_pose_on(&m.path, t_s);
+    Pose::from_parts(
+        Vector::new(x as f32, y as f32, 0.0),
+        Rotation::from_rotation_z(heading as f32),
+    )
 }
 
 fn insert_box(

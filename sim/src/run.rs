@@ -88,6 +88,10 @@ pub struct RunSummary {
     pub dipoles: usize,
     /// Steps in which the robot penetrated an obstacle.
     pub contact_steps: u64,
+    /// Steps in which the robot penetrated a mover's body (a forklift's route that
+    /// crosses the robot's at the wrong time).
+    #[serde(default)]
+    pub mover_contact_steps: u64,
     /// Largest distance of the robot from the floor plane's expected height, m.
     pub max_height_error_m: f64,
     pub route_finished: bool,

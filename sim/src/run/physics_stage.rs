@@ -73,9 +73,14 @@ impl PhysicsStage<'_> {
                 summary.duration_s = t_s;
                 break;
             }
+            // The movers' bodies go where they are at the end of this step.
+            self.physics.move_movers(schedule.time_s(step + 1));
             self.drive(map_from_base);
             if self.physics.touching_obstacle() {
                 summary.contact_steps += 1;
+            }
+            if self.physics.touching_mover() {
+                summary.mover_contact_steps += 1;
             }
             step += 1;
         }
