@@ -98,6 +98,9 @@ impl ReadReport {
 struct Channel {
     topic: String,
     schema: String,
+    /// The channel's schema is not the one the log contract gives its topic: its
+    /// messages are counted and skipped. Decided once, when the channel is read.
+    wrong_schema: bool,
     last_log_time: Option<u64>,
 }
 
@@ -256,11 +259,13 @@ fn on_record(
         }
         mcap::records::Record::Channel(c) => {
             let schema = schemas.get(&c.schema_id).cloned().unwrap_or_default();
+            let wrong_schema = msgs::contract_schema(&c.topic).is_some_and(|e| e != schema);
             channels.insert(
                 c.id,
                 Channel {
                     topic: c.topic,
                     schema,
+                    wrong_schema,
                     last_log_time: None,
                 },
             );
@@ -268,8 +273,7 @@ fn on_record(
         mcap::records::Record::Message { header, data } => {
             if let Some(channel) = channels.get_mut(&header.channel_id) {
                 report.messages += 1;
-                let expected = msgs::contract_schema(&channel.topic);
-                if expected.is_some_and(|e| e != channel.schema) {
+                if channel.wrong_schema {
                     report.wrong_schema += 1;
                     return Ok(());
                 }
