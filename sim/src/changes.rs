@@ -300,19 +300,35 @@ fn added_dipoles(world: &World, part: Part, k: usize) -> Vec<Dipole> {
     crate::steel::world_dipoles_with(&alone, &mut rng)
 }
 
+/// Most changes a world may hold: each that has happened is summed at every
+/// sensor on every step (its own dipoles, outside the building's tiles).
+pub const MAX_CHANGES: usize = 1000;
+
 /// Check the changes; `text` (the world file) places an error on the line of the
 /// change's `[[changes]]` header.
 pub fn check(world: &World, text: &str) -> Result<()> {
+    let header_line = |k: usize| {
+        text.lines()
+            .enumerate()
+            .filter(|(_, l)| l.trim() == "[[changes]]")
+            .nth(k)
+            .map(|(i, _)| i + 1)
+    };
+    if world.changes.len() > MAX_CHANGES {
+        return Err(Error::Parse {
+            path: None,
+            line: header_line(MAX_CHANGES),
+            message: format!(
+                "the world has {} changes, more than the {MAX_CHANGES} it may hold",
+                world.changes.len()
+            ),
+        });
+    }
     let mut changed = std::collections::BTreeSet::new();
     for (k, change) in world.changes.iter().enumerate() {
         let at = |what: String| Error::Parse {
             path: None,
-            line: text
-                .lines()
-                .enumerate()
-                .filter(|(_, l)| l.trim() == "[[changes]]")
-                .nth(k)
-                .map(|(i, _)| i + 1),
+            line: header_line(k),
             message: format!("change {k}: {what}"),
         };
         if !(change.at_s.is_finite() && change.at_s >= 0.0) {

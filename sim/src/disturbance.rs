@@ -32,7 +32,13 @@ use crate::changes::Effect;
 use crate::drive::Polyline;
 use crate::error::{Error, Result};
 use crate::field::{dipole_field, Dipole};
+use crate::world::validate::{MAX_EXTENT_M, MAX_MOMENT_AM2};
 use crate::world::World;
+
+/// Most movers a world may hold: each one's field is summed at every sensor on
+/// every step, outside the building's tiles (a thousand movers cost as much as
+/// the near-field sum of the warehouse's steel).
+pub const MAX_MOVERS: usize = 1000;
 
 /// `/truth/disturbance/<i>`: the movers' and the mains' field at sensor i, in `mag_<i>`.
 pub fn truth_topic(index: usize) -> String {
@@ -343,6 +349,22 @@ pub fn any(world: &World) -> bool {
 /// Check the movers and the mains; `text` (the world file, when there is one)
 /// places the error on the line of the mover's `name`.
 pub fn check(world: &World, text: &str) -> Result<()> {
+    if world.movers.len() > MAX_MOVERS {
+        let line = text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| l.trim() == "[[movers]]")
+            .nth(MAX_MOVERS)
+            .map(|(i, _)| i + 1);
+        return Err(Error::Parse {
+            path: None,
+            line,
+            message: format!(
+                "the world has {} movers, more than the {MAX_MOVERS} it may hold",
+                world.movers.len()
+            ),
+        });
+    }
     let obstacles = if world.movers.is_empty() {
         Vec::new()
     } else {
@@ -376,6 +398,19 @@ pub fn check(world: &World, text: &str) -> Result<()> {
                 "needs two or more finite route points, speed_mps > 0, start_s ≥ 0 and finite moments"
                     .into(),
             ));
+        }
+        let moment = mover.moment_am2(world.earth.field_ut);
+        let moment = moment.iter().map(|m| m * m).sum::<f64>().sqrt();
+        if moment > MAX_MOMENT_AM2 {
+            return Err(at(format!(
+                "its moment is {moment:.3e} A·m², more than {MAX_MOMENT_AM2:e} (a loaded 40 t lorry has about 10³)"
+            )));
+        }
+        if mover
+            .size_m
+            .is_some_and(|s| s.iter().any(|v| *v > MAX_EXTENT_M))
+        {
+            return Err(at(format!("size_m is larger than {MAX_EXTENT_M} m")));
         }
         let solid = || {
             obstacles
@@ -550,5 +585,65 @@ mod body_tests {
         let refused = check(&along_wall, [1.0, 1.0, 1.0]).unwrap();
         assert!(refused.contains("leaves the building"), "{refused}");
         assert_eq!(check(&along_wall, [1.0, 0.6, 1.0]), None);
+    }
+}
+
+#[cfg(test)]
+mod limit_tests {
+    use super::*;
+
+    fn with_movers(block: &str, n: usize) -> (String, Result<World>) {
+        let text = format!("{}{}", crate::world::WAREHOUSE_TOML, block.repeat(n));
+        let world = World::from_str(&text);
+        (text, world)
+    }
+
+    #[test]
+    fn more_movers_than_a_world_may_hold_are_refused_at_the_first_too_many() {
+        let block = "\n[[movers]]\nname = \"cart\"\nroute_m = [[4.0, 9.6], [10.0, 9.6]]\n\
+                     speed_mps = 1.0\nheight_m = 0.3\n";
+        let (text, world) = with_movers(block, MAX_MOVERS + 1);
+        let err = world.unwrap_err().to_string();
+        let line = text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| *l == "[[movers]]")
+            .nth(MAX_MOVERS)
+            .unwrap()
+            .0
+            + 1;
+        assert!(
+            err.contains(&format!(":{line}: ")) && err.contains("1001 movers, more than the 1000"),
+            "{err}"
+        );
+        assert!(with_movers(block, 2).1.is_ok());
+    }
+
+    #[test]
+    fn an_impossible_mover_moment_or_size_is_refused() {
+        let block = |extra: &str| {
+            format!(
+                "\n[[movers]]\nname = \"cart\"\nroute_m = [[4.0, 9.6], [10.0, 9.6]]\n\
+                 speed_mps = 1.0\nheight_m = 0.3\n{extra}"
+            )
+        };
+        let err = with_movers(&block("motor_moment_am2 = [0.0, 0.0, 1e7]\n"), 1)
+            .1
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("mover 'cart': its moment is 1.000e7"), "{err}");
+        let err = with_movers(&block("size_m = [1.0, 0.5, 2e4]\n"), 1)
+            .1
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("size_m is larger than"), "{err}");
+        let err = with_movers(&block("size_m = [1.0, 0.0, 1.0]\n"), 1)
+            .1
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("size_m (length, width, height) must be positive"),
+            "{err}"
+        );
     }
 }

@@ -180,3 +180,26 @@ fn bad_changes_name_their_line() {
         "{err}"
     );
 }
+
+#[test]
+fn more_changes_than_a_world_may_hold_are_refused_at_the_first_too_many() {
+    let one = "\n[[changes]]\nat_s = 1.0\nremove = \"north line\"\n";
+    let text = format!(
+        "{}{}",
+        crate::world::WAREHOUSE_TOML,
+        one.repeat(MAX_CHANGES + 1)
+    );
+    let err = World::from_str(&text).unwrap_err().to_string();
+    let line = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| *l == "[[changes]]")
+        .nth(MAX_CHANGES)
+        .unwrap()
+        .0
+        + 1;
+    assert!(
+        err.contains(&format!(":{line}: ")) && err.contains("1001 changes, more than the 1000"),
+        "{err}"
+    );
+}
