@@ -21,15 +21,40 @@ pub(super) fn kernels() -> &'static Kernels {
 }
 
 /// `MAGSIM_FIELD_KERNEL=baseline|avx2|avx512` sets the widest kernel tried (for
-/// benchmarks); results are bitwise the same whichever runs. The default is AVX2:
-/// on the Xeons measured here AVX-512 was no faster on one core (529 vs 552 M
-/// evaluations/s) and scaled worse on two (643 M/s against AVX2's 1.06 G/s), as
-/// wide vectors lower the clock.
+/// benchmarks); results are bitwise the same whichever runs. Unset, the widest is
+/// chosen by vendor, from `cargo bench --bench field` on both:
+/// - Intel: AVX2. On the Xeons measured here AVX-512 was no faster on one core (529
+///   vs 552 M evaluations/s) and scaled worse on two (643 M/s against AVX2's
+///   1.06 G/s), as wide vectors lower the clock.
+/// - AMD: AVX-512. Zen 4 and later run it without lowering the clock, and on an
+///   EPYC here it gave 861 against 393 M/s on one core and 1.58 against 0.57 G/s on
+///   two.
 fn kernel_cap() -> u8 {
     match std::env::var("MAGSIM_FIELD_KERNEL").as_deref() {
         Ok("baseline") => 0,
+        Ok("avx2") => 1,
         Ok("avx512") => 2,
+        _ if is_amd() => 2,
         _ => 1,
+    }
+}
+
+/// Whether the CPU's vendor string (CPUID leaf 0) is AMD's.
+fn is_amd() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        // SAFETY: CPUID leaf 0 exists on every x86-64 CPU.
+        #[allow(unused_unsafe)]
+        let leaf = unsafe { std::arch::x86_64::__cpuid(0) };
+        let vendor: Vec<u8> = [leaf.ebx, leaf.edx, leaf.ecx]
+            .iter()
+            .flat_map(|r| r.to_le_bytes())
+            .collect();
+        vendor == b"AuthenticAMD"
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
     }
 }
 
