@@ -39,6 +39,20 @@ pub(super) struct Frame {
     pub(super) motor_torques_nm: Vec<f64>,
 }
 
+/// A batch's fields at the sensors, frame-major ([`SensorStage::fields_at_sensors`]).
+#[derive(Default)]
+struct Fields {
+    building_t: Vec<[f64; 3]>,
+    /// Empty for a world without movers, mains or changes.
+    disturbance_t: Vec<[f64; 3]>,
+}
+
+/// One frame's part of [`Fields`], a value per sensor.
+struct FrameFields<'f> {
+    building_t: &'f [[f64; 3]],
+    disturbance_t: Option<&'f [[f64; 3]]>,
+}
+
 /// The wheels' encoders at one step.
 pub(super) struct Encoders {
     /// Mean encoder angle of the (left, right) side, rad.
@@ -161,7 +175,7 @@ impl<'a> SensorStage<'a> {
         // physics thread leaves a core partly idle), then written in step order with
         // the noise drawn sequentially, so the bytes do not depend on the threads.
         let mut batch: Vec<Frame> = Vec::with_capacity(BATCH_FRAMES);
-        let mut fields: Vec<[f64; 3]> = Vec::new();
+        let mut fields = Fields::default();
         let mut frames = rx.into_iter().peekable();
         while frames.peek().is_some() {
             batch.clear();
@@ -169,8 +183,11 @@ impl<'a> SensorStage<'a> {
             self.fields_at_sensors(&batch, &mut fields);
             for (k, frame) in batch.drain(..).enumerate() {
                 last = frame.map_from_base;
-                let b_in_map_t = &fields[k * n..(k + 1) * n];
-                messages += self.write_frame(frame, b_in_map_t, log, rng)?;
+                let at_sensors = FrameFields {
+                    building_t: &fields.building_t[k * n..(k + 1) * n],
+                    disturbance_t: fields.disturbance_t.get(k * n..(k + 1) * n),
+                };
+                messages += self.write_frame(frame, at_sensors, log, rng)?;
             }
         }
         Ok(SensorOutcome {
@@ -180,8 +197,12 @@ impl<'a> SensorStage<'a> {
         })
     }
 
-    /// The field (T, map frame) at every sensor of every frame, frame-major.
-    fn fields_at_sensors(&self, batch: &[Frame], fields: &mut Vec<[f64; 3]>) {
+    /// The building's field and the disturbances' (T, map frame) at every sensor of
+    /// every frame, frame-major. Both are exact sums over many sources (a change
+    /// since the survey is summed dipole by dipole, outside the tiles), so both are
+    /// spread over rayon's threads here rather than summed in the sequential stage;
+    /// each value is the same call on the same arguments as there, so the same bits.
+    fn fields_at_sensors(&self, batch: &[Frame], fields: &mut Fields) {
         use rayon::prelude::*;
         let points: Vec<[f64; 3]> = batch
             .iter()
@@ -193,12 +214,25 @@ impl<'a> SensorStage<'a> {
             })
             .map(|p| [p.x, p.y, p.z])
             .collect();
-        fields.clear();
         points
             .par_iter()
             .with_min_len(FIELD_MIN_POINTS_PER_TASK)
             .map(|&p| self.field.field(p))
-            .collect_into_vec(fields);
+            .collect_into_vec(&mut fields.building_t);
+        fields.disturbance_t.clear();
+        if let Some(sources) = &self.disturbances {
+            let n = self.robot.sensors.len();
+            let instants: Vec<_> = batch
+                .iter()
+                .map(|f| sources.at(f.step as f64 * self.step_s))
+                .collect();
+            points
+                .par_iter()
+                .enumerate()
+                .with_min_len(FIELD_MIN_POINTS_PER_TASK)
+                .map(|(i, &p)| instants[i / n].field_t(p))
+                .collect_into_vec(&mut fields.disturbance_t);
+        }
     }
 
     /// One frame's records, given the field at each of its sensors; returns how
@@ -206,7 +240,7 @@ impl<'a> SensorStage<'a> {
     fn write_frame(
         &mut self,
         frame: Frame,
-        b_in_map_t: &[[f64; 3]],
+        at_sensors: FrameFields,
         log: &mut LogWriter,
         rng: &mut impl rand::Rng,
     ) -> Result<u64> {
@@ -235,7 +269,7 @@ impl<'a> SensorStage<'a> {
             .sensors
             .iter()
             .zip(self.distortions)
-            .zip(self.topics.iter().zip(b_in_map_t))
+            .zip(self.topics.iter().zip(at_sensors.building_t))
             .enumerate()
         {
             let map_from_sensor = map_from_base * sensor.base_from_sensor;
@@ -249,11 +283,9 @@ impl<'a> SensorStage<'a> {
                     )
                     * 1e6
             });
-            let b_disturbance_ut = disturbances.as_ref().map(|now| {
-                let p = map_from_sensor.translation.vector;
-                let b = now.field_t([p.x, p.y, p.z]);
-                map_from_sensor.rotation.inverse() * Vector3::from(b) * 1e6
-            });
+            let b_disturbance_ut = at_sensors
+                .disturbance_t
+                .map(|b| map_from_sensor.rotation.inverse() * Vector3::from(b[i]) * 1e6);
             let b_read_ut = b_sensor_ut
                 + b_robot_ut.unwrap_or_else(Vector3::zeros)
                 + b_disturbance_ut.unwrap_or_else(Vector3::zeros);
