@@ -34,18 +34,29 @@
 //! its table (its remanence drawn from the world's magnetic seed on stream k + 1,
 //! k the change's index), so the world after a change reads exactly as the world
 //! with the other parts' dipoles unchanged and that part's removed, moved or added.
+//! A change of many dipoles (a rack block) is read through far-field tiles of its
+//! own, as the building is ([`crate::field::TiledField`], within 1e-10 T of the
+//! exact sum); a small one (a pallet) is summed exactly.
 //! The routes must keep their clearance in the world with every change applied.
 
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::field::{Dipole, DipoleSet};
+use crate::field::{Dipole, DipoleSet, FieldModel, TiledField};
 use crate::world::{Conveyor, Obstacle, RackBlock, SteelMember, World};
 
 /// A change at `at_s` happens at the first step whose time (a sum of steps) is
 /// within this of `at_s` or after it, s.
 const CHANGE_TOLERANCE_S: f64 = 1e-9;
+
+/// A change of at least this many dipoles is read through tiles of its own. Every
+/// reading sums a change at each sensor each step; a tile's interpolant costs
+/// about 0.6 µs a reading (3 × 196 terms in a dependent chain, from `perf` of a
+/// default run), the exact sum 1.2 ns a dipole (the field bench's AVX2 and
+/// AVX-512 rates, 0.4–0.9 G/s), so from about 500 dipoles tiles are cheaper;
+/// 2048 leaves room for the tiles' own builds and the near sum they keep.
+const TILED_CHANGE_MIN_DIPOLES: usize = 2048;
 
 /// One change of the building.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -202,6 +213,9 @@ fn remove_part(world: &mut World, name: &str) {
 pub struct Effect {
     pub at_s: f64,
     pub dipoles: DipoleSet,
+    /// The dipoles' field through tiles, for a change of at least
+    /// [`TILED_CHANGE_MIN_DIPOLES`]; built when first read.
+    tiled: Option<TiledField>,
     pub removed: Vec<Obstacle>,
     pub added: Vec<Obstacle>,
 }
@@ -210,6 +224,15 @@ impl Effect {
     /// See [`Change::happened`].
     pub fn happened(&self, t_s: f64) -> bool {
         t_s + CHANGE_TOLERANCE_S >= self.at_s
+    }
+
+    /// The change's field at `p_in_map_m`, T: through its tiles when it has them,
+    /// else the exact sum.
+    pub fn field_t(&self, p_in_map_m: [f64; 3]) -> [f64; 3] {
+        match &self.tiled {
+            Some(tiled) => tiled.field(p_in_map_m),
+            None => self.dipoles.field(p_in_map_m),
+        }
     }
 }
 
@@ -261,9 +284,19 @@ pub fn effects(world: &World) -> Vec<Effect> {
                 }
                 Action::Add(part) => (added_dipoles(world, part, k), Vec::new(), boxes(part)),
             };
+            // Tiles over the building's floor, as the building's own field has
+            // (without the Earth's field: the change adds only its own).
+            let tiled = (dipoles.len() >= TILED_CHANGE_MIN_DIPOLES).then(|| {
+                TiledField::new(
+                    FieldModel::new([0.0; 3], &dipoles),
+                    [[0.0, world.size_m[0]], [0.0, world.size_m[1]]],
+                    Default::default(),
+                )
+            });
             Some(Effect {
                 at_s: change.at_s,
                 dipoles: DipoleSet::new(&dipoles),
+                tiled,
                 removed,
                 added,
             })

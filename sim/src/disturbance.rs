@@ -231,7 +231,7 @@ impl Instant<'_> {
         }
         for change in self.sources.changes {
             if change.happened(self.t_s) {
-                let f = change.dipoles.field(p_in_map_m);
+                let f = change.field_t(p_in_map_m);
                 for k in 0..3 {
                     b[k] += f[k];
                 }

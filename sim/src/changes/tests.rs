@@ -102,6 +102,50 @@ fn a_change_reads_as_the_world_without_with_or_with_the_part_moved() {
     }
 }
 
+/// A rack block's change (thousands of dipoles) is read through its own tiles within
+/// their documented bound (1e-10 T and 2e-6 of the field, [`crate::field::TiledField`])
+/// of its exact sum; a pallet's (a few dipoles) is the exact sum itself.
+#[test]
+fn a_large_change_is_read_through_tiles_and_a_small_one_exactly() {
+    use rand::Rng;
+    let mut world = induced_warehouse();
+    world.changes = vec![
+        Change {
+            move_part: Some("west block".into()),
+            by_m: Some([0.5, 0.0]),
+            ..change(0.0)
+        },
+        Change {
+            add_steel: Some(pallet()),
+            ..change(0.0)
+        },
+    ];
+    let effects = effects(&world);
+    let (rack, pallet) = (&effects[0], &effects[1]);
+    assert!(rack.tiled.is_some() && rack.dipoles.len() >= TILED_CHANGE_MIN_DIPOLES);
+    assert!(pallet.tiled.is_none() && pallet.dipoles.len() < TILED_CHANGE_MIN_DIPOLES);
+    let mut rng = rand::rngs::StdRng::seed_from_u64(4);
+    let (mut worst_abs, mut worst_rel): (f64, f64) = (0.0, 0.0);
+    for _ in 0..300 {
+        let p = [
+            rng.random_range(0.5..44.5),
+            rng.random_range(0.5..39.5),
+            rng.random_range(0.0..0.6),
+        ];
+        let (got, exact) = (rack.field_t(p), rack.dipoles.field(p));
+        let err = (0..3)
+            .map(|k| (got[k] - exact[k]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        let norm = exact.iter().map(|v| v * v).sum::<f64>().sqrt();
+        worst_abs = worst_abs.max(err);
+        worst_rel = worst_rel.max(err / norm.max(1e-12));
+        assert_eq!(pallet.field_t(p), pallet.dipoles.field(p));
+    }
+    eprintln!("tiled change: worst {worst_abs:.3e} T, {worst_rel:.3e} relative");
+    assert!(worst_abs < 1e-10, "{worst_abs:e} T");
+}
+
 #[test]
 fn a_removed_rack_leaves_the_physics_and_an_added_one_enters_it() {
     let mut world = World::warehouse();
