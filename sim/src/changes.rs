@@ -34,9 +34,9 @@
 //! its table (its remanence drawn from the world's magnetic seed on stream k + 1,
 //! k the change's index), so the world after a change reads exactly as the world
 //! with the other parts' dipoles unchanged and that part's removed, moved or added.
-//! A change of many dipoles (a rack block) is read through far-field tiles of its
-//! own, as the building is ([`crate::field::TiledField`], within 1e-10 T of the
-//! exact sum); a small one (a pallet) is summed exactly.
+//! A change of many dipoles (a rack block, a conveyor) is read through far-field
+//! tiles of its own, as the building is ([`crate::field::TiledField`], within
+//! 1e-10 T of the exact sum); a small one (a pallet) is summed exactly.
 //! The routes must keep their clearance in the world with every change applied.
 
 use rand::SeedableRng;
@@ -50,13 +50,14 @@ use crate::world::{Conveyor, Obstacle, RackBlock, SteelMember, World};
 /// within this of `at_s` or after it, s.
 const CHANGE_TOLERANCE_S: f64 = 1e-9;
 
-/// A change of at least this many dipoles is read through tiles of its own. Every
-/// reading sums a change at each sensor each step; a tile's interpolant costs
-/// about 0.6 µs a reading (3 × 196 terms in a dependent chain, from `perf` of a
-/// default run), the exact sum 1.2 ns a dipole (the field bench's AVX2 and
-/// AVX-512 rates, 0.4–0.9 G/s), so from about 500 dipoles tiles are cheaper;
-/// 2048 leaves room for the tiles' own builds and the near sum they keep.
-const TILED_CHANGE_MIN_DIPOLES: usize = 2048;
+/// A change of at least this many dipoles is read through tiles of its own. Over
+/// 60 s of the warehouse's aisles (48 000 readings; 26 fine and 8 coarse tiles
+/// visited, 196 and 256 nodes each) a change of N dipoles costs 48 000 · N · t_d
+/// summed exactly, t_d the kernel's time a dipole (1.2 ns AVX-512, 2.5 ns AVX2:
+/// the field bench), and through tiles 48 000 · 0.36 µs (the interpolant, from
+/// `perf` of a run) plus 7 100 · N · t_d for the builds. Tiles win from N ≈ 350
+/// (AVX-512) or 170 (AVX2); the near sum they keep puts it somewhat higher.
+const TILED_CHANGE_MIN_DIPOLES: usize = 512;
 
 /// One change of the building.
 #[derive(Clone, Debug, Serialize, Deserialize)]
