@@ -113,3 +113,61 @@ fn a_bad_profile_is_one_line_for_dataset_and_compare() {
     );
     assert_eq!(err.trim().lines().count(), 1, "{err}");
 }
+
+/// A spec without `worlds` runs in its profile's world (the busy warehouse for
+/// `busy-floor`), with `generate --profile`'s bytes, the world recorded in the
+/// manifest; without `worlds` and without a profile world it is one line naming
+/// the spec.
+#[test]
+fn a_spec_without_worlds_runs_in_its_profiles_world() {
+    let dir = tempfile::tempdir().unwrap();
+    let profiles = concat!(env!("CARGO_MANIFEST_DIR"), "/worlds/profiles");
+    let busy = format!("{profiles}/busy-floor.toml");
+    let spec = dir.path().join("spec.toml");
+    std::fs::write(
+        &spec,
+        format!("name = \"busy\"\nseeds = [2]\nduration_s = [1.0]\nprofile = \"{busy}\"\n"),
+    )
+    .unwrap();
+    let out = dir.path().join("d");
+    let (ok, _, err) = magsim(&["dataset", "--spec", s(&spec), "--out", s(&out)]);
+    assert!(ok, "{err}");
+    let single = dir.path().join("single.mcap");
+    let (ok, _, err) = magsim(&[
+        "generate",
+        "--profile",
+        &busy,
+        "--seed",
+        "2",
+        "--duration",
+        "1",
+        "--quiet",
+        "--out",
+        s(&single),
+    ]);
+    assert!(ok, "{err}");
+    let run = out.join("warehouse-busy-aisles-s2-default-n0.2-d1.mcap");
+    assert_eq!(
+        std::fs::read(&run).unwrap(),
+        std::fs::read(&single).unwrap()
+    );
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    let world = m["runs"][0]["world"].to_string();
+    assert!(world.contains("warehouse-busy.toml"), "{world}");
+
+    for (profile, message) in [
+        (None, "spec.toml: worlds: missing"),
+        (Some(LAB_GRADE), "spec.toml:3: worlds: missing, and profile"),
+    ] {
+        let text = match profile {
+            None => "name = \"x\"\nseeds = [0]\n".to_string(),
+            Some(p) => format!("name = \"x\"\nseeds = [0]\nprofile = \"{p}\"\n"),
+        };
+        std::fs::write(&spec, text).unwrap();
+        let (ok, _, err) = magsim(&["dataset", "--spec", s(&spec), "--out", s(&out)]);
+        assert!(!ok);
+        assert!(err.contains(message), "{err}");
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+    }
+}

@@ -1,10 +1,10 @@
 //! `profile = "FILE"` in a dataset spec: a realism profile (`sim::profile`) for
 //! every run. Its sensor model and robot field apply to each run; its distortion
 //! (a built-in name) and σ are the defaults of the spec's `distortions` and
-//! `noise_ut`, which override them as `magsim generate`'s flags do. The spec's
-//! `worlds` always name the worlds: a profile's world is not used here, since a
-//! spec's runs are defined by its own list. The manifest records the profile's
-//! entry and the sha256 of its bytes with every run.
+//! `noise_ut`, which override them as `magsim generate`'s flags do. A spec without
+//! `worlds` runs in the profile's world; a spec's `worlds` list, when given, names
+//! the worlds, as `--world` overrides a profile's for `generate`. The manifest
+//! records the profile's entry and the sha256 of its bytes with every run.
 
 use toml::Spanned;
 

@@ -19,7 +19,8 @@ use crate::error::{Error, Result};
 #[serde(deny_unknown_fields)]
 struct SpecFile {
     name: Spanned<String>,
-    worlds: Spanned<Vec<Spanned<String>>>,
+    /// Optional when the profile names a world (the runs are then in it).
+    worlds: Option<Spanned<Vec<Spanned<String>>>>,
     routes: Option<Spanned<Vec<Spanned<String>>>>,
     seeds: Spanned<Seeds>,
     distortions: Option<Spanned<Vec<Spanned<String>>>>,
@@ -225,9 +226,24 @@ impl Spec {
         if name.is_empty() {
             return Err(src.error_at(parsed.name.span(), "name: empty"));
         }
-        let worlds = worlds(&parsed.worlds, src)?;
-        let routes = routes(parsed.routes.as_ref(), &parsed.worlds, &worlds, src)?;
+        let listed = parsed.worlds.as_ref().map(|l| worlds(l, src)).transpose()?;
         let profile = super::profile::profile(parsed.profile.as_ref(), src)?;
+        // Without `worlds`, the runs are in the profile's world; an error about the
+        // worlds (a missing default route) then points at the profile.
+        let (worlds, worlds_span) = match (listed, &parsed.worlds, &profile) {
+            (Some(listed), Some(list), _) => (listed, list.span()),
+            (_, _, Some(p)) => {
+                let span = parsed.profile.as_ref().map_or(0..0, Spanned::span);
+                (vec![profile_world(p, span.clone(), src)?], span)
+            }
+            (_, _, None) => {
+                return Err(src.error(
+                    None,
+                    "worlds: missing; list them (\"warehouse\" or world files), or name a profile whose world the runs use",
+                ))
+            }
+        };
+        let routes = routes(parsed.routes.as_ref(), worlds_span, &worlds, src)?;
         let (default_distortion, default_noise) = super::profile::defaults(profile.as_ref());
         let spec = Spec {
             name,
@@ -376,11 +392,37 @@ fn world(entry: &Spanned<String>, src: &Source) -> Result<SpecWorld> {
     })
 }
 
+/// The world of a spec without `worlds`: the profile's, recorded by its path from the
+/// spec's folder; an error names the profile's line in the spec.
+fn profile_world(
+    profile: &super::profile::SpecProfile,
+    span: Range<usize>,
+    src: &Source,
+) -> Result<SpecWorld> {
+    let at = |message: String| src.error_at(span.clone(), message);
+    let Some(file) = &profile.profile.world else {
+        return Err(at(format!(
+            "worlds: missing, and profile {} names no world; list the worlds",
+            profile.entry
+        )));
+    };
+    let (world, text) = World::load(Some(file)).map_err(|e| at(e.to_string()))?;
+    let spec_dir = src.path.parent().unwrap_or(Path::new(""));
+    let entry = file.strip_prefix(spec_dir).unwrap_or(file);
+    Ok(SpecWorld {
+        label: stem_label(file),
+        file: Some(entry.to_string_lossy().into_owned()),
+        sha256: sha256_hex(text.as_bytes()),
+        world,
+        text,
+    })
+}
+
 /// `routes`, each in every world; without it, every world's default route must exist
 /// (an error then points at `worlds`).
 fn routes(
     list: Option<&Spanned<Vec<Spanned<String>>>>,
-    worlds_entry: &Spanned<Vec<Spanned<String>>>,
+    worlds_span: Range<usize>,
     worlds: &[SpecWorld],
     src: &Source,
 ) -> Result<Option<Vec<String>>> {
@@ -388,7 +430,7 @@ fn routes(
         for w in worlds {
             w.world
                 .default_route()
-                .map_err(|e| src.error_at(worlds_entry.span(), format!("{}: {e}", w.label)))?;
+                .map_err(|e| src.error_at(worlds_span.clone(), format!("{}: {e}", w.label)))?;
         }
         return Ok(None);
     };
