@@ -129,20 +129,9 @@ fn a_bad_change_is_one_line_naming_file_and_line() {
     let path = dir.path().join("bad.toml");
     std::fs::write(&path, &text).unwrap();
     let line = text.lines().position(|l| l == "[[changes]]").unwrap() + 1;
-    let out = dir.path().join("run.mcap");
-    let (ok, _, err) = common::magsim(&[
-        "generate",
-        "--world",
-        path.to_str().unwrap(),
-        "--duration",
-        "1",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(!ok);
+    let err = common::refused_world(&path, &dir.path().join("run.mcap"));
     assert!(
         err.contains(&format!("bad.toml:{line}: change 0: no rack block, conveyor or steel member named 'south block'")),
         "{err}"
     );
-    assert_eq!(err.trim().lines().count(), 1, "{err}");
 }

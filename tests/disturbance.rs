@@ -4,50 +4,51 @@
 
 mod common;
 
-#[test]
-fn a_mover_route_through_a_rack_is_one_line_naming_file_and_line() {
-    let dir = tempfile::tempdir().unwrap();
+/// `worlds/warehouse-busy.toml` with the forklift on `route` instead of its own.
+fn busy_with_forklift_route(route: &str) -> String {
     let busy = std::fs::read_to_string(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/worlds/warehouse-busy.toml"
     ))
     .unwrap();
-    // The forklift's aisle moved onto the west block's first row (y 5.9–8.1): with
-    // its body, and as a point (magnetic only, no size_m).
-    let bad = busy.replace("[[6.0, 20.9], [41.4, 20.9]]", "[[4.0, 7.0], [43.2, 7.0]]");
+    let moved = busy.replace("[[6.0, 20.9], [41.4, 20.9]]", route);
     assert_ne!(
-        bad, busy,
+        moved, busy,
         "the forklift's route in warehouse-busy.toml changed"
     );
+    moved
+}
+
+/// Write `text` as `dir/name` and have `generate` refuse it: the forklift's line
+/// and the one-line message.
+fn refused_forklift(dir: &std::path::Path, name: &str, text: &str) -> (usize, String) {
+    let path = dir.join(name);
+    std::fs::write(&path, text).unwrap();
+    let line = text
+        .lines()
+        .position(|l| l == "name = \"forklift\"")
+        .unwrap()
+        + 1;
+    (line, common::refused_world(&path, &dir.join("run.mcap")))
+}
+
+#[test]
+fn a_mover_route_through_a_rack_is_one_line_naming_file_and_line() {
+    let dir = tempfile::tempdir().unwrap();
+    // The forklift's aisle moved onto the west block's first row (y 5.9–8.1): with
+    // its body, and as a point (magnetic only, no size_m).
+    let bad = busy_with_forklift_route("[[4.0, 7.0], [43.2, 7.0]]");
     let point = bad.replace("size_m = [2.2, 1.05, 2.1]\n", "");
     assert_ne!(
         point, bad,
         "the forklift's size in warehouse-busy.toml changed"
     );
     for (text, says) in [(&bad, "body meets a Rack"), (&point, "crosses a Rack")] {
-        let path = dir.path().join("bad.toml");
-        std::fs::write(&path, text).unwrap();
-        let line = text
-            .lines()
-            .position(|l| l == "name = \"forklift\"")
-            .unwrap()
-            + 1;
-        let out = dir.path().join("run.mcap");
-        let (ok, _, err) = common::magsim(&[
-            "generate",
-            "--world",
-            path.to_str().unwrap(),
-            "--duration",
-            "1",
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        assert!(!ok);
+        let (line, err) = refused_forklift(dir.path(), "bad.toml", text);
         assert!(
             err.contains(&format!("bad.toml:{line}: mover 'forklift'")) && err.contains(says),
             "{err}"
         );
-        assert_eq!(err.trim().lines().count(), 1, "{err}");
     }
 }
 
@@ -56,42 +57,14 @@ fn a_mover_route_through_a_rack_is_one_line_naming_file_and_line() {
 #[test]
 fn a_mover_body_too_wide_for_its_aisle_is_one_line_naming_file_and_line() {
     let dir = tempfile::tempdir().unwrap();
-    let busy = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/worlds/warehouse-busy.toml"
-    ))
-    .unwrap();
     // The aisle at y = 20 spans 18.5–21.5 m: at y = 21.1 the body's side is at 21.625.
-    let bad = busy.replace("[[6.0, 20.9], [41.4, 20.9]]", "[[6.0, 21.1], [41.4, 21.1]]");
-    assert_ne!(
-        bad, busy,
-        "the forklift's route in warehouse-busy.toml changed"
-    );
-    let path = dir.path().join("wide.toml");
-    std::fs::write(&path, &bad).unwrap();
-    let line = bad
-        .lines()
-        .position(|l| l == "name = \"forklift\"")
-        .unwrap()
-        + 1;
-    let out = dir.path().join("run.mcap");
-    let (ok, _, err) = common::magsim(&[
-        "generate",
-        "--world",
-        path.to_str().unwrap(),
-        "--duration",
-        "1",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(!ok);
+    let bad = busy_with_forklift_route("[[6.0, 21.1], [41.4, 21.1]]");
+    let (line, err) = refused_forklift(dir.path(), "wide.toml", &bad);
     assert!(
         err.contains(&format!("wide.toml:{line}: mover 'forklift'"))
             && err.contains("1.05 m wide body meets a Rack"),
         "{err}"
     );
-    assert_eq!(err.trim().lines().count(), 1, "{err}");
-    assert!(!out.exists());
 }
 
 /// A mover with a body is solid: parked on the aisle ahead of the robot, a 1 m box

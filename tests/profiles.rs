@@ -13,6 +13,26 @@ fn s(p: &Path) -> &str {
     p.to_str().expect("UTF-8 path")
 }
 
+/// `magsim generate --profile PROFILE --seed SEED --duration 1`'s bytes.
+fn generated_with(profile: &str, seed: u64, dir: &Path) -> Vec<u8> {
+    let single = dir.join("single.mcap");
+    let seed = seed.to_string();
+    let (ok, _, err) = magsim(&[
+        "generate",
+        "--profile",
+        profile,
+        "--seed",
+        &seed,
+        "--duration",
+        "1",
+        "--quiet",
+        "--out",
+        s(&single),
+    ]);
+    assert!(ok, "{err}");
+    std::fs::read(&single).unwrap()
+}
+
 const LAB_GRADE: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/worlds/profiles/lab-grade.toml"
@@ -32,23 +52,11 @@ fn a_dataset_run_with_a_profile_has_the_bytes_of_generate_with_it() {
     let out = dir.path().join("d");
     let (ok, _, err) = magsim(&["dataset", "--spec", s(&spec), "--out", s(&out)]);
     assert!(ok, "{err}");
-    let single = dir.path().join("single.mcap");
-    let (ok, _, err) = magsim(&[
-        "generate",
-        "--profile",
-        LAB_GRADE,
-        "--seed",
-        "3",
-        "--duration",
-        "1",
-        "--quiet",
-        "--out",
-        s(&single),
-    ]);
-    assert!(ok, "{err}");
     let run = out.join("warehouse-aisles-s3-default-n0.2-d1.mcap");
-    let bytes = std::fs::read(&run).unwrap();
-    assert_eq!(bytes, std::fs::read(&single).unwrap());
+    assert_eq!(
+        std::fs::read(&run).unwrap(),
+        generated_with(LAB_GRADE, 3, dir.path())
+    );
     // The profile's readout and robot field are in the run.
     let log = common::read_log(&run);
     assert_eq!(log.metadata["magsim"]["sensor_model"], "rm3100");
@@ -132,24 +140,10 @@ fn a_spec_without_worlds_runs_in_its_profiles_world() {
     let out = dir.path().join("d");
     let (ok, _, err) = magsim(&["dataset", "--spec", s(&spec), "--out", s(&out)]);
     assert!(ok, "{err}");
-    let single = dir.path().join("single.mcap");
-    let (ok, _, err) = magsim(&[
-        "generate",
-        "--profile",
-        &busy,
-        "--seed",
-        "2",
-        "--duration",
-        "1",
-        "--quiet",
-        "--out",
-        s(&single),
-    ]);
-    assert!(ok, "{err}");
     let run = out.join("warehouse-busy-aisles-s2-default-n0.2-d1.mcap");
     assert_eq!(
         std::fs::read(&run).unwrap(),
-        std::fs::read(&single).unwrap()
+        generated_with(&busy, 2, dir.path())
     );
     let m: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();

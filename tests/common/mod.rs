@@ -32,6 +32,24 @@ pub fn magsim(args: &[&str]) -> (bool, String, String) {
     )
 }
 
+/// `magsim generate --world WORLD --duration 1 --out OUT`, which must be refused
+/// with one line and write nothing: that line.
+pub fn refused_world(world: &Path, out: &Path) -> String {
+    let (ok, _, err) = magsim(&[
+        "generate",
+        "--world",
+        world.to_str().unwrap(),
+        "--duration",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!ok, "{} was accepted", world.display());
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(!out.exists(), "{} written", out.display());
+    err
+}
+
 /// `magsim score --log LOG --estimate ESTIMATE --json EXTRA...`, which must
 /// succeed: its JSON.
 pub fn score_json(log: &Path, estimate: &Path, extra: &[&str]) -> serde_json::Value {
