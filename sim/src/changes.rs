@@ -334,8 +334,8 @@ fn added_dipoles(world: &World, part: Part, k: usize) -> Vec<Dipole> {
     crate::steel::world_dipoles_with(&alone, &mut rng)
 }
 
-/// Most changes a world may hold: each that has happened is summed at every
-/// sensor on every step (its own dipoles, outside the building's tiles).
+/// Most changes a world may hold: each that has happened is read at every sensor on
+/// every step (through its own tiles, or its dipoles summed exactly).
 pub const MAX_CHANGES: usize = 1000;
 
 /// Check the changes; `text` (the world file) places an error on the line of the
