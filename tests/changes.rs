@@ -110,9 +110,9 @@ fn from_a_change_on_the_sensors_read_the_world_as_changed() {
         }
     }
     eprintln!("worst error {worst:.3e} T; removed block's field up to {largest_after:.3e} T");
-    // A rack block's change is read through tiles, whose documented bound is 1e-10 T
-    // (2000 times below the noise; `sim::field::TiledField`); the pallet is exact.
-    assert!(worst < 1e-10, "{worst:e} T");
+    // The east block's change is read through its tiles: their error is a few
+    // millionths of the change's own field (≤ 1.1e-8 T here), so well under 1e-12 T.
+    assert!(worst < 1e-12, "{worst:e} T");
     assert!(
         largest_after > 1e-9,
         "the east block's removal is felt: {largest_after:e} T"

@@ -213,12 +213,18 @@ fn remove_part(world: &mut World, name: &str) {
 /// removes and adds.
 pub struct Effect {
     pub at_s: f64,
-    pub dipoles: DipoleSet,
-    /// The dipoles' field through tiles, for a change of at least
-    /// [`TILED_CHANGE_MIN_DIPOLES`]; built when first read.
-    tiled: Option<TiledField>,
+    field: ChangeField,
     pub removed: Vec<Obstacle>,
     pub added: Vec<Obstacle>,
+}
+
+/// How a change's field is read.
+enum ChangeField {
+    /// Summed dipole by dipole.
+    Exact(DipoleSet),
+    /// Through tiles of its own, for a change of at least
+    /// [`TILED_CHANGE_MIN_DIPOLES`] (built when first read).
+    Tiled(TiledField),
 }
 
 impl Effect {
@@ -230,9 +236,17 @@ impl Effect {
     /// The change's field at `p_in_map_m`, T: through its tiles when it has them,
     /// else the exact sum.
     pub fn field_t(&self, p_in_map_m: [f64; 3]) -> [f64; 3] {
-        match &self.tiled {
-            Some(tiled) => tiled.field(p_in_map_m),
-            None => self.dipoles.field(p_in_map_m),
+        match &self.field {
+            ChangeField::Tiled(tiled) => tiled.field(p_in_map_m),
+            ChangeField::Exact(dipoles) => dipoles.field(p_in_map_m),
+        }
+    }
+
+    /// The change's signed dipoles.
+    pub fn dipoles(&self) -> &DipoleSet {
+        match &self.field {
+            ChangeField::Tiled(tiled) => &tiled.exact().dipoles,
+            ChangeField::Exact(dipoles) => dipoles,
         }
     }
 }
@@ -287,17 +301,17 @@ pub fn effects(world: &World) -> Vec<Effect> {
             };
             // Tiles over the building's floor, as the building's own field has
             // (without the Earth's field: the change adds only its own).
-            let tiled = (dipoles.len() >= TILED_CHANGE_MIN_DIPOLES).then(|| {
-                TiledField::new(
+            let field = if dipoles.len() >= TILED_CHANGE_MIN_DIPOLES {
+                ChangeField::Tiled(crate::steel::floor_tiled(
+                    world,
                     FieldModel::new([0.0; 3], &dipoles),
-                    [[0.0, world.size_m[0]], [0.0, world.size_m[1]]],
-                    Default::default(),
-                )
-            });
+                ))
+            } else {
+                ChangeField::Exact(DipoleSet::new(&dipoles))
+            };
             Some(Effect {
                 at_s: change.at_s,
-                dipoles: DipoleSet::new(&dipoles),
-                tiled,
+                field,
                 removed,
                 added,
             })

@@ -45,8 +45,16 @@ impl Member {
 /// The world's field (Earth's plus its dipoles), tiled over its floor: what runs
 /// sample, and what a true-field map is made of.
 pub fn world_field(world: &World, dipoles: &[Dipole]) -> crate::field::TiledField {
-    crate::field::TiledField::new(
+    floor_tiled(
+        world,
         crate::field::FieldModel::new(world.earth_field_t(), dipoles),
+    )
+}
+
+/// `exact` tiled over the world's floor with the default tiles.
+pub fn floor_tiled(world: &World, exact: crate::field::FieldModel) -> crate::field::TiledField {
+    crate::field::TiledField::new(
+        exact,
         [[0.0, world.size_m[0]], [0.0, world.size_m[1]]],
         Default::default(),
     )

@@ -88,7 +88,7 @@ fn a_change_reads_as_the_world_without_with_or_with_the_part_moved() {
         let effects = effects(&changed);
         assert_eq!(effects.len(), 1);
         for p in [[10.0, 9.6, 0.2], [30.0, 14.8, 0.1], [20.5, 12.0, 0.3]] {
-            let got = effects[0].dipoles.field(p);
+            let got = effects[0].dipoles().field(p);
             let (a, b) = (field_of_world(&after, p), field_of_world(&world, p));
             let want: [f64; 3] = std::array::from_fn(|k| a[k] - b[k]);
             let scale = a.iter().map(|v| v.abs()).fold(1e-9, f64::max);
@@ -103,8 +103,8 @@ fn a_change_reads_as_the_world_without_with_or_with_the_part_moved() {
 }
 
 /// A rack block's change (thousands of dipoles) is read through its own tiles within
-/// their documented bound (1e-10 T and 2e-6 of the field, [`crate::field::TiledField`])
-/// of its exact sum; a pallet's (a few dipoles) is the exact sum itself.
+/// their documented 1e-10 T ([`crate::field::TiledField`]) of its exact sum; a
+/// pallet's (a few dipoles) is the exact sum itself.
 #[test]
 fn a_large_change_is_read_through_tiles_and_a_small_one_exactly() {
     use rand::Rng;
@@ -122,28 +122,28 @@ fn a_large_change_is_read_through_tiles_and_a_small_one_exactly() {
     ];
     let effects = effects(&world);
     let (rack, pallet) = (&effects[0], &effects[1]);
-    assert!(rack.tiled.is_some() && rack.dipoles.len() >= TILED_CHANGE_MIN_DIPOLES);
-    assert!(pallet.tiled.is_none() && pallet.dipoles.len() < TILED_CHANGE_MIN_DIPOLES);
+    assert!(matches!(rack.field, ChangeField::Tiled(_)));
+    assert!(rack.dipoles().len() >= TILED_CHANGE_MIN_DIPOLES);
+    assert!(matches!(pallet.field, ChangeField::Exact(_)));
+    assert!(pallet.dipoles().len() < TILED_CHANGE_MIN_DIPOLES);
     let mut rng = rand::rngs::StdRng::seed_from_u64(4);
-    let (mut worst_abs, mut worst_rel): (f64, f64) = (0.0, 0.0);
+    let mut worst: f64 = 0.0;
     for _ in 0..300 {
         let p = [
             rng.random_range(0.5..44.5),
             rng.random_range(0.5..39.5),
             rng.random_range(0.0..0.6),
         ];
-        let (got, exact) = (rack.field_t(p), rack.dipoles.field(p));
+        let (got, exact) = (rack.field_t(p), rack.dipoles().field(p));
         let err = (0..3)
             .map(|k| (got[k] - exact[k]).powi(2))
             .sum::<f64>()
             .sqrt();
-        let norm = exact.iter().map(|v| v * v).sum::<f64>().sqrt();
-        worst_abs = worst_abs.max(err);
-        worst_rel = worst_rel.max(err / norm.max(1e-12));
-        assert_eq!(pallet.field_t(p), pallet.dipoles.field(p));
+        worst = worst.max(err);
+        assert_eq!(pallet.field_t(p), pallet.dipoles().field(p));
     }
-    eprintln!("tiled change: worst {worst_abs:.3e} T, {worst_rel:.3e} relative");
-    assert!(worst_abs < 1e-10, "{worst_abs:e} T");
+    eprintln!("tiled change: worst {worst:.3e} T");
+    assert!(worst < 1e-10, "{worst:e} T");
 }
 
 #[test]

@@ -198,10 +198,10 @@ impl<'a> SensorStage<'a> {
     }
 
     /// The building's field and the disturbances' (T, map frame) at every sensor of
-    /// every frame, frame-major. Both are exact sums over many sources (a change
-    /// since the survey is summed dipole by dipole, outside the tiles), so both are
-    /// spread over rayon's threads here rather than summed in the sequential stage;
-    /// each value is the same call on the same arguments as there, so the same bits.
+    /// every frame, frame-major. Both are sums over many sources (a small change
+    /// since the survey is summed dipole by dipole), so both are spread over
+    /// rayon's threads here rather than summed in the sequential stage; the bytes
+    /// do not depend on which thread computes a value.
     fn fields_at_sensors(&self, batch: &[Frame], fields: &mut Fields) {
         use rayon::prelude::*;
         let points: Vec<[f64; 3]> = batch
