@@ -46,11 +46,8 @@ fn is_amd() -> bool {
         // SAFETY: CPUID leaf 0 exists on every x86-64 CPU.
         #[allow(unused_unsafe)]
         let leaf = unsafe { std::arch::x86_64::__cpuid(0) };
-        let vendor: Vec<u8> = [leaf.ebx, leaf.edx, leaf.ecx]
-            .iter()
-            .flat_map(|r| r.to_le_bytes())
-            .collect();
-        vendor == b"AuthenticAMD"
+        // The vendor string is EBX, EDX, ECX: "Auth" "enti" "cAMD".
+        [leaf.ebx, leaf.edx, leaf.ecx] == [*b"Auth", *b"enti", *b"cAMD"].map(u32::from_le_bytes)
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
