@@ -10,9 +10,11 @@ use sha2::{Digest, Sha256};
 use toml::Spanned;
 
 use sim::sensors::DistortionSpec;
-use sim::world::World;
 
 use crate::error::{Error, Result};
+
+mod worlds;
+use worlds::{profile_world, routes, worlds};
 
 /// The spec file as written.
 #[derive(Deserialize)]
@@ -226,17 +228,20 @@ impl Spec {
         if name.is_empty() {
             return Err(src.error_at(parsed.name.span(), "name: empty"));
         }
-        let listed = parsed.worlds.as_ref().map(|l| worlds(l, src)).transpose()?;
+        let listed = match &parsed.worlds {
+            Some(list) => Some((worlds(list, src)?, list.span())),
+            None => None,
+        };
         let profile = super::profile::profile(parsed.profile.as_ref(), src)?;
         // Without `worlds`, the runs are in the profile's world; an error about the
         // worlds (a missing default route) then points at the profile.
-        let (worlds, worlds_span) = match (listed, &parsed.worlds, &profile) {
-            (Some(listed), Some(list), _) => (listed, list.span()),
-            (_, _, Some(p)) => {
+        let (worlds, worlds_span) = match (listed, &profile) {
+            (Some(listed), _) => listed,
+            (None, Some(p)) => {
                 let span = parsed.profile.as_ref().map_or(0..0, Spanned::span);
                 (vec![profile_world(p, span.clone(), src)?], span)
             }
-            (_, _, None) => {
+            (None, None) => {
                 return Err(src.error(
                     None,
                     "worlds: missing; list them (\"warehouse\" or world files), or name a profile whose world the runs use",
@@ -339,110 +344,6 @@ impl Spec {
         }
         runs
     }
-}
-
-/// `worlds`: "warehouse" (the embedded one) or world files; no two with one label.
-fn worlds(list: &Spanned<Vec<Spanned<String>>>, src: &Source) -> Result<Vec<SpecWorld>> {
-    let mut worlds: Vec<SpecWorld> = Vec::new();
-    for entry in src.checked(list, "worlds", |s: &String| s.clone())? {
-        let world = world(entry, src)?;
-        if let Some(other) = worlds.iter().find(|w| w.label == world.label) {
-            return Err(src.error_at(
-                entry.span(),
-                format!(
-                    "worlds: '{}' and '{}' would both be called '{}' in run ids",
-                    other.file.as_deref().unwrap_or("warehouse"),
-                    entry.get_ref(),
-                    world.label
-                ),
-            ));
-        }
-        worlds.push(world);
-    }
-    Ok(worlds)
-}
-
-/// One `worlds` entry, loaded.
-fn world(entry: &Spanned<String>, src: &Source) -> Result<SpecWorld> {
-    let at = |message: String| src.error_at(entry.span(), message);
-    if entry.get_ref() == "warehouse" {
-        let (world, text) = World::load(None).map_err(|e| at(e.to_string()))?;
-        return Ok(SpecWorld {
-            label: "warehouse".into(),
-            file: None,
-            sha256: sha256_hex(text.as_bytes()),
-            world,
-            text,
-        });
-    }
-    let file = src.beside(entry.get_ref());
-    let (world, text) = World::load(Some(&file)).map_err(|e| match e {
-        sim::Error::Io { source, .. } => at(format!(
-            "cannot read world file {}: {source}",
-            file.display()
-        )),
-        e => at(e.to_string()),
-    })?;
-    Ok(SpecWorld {
-        label: stem_label(&file),
-        file: Some(entry.get_ref().clone()),
-        sha256: sha256_hex(text.as_bytes()),
-        world,
-        text,
-    })
-}
-
-/// The world of a spec without `worlds`: the profile's, recorded by its path from the
-/// spec's folder; an error names the profile's line in the spec.
-fn profile_world(
-    profile: &super::profile::SpecProfile,
-    span: Range<usize>,
-    src: &Source,
-) -> Result<SpecWorld> {
-    let at = |message: String| src.error_at(span.clone(), message);
-    let Some(file) = &profile.profile.world else {
-        return Err(at(format!(
-            "worlds: missing, and profile {} names no world; list the worlds",
-            profile.entry
-        )));
-    };
-    let (world, text) = World::load(Some(file)).map_err(|e| at(e.to_string()))?;
-    let spec_dir = src.path.parent().unwrap_or(Path::new(""));
-    let entry = file.strip_prefix(spec_dir).unwrap_or(file);
-    Ok(SpecWorld {
-        label: stem_label(file),
-        file: Some(entry.to_string_lossy().into_owned()),
-        sha256: sha256_hex(text.as_bytes()),
-        world,
-        text,
-    })
-}
-
-/// `routes`, each in every world; without it, every world's default route must exist
-/// (an error then points at `worlds`).
-fn routes(
-    list: Option<&Spanned<Vec<Spanned<String>>>>,
-    worlds_span: Range<usize>,
-    worlds: &[SpecWorld],
-    src: &Source,
-) -> Result<Option<Vec<String>>> {
-    let Some(list) = list else {
-        for w in worlds {
-            w.world
-                .default_route()
-                .map_err(|e| src.error_at(worlds_span.clone(), format!("{}: {e}", w.label)))?;
-        }
-        return Ok(None);
-    };
-    let routes = src.checked(list, "routes", |s: &String| s.clone())?;
-    for route in routes {
-        for w in worlds {
-            w.world
-                .route(route.get_ref())
-                .map_err(|e| src.error_at(route.span(), format!("world '{}': {e}", w.label)))?;
-        }
-    }
-    Ok(Some(routes.iter().map(|r| r.get_ref().clone()).collect()))
 }
 
 /// `seeds`: a list without repeats, or `{ first, count }` within u64 and [`MAX_RUNS`].
