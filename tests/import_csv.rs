@@ -175,8 +175,8 @@ fn map_frame_readings_are_turned_into_the_sensor_and_synthetic_odometry_is_marke
     let truth = estimator::log::read_truth(&out).unwrap();
     assert_eq!(truth.poses.len(), 11);
     assert_eq!(
-        truth.calibration.get("mag_0"),
-        Some(&magsim_msgs::Calibration::identity()),
+        truth.last_calibration("mag_0"),
+        Some(magsim_msgs::Calibration::identity()),
         "calibrated = true gives the identity as true θ"
     );
     let meta = &input.report.metadata["magsim"];

@@ -164,11 +164,12 @@ fn roslac_case(distortions: &[magsim_msgs::Calibration], noise_seed: u64) -> (f6
     };
     let outcome = estimate(input.clone(), base.map.clone(), &base.first, &config).unwrap();
     let mut truth = base.truth.clone();
-    truth.calibration = input
-        .frame_ids()
-        .into_iter()
-        .zip(distortions.iter().copied())
-        .collect();
+    truth.set_calibration(
+        input
+            .frame_ids()
+            .into_iter()
+            .zip(distortions.iter().copied()),
+    );
     let score = score(&truth, &EstimateTrack::from_outcome(&outcome)).unwrap();
     let last = outcome.run.estimates.last().unwrap();
     let c_diag = last

@@ -104,7 +104,7 @@ fn no_calibration_reason(
     match (&track.external, &track.calibration) {
         (Some(_), _) => "an external estimate carries no calibration",
         (None, None) => "the method does not estimate calibration",
-        _ if truth.calibration.is_empty() => "the log has no true calibration",
+        _ if truth.calibration_history.is_empty() => "the log has no true calibration",
         _ => "no calibration",
     }
 }

@@ -151,18 +151,18 @@ pub fn survey_samples(
     );
     let (input, truth) = (input?, truth?);
     // The mapping robot is calibrated beforehand: its readings are corrected with
-    // the survey's true θ (identity for a survey recorded with ideal sensors).
-    let calibration: Vec<Calibration> = input
-        .sensors
-        .iter()
-        .map(|s| {
-            truth
-                .calibration
-                .get(&s.frame_id)
-                .copied()
-                .unwrap_or_else(Calibration::identity)
-        })
-        .collect();
+    // the survey's true θ (identity for a survey recorded with ideal sensors), the
+    // θ of the reading's instant when a sensor model's offsets drift.
+    let calibration_at = |t_ns: u64| -> Vec<Calibration> {
+        let theta = truth.calibration_at(t_ns);
+        let of = |frame: &String| theta.get(frame).copied();
+        let sensors = input.sensors.iter();
+        sensors
+            .map(|s| of(&s.frame_id).unwrap_or_else(Calibration::identity))
+            .collect()
+    };
+    let drifts = truth.calibration_drifts();
+    let mut calibration = calibration_at(0);
     let mut lidar = LidarNoise::new(config, seed);
     let (mut positions, mut fields, mut frame_of, mut track) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
@@ -181,6 +181,9 @@ pub fn survey_samples(
             .collect();
         if due.is_empty() {
             continue;
+        }
+        if drifts {
+            calibration = calibration_at(frame.t_ns);
         }
         let lidar_pose = lidar.perturb(&pose);
         let t = lidar_pose.translation.vector;

@@ -215,14 +215,13 @@ pub fn score(truth: &Truth, estimate: &EstimateTrack) -> Result<Score> {
     // true θ (a real robot's log with mocap poses has none: its e_θ is null).
     let longest_over_1m_s = longest_above(&errors, LOST_ERROR_M);
     let calibration = match &estimate.calibration {
-        Some(c) if !truth.calibration.is_empty() => {
+        Some(c) if !truth.calibration_history.is_empty() => {
             // A drifting θ (more than one true θ of a sensor over the log) is scored
             // against its truth at the estimate's instant; a single θ per sensor is
-            // `truth.calibration`, as before (which a caller may also set itself).
-            let drifts = truth.calibration_history.values().any(|h| h.len() > 1);
+            // the same at every instant.
             let truth_then = match estimate.calibration_t_ns {
-                Some(t) if drifts => truth.calibration_at(t),
-                _ => truth.calibration.clone(),
+                Some(t) => truth.calibration_at(t),
+                None => truth.calibration(),
             };
             let errors = calibration_errors(c, &truth_then)?;
             Some((
@@ -417,7 +416,7 @@ mod tests {
         let history: BTreeMap<u64, Calibration> =
             (0..4).map(|s| (s * 1_000_000_000, at(s as f64))).collect();
         truth.calibration_history.insert("mag_0".into(), history);
-        truth.calibration.insert("mag_0".into(), at(3.0));
+        assert_eq!(truth.calibration()["mag_0"], at(3.0));
         let mut track = EstimateTrack {
             poses: [(5, Isometry3::identity())].into(),
             calibration: Some(vec![("mag_0".into(), at(1.0))]),

@@ -397,6 +397,6 @@ mod tests {
             plain.frames.last().map(|f| f.readings_ut.clone())
         );
         let truth = estimator::log::read_truth_bytes(&log).unwrap();
-        assert_eq!(truth.calibration.len(), 8);
+        assert_eq!(truth.calibration().len(), 8);
     }
 }

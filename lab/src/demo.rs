@@ -289,8 +289,8 @@ fn pictures(
                     .zip(&o.run.estimates)
                     .step_by(PLOT_EVERY_FRAMES)
                     .filter_map(|(t, e)| {
-                        let g = truth.calibration.get(&o.input.sensors[i].frame_id)?;
-                        let error = e.calibration.get(i)?.error_to(g);
+                        let g = truth.last_calibration(&o.input.sensors[i].frame_id)?;
+                        let error = e.calibration.get(i)?.error_to(&g);
                         Some((*t as f64 * 1e-9, error.total_ut))
                     })
                     .collect()

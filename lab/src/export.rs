@@ -102,7 +102,7 @@ pub fn export_csv(log: &Path, dir: &Path) -> Result<Exported> {
                     field_frame: FieldFrame::Sensor,
                     calibrated: truth
                         .as_ref()
-                        .and_then(|t| t.calibration.get(&s.frame_id))
+                        .and_then(|t| t.last_calibration(&s.frame_id))
                         .is_some_and(|c| c.theta() == identity),
                 }
             })

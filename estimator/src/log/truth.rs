@@ -56,10 +56,10 @@ pub fn read_first_pose_with(
 pub struct Truth {
     /// By header stamp, ns ([`Truth::pose_at`] interpolates between them).
     pub poses: BTreeMap<u64, Isometry3<f64>>,
-    /// Each sensor's true θ, by frame id: the last one the log gives.
-    pub calibration: BTreeMap<String, Calibration>,
-    /// Each sensor's true θ over time (log time ns): one entry, or one a second
-    /// while a sensor model's offsets drift (docs/log-contract.md).
+    /// Each sensor's true θ over time (log time ns), by frame id: one entry, or one
+    /// a second while a sensor model's offsets drift (docs/log-contract.md). The
+    /// one place θ is held: [`Truth::calibration`] and [`Truth::calibration_at`]
+    /// read it, [`Truth::set_calibration`] replaces it.
     pub calibration_history: BTreeMap<String, BTreeMap<u64, Calibration>>,
     /// Each sensor's rotation in `base_link` (`/tf_static`), by frame id: what
     /// scoring needs to align θ by a common heading rotation.
@@ -70,6 +70,37 @@ pub struct Truth {
 }
 
 impl Truth {
+    /// Each sensor's true θ, by frame id: the last one the log gives.
+    pub fn calibration(&self) -> BTreeMap<String, Calibration> {
+        self.calibration_history
+            .keys()
+            .filter_map(|frame| Some((frame.clone(), self.last_calibration(frame)?)))
+            .collect()
+    }
+
+    /// One sensor's last true θ, if the log gives it one.
+    pub fn last_calibration(&self, frame: &str) -> Option<Calibration> {
+        let history = self.calibration_history.get(frame)?;
+        history.values().next_back().copied()
+    }
+
+    /// Whether any sensor's true θ changes over the log (more than one entry).
+    pub fn calibration_drifts(&self) -> bool {
+        self.calibration_history.values().any(|h| h.len() > 1)
+    }
+
+    /// Replaces the true θ with one θ per sensor for the whole log (a test that
+    /// distorts a log's readings itself says here what it applied).
+    pub fn set_calibration(
+        &mut self,
+        calibration: impl IntoIterator<Item = (String, Calibration)>,
+    ) {
+        self.calibration_history = calibration
+            .into_iter()
+            .map(|(frame, theta)| (frame, BTreeMap::from([(0, theta)])))
+            .collect();
+    }
+
     /// Each sensor's true θ at `t_ns`: the last one written at or before it (the
     /// first, if all are later).
     pub fn calibration_at(&self, t_ns: u64) -> BTreeMap<String, Calibration> {
@@ -118,7 +149,6 @@ fn truth_from(reader: impl Read, len: u64) -> Result<Truth> {
     let path = Path::new(IN_MEMORY);
     let mut truth = Truth::default();
     let mut poses = BTreeMap::new();
-    let mut calibration = BTreeMap::new();
     let mut history: BTreeMap<String, BTreeMap<u64, Calibration>> = BTreeMap::new();
     let mut non_finite = 0;
     let mut mountings = BTreeMap::new();
@@ -155,7 +185,6 @@ fn truth_from(reader: impl Read, len: u64) -> Result<Truth> {
                         .entry(c.frame_id.clone())
                         .or_default()
                         .insert(t, theta);
-                    calibration.insert(c.frame_id.clone(), theta);
                 } else {
                     non_finite += 1;
                 }
@@ -169,10 +198,47 @@ fn truth_from(reader: impl Read, len: u64) -> Result<Truth> {
         });
     }
     truth.poses = poses;
-    truth.calibration = calibration;
     truth.calibration_history = history;
     truth.mountings = mountings;
     truth.report = report;
     truth.non_finite = non_finite;
     Ok(truth)
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::{Matrix3, Vector3};
+
+    use super::*;
+
+    fn theta(b_ut: f64) -> Calibration {
+        Calibration {
+            c: Matrix3::identity(),
+            b_ut: Vector3::new(b_ut, 0.0, 0.0),
+        }
+    }
+
+    #[test]
+    fn the_last_theta_and_the_theta_at_an_instant_come_from_one_history() {
+        let mut truth = Truth::default();
+        let history = (1..=3)
+            .map(|s| (s * 1_000_000_000, theta(s as f64)))
+            .collect();
+        truth.calibration_history.insert("mag_0".into(), history);
+        assert!(truth.calibration_drifts());
+        assert_eq!(truth.calibration()["mag_0"], theta(3.0));
+        assert_eq!(truth.last_calibration("mag_0"), Some(theta(3.0)));
+        assert_eq!(truth.calibration_at(2_500_000_000)["mag_0"], theta(2.0));
+        assert_eq!(
+            truth.calibration_at(0)["mag_0"],
+            theta(1.0),
+            "before the first: the first"
+        );
+        assert_eq!(truth.last_calibration("mag_1"), None);
+        // A caller's θ replaces the history: one θ at every instant.
+        truth.set_calibration([("mag_1".to_string(), theta(7.0))]);
+        assert!(!truth.calibration_drifts());
+        assert_eq!(truth.last_calibration("mag_0"), None);
+        assert_eq!(truth.calibration_at(5_000_000_000)["mag_1"], theta(7.0));
+    }
 }
