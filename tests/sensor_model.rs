@@ -179,3 +179,82 @@ fn profiles_name_the_effects_and_flags_override_them() {
     assert!(!over.metadata["magsim"].contains_key("sensor_model"));
     assert!(over.topics.contains_key("/truth/disturbance/0"));
 }
+
+/// The |B| RMSE `map --survey SURVEY --validate LOG` prints, µT.
+fn validated_rmse_ut(survey: &std::path::Path, validate: &std::path::Path) -> f64 {
+    let map = survey.with_extension("map.mcap");
+    let (ok, out, err) = common::magsim(&[
+        "map",
+        "--survey",
+        survey.to_str().unwrap(),
+        "--validate",
+        validate.to_str().unwrap(),
+        "--out",
+        map.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let line = out.lines().find(|l| l.contains("RMSE")).expect(&out);
+    let b = line.split("|B| ").nth(1).expect(line);
+    b.split_whitespace().next().unwrap().parse().expect(line)
+}
+
+/// A survey whose offsets drift maps as well as the same sensor's without drift:
+/// `map --survey` corrects each reading with the θ of its instant. The drift is a
+/// temperature ramp of 15 °C over the 150 s survey with a tempco of 0.5 µT/°C, so
+/// the last θ is 7.5 µT from the first. Measured (release build): 0.241 µT |B|
+/// RMSE for both surveys against a drift-free survey of the same lines; with every
+/// reading corrected by the last θ (as `map --survey` did before) 1.245 µT. The
+/// bound, 0.02 µT, is a tenth of the steady map's own error.
+#[test]
+fn a_drifting_survey_maps_as_well_as_a_steady_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let world = concat!(env!("CARGO_MANIFEST_DIR"), "/worlds/flat_hall.toml");
+    let ramp = dir.path().join("ramp.toml");
+    std::fs::write(
+        &ramp,
+        "base = \"lis3mdl\"\n[drift]\nrandom_walk_ut_per_sqrt_s = 0\ntempco_ut_per_c = [0.5, -0.3, 0.2]\n[temperature]\nramp_c_per_h = 360\n",
+    )
+    .unwrap();
+    let survey = |name: &str, model: &str, seed: &str| {
+        let out = dir.path().join(name);
+        let (ok, _, err) = common::magsim(&[
+            "generate",
+            "--world",
+            world,
+            "--route",
+            "survey",
+            "--distortion",
+            "identity",
+            "--sensor-model",
+            model,
+            "--seed",
+            seed,
+            "--duration",
+            "150",
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(ok, "{err}");
+        out
+    };
+    let drifting = survey("drifting.mcap", ramp.to_str().unwrap(), "11");
+    let steady = survey("steady.mcap", "lis3mdl", "11");
+    let check = survey("check.mcap", "ideal", "12");
+    // The drift is real: mag_0's true offset moved by several µT.
+    let truth = estimator::log::read_truth(&drifting).unwrap();
+    let history = &truth.calibration_history["mag_0"];
+    let (first, last) = (
+        history.values().next().unwrap(),
+        history.values().last().unwrap(),
+    );
+    assert!(
+        (last.b_ut - first.b_ut).norm() > 5.0,
+        "{first:?} → {last:?}"
+    );
+    let (d, s) = (
+        validated_rmse_ut(&drifting, &check),
+        validated_rmse_ut(&steady, &check),
+    );
+    assert!((d - s).abs() < 0.02, "drifting {d} µT, steady {s} µT");
+}
