@@ -1,8 +1,12 @@
 //! PF (paper V-B baseline): pure localization with a fixed calibration (identity,
 //! or a pre-calibration applied to the readings beforehand). Each particle is
 //! weighted by every sensor's calibrated reading against the map at the particle's
-//! sensor pose, with σ² = `reading_sigma_ut`² + the map's σ² (see [`crate::particles`]
-//! for motion, scheduling and resampling).
+//! sensor pose, with σ² = `reading_sigma_ut`² + the map's σ² at the estimate,
+//! shared by every particle as RBPF's is ([`crate::rbpf`]; see
+//! [`crate::particles`] for motion, scheduling and resampling). A per-particle σ
+//! puts the Gaussian's normaliser in the weights and draws the set to where the
+//! map is sure: on the suite's arctic plant, p-cal input, 0.83 m against 0.20 m
+//! shared (README, "RBPF and the map's σ").
 
 use magsim_msgs::Calibration;
 use nalgebra::Vector3;
@@ -41,17 +45,19 @@ impl ParticleFilter {
     }
 
     fn update(&mut self, readings: &[Option<Vector3<f64>>]) {
-        let log_ls = log_likelihoods(
+        let at = Placement {
+            map: &self.map,
+            extrinsics: &self.extrinsics,
+            z0: self.z0,
+        };
+        let s2 = self.set.config.reading_sigma_ut.powi(2);
+        let variances = shared_variances(&at, &self.set.estimate, readings, s2);
+        let log_ls = shared_log_likelihoods(
             &self.set.poses,
-            &Placement {
-                map: &self.map,
-                extrinsics: &self.extrinsics,
-                z0: self.z0,
-            },
+            &at,
             &self.calibration,
             readings,
-            self.set.config.reading_sigma_ut,
-            0.0,
+            &variances,
         );
         self.set.reweight(&log_ls);
     }
@@ -62,6 +68,54 @@ pub struct Placement<'a> {
     pub map: &'a GridMap,
     pub extrinsics: &'a [Mounting],
     pub z0: f64,
+}
+
+/// Each present reading's variance for a whole particle set: `reading_var_ut2`
+/// plus the map's σ² at the sensor's pose from `estimate`; `None` for a sensor
+/// without a reading or off the map there (it weighs no particle).
+pub fn shared_variances(
+    at: &Placement,
+    estimate: &Planar,
+    readings: &[Option<Vector3<f64>>],
+    reading_var_ut2: f64,
+) -> Vec<Option<f64>> {
+    readings
+        .iter()
+        .zip(at.extrinsics)
+        .map(|(raw, mounting)| {
+            raw.as_ref()?;
+            let (_, map_sigma) = field_only(at.map, estimate, at.z0, mounting);
+            (map_sigma < crate::map::OFF_MAP_SIGMA_UT)
+                .then_some(reading_var_ut2 + map_sigma * map_sigma)
+        })
+        .collect()
+}
+
+/// Each pose's log-likelihood of one frame's readings with one variance per
+/// sensor for every pose ([`shared_variances`]): the normaliser is common, so
+/// it is left out.
+pub fn shared_log_likelihoods(
+    poses: &[Planar],
+    at: &Placement,
+    calibration: &[Calibration],
+    readings: &[Option<Vector3<f64>>],
+    variances: &[Option<f64>],
+) -> Vec<f64> {
+    poses
+        .par_iter()
+        .with_min_len(64)
+        .map(|pose| {
+            let mut log_l = 0.0;
+            for (i, (var, raw)) in variances.iter().zip(readings).enumerate() {
+                let (Some(var), Some(raw)) = (var, raw) else {
+                    continue;
+                };
+                let (expected, _) = field_only(at.map, pose, at.z0, &at.extrinsics[i]);
+                log_l -= 0.5 * (calibration[i].apply(raw) - expected).norm_squared() / var;
+            }
+            log_l
+        })
+        .collect()
 }
 
 /// Each pose's log-likelihood of one frame's readings (see [`residuals`] for
@@ -173,5 +227,61 @@ mod tests {
             "{}",
             log_l(0.02)
         );
+    }
+
+    /// The failure a per-particle σ has and the shared one does not: the true pose
+    /// where the map is unsure (σ 3 µT) against a wrong one, three metres on (the
+    /// field repeats every metre but for a 0.8 µT/m slope), where the map is sure
+    /// (σ 0.1 µT) and misfits each reading by 2.4 µT. With each particle's own σ
+    /// the normaliser (−3/2 ln σ² a reading: −3.45 for the truth against −2.87 in
+    /// all for the wrong pose) outweighs that misfit and the wrong pose wins; with
+    /// the σ at the estimate (the truth's here) shared by both, the better fit wins.
+    #[test]
+    fn a_shared_sigma_is_not_drawn_to_where_the_map_is_sure() {
+        use std::f64::consts::TAU;
+        let mut map = GridMap::sample([0.0, 0.0], 0.05, 200, 120, vec![0.1, 0.2], "test", |p| {
+            [
+                20.0 + 6.0 * (TAU * p[0]).sin(),
+                4.0 * (TAU * p[1]).cos(),
+                -40.0 + 0.8 * p[0],
+            ]
+        });
+        let (nx, ny) = (map.nx, map.ny);
+        map.sigma_ut = Some(
+            (0..map.values_ut.len())
+                .map(|k| if (k % (nx * ny)) % nx < 100 { 3.0 } else { 0.1 })
+                .collect(),
+        );
+        let extrinsics: Vec<Mounting> = (0..4)
+            .map(|k| {
+                let a = k as f64 * std::f64::consts::FRAC_PI_2;
+                (
+                    Matrix3::identity(),
+                    Vector3::new(0.2 * a.cos(), 0.2 * a.sin(), 0.1),
+                )
+            })
+            .collect();
+        let at = Placement {
+            map: &map,
+            extrinsics: &extrinsics,
+            z0: 0.0,
+        };
+        let (truth, wrong) = (Planar::new(3.5, 3.0, 0.0), Planar::new(6.5, 3.0, 0.0));
+        let readings: Vec<_> = extrinsics
+            .iter()
+            .map(|m| Some(field_only(&map, &truth, 0.0, m).0))
+            .collect();
+        let calibration = vec![Calibration::identity(); 4];
+        let own = log_likelihoods(&[truth, wrong], &at, &calibration, &readings, 1.0, 0.0);
+        assert!(
+            own[1] > own[0],
+            "per-particle σ: the sure, wrong pose wins {own:?}"
+        );
+        let variances = shared_variances(&at, &truth, &readings, 1.0);
+        assert_eq!(variances, vec![Some(10.0); 4]);
+        let shared =
+            shared_log_likelihoods(&[truth, wrong], &at, &calibration, &readings, &variances);
+        assert!(shared[0] > shared[1], "shared σ: the truth wins {shared:?}");
+        assert_eq!(shared[0], 0.0, "the truth fits exactly");
     }
 }
