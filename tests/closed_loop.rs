@@ -827,9 +827,7 @@ fn robot_with_sensors(keep: &[usize]) -> String {
 /// sensors RoSLAC 0.030–0.031 m / 1.15–1.23 µT, RBPF 0.029–0.031 m / 0.94–1.07 µT;
 /// with the physical calibration prior and the heading gauge bounded, seed 41:
 /// one sensor RoSLAC 0.0435 m / 1.17 µT, RBPF 0.0386 m / 1.31 µT; four RoSLAC
-/// 0.0311 m / 0.97 µT, RBPF 0.0339 m / 1.26 µT; with RBPF's noise widened by the
-/// map's σ (release build, the demo's map), RBPF one 0.0387 m / 1.36 µT, four
-/// 0.0316 m / 0.99 µT.
+/// 0.0311 m / 0.97 µT, RBPF 0.0339 m / 1.26 µT.
 #[test]
 fn one_and_four_sensor_robots_localize_and_calibrate() {
     let (dir, map) = gp_map();

@@ -2,11 +2,11 @@
 //! or a pre-calibration applied to the readings beforehand). Each particle is
 //! weighted by every sensor's calibrated reading against the map at the particle's
 //! sensor pose, with σ² = `reading_sigma_ut`² + the map's σ² at the estimate,
-//! shared by every particle as RBPF's is ([`crate::rbpf`]; see
-//! [`crate::particles`] for motion, scheduling and resampling). A per-particle σ
-//! puts the Gaussian's normaliser in the weights and draws the set to where the
-//! map is sure: on the suite's arctic plant, p-cal input, 0.83 m against 0.20 m
-//! shared (README, "RBPF and the map's σ").
+//! one value per sensor shared by every particle (see [`crate::particles`] for
+//! motion, scheduling and resampling). A per-particle σ puts the Gaussian's
+//! normaliser in the weights and draws the set to where the map is sure: on the
+//! suite's arctic plant, p-cal input, 0.83 m against 0.20 m shared (README, "RBPF
+//! and the map's σ", which also says why RBPF keeps a constant σ).
 
 use magsim_msgs::Calibration;
 use nalgebra::Vector3;

@@ -8,17 +8,9 @@
 //! covariance per sensor is kept and only the means are per particle. (A sensor
 //! off the map at the estimate is left out of the frame for every particle and for
 //! the covariance: the map has no field there. The array's mean rotation about
-//! base z, which reads as a heading error, is bounded as RoSLAC bounds it.)
-//!
-//! The measurement noise is the reading σ plus the map's own σ (a GP map's
-//! posterior σ; zero for a map of the true field), both squared, with the map's
-//! σ taken at the estimate and shared by every particle. Shared, because a
-//! per-particle σ puts its normaliser in the weights and draws particles to where
-//! the map is sure, whatever the fit (measured: the suite's arctic plant was lost,
-//! 3.1 m); the map's σ varies over the survey's line pitch, metres, against a
-//! particle spread of centimetres, so one value serves the set. Where the map
-//! interpolates between survey lines the readings then weigh less against
-//! odometry and teach θ less, as RoSLAC's do (README, "RBPF and the map's σ").
+//! base z, which reads as a heading error, is bounded as RoSLAC bounds it.
+//! Using the map's σ in the noise instead was measured and not adopted: README,
+//! "RBPF and the map's σ".)
 
 use magsim_msgs::calibration::{regressor, Calibration, M12, V12};
 use nalgebra::{Matrix3, SMatrix, Vector3};
@@ -129,11 +121,7 @@ impl Rbpf {
                 }
                 let raw = readings[i]?;
                 let h = regressor(&raw);
-                // The map's own σ at the estimate widens the reading's: where the
-                // map is unsure the readings weigh the particles and teach θ less
-                // (module docs).
-                let noise = s2 + map_sigma * map_sigma;
-                let s = h * self.covariances[i] * h.transpose() + Matrix3::identity() * noise;
+                let s = h * self.covariances[i] * h.transpose() + Matrix3::identity() * s2;
                 let s_inv = s.try_inverse()?;
                 Some((h, self.covariances[i] * h.transpose() * s_inv, s_inv))
             })
@@ -228,84 +216,5 @@ impl Localizer for Rbpf {
             degeneracy: None,
             health: None,
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::sensor_model::field_only;
-
-    /// A floor whose field varies over a metre, `sigma_ut` the map's σ at every
-    /// node, and four sensors on a 0.2 m circle.
-    fn scene(sigma_ut: f64) -> (GridMap, Vec<Mounting>) {
-        let mut map = GridMap::sample(
-            [0.0, 0.0],
-            0.05,
-            200,
-            200,
-            vec![0.1, 0.2, 0.3],
-            "test",
-            |p| {
-                [
-                    20.0 + 6.0 * (2.0 * p[0]).sin(),
-                    4.0 * (1.5 * p[1]).cos() + 3.0 * (p[0] + p[1]).sin(),
-                    -40.0 + 5.0 * (1.3 * p[0] - 0.7 * p[1]).cos(),
-                ]
-            },
-        );
-        map.sigma_ut = Some(vec![sigma_ut; map.values_ut.len()]);
-        let extrinsics = (0..4)
-            .map(|k| {
-                let a = k as f64 * std::f64::consts::FRAC_PI_2;
-                let p = Vector3::new(0.2 * a.cos(), 0.2 * a.sin(), 0.1);
-                (Matrix3::identity(), p)
-            })
-            .collect();
-        (map, extrinsics)
-    }
-
-    /// 2 m of straight driving with exact readings of the map's field: the
-    /// information about θ the readings added, tr(P⁻¹ − P₀⁻¹) summed over sensors.
-    fn information_gained(sigma_ut: f64) -> f64 {
-        let (map, extrinsics) = scene(sigma_ut);
-        let start = Planar::new(3.0, 3.0, 0.3);
-        let config = RbpfConfig::default();
-        let mut rbpf = Rbpf::new(config, map.clone(), extrinsics.clone(), start, 0.0);
-        let prior: f64 = rbpf
-            .covariances
-            .iter()
-            .map(|c| c.try_inverse().unwrap().trace())
-            .sum();
-        for k in 0..=40 {
-            let odom = Planar::new(0.05 * k as f64, 0.0, 0.0);
-            let pose = start.compose(&odom);
-            let readings: Vec<_> = extrinsics
-                .iter()
-                .map(|m| Some(field_only(&map, &pose, 0.0, m).0))
-                .collect();
-            let estimate = rbpf.step(odom, &readings);
-            assert!(estimate.pose.x.is_finite() && estimate.pose.y.is_finite());
-        }
-        let after: f64 = rbpf
-            .covariances
-            .iter()
-            .map(|c| c.try_inverse().unwrap().trace())
-            .sum();
-        after - prior
-    }
-
-    #[test]
-    fn where_the_map_is_unsure_the_readings_teach_theta_less() {
-        let (sure, unsure) = (information_gained(0.0), information_gained(3.0));
-        // Reading σ 1 µT: with the map's σ 3 µT each reading's noise variance is
-        // 10 µT² instead of 1. In information form each Kalman update adds
-        // Hᵀ R⁻¹ H with R = (σ_r² + σ_map²) I, and H is the raw readings' (the
-        // same in both runs), so the information gained is exactly a tenth.
-        let ratio = unsure / sure;
-        assert!(
-            sure > 0.0 && (ratio - 0.1).abs() < 1e-9,
-            "{unsure} / {sure} = {ratio}"
-        );
     }
 }
