@@ -180,67 +180,62 @@ fn profiles_name_the_effects_and_flags_override_them() {
     assert!(over.topics.contains_key("/truth/disturbance/0"));
 }
 
-/// The |B| RMSE `map --survey SURVEY --validate LOG` prints, µT.
+/// The |B| RMSE of the default recipe's map of `survey` against `validate`'s
+/// calibrated readings at its true poses (`map --survey --validate`), µT.
 fn validated_rmse_ut(survey: &std::path::Path, validate: &std::path::Path) -> f64 {
-    let map = survey.with_extension("map.mcap");
-    let (ok, out, err) = common::magsim(&[
-        "map",
-        "--survey",
-        survey.to_str().unwrap(),
-        "--validate",
-        validate.to_str().unwrap(),
-        "--out",
-        map.to_str().unwrap(),
-    ]);
-    assert!(ok, "{err}");
-    let line = out.lines().find(|l| l.contains("RMSE")).expect(&out);
-    let b = line.split("|B| ").nth(1).expect(line);
-    b.split_whitespace().next().unwrap().parse().expect(line)
+    let settings = lab::recipe::Recipe::default().map;
+    let job = estimator::gp::pipeline::MapJob {
+        model: settings.model,
+        resolution_m: settings.resolution_m,
+        heights_m: settings.heights_m,
+        seed: settings.pose_seed,
+        holdout_every: 0,
+        lines_every: 1,
+        validate: Some(validate.to_path_buf()),
+        read: Default::default(),
+    };
+    let outcome = estimator::gp::pipeline::build(survey, &job).unwrap();
+    outcome.validation.expect("validated").metrics.rmse_norm_ut
 }
 
 /// A survey whose offsets drift maps as well as the same sensor's without drift:
 /// `map --survey` corrects each reading with the θ of its instant. The drift is a
 /// temperature ramp of 15 °C over the 150 s survey with a tempco of 0.5 µT/°C, so
-/// the last θ is 7.5 µT from the first. Measured (release build): 0.241 µT |B|
-/// RMSE for both surveys against a drift-free survey of the same lines; with every
-/// reading corrected by the last θ (as `map --survey` did before) 1.245 µT. The
-/// bound, 0.02 µT, is a tenth of the steady map's own error.
+/// the last θ is 7.5 µT from the first. Measured (release build, `map --survey
+/// --validate`): 0.241 µT |B| RMSE for both surveys against a drift-free survey of
+/// the same lines; with every reading corrected by the last θ (as `map --survey`
+/// did before) 1.245 µT. The bound, 0.02 µT, is a tenth of the steady map's own
+/// error.
 #[test]
 fn a_drifting_survey_maps_as_well_as_a_steady_one() {
     let dir = tempfile::tempdir().unwrap();
-    let world = concat!(env!("CARGO_MANIFEST_DIR"), "/worlds/flat_hall.toml");
-    let ramp = dir.path().join("ramp.toml");
-    std::fs::write(
-        &ramp,
+    let world = std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/worlds/flat_hall.toml"
+    ));
+    let scene = lab::recipe::Scene::load(Some(world), None).unwrap();
+    let ramp = sim::sensor_model::from_str(
         "base = \"lis3mdl\"\n[drift]\nrandom_walk_ut_per_sqrt_s = 0\ntempco_ut_per_c = [0.5, -0.3, 0.2]\n[temperature]\nramp_c_per_h = 360\n",
+        "ramp",
     )
     .unwrap();
-    let survey = |name: &str, model: &str, seed: &str| {
+    let lis3mdl = SensorModel::resolve("lis3mdl").unwrap();
+    let survey = |name: &str, sensor_model: Option<SensorModel>, seed: u64| {
         let out = dir.path().join(name);
-        let (ok, _, err) = common::magsim(&[
-            "generate",
-            "--world",
-            world,
-            "--route",
-            "survey",
-            "--distortion",
-            "identity",
-            "--sensor-model",
-            model,
-            "--seed",
+        let config = RunConfig {
+            route: Some("survey".into()),
             seed,
-            "--duration",
-            "150",
-            "--quiet",
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        assert!(ok, "{err}");
+            duration_s: Some(150.0),
+            distortion: sim::sensors::DistortionSpec::Identity,
+            sensor_model,
+            ..Default::default()
+        };
+        scene.generate(&config, &out).unwrap();
         out
     };
-    let drifting = survey("drifting.mcap", ramp.to_str().unwrap(), "11");
-    let steady = survey("steady.mcap", "lis3mdl", "11");
-    let check = survey("check.mcap", "ideal", "12");
+    let drifting = survey("drifting.mcap", Some(ramp), 11);
+    let steady = survey("steady.mcap", lis3mdl, 11);
+    let check = survey("check.mcap", None, 12);
     // The drift is real: mag_0's true offset moved by several µT.
     let truth = estimator::log::read_truth(&drifting).unwrap();
     let history = &truth.calibration_history["mag_0"];
@@ -256,5 +251,6 @@ fn a_drifting_survey_maps_as_well_as_a_steady_one() {
         validated_rmse_ut(&drifting, &check),
         validated_rmse_ut(&steady, &check),
     );
+    eprintln!("drifting {d} µT, steady {s} µT");
     assert!((d - s).abs() < 0.02, "drifting {d} µT, steady {s} µT");
 }

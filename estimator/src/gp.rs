@@ -153,16 +153,12 @@ pub fn survey_samples(
     // The mapping robot is calibrated beforehand: its readings are corrected with
     // the survey's true θ (identity for a survey recorded with ideal sensors), the
     // θ of the reading's instant when a sensor model's offsets drift.
-    let calibration_at = |t_ns: u64| -> Vec<Calibration> {
-        let theta = truth.calibration_at(t_ns);
-        let of = |frame: &String| theta.get(frame).copied();
-        let sensors = input.sensors.iter();
-        sensors
-            .map(|s| of(&s.frame_id).unwrap_or_else(Calibration::identity))
-            .collect()
+    let calibration = |i: usize, t_ns: u64| {
+        let frame = &input.sensors[i].frame_id;
+        truth
+            .sensor_calibration_at(frame, t_ns)
+            .unwrap_or_else(Calibration::identity)
     };
-    let drifts = truth.calibration_drifts();
-    let mut calibration = calibration_at(0);
     let mut lidar = LidarNoise::new(config, seed);
     let (mut positions, mut fields, mut frame_of, mut track) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
@@ -182,9 +178,6 @@ pub fn survey_samples(
         if due.is_empty() {
             continue;
         }
-        if drifts {
-            calibration = calibration_at(frame.t_ns);
-        }
         let lidar_pose = lidar.perturb(&pose);
         let t = lidar_pose.translation.vector;
         let (_, _, yaw) = lidar_pose.rotation.euler_angles();
@@ -194,7 +187,7 @@ pub fn survey_samples(
             let map_from_sensor = lidar_pose * input.sensors[i].base_from_sensor;
             positions.push(map_from_sensor.translation.vector);
             frame_of.push(track.len() - 1);
-            fields.push(map_from_sensor.rotation * calibration[i].apply(&raw));
+            fields.push(map_from_sensor.rotation * calibration(i, frame.t_ns).apply(&raw));
         }
     }
     if positions.is_empty() {

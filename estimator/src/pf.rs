@@ -252,15 +252,7 @@ mod tests {
                 .map(|k| if (k % (nx * ny)) % nx < 100 { 3.0 } else { 0.1 })
                 .collect(),
         );
-        let extrinsics: Vec<Mounting> = (0..4)
-            .map(|k| {
-                let a = k as f64 * std::f64::consts::FRAC_PI_2;
-                (
-                    Matrix3::identity(),
-                    Vector3::new(0.2 * a.cos(), 0.2 * a.sin(), 0.1),
-                )
-            })
-            .collect();
+        let extrinsics = crate::sensor_model::ring_of_four();
         let at = Placement {
             map: &map,
             extrinsics: &extrinsics,

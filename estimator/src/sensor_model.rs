@@ -102,6 +102,21 @@ pub fn field_at(map: &GridMap, map_from_sensor: &Isometry3<f64>) -> (Vector3<f64
     (map_from_sensor.rotation.inverse() * m.b_ut, m.sigma_ut)
 }
 
+/// Tests' array: four sensors on a 0.2 m circle, 0.1 m above the base, aligned
+/// with it.
+#[cfg(test)]
+pub(crate) fn ring_of_four() -> Vec<Mounting> {
+    (0..4)
+        .map(|k| {
+            let a = k as f64 * std::f64::consts::FRAC_PI_2;
+            (
+                Matrix3::identity(),
+                Vector3::new(0.2 * a.cos(), 0.2 * a.sin(), 0.1),
+            )
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -84,11 +84,6 @@ impl Truth {
         history.values().next_back().copied()
     }
 
-    /// Whether any sensor's true θ changes over the log (more than one entry).
-    pub fn calibration_drifts(&self) -> bool {
-        self.calibration_history.values().any(|h| h.len() > 1)
-    }
-
     /// Replaces the true θ with one θ per sensor for the whole log (a test that
     /// distorts a log's readings itself says here what it applied).
     pub fn set_calibration(
@@ -105,15 +100,19 @@ impl Truth {
     /// first, if all are later).
     pub fn calibration_at(&self, t_ns: u64) -> BTreeMap<String, Calibration> {
         self.calibration_history
-            .iter()
-            .filter_map(|(frame, history)| {
-                let theta = history
-                    .range(..=t_ns)
-                    .next_back()
-                    .or_else(|| history.iter().next())?;
-                Some((frame.clone(), *theta.1))
-            })
+            .keys()
+            .filter_map(|frame| Some((frame.clone(), self.sensor_calibration_at(frame, t_ns)?)))
             .collect()
+    }
+
+    /// One sensor's true θ at `t_ns`, as [`Truth::calibration_at`] gives it.
+    pub fn sensor_calibration_at(&self, frame: &str, t_ns: u64) -> Option<Calibration> {
+        let history = self.calibration_history.get(frame)?;
+        let (_, theta) = history
+            .range(..=t_ns)
+            .next_back()
+            .or_else(|| history.iter().next())?;
+        Some(*theta)
     }
 }
 
@@ -225,7 +224,6 @@ mod tests {
             .map(|s| (s * 1_000_000_000, theta(s as f64)))
             .collect();
         truth.calibration_history.insert("mag_0".into(), history);
-        assert!(truth.calibration_drifts());
         assert_eq!(truth.calibration()["mag_0"], theta(3.0));
         assert_eq!(truth.last_calibration("mag_0"), Some(theta(3.0)));
         assert_eq!(truth.calibration_at(2_500_000_000)["mag_0"], theta(2.0));
@@ -235,9 +233,13 @@ mod tests {
             "before the first: the first"
         );
         assert_eq!(truth.last_calibration("mag_1"), None);
+        assert_eq!(
+            truth.sensor_calibration_at("mag_0", 1_999_999_999),
+            Some(theta(1.0))
+        );
+        assert_eq!(truth.sensor_calibration_at("mag_1", 0), None);
         // A caller's θ replaces the history: one θ at every instant.
         truth.set_calibration([("mag_1".to_string(), theta(7.0))]);
-        assert!(!truth.calibration_drifts());
         assert_eq!(truth.last_calibration("mag_0"), None);
         assert_eq!(truth.calibration_at(5_000_000_000)["mag_1"], theta(7.0));
     }

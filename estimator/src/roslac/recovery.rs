@@ -281,7 +281,6 @@ mod tests {
     use super::*;
     use crate::map::GridMap;
     use crate::sensor_model::{field_only, Mounting};
-    use nalgebra::Matrix3;
 
     /// A floor with a field that varies over a metre, four sensors on a 0.2 m
     /// circle, and a search whose frames are 2.5 m of straight driving read at
@@ -302,15 +301,7 @@ mod tests {
                 ]
             },
         );
-        let extrinsics: Vec<Mounting> = (0..4)
-            .map(|k| {
-                let a = k as f64 * std::f64::consts::FRAC_PI_2;
-                (
-                    Matrix3::identity(),
-                    Vector3::new(0.2 * a.cos(), 0.2 * a.sin(), 0.1),
-                )
-            })
-            .collect();
+        let extrinsics = crate::sensor_model::ring_of_four();
         let mut search = Relocalizer::start(&RecoveryConfig::default(), truth, 0, 1);
         let now = Planar::new(2.5, 0.0, 0.0);
         for k in 0..=50 {
