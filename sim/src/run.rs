@@ -185,8 +185,9 @@ pub fn generate(
     }
     .write(&mut log)?;
 
-    // Two stages on two threads: physics produces the true state of every step, the
-    // sensor stage turns it into readings and log records, in step order; a third
+    // Stages on their own threads: physics produces the true state of every step,
+    // the sensor stage turns it into readings and log records, in step order (its
+    // fields computed on one thread, its records written on another); another
     // builds the field's tiles ahead of the robot.
     let sensor_stage = SensorStage::new(
         world,

@@ -20,6 +20,8 @@ use magsim_msgs::LogWriter;
 
 /// Frames per batch of the sensor stage.
 const BATCH_FRAMES: usize = 32;
+/// Batches whose fields may be computed ahead of the writer.
+const BATCH_QUEUE: usize = 4;
 /// Fewest sensor positions one rayon task evaluates the field at.
 const FIELD_MIN_POINTS_PER_TASK: usize = 8;
 /// The twist noise published with `/odom`, as a user would configure it for a skid
@@ -39,7 +41,7 @@ pub(super) struct Frame {
     pub(super) motor_torques_nm: Vec<f64>,
 }
 
-/// A batch's fields at the sensors, frame-major ([`SensorStage::fields_at_sensors`]).
+/// A batch's fields at the sensors, frame-major ([`FieldSampler::fields_at_sensors`]).
 #[derive(Default)]
 struct Fields {
     building_t: Vec<[f64; 3]>,
@@ -62,10 +64,28 @@ pub(super) struct Encoders {
     pub(super) rates_radps: Vec<f64>,
 }
 
-/// Readings, odometry and log records from the true states.
+/// Readings, odometry and log records from the true states: the fields at the
+/// sensors (sums over many sources, computed in parallel) and the frames' records
+/// (written in step order, with the noise drawn sequentially).
 pub(super) struct SensorStage<'a> {
+    sampler: FieldSampler<'a>,
+    writer: FrameWriter<'a>,
+}
+
+/// The fields at the sensors of a batch of frames (read-only, shared with rayon's
+/// threads).
+struct FieldSampler<'a> {
     robot: &'a Robot,
     field: &'a TiledField,
+    /// Movers, mains and changes, when the world has any ([`crate::disturbance`]).
+    disturbances: Option<crate::disturbance::Sources<'a>>,
+    /// The physics step, s (each frame's time is its step times this).
+    step_s: f64,
+}
+
+/// The records of each frame, given its fields.
+struct FrameWriter<'a> {
+    robot: &'a Robot,
     distortions: &'a [Calibration],
     /// The ideal readout's noise and covariance (used without a sensor model).
     noise: Noise,
@@ -82,8 +102,6 @@ pub(super) struct SensorStage<'a> {
     /// Steps between the `/truth/calibration` messages of a drifting readout.
     calibration_every_steps: Option<u64>,
     robot_field: Option<crate::robot_field::RobotField>,
-    /// Movers, mains and changes, when the world has any ([`crate::disturbance`]).
-    disturbances: Option<crate::disturbance::Sources<'a>>,
     /// Each sensor's topics, built once.
     topics: Vec<SensorTopics>,
 }
@@ -139,9 +157,8 @@ impl<'a> SensorStage<'a> {
                     .map(|_| crate::disturbance::truth_topic(s.index)),
             })
             .collect();
-        Self {
+        let writer = FrameWriter {
             robot,
-            field,
             distortions,
             noise,
             noise_variance_t2: [(config.noise_ut * 1e-6).powi(2); 3],
@@ -157,46 +174,72 @@ impl<'a> SensorStage<'a> {
                 .map(|_| ((1.0 / step_s).round() as u64).max(1)),
             readout,
             robot_field: config.robot_field.clone(),
-            disturbances,
             topics,
+        };
+        Self {
+            sampler: FieldSampler {
+                robot,
+                field,
+                disturbances,
+                step_s,
+            },
+            writer,
         }
     }
 
     pub(super) fn run(
-        mut self,
+        self,
         rx: std::sync::mpsc::Receiver<Frame>,
         log: &mut LogWriter,
         rng: &mut impl rand::Rng,
     ) -> Result<SensorOutcome> {
+        let Self {
+            sampler,
+            mut writer,
+        } = self;
         let mut messages = 0;
         let mut last = Isometry3::identity();
-        let n = self.robot.sensors.len();
-        // Frames arrive in batches; the batch's fields are computed in parallel (the
-        // physics thread leaves a core partly idle), then written in step order with
-        // the noise drawn sequentially, so the bytes do not depend on the threads.
-        let mut batch: Vec<Frame> = Vec::with_capacity(BATCH_FRAMES);
-        let mut fields = Fields::default();
-        let mut frames = rx.into_iter().peekable();
-        while frames.peek().is_some() {
-            batch.clear();
-            batch.extend(frames.by_ref().take(BATCH_FRAMES));
-            self.fields_at_sensors(&batch, &mut fields);
-            for (k, frame) in batch.drain(..).enumerate() {
-                last = frame.map_from_base;
-                let at_sensors = FrameFields {
-                    building_t: &fields.building_t[k * n..(k + 1) * n],
-                    disturbance_t: fields.disturbance_t.get(k * n..(k + 1) * n),
-                };
-                messages += self.write_frame(frame, at_sensors, log, rng)?;
+        let n = sampler.robot.sensors.len();
+        // Three stages, with physics: frames arrive in batches, a thread computes
+        // each batch's fields (in parallel: sums over many sources), and this one
+        // writes the batches in step order with the noise drawn sequentially, so the
+        // bytes do not depend on the threads.
+        let (tx, batches) = std::sync::mpsc::sync_channel::<(Vec<Frame>, Fields)>(BATCH_QUEUE);
+        std::thread::scope(|scope| -> Result<()> {
+            let sampler = &sampler;
+            scope.spawn(move || {
+                let mut frames = rx.into_iter().peekable();
+                while frames.peek().is_some() {
+                    let batch: Vec<Frame> = frames.by_ref().take(BATCH_FRAMES).collect();
+                    let mut fields = Fields::default();
+                    sampler.fields_at_sensors(&batch, &mut fields);
+                    // A writer that failed has stopped listening: stop too.
+                    if tx.send((batch, fields)).is_err() {
+                        break;
+                    }
+                }
+            });
+            for (batch, fields) in batches {
+                for (k, frame) in batch.into_iter().enumerate() {
+                    last = frame.map_from_base;
+                    let at_sensors = FrameFields {
+                        building_t: &fields.building_t[k * n..(k + 1) * n],
+                        disturbance_t: fields.disturbance_t.get(k * n..(k + 1) * n),
+                    };
+                    messages += writer.write_frame(sampler, frame, at_sensors, log, rng)?;
+                }
             }
-        }
+            Ok(())
+        })?;
         Ok(SensorOutcome {
             messages,
-            odom_in_map: self.map_from_odom * odom_from_base(&self.odometry),
+            odom_in_map: writer.map_from_odom * odom_from_base(&writer.odometry),
             last_map_from_base: last,
         })
     }
+}
 
+impl FieldSampler<'_> {
     /// The building's field and the disturbances' (T, map frame) at every sensor of
     /// every frame, frame-major. Both are sums over many sources (a small change
     /// since the survey is summed dipole by dipole), so both are spread over
@@ -234,11 +277,14 @@ impl<'a> SensorStage<'a> {
                 .collect_into_vec(&mut fields.disturbance_t);
         }
     }
+}
 
+impl FrameWriter<'_> {
     /// One frame's records, given the field at each of its sensors; returns how
     /// many were written.
     fn write_frame(
         &mut self,
+        sampler: &FieldSampler,
         frame: Frame,
         at_sensors: FrameFields,
         log: &mut LogWriter,
@@ -263,7 +309,7 @@ impl<'a> SensorStage<'a> {
             .robot_field
             .as_ref()
             .map(|field| field.dipoles_in_base(&frame.motor_torques_nm));
-        let disturbances = self.disturbances.as_ref().map(|d| d.at(t_s));
+        let disturbances = sampler.disturbances.as_ref().map(|d| d.at(t_s));
         for (i, ((sensor, distortion), (topics, b_map))) in self
             .robot
             .sensors
