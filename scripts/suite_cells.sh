@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Re-run one method over the cells a `magsim compare --suite --work-dir DIR` left
-# behind (each world's map.mcap, each distortion's run.mcap and pcal.toml), on raw
-# and p-cal input, with the suite's start-noise seed 1; print one line per cell:
-#   world distortion input ATE_m e_theta_uT longest_over_1m_s
+# behind (each world's map.mcap, each cell's run.mcap and pcal.toml: seed 1's in the
+# distortion's folder, seed k's in its seed-k/), on raw and p-cal input, with the
+# cell's seed as start-pose noise, as the suite has; print one line per cell:
+#   world distortion seed K input: ATE_m e_theta_uT longest_over_1m_s
 # For comparing an estimator change on the suite in a minute instead of re-making
 # the suite's logs and maps.
 #
@@ -25,12 +26,17 @@ est=$(mktemp --suffix=.mcap)
 trap 'rm -f "$est" "$est.err"' EXIT
 for world in "$dir"/*/; do
   [ -f "$world/map.mcap" ] || continue
-  for cell in "$world"*/; do
+  # Seed 1's cell is the distortion's folder, seed k's its seed-k/ (`lab::suite`).
+  for cell in "$world"*/ "$world"*/seed-*/; do
     [ -f "$cell/run.mcap" ] || continue
+    case $(basename "$cell") in
+      seed-*) seed=${cell%/}; seed=${seed##*seed-}; distortion=$(basename "$(dirname "$cell")") ;;
+      *) seed=1; distortion=$(basename "$cell") ;;
+    esac
     for input in raw pcal; do
-      pre=(--seed 1)
+      pre=(--seed "$seed")
       [ $input = pcal ] && pre+=(--precalibration "$cell/pcal.toml")
-      label="$(basename "$world") $(basename "$cell") $input"
+      label="$(basename "$world") $distortion seed $seed $input"
       if ! "$bin" estimate --method "$method" --log "$cell/run.mcap" --map "$world/map.mcap" \
         "${pre[@]}" "$@" --out "$est" >/dev/null 2>"$est.err"; then
         echo "$label: estimate failed: $(tail -1 "$est.err")" >&2

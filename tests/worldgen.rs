@@ -1,7 +1,8 @@
 //! Procedural worlds (`magsim world generate`, `sim::worldgen`): 20 seeds load and
 //! keep their routes clear; a few drive both routes without touching anything;
 //! the same seed gives the same bytes; the checked-in suite is its regeneration;
-//! bad parameters are one line each.
+//! `compare --suite` runs every seed of every cell and resumes by cell; bad
+//! parameters are one line each.
 
 mod common;
 
@@ -123,6 +124,112 @@ fn the_suite_is_its_regeneration() {
             entry.file
         );
     }
+}
+
+/// `compare --suite` with seeds, on a one-world suite of an 8 m floor and 3 s runs:
+/// every (distortion, seed) cell runs every method on both inputs; a second call
+/// resumes (nothing is run again), a call with more seeds runs only the new cells,
+/// and the rows of a work dir from before seeds were counted read as seed 1's.
+#[test]
+fn the_suite_runs_every_seed_and_resumes_by_cell() {
+    use lab::suite::{compare_suite, Suite, SuiteRow};
+    let dir = tempfile::tempdir().unwrap();
+    let params = Params {
+        seed: 7,
+        size_m: Some([8.0, 8.0]),
+        ..Default::default()
+    };
+    std::fs::write(dir.path().join("w.toml"), generate(&params).unwrap().text).unwrap();
+    let suite_path = dir.path().join("suite.toml");
+    std::fs::write(
+        &suite_path,
+        "name = \"tiny\"\n[[worlds]]\nfile = \"w.toml\"\nseed = 7\nsize_m = [8.0, 8.0]\n",
+    )
+    .unwrap();
+    let suite = Suite::from_file(&suite_path).unwrap();
+    let work = dir.path().join("work");
+    let messages = std::sync::Mutex::new(Vec::<String>::new());
+    let run = |seeds: u64| -> Vec<SuiteRow> {
+        messages.lock().unwrap().clear();
+        let log = |line: &str| messages.lock().unwrap().push(line.to_string());
+        let model = estimator::gp::model::MapModel::DEFAULT;
+        compare_suite(&suite, seeds, Some(3.0), None, model, &work, &log).unwrap()
+    };
+    let count = |needle: &str| {
+        let m = messages.lock().unwrap();
+        m.iter().filter(|l| l.contains(needle)).count()
+    };
+    let key = |r: &SuiteRow| {
+        (
+            r.distortion.clone(),
+            r.seed,
+            r.method.clone(),
+            r.input.clone(),
+        )
+    };
+
+    let first = run(2);
+    // Two distortions × two seeds × three methods × two inputs, none failed.
+    assert_eq!(first.len(), 24);
+    assert!(
+        first.iter().all(|r| r.error.is_none() && r.ate_m.is_some()),
+        "{first:?}"
+    );
+    assert_eq!(count("calibration drive and run"), 4);
+    assert_eq!(count("done before"), 0);
+    for d in ["default", "random"] {
+        for seed in [1, 2] {
+            let cell = first.iter().filter(|r| r.distortion == d && r.seed == seed);
+            assert_eq!(cell.count(), 6, "{d} seed {seed}");
+        }
+    }
+    // Seed 2 is another run, not seed 1's again.
+    let ate = |rows: &[SuiteRow], seed: u64| -> Vec<f64> {
+        rows.iter()
+            .filter(|r| r.seed == seed)
+            .filter_map(|r| r.ate_m)
+            .collect()
+    };
+    assert_ne!(ate(&first, 1), ate(&first, 2));
+
+    // Again: every cell is read back, none run.
+    let again = run(2);
+    assert_eq!(count("done before, skipped"), 4);
+    assert_eq!(count("calibration drive and run"), 0);
+    assert_eq!(
+        serde_json::to_string(&again).unwrap(),
+        serde_json::to_string(&first).unwrap()
+    );
+
+    // One seed more: only its two cells run; the old ones are kept as they were.
+    let more = run(3);
+    assert_eq!(more.len(), 36);
+    assert_eq!(count("done before, skipped"), 4);
+    assert_eq!(count("seed 3: calibration drive and run"), 2);
+    assert_eq!(count("calibration drive and run"), 2);
+    let mut old: Vec<_> = first.iter().map(key).collect();
+    let mut kept: Vec<_> = more.iter().filter(|r| r.seed < 3).map(key).collect();
+    old.sort();
+    kept.sort();
+    assert_eq!(old, kept);
+
+    // A seed-1 cell saved before seeds were counted (no `seed` in its rows).
+    let world_dir = std::fs::read_dir(&work)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.is_dir())
+        .unwrap();
+    let cell = world_dir.join("default").join("rows.json");
+    let mut rows: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&cell).unwrap()).unwrap();
+    for row in rows.as_array_mut().unwrap() {
+        row.as_object_mut().unwrap().remove("seed").unwrap();
+    }
+    std::fs::write(&cell, serde_json::to_vec(&rows).unwrap()).unwrap();
+    let resumed = run(1);
+    assert_eq!(count("calibration drive and run"), 0);
+    assert_eq!(resumed.len(), 12);
+    assert!(resumed.iter().all(|r| r.seed == 1));
 }
 
 #[test]

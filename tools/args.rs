@@ -77,7 +77,8 @@ pub struct CompareArgs {
     #[arg(long, conflicts_with = "suite")]
     pub world: Option<PathBuf>,
     /// A world suite (worlds/suite.toml): every method on every world, default and
-    /// random distortions, one seed; resumable in --work-dir, shardable by world.
+    /// random distortions, seeds 1 … --seeds; resumable in --work-dir, shardable by
+    /// world.
     #[arg(long)]
     pub suite: Option<PathBuf>,
     /// With --suite: only the worlds with index % N == I − 1.

@@ -19,6 +19,7 @@ pub fn run(suite: &Path, args: &CompareArgs) -> Result<()> {
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let result = lab::suite::compare_suite(
         &suite,
+        args.seeds,
         args.duration,
         args.shard,
         args.map_model,
@@ -34,9 +35,5 @@ pub fn run(suite: &Path, args: &CompareArgs) -> Result<()> {
         let json = serde_json::to_string_pretty(&rows)?;
         magsim_msgs::atomic::write_atomic(path, json.as_bytes())?;
     }
-    anyhow::ensure!(
-        args.csv.is_none(),
-        "--csv is for a single world; use --json with --suite"
-    );
     Ok(())
 }

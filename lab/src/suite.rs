@@ -3,13 +3,16 @@
 //! regenerate it byte for byte; and `compare` over it: every method on every world,
 //! with the default and a random distortion.
 //!
-//! Per world: one survey → GP map (the recipe's); per distortion: the recipe's
-//! calibration drive → p-cal → run, then every method on raw and p-cal input. Each
-//! (world, distortion) cell writes its rows to `DIR/<world>-<sha256 prefix>/<distortion>/rows.json`
+//! Per world: one survey → GP map (the recipe's); per distortion and seed (1 … N):
+//! the recipe's calibration drive → p-cal → run, then every method on raw and p-cal
+//! input, with the seed's start-pose noise. Each (world, distortion, seed) cell
+//! writes its rows to `DIR/<world>-<sha256 prefix>-<map model>/<distortion>/rows.json`
+//! for seed 1 and to `…/<distortion>/seed-<k>/rows.json` for seed k > 1,
 //! atomically when it is complete, so a second invocation skips finished cells
-//! (resume), and `--shard I/N` takes the worlds with index % N == I − 1, as
-//! `magsim dataset` does. A run the estimator refuses or that fails is a row with its
-//! error, never the end of the suite.
+//! (resume; a work dir from before seeds were counted resumes its seed-1 cells), and
+//! `--shard I/N` takes the worlds with index % N == I − 1, as `magsim dataset` does. A
+//! run the estimator refuses or that fails is a row with its error, never the end of
+//! the suite.
 
 use std::path::{Path, PathBuf};
 
@@ -105,6 +108,10 @@ impl Suite {
 pub struct SuiteRow {
     pub world: String,
     pub distortion: String,
+    /// The run's seed (its distortion draw, noise and start-pose noise); rows saved
+    /// before seeds were counted are seed 1's.
+    #[serde(default = "first_seed")]
+    pub seed: u64,
     pub method: String,
     pub input: String,
     pub ate_m: Option<f64>,
@@ -116,15 +123,21 @@ pub struct SuiteRow {
     pub error: Option<String>,
 }
 
+fn first_seed() -> u64 {
+    1
+}
+
 /// The distortions every world runs with.
 pub const DISTORTIONS: [&str; 2] = ["default", "random"];
 /// The `method` of a row that stands for every method of its cell: a step every
 /// method needs (survey, map, run) failed, so the row counts as a failure of each.
 pub const EVERY_METHOD: &str = "all";
 
-/// Every method on every (shard's) world of the suite, runs of `duration_s`.
+/// Every method on every (shard's) world of the suite, with the distortions and
+/// seeds 1 … `seeds`, runs of `duration_s`.
 pub fn compare_suite(
     suite: &Suite,
+    seeds: u64,
     duration_s: Option<f64>,
     shard: Option<Shard>,
     map_model: estimator::gp::model::MapModel,
@@ -150,21 +163,23 @@ pub fn compare_suite(
         // another model is never resumed from another's rows.
         let sha = crate::dataset::spec::sha256_hex(text.as_bytes());
         let world_dir = dir.join(format!("{}-{}-{map_model}", world.name, &sha[..12]));
-        let cells: Vec<PathBuf> = DISTORTIONS
-            .iter()
-            .map(|d| world_dir.join(d).join("rows.json"))
-            .collect();
         let mut pending = Vec::new();
-        for (d, cell) in DISTORTIONS.iter().zip(&cells) {
-            match std::fs::read(cell)
-                .ok()
-                .and_then(|b| serde_json::from_slice::<Vec<SuiteRow>>(&b).ok())
-            {
-                Some(done) => {
-                    progress(&format!("suite: {} {d}: done before, skipped", world.name));
-                    rows.extend(done);
+        for d in DISTORTIONS {
+            for seed in 1..=seeds {
+                let cell_dir = cell_dir(&world_dir, d, seed);
+                match std::fs::read(cell_dir.join("rows.json"))
+                    .ok()
+                    .and_then(|b| serde_json::from_slice::<Vec<SuiteRow>>(&b).ok())
+                {
+                    Some(done) => {
+                        progress(&format!(
+                            "suite: {} {d} seed {seed}: done before, skipped",
+                            world.name
+                        ));
+                        rows.extend(done);
+                    }
+                    None => pending.push((d, seed, cell_dir)),
                 }
-                None => pending.push((*d, cell)),
             }
         }
         if pending.is_empty() {
@@ -175,10 +190,11 @@ pub fn compare_suite(
         std::fs::create_dir_all(&world_dir)
             .map_err(|e| Error::invalid(format!("cannot create {}: {e}", world_dir.display())))?;
         let surveyed = base.survey_and_map(&scene, &world_dir);
-        for (d, cell) in pending {
+        for (d, seed, cell_dir) in pending {
             let failed = |what: String| SuiteRow {
                 world: world.name.clone(),
                 distortion: d.into(),
+                seed,
                 method: EVERY_METHOD.into(),
                 input: "-".into(),
                 ate_m: None,
@@ -194,26 +210,23 @@ pub fn compare_suite(
                 }
             };
             progress(&format!(
-                "suite: {} {d}: calibration drive and run …",
+                "suite: {} {d} seed {seed}: calibration drive and run …",
                 world.name
             ));
             let recipe = Recipe {
                 distortion: d.parse().unwrap_or_else(|never| match never {}),
                 ..base.clone()
             };
-            let cell_dir = world_dir.join(d);
             std::fs::create_dir_all(&cell_dir).map_err(|e| {
                 Error::invalid(format!("cannot create {}: {e}", cell_dir.display()))
             })?;
-            let cell_rows = match run_cell(
-                &scene,
-                &recipe,
-                surveyed,
-                duration_s,
-                &cell_dir,
-                &world.name,
-                d,
-            ) {
+            let cell = Cell {
+                world: &world.name,
+                distortion: d,
+                seed,
+                dir: &cell_dir,
+            };
+            let cell_rows = match run_cell(&scene, &recipe, surveyed, duration_s, &cell) {
                 Ok(r) => r,
                 Err(e) => vec![failed(format!("run: {e}"))],
             };
@@ -223,7 +236,7 @@ pub fn compare_suite(
             // Only complete cells are kept for a resume; a failed step is retried.
             if cell_rows.iter().all(|r| r.method != EVERY_METHOD) {
                 let json = serde_json::to_string_pretty(&cell_rows).unwrap_or_default();
-                magsim_msgs::atomic::write_atomic(cell, json.as_bytes())?;
+                magsim_msgs::atomic::write_atomic(&cell_dir.join("rows.json"), json.as_bytes())?;
             }
             rows.extend(cell_rows);
         }
@@ -231,16 +244,36 @@ pub fn compare_suite(
     Ok(rows)
 }
 
+/// Where a (world, distortion, seed) cell keeps its files: seed 1 in the
+/// distortion's folder (as before seeds were counted), seed k in `seed-<k>/` there.
+fn cell_dir(world_dir: &Path, distortion: &str, seed: u64) -> PathBuf {
+    match seed {
+        1 => world_dir.join(distortion),
+        k => world_dir.join(distortion).join(format!("seed-{k}")),
+    }
+}
+
+/// One (world, distortion, seed) of the suite.
+struct Cell<'a> {
+    world: &'a str,
+    distortion: &'a str,
+    seed: u64,
+    dir: &'a Path,
+}
+
 fn run_cell(
     scene: &Scene,
     recipe: &Recipe,
     surveyed: &crate::recipe::Surveyed,
     duration_s: Option<f64>,
-    dir: &Path,
-    world: &str,
-    d: &str,
+    cell: &Cell,
 ) -> Result<Vec<SuiteRow>> {
-    let seed = 1;
+    let Cell {
+        world,
+        distortion: d,
+        seed,
+        dir,
+    } = *cell;
     let files = recipe.seed_run(scene, surveyed, seed, duration_s, (dir, ""))?;
     let input = estimator::log::read_robot_input(&files.log)?;
     let truth = estimator::log::read_truth(&files.log)?;
@@ -252,6 +285,7 @@ fn run_cell(
                 Ok((r, _)) => SuiteRow {
                     world: world.into(),
                     distortion: d.into(),
+                    seed,
                     method: r.method,
                     input: r.input,
                     ate_m: Some(r.ate_m),
@@ -262,6 +296,7 @@ fn run_cell(
                 Err(e) => SuiteRow {
                     world: world.into(),
                     distortion: d.into(),
+                    seed,
                     method: method.name().into(),
                     input: input.into(),
                     ate_m: None,
@@ -279,13 +314,14 @@ fn run_cell(
 fn row_line(r: &SuiteRow) -> String {
     match &r.error {
         Some(e) => format!(
-            "{} {} {} {}: error: {e}",
-            r.world, r.distortion, r.method, r.input
+            "{} {} seed {} {} {}: error: {e}",
+            r.world, r.distortion, r.seed, r.method, r.input
         ),
         None => format!(
-            "{} {} {} {}: ATE {:.3} m, e_θ {}, longest > 1 m {:.1} s",
+            "{} {} seed {} {} {}: ATE {:.3} m, e_θ {}, longest > 1 m {:.1} s",
             r.world,
             r.distortion,
+            r.seed,
             r.method,
             r.input,
             r.ate_m.unwrap_or(f64::NAN),
@@ -305,12 +341,13 @@ pub const STAYED_LOST_S: f64 = 5.0;
 /// above 1 m for more than [`STAYED_LOST_S`]).
 pub fn tables(rows: &[SuiteRow]) -> String {
     let f = |v: Option<f64>, unit: &str| v.map_or("—".to_string(), |v| format!("{v:.3} {unit}"));
-    let mut out = String::from("| world | distortion | method | input | ATE | e_θ | longest > 1 m | error |\n| --- | --- | --- | --- | --- | --- | --- | --- |\n");
+    let mut out = String::from("| world | distortion | seed | method | input | ATE | e_θ | longest > 1 m | error |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n");
     for r in rows {
         out += &format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             r.world,
             r.distortion,
+            r.seed,
             r.method,
             r.input,
             f(r.ate_m, "m"),
