@@ -197,6 +197,76 @@ fn bad_inputs_fail_cleanly() {
     );
 }
 
+/// `estimate`'s settings files are read (and refused) before the log: a bad one is
+/// one line naming the file and its line, a file for another method is refused
+/// rather than ignored, and nothing is written.
+#[test]
+fn estimate_refuses_bad_or_mismatched_settings_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("est.mcap");
+    let out_s = out.to_str().unwrap();
+    let write = |name: &str, text: &str| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_str().unwrap().to_string()
+    };
+    let est = |method: &str, flag: &str, file: &str| {
+        [
+            "estimate",
+            "--log",
+            "/no/log.mcap",
+            "--map",
+            "/no/map.mcap",
+            "--method",
+            method,
+            flag,
+            file,
+            "--out",
+            out_s,
+        ]
+        .map(String::from)
+    };
+    let run = |args: [String; 11], needles: &[&str]| {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        fails(&args, needles, &out);
+    };
+    // A key of the particle set outside RBPF's [particles] table, on line 2.
+    let misplaced = write("misplaced.toml", "prior_c = 0.1\nupdate_rad = 0.2\n");
+    run(
+        est("rbpf", "--rbpf-config", &misplaced),
+        &["misplaced.toml:2", "update_rad"],
+    );
+    // The seed is the session's (--seed), never a file's.
+    let seeded = write("seeded.toml", "seed = 4\n");
+    run(
+        est("pf", "--pf-config", &seeded),
+        &["seeded.toml:1", "seed"],
+    );
+    let empty = write("empty.toml", "[particles]\nparticles = 0\n");
+    run(
+        est("rbpf", "--rbpf-config", &empty),
+        &["empty.toml", "particles must be at least 1"],
+    );
+    let negative = write("negative.toml", "reading_sigma_ut = -1.0\n");
+    run(
+        est("pf", "--pf-config", &negative),
+        &["negative.toml", "reading_sigma_ut"],
+    );
+    // Valid settings for RBPF, given to PF: refused, not silently unused.
+    let valid = write("rbpf.toml", "[particles]\nupdate_rad = 0.2\n");
+    run(
+        est("pf", "--rbpf-config", &valid),
+        &["rbpf.toml", "--rbpf-config", "the method is pf"],
+    );
+    let roslac = write("roslac.toml", "window_m = 0.6\n");
+    run(
+        est("rbpf", "--roslac-config", &roslac),
+        &["roslac.toml", "the method is rbpf"],
+    );
+    // Good settings pass the check and the run fails on the missing log, named.
+    run(est("rbpf", "--rbpf-config", &valid), &["/no/log.mcap"]);
+}
+
 #[test]
 fn generate_writes_a_log_and_sources_prints_json() {
     let dir = tempfile::tempdir().unwrap();

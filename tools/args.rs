@@ -174,6 +174,14 @@ pub struct EstimateArgs {
     /// defaults.
     #[arg(long = "roslac-config")]
     pub roslac_config: Option<PathBuf>,
+    /// PF settings (TOML with any of `estimator::particles::ParticleConfig`'s
+    /// fields but `seed`, e.g. `reading_sigma_ut = 2.0`).
+    #[arg(long = "pf-config")]
+    pub pf_config: Option<PathBuf>,
+    /// RBPF settings (TOML with any of `estimator::rbpf::RbpfConfig`'s fields, the
+    /// particle set's in a `[particles]` table, e.g. `update_rad = 0.2` under it).
+    #[arg(long = "rbpf-config")]
+    pub rbpf_config: Option<PathBuf>,
     #[command(flatten)]
     pub read: ReadArgs,
     /// Output estimate log (.mcap).

@@ -3,17 +3,39 @@
 
 use anyhow::Result;
 use estimator::output::{write_estimate_log, Provenance};
-use estimator::session::{estimate_files, SessionConfig};
+use estimator::session::{estimate_files, Method, SessionConfig};
 
 use crate::args::EstimateArgs;
 
 pub fn run(args: EstimateArgs) -> Result<()> {
     magsim_msgs::atomic::check_writable(&args.out)?;
+    let method: Method = args.method.parse()?;
+    // A settings file for another method than the one run would be ignored.
+    for (flag, given, for_method) in [
+        ("--roslac-config", &args.roslac_config, Method::Roslac),
+        ("--pf-config", &args.pf_config, Method::Pf),
+        ("--rbpf-config", &args.rbpf_config, Method::Rbpf),
+    ] {
+        if let Some(path) = given.as_ref().filter(|_| method != for_method) {
+            anyhow::bail!(
+                "{}: {flag} sets {for_method}'s settings, but the method is {method}",
+                path.display()
+            );
+        }
+    }
     let config = SessionConfig {
-        method: args.method.parse()?,
+        method,
         seed: args.seed,
         roslac: match &args.roslac_config {
             Some(path) => estimator::roslac::RoslacConfig::from_file(path)?,
+            None => Default::default(),
+        },
+        pf: match &args.pf_config {
+            Some(path) => estimator::particles::ParticleConfig::from_file(path)?,
+            None => Default::default(),
+        },
+        rbpf: match &args.rbpf_config {
+            Some(path) => estimator::rbpf::RbpfConfig::from_file(path)?,
             None => Default::default(),
         },
         read: args.read.options()?,

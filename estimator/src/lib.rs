@@ -33,5 +33,6 @@ pub mod roslac;
 pub mod score;
 pub mod sensor_model;
 pub mod session;
+pub mod settings;
 
 pub use error::{Error, Result};

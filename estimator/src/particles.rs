@@ -15,8 +15,10 @@ use rand_distr::{Distribution, Normal};
 
 use crate::localizer::{wrap, Planar};
 
-/// Settings of the particle set, shared by PF and RBPF.
-#[derive(Clone, Debug)]
+/// Settings of the particle set, shared by PF and RBPF (and RoSLAC's search);
+/// `magsim estimate --pf-config FILE` reads any of them from TOML.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct ParticleConfig {
     /// Particles. Default 3000 (the paper's n).
     pub particles: usize,
@@ -32,13 +34,18 @@ pub struct ParticleConfig {
     pub floor_yaw: f64,
     /// Reading σ in the likelihood (noise plus unmodelled error), µT. Default 1.0.
     pub reading_sigma_ut: f64,
-    /// Update after this much motion, m and rad. Defaults 0.05, 0.03.
+    /// Update after this much motion, m and rad. Defaults 0.05, 0.03. In a turn
+    /// 0.03 rad moves a sensor 0.33 m from the centre by 1 cm, so updates come five
+    /// times closer than on a straight; fewer (0.2 rad, or 5 cm of the farthest
+    /// sensor's travel) halve the cost of the robot's own field in turns but lose
+    /// 5–13 cm on the arctic plant (README, "RBPF's updates in turns").
     pub update_m: f64,
     pub update_rad: f64,
     /// Initial spread around the start pose, m and rad. Defaults 0.1, 0.03.
     pub init_xy: f64,
     pub init_yaw: f64,
-    /// Seed of the filter's own randomness.
+    /// Seed of the filter's own randomness (a session's `--seed`, never a file's).
+    #[serde(skip)]
     pub seed: u64,
 }
 
@@ -58,6 +65,44 @@ impl Default for ParticleConfig {
             init_yaw: 0.03,
             seed: 0,
         }
+    }
+}
+
+impl ParticleConfig {
+    /// Settings from a TOML file with any of the fields but `seed` (the rest keep
+    /// their defaults), checked.
+    pub fn from_file(path: &std::path::Path) -> crate::Result<Self> {
+        let config: Self = crate::settings::from_toml_file(path)?;
+        config.check().map_err(|e| crate::Error::Invalid {
+            what: format!("{}: {e}", path.display()),
+        })?;
+        Ok(config)
+    }
+
+    /// Refuse settings no filter can run with: no particles, a σ that is negative
+    /// or not a number, a reading σ of 0 (every particle's weight would be 0 or 1),
+    /// an update schedule that never or always updates.
+    pub fn check(&self) -> crate::Result<()> {
+        use crate::settings::{require_at_least, require_positive};
+        if self.particles == 0 {
+            return Err(crate::Error::Invalid {
+                what: "particles must be at least 1".into(),
+            });
+        }
+        for (name, v) in [
+            ("motion_xy", self.motion_xy),
+            ("motion_yaw", self.motion_yaw),
+            ("motion_yaw_per_m", self.motion_yaw_per_m),
+            ("floor_xy", self.floor_xy),
+            ("floor_yaw", self.floor_yaw),
+            ("init_xy", self.init_xy),
+            ("init_yaw", self.init_yaw),
+        ] {
+            require_at_least(name, v, 0.0)?;
+        }
+        require_positive("reading_sigma_ut", self.reading_sigma_ut)?;
+        require_positive("update_m", self.update_m)?;
+        require_positive("update_rad", self.update_rad)
     }
 }
 
@@ -286,6 +331,77 @@ impl ParticleSet {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A settings file sets what it names and leaves the rest at their defaults;
+    /// RBPF's takes the particle set's in its `[particles]` table; impossible
+    /// values are refused by name.
+    #[test]
+    fn settings_files_set_what_they_name_and_refuse_impossible_values() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("pf.toml");
+        std::fs::write(&path, "reading_sigma_ut = 2.5\nparticles = 500\n").unwrap();
+        let c = ParticleConfig::from_file(&path).unwrap();
+        let d = ParticleConfig::default();
+        assert_eq!((c.reading_sigma_ut, c.particles), (2.5, 500));
+        assert_eq!(
+            (c.update_m, c.update_rad, c.motion_xy),
+            (d.update_m, d.update_rad, d.motion_xy)
+        );
+
+        let path = dir.path().join("rbpf.toml");
+        std::fs::write(&path, "prior_b_ut = 50.0\n[particles]\nupdate_rad = 0.2\n").unwrap();
+        let c = crate::rbpf::RbpfConfig::from_file(&path).unwrap();
+        assert_eq!((c.prior_b_ut, c.particles.update_rad), (50.0, 0.2));
+        assert_eq!(c.prior_c, crate::rbpf::RbpfConfig::default().prior_c);
+
+        for (bad, field) in [
+            (
+                ParticleConfig {
+                    particles: 0,
+                    ..d.clone()
+                },
+                "particles",
+            ),
+            (
+                ParticleConfig {
+                    motion_xy: -0.1,
+                    ..d.clone()
+                },
+                "motion_xy",
+            ),
+            (
+                ParticleConfig {
+                    init_yaw: f64::NAN,
+                    ..d.clone()
+                },
+                "init_yaw",
+            ),
+            (
+                ParticleConfig {
+                    reading_sigma_ut: 0.0,
+                    ..d.clone()
+                },
+                "reading_sigma_ut",
+            ),
+            (
+                ParticleConfig {
+                    update_m: f64::INFINITY,
+                    ..d.clone()
+                },
+                "update_m",
+            ),
+        ] {
+            let e = bad.check().unwrap_err().to_string();
+            assert!(e.contains(field), "{field}: {e}");
+        }
+        let bad = crate::rbpf::RbpfConfig {
+            prior_c: -1.0,
+            ..Default::default()
+        };
+        assert!(bad.check().unwrap_err().to_string().contains("prior_c"));
+        d.check().unwrap();
+        crate::rbpf::RbpfConfig::default().check().unwrap();
+    }
 
     /// A likelihood of NaN everywhere once made the weighted mean, and so the pose,
     /// NaN.

@@ -21,8 +21,11 @@ use crate::map::GridMap;
 use crate::particles::{ParticleConfig, ParticleSet};
 use crate::sensor_model::{field_only, Mounting};
 
-/// RBPF settings: the particle set's and the calibration prior.
-#[derive(Clone, Debug)]
+/// RBPF settings: the particle set's and the calibration prior;
+/// `magsim estimate --rbpf-config FILE` reads any of them from TOML (the particle
+/// set's in a `[particles]` table).
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct RbpfConfig {
     pub particles: ParticleConfig,
     /// Prior σ of C's entries, dimensionless. Default 0.15: soft-iron scale and
@@ -50,6 +53,30 @@ impl Default for RbpfConfig {
             prior_b_ut: 30.0,
             heading_gauge_bound_rad: Some(1f64.to_radians()),
         }
+    }
+}
+
+impl RbpfConfig {
+    /// Settings from a TOML file with any of the fields (the rest keep their
+    /// defaults), checked.
+    pub fn from_file(path: &std::path::Path) -> crate::Result<Self> {
+        let config: Self = crate::settings::from_toml_file(path)?;
+        config.check().map_err(|e| crate::Error::Invalid {
+            what: format!("{}: {e}", path.display()),
+        })?;
+        Ok(config)
+    }
+
+    /// The particle set's checks, and priors that are positive numbers.
+    pub fn check(&self) -> crate::Result<()> {
+        use crate::settings::{require_at_least, require_positive};
+        self.particles.check()?;
+        require_positive("prior_c", self.prior_c)?;
+        require_positive("prior_b_ut", self.prior_b_ut)?;
+        if let Some(bound) = self.heading_gauge_bound_rad {
+            require_at_least("heading_gauge_bound_rad", bound, 0.0)?;
+        }
+        Ok(())
     }
 }
 

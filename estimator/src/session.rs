@@ -97,6 +97,10 @@ pub struct SessionConfig {
     /// Seed of the start-pose noise and of the particle filters' randomness.
     pub seed: u64,
     pub roslac: RoslacConfig,
+    /// PF's settings (`seed` is replaced by the session's).
+    pub pf: ParticleConfig,
+    /// RBPF's settings (its particle set's `seed` is replaced by the session's).
+    pub rbpf: RbpfConfig,
     /// θ applied to the raw readings before the method sees them.
     pub precalibration: Option<Vec<Calibration>>,
     pub start_noise: StartNoise,
@@ -162,6 +166,11 @@ pub fn estimate(
     first_pose: &Isometry3<f64>,
     config: &SessionConfig,
 ) -> Result<Outcome> {
+    match config.method {
+        Method::Pf => config.pf.check()?,
+        Method::Rbpf => config.rbpf.check()?,
+        Method::Roslac => {}
+    }
     if let Some(pre) = &config.precalibration {
         if pre.len() != input.sensors.len() {
             return Err(Error::Invalid {
@@ -191,7 +200,7 @@ pub fn estimate(
         Method::Pf => Box::new(crate::pf::ParticleFilter::new(
             ParticleConfig {
                 seed: config.seed,
-                ..Default::default()
+                ..config.pf.clone()
             },
             map,
             extrinsics,
@@ -202,9 +211,9 @@ pub fn estimate(
             RbpfConfig {
                 particles: ParticleConfig {
                     seed: config.seed,
-                    ..Default::default()
+                    ..config.rbpf.particles.clone()
                 },
-                ..Default::default()
+                ..config.rbpf.clone()
             },
             map,
             extrinsics,

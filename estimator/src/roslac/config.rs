@@ -112,19 +112,7 @@ impl RoslacConfig {
     /// Settings from a TOML file with any of the fields (the rest keep their
     /// defaults; an unknown key is an error naming the file and line).
     pub fn from_file(path: &std::path::Path) -> crate::Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| crate::Error::Io {
-            path: path.into(),
-            source,
-        })?;
-        toml::from_str(&text).map_err(|e| {
-            let line = e
-                .span()
-                .map(|s| format!(":{}", magsim_msgs::error::line_of(&text, s.start)))
-                .unwrap_or_default();
-            crate::Error::Invalid {
-                what: format!("{}{line}: {}", path.display(), e.message()),
-            }
-        })
+        crate::settings::from_toml_file(path)
     }
 }
 
