@@ -7,7 +7,9 @@
 //!   small floor per update.
 //! - Successive 100 Hz frames see nearly the same field, so the filters update only
 //!   once the robot has moved `update_m` or turned `update_rad` since the last; in
-//!   between, the estimate follows odometry.
+//!   between, the estimate follows odometry. A set given its sensors' lever arm
+//!   ([`ParticleSet::with_sensor_lever`], RBPF's) counts a turn as travel: it
+//!   updates once its farthest sensor may have moved `update_m`.
 //! - Systematic resampling when the effective sample size falls below n/2.
 
 use rand::{Rng, SeedableRng};
@@ -34,13 +36,12 @@ pub struct ParticleConfig {
     pub floor_yaw: f64,
     /// Reading σ in the likelihood (noise plus unmodelled error), µT. Default 1.0.
     pub reading_sigma_ut: f64,
-    /// Update after this much motion, m and rad. Defaults 0.05, 0.03. In a turn
-    /// 0.03 rad moves a sensor 0.33 m from the centre by 1 cm, so updates come five
-    /// times closer than on a straight; fewer (0.2 rad, or 5 cm of the farthest
-    /// sensor's travel) halve the cost of the robot's own field in turns but lose
-    /// 5–13 cm on the arctic plant (README, "RBPF's updates in turns").
+    /// Update after this much travel, m. Default 0.05.
     pub update_m: f64,
-    pub update_rad: f64,
+    /// Or after this much turning, rad, whatever the travel. Unset, 0.03 for PF and
+    /// RoSLAC's search, [`crate::rbpf::TURN_UPDATE_RAD`] for RBPF, whose turns count
+    /// as its sensors' travel (README, "RBPF's updates in turns").
+    pub update_rad: Option<f64>,
     /// Initial spread around the start pose, m and rad. Defaults 0.1, 0.03.
     pub init_xy: f64,
     pub init_yaw: f64,
@@ -60,7 +61,7 @@ impl Default for ParticleConfig {
             floor_yaw: 0.002,
             reading_sigma_ut: 1.0,
             update_m: 0.05,
-            update_rad: 0.03,
+            update_rad: None,
             init_xy: 0.1,
             init_yaw: 0.03,
             seed: 0,
@@ -102,9 +103,15 @@ impl ParticleConfig {
         }
         require_positive("reading_sigma_ut", self.reading_sigma_ut)?;
         require_positive("update_m", self.update_m)?;
-        require_positive("update_rad", self.update_rad)
+        match self.update_rad {
+            Some(v) => require_positive("update_rad", v),
+            None => Ok(()),
+        }
     }
 }
+
+/// The turning between updates when the settings leave it unset, rad.
+pub const UPDATE_RAD: f64 = 0.03;
 
 /// Weighted planar poses with their motion and resampling.
 pub struct ParticleSet {
@@ -121,6 +128,9 @@ pub struct ParticleSet {
     pub collapses: u64,
     /// The last update collapsed.
     collapsed: bool,
+    /// The farthest sensor's horizontal distance from the base's origin, m: a turn
+    /// of a moves it a·lever. 0 counts translation alone.
+    lever_m: f64,
 }
 
 /// Normal(0, σ) for a σ that the settings guarantee is finite and ≥ 0.
@@ -150,8 +160,16 @@ impl ParticleSet {
             estimate: start,
             collapses: 0,
             collapsed: false,
+            lever_m: 0.0,
             config,
         }
+    }
+
+    /// Count a turn as travel of the sensors: update once `d + a·lever_m` (a bound
+    /// on the farthest sensor's travel) reaches `update_m`.
+    pub fn with_sensor_lever(mut self, lever_m: f64) -> Self {
+        self.lever_m = lever_m.max(0.0);
+        self
     }
 
     /// Take the frame's odometry; `Some(increment)` when it is time to predict and
@@ -166,7 +184,8 @@ impl ParticleSet {
             d + (increment.x.powi(2) + increment.y.powi(2)).sqrt(),
             a + increment.yaw.abs(),
         );
-        if d >= self.config.update_m || a >= self.config.update_rad {
+        let update_rad = self.config.update_rad.unwrap_or(UPDATE_RAD);
+        if d + a * self.lever_m >= self.config.update_m || a >= update_rad {
             self.since_update = (0.0, 0.0, Planar::default());
             Some(acc)
         } else {
@@ -351,7 +370,7 @@ mod tests {
         let path = dir.path().join("rbpf.toml");
         std::fs::write(&path, "prior_b_ut = 50.0\n[particles]\nupdate_rad = 0.2\n").unwrap();
         let c = crate::rbpf::RbpfConfig::from_file(&path).unwrap();
-        assert_eq!((c.prior_b_ut, c.particles.update_rad), (50.0, 0.2));
+        assert_eq!((c.prior_b_ut, c.particles.update_rad), (50.0, Some(0.2)));
         assert_eq!(c.prior_c, crate::rbpf::RbpfConfig::default().prior_c);
 
         for (bad, field) in [
@@ -389,6 +408,13 @@ mod tests {
                     ..d.clone()
                 },
                 "update_m",
+            ),
+            (
+                ParticleConfig {
+                    update_rad: Some(0.0),
+                    ..d.clone()
+                },
+                "update_rad",
             ),
         ] {
             let e = bad.check().unwrap_err().to_string();

@@ -8,9 +8,16 @@
 //! covariance per sensor is kept and only the means are per particle. (A sensor
 //! off the map at the estimate is left out of the frame for every particle and for
 //! the covariance: the map has no field there. The array's mean rotation about
-//! base z, which reads as a heading error, is bounded as RoSLAC bounds it.
-//! Using the map's σ in the noise instead was measured and not adopted: README,
-//! "RBPF and the map's σ".)
+//! base z, which reads as a heading error, is bounded as RoSLAC bounds it.)
+//!
+//! The noise of a reading is the reading σ and the map's σ at the estimate, one
+//! value per sensor for the whole set (so the likelihood's normaliser is common and
+//! does not draw particles to where the map is sure). The set updates after 5 cm of
+//! its farthest sensor's travel, a turn counting as travel of the sensors, at most
+//! [`TURN_UPDATE_RAD`] apart in a turn: readings closer than that repeat the same
+//! errors (the map's at almost the same place, and the robot's own field, which
+//! follows the motor currents and peaks in a skid steer's turns). README, "RBPF and
+//! the map's σ" and "RBPF's updates in turns", has what each changed.
 
 use magsim_msgs::calibration::{regressor, Calibration, M12, V12};
 use nalgebra::{Matrix3, SMatrix, Vector3};
@@ -20,6 +27,11 @@ use crate::localizer::{Estimate, Localizer, Planar};
 use crate::map::GridMap;
 use crate::particles::{ParticleConfig, ParticleSet};
 use crate::sensor_model::{field_only, Mounting};
+
+/// The most turning between RBPF's updates, rad, for sensors near the turning axis
+/// (a turn of 0.3 rad moves a sensor 0.17 m out by 5 cm, one straight update's
+/// travel; the Scout Mini's farthest, 0.33 m out, triggers at 0.15 rad).
+pub const TURN_UPDATE_RAD: f64 = 0.3;
 
 /// RBPF settings: the particle set's and the calibration prior;
 /// `magsim estimate --rbpf-config FILE` reads any of them from TOML (the particle
@@ -43,6 +55,8 @@ pub struct RbpfConfig {
     /// → 0.0198 / 0.0221 / 0.0213 m (e_θ 1.41 / 1.44 / 1.13 → 1.40 / 1.29 /
     /// 1.24 µT); held at 0 the plant is 0.34–0.39 m, warehouse seed 27 0.036 m.
     pub heading_gauge_bound_rad: Option<f64>,
+    /// Add the map's σ at the estimate to the reading σ. Default true.
+    pub map_sigma: bool,
 }
 
 impl Default for RbpfConfig {
@@ -52,6 +66,7 @@ impl Default for RbpfConfig {
             prior_c: 0.15,
             prior_b_ut: 30.0,
             heading_gauge_bound_rad: Some(1f64.to_radians()),
+            map_sigma: true,
         }
     }
 }
@@ -95,6 +110,7 @@ pub struct Rbpf {
     /// The weighted mean θ, recomputed only when the particles change.
     calibration: Vec<Calibration>,
     gauge: Option<(crate::roslac::HeadingGauge, f64)>,
+    map_sigma: bool,
 }
 
 impl Rbpf {
@@ -115,7 +131,15 @@ impl Rbpf {
                 config.prior_b_ut.powi(2)
             };
         }
-        let particles = config.particles.particles;
+        let lever_m = extrinsics
+            .iter()
+            .map(|(_, p)| p.x.hypot(p.y))
+            .fold(0.0, f64::max);
+        let set_config = ParticleConfig {
+            update_rad: config.particles.update_rad.or(Some(TURN_UPDATE_RAD)),
+            ..config.particles.clone()
+        };
+        let particles = set_config.particles;
         let rotations: Vec<Matrix3<f64>> = extrinsics.iter().map(|(r, _)| *r).collect();
         let gauge = config.heading_gauge_bound_rad.map(|bound| {
             let mut g = crate::roslac::HeadingGauge::new(&rotations);
@@ -123,7 +147,7 @@ impl Rbpf {
             (g, bound)
         });
         Self {
-            set: ParticleSet::new(config.particles, start),
+            set: ParticleSet::new(set_config, start).with_sensor_lever(lever_m),
             map,
             extrinsics,
             z0,
@@ -131,6 +155,7 @@ impl Rbpf {
             covariances: vec![p0; n],
             calibration: vec![Calibration::identity(); n],
             gauge,
+            map_sigma: config.map_sigma,
         }
     }
 
@@ -148,6 +173,11 @@ impl Rbpf {
                 }
                 let raw = readings[i]?;
                 let h = regressor(&raw);
+                let s2 = if self.map_sigma {
+                    s2 + map_sigma * map_sigma
+                } else {
+                    s2
+                };
                 let s = h * self.covariances[i] * h.transpose() + Matrix3::identity() * s2;
                 let s_inv = s.try_inverse()?;
                 Some((h, self.covariances[i] * h.transpose() * s_inv, s_inv))
