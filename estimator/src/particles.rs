@@ -351,6 +351,37 @@ impl ParticleSet {
 mod tests {
     use super::*;
 
+    /// Turning in place: without a lever the set updates every 0.03 rad; with the
+    /// farthest sensor 0.33 m out, once that sensor may have moved 5 cm (0.152 rad),
+    /// and never more than `update_rad` apart for sensors near the axis.
+    #[test]
+    fn a_turn_counts_as_the_sensors_travel() {
+        let turns_until_update = |set: &mut ParticleSet| {
+            let mut yaw = 0.0;
+            set.advance(Planar::new(0.0, 0.0, 0.0));
+            loop {
+                yaw += 0.001;
+                if set.advance(Planar::new(0.0, 0.0, yaw)).is_some() {
+                    return yaw;
+                }
+            }
+        };
+        let config = |update_rad| ParticleConfig {
+            particles: 10,
+            update_rad,
+            ..Default::default()
+        };
+        let start = Planar::default();
+        let plain = turns_until_update(&mut ParticleSet::new(config(None), start));
+        assert!((plain - UPDATE_RAD).abs() < 1.5e-3, "{plain}");
+        let mut levered = ParticleSet::new(config(Some(0.3)), start).with_sensor_lever(0.33);
+        let at = turns_until_update(&mut levered);
+        assert!((at - 0.05 / 0.33).abs() < 1.5e-3, "{at}");
+        let mut near_axis = ParticleSet::new(config(Some(0.3)), start).with_sensor_lever(0.01);
+        let at = turns_until_update(&mut near_axis);
+        assert!((at - 0.3).abs() < 1.5e-3, "{at}");
+    }
+
     /// A settings file sets what it names and leaves the rest at their defaults;
     /// RBPF's takes the particle set's in its `[particles]` table; impossible
     /// values are refused by name.
