@@ -73,11 +73,7 @@ impl ParticleConfig {
     /// Settings from a TOML file with any of the fields but `seed` (the rest keep
     /// their defaults), checked.
     pub fn from_file(path: &std::path::Path) -> crate::Result<Self> {
-        let config: Self = crate::settings::from_toml_file(path)?;
-        config.check().map_err(|e| crate::Error::Invalid {
-            what: format!("{}: {e}", path.display()),
-        })?;
-        Ok(config)
+        crate::settings::from_checked_toml_file(path, Self::check)
     }
 
     /// Refuse settings no filter can run with: no particles, a σ that is negative

@@ -75,11 +75,7 @@ impl RbpfConfig {
     /// Settings from a TOML file with any of the fields (the rest keep their
     /// defaults), checked.
     pub fn from_file(path: &std::path::Path) -> crate::Result<Self> {
-        let config: Self = crate::settings::from_toml_file(path)?;
-        config.check().map_err(|e| crate::Error::Invalid {
-            what: format!("{}: {e}", path.display()),
-        })?;
-        Ok(config)
+        crate::settings::from_checked_toml_file(path, Self::check)
     }
 
     /// The particle set's checks, and priors that are positive numbers.

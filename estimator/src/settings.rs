@@ -26,6 +26,18 @@ pub fn from_toml_file<T: DeserializeOwned>(path: &Path) -> Result<T> {
     })
 }
 
+/// The settings in `path`, then `check`ed: a refusal names the file too.
+pub fn from_checked_toml_file<T: DeserializeOwned>(
+    path: &Path,
+    check: impl FnOnce(&T) -> Result<()>,
+) -> Result<T> {
+    let config: T = from_toml_file(path)?;
+    check(&config).map_err(|e| Error::Invalid {
+        what: format!("{}: {e}", path.display()),
+    })?;
+    Ok(config)
+}
+
 /// Refuse a setting that is not a finite number at least `min`, naming it.
 pub(crate) fn require_at_least(name: &str, value: f64, min: f64) -> Result<()> {
     if value.is_finite() && value >= min {
