@@ -34,5 +34,7 @@ pub mod score;
 pub mod sensor_model;
 pub mod session;
 pub mod settings;
+#[cfg(test)]
+mod test_floor;
 
 pub use error::{Error, Result};

@@ -84,7 +84,7 @@ pub struct Estimate {
     /// How well the frame's readings determined the pose (RoSLAC; `None` for
     /// localizers that do not report it).
     pub degeneracy: Option<Degeneracy>,
-    /// Whether the estimate is consistent with the map (RoSLAC; `None` for
+    /// Whether the estimate is consistent with the map (RoSLAC, RBPF; `None` for
     /// localizers that do not report it).
     pub health: Option<Health>,
 }

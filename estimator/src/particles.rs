@@ -274,6 +274,30 @@ impl ParticleSet {
         picks
     }
 
+    /// Redraw every `every`-th particle (indices 0, every, 2·every, …) around
+    /// `centre` with σ `sigma_xy` m and `sigma_yaw` rad, and give every particle the
+    /// same weight: the others keep the set's hypothesis, so the readings choose
+    /// between it and the new ones. Returns the redrawn indices.
+    pub fn scatter(
+        &mut self,
+        every: usize,
+        centre: Planar,
+        sigma_xy: f64,
+        sigma_yaw: f64,
+    ) -> Vec<usize> {
+        let (nxy, nyaw) = (normal(sigma_xy), normal(sigma_yaw));
+        let redrawn: Vec<usize> = (0..self.poses.len()).step_by(every.max(1)).collect();
+        for &k in &redrawn {
+            self.poses[k] = Planar::new(
+                centre.x + nxy.sample(&mut self.rng),
+                centre.y + nxy.sample(&mut self.rng),
+                wrap(centre.yaw + nyaw.sample(&mut self.rng)),
+            );
+        }
+        self.log_weights.iter_mut().for_each(|w| *w = 0.0);
+        redrawn
+    }
+
     /// The last update collapsed (and was dropped).
     pub fn collapsed(&self) -> bool {
         self.collapsed
@@ -447,11 +471,47 @@ mod tests {
             let e = bad.check().unwrap_err().to_string();
             assert!(e.contains(field), "{field}: {e}");
         }
-        let bad = crate::rbpf::RbpfConfig {
-            prior_c: -1.0,
-            ..Default::default()
-        };
-        assert!(bad.check().unwrap_err().to_string().contains("prior_c"));
+        let rbpf = crate::rbpf::RbpfConfig::default;
+        let health = crate::rbpf::RbpfHealthConfig::default;
+        for (bad, field) in [
+            (
+                crate::rbpf::RbpfConfig {
+                    prior_c: -1.0,
+                    ..rbpf()
+                },
+                "prior_c",
+            ),
+            (
+                crate::rbpf::RbpfConfig {
+                    outlier_chi2: Some(0.0),
+                    ..rbpf()
+                },
+                "outlier_chi2",
+            ),
+            (
+                crate::rbpf::RbpfConfig {
+                    health: crate::rbpf::RbpfHealthConfig {
+                        window_m: 0.0,
+                        ..health()
+                    },
+                    ..rbpf()
+                },
+                "health.window_m",
+            ),
+            (
+                crate::rbpf::RbpfConfig {
+                    health: crate::rbpf::RbpfHealthConfig {
+                        lost_q: 2.0,
+                        ..health()
+                    },
+                    ..rbpf()
+                },
+                "health.lost_q",
+            ),
+        ] {
+            let e = bad.check().unwrap_err().to_string();
+            assert!(e.contains(field), "{field}: {e}");
+        }
         d.check().unwrap();
         crate::rbpf::RbpfConfig::default().check().unwrap();
     }

@@ -18,12 +18,26 @@
 //! errors (the map's at almost the same place, and the robot's own field, which
 //! follows the motor currents and peaks in a skid steer's turns). README, "RBPF and
 //! the map's σ" and "RBPF's updates in turns", has what each changed.
+//!
+//! A reading's likelihood is a mixture of that Gaussian and an outlier density
+//! ([`RbpfConfig::outlier_chi2`]): a sensor that no particle explains (the robot's
+//! own field in a turn, a pallet or a forklift the map lacks) weighs each particle
+//! by at most a bounded amount, instead of drawing the set to wherever a wrong
+//! pose happens to fit it. Each update's innovations also give the set's
+//! consistency and its state (`tracking`, `degraded`, `lost`; [`health`]),
+//! reported per frame; with `[health] relocalize` a lost set redraws half its
+//! particles around the estimate.
 
 use magsim_msgs::calibration::{regressor, Calibration, M12, V12};
 use nalgebra::{Matrix3, SMatrix, Vector3};
 use rayon::prelude::*;
 
-use crate::localizer::{Estimate, Localizer, Planar};
+pub mod health;
+
+pub use health::RbpfHealthConfig;
+use health::{Redraw, Watch};
+
+use crate::localizer::{Estimate, Health, Localizer, Planar};
 use crate::map::GridMap;
 use crate::particles::{ParticleConfig, ParticleSet};
 use crate::sensor_model::{field_only, Mounting};
@@ -57,6 +71,19 @@ pub struct RbpfConfig {
     pub heading_gauge_bound_rad: Option<f64>,
     /// Add the map's σ at the estimate to the reading σ. Default true.
     pub map_sigma: bool,
+    /// The consistency test, θ held while inconsistent, and the redraw when lost
+    /// ([`RbpfHealthConfig`]).
+    pub health: RbpfHealthConfig,
+    /// Where a reading's likelihood turns from the Gaussian to the outlier
+    /// density: the normalised innovation νᵀ S⁻¹ ν (χ² with three degrees of
+    /// freedom for a reading the model explains) at which the two are equal, so
+    /// a reading beyond it costs a particle at most e^(−g²/2) (`None`: Gaussian
+    /// throughout). Default 16.27, the 99.9 % point of χ²₃: one reading in a
+    /// thousand that the model explains is flattened. Measured (README, "RBPF:
+    /// outliers and knowing when it is lost"): the realism ablation's
+    /// `everything` profile, seed 1, 8.15 → 0.17 m; the `busy-floor` profile
+    /// 0.10 → 0.065 m.
+    pub outlier_chi2: Option<f64>,
 }
 
 impl Default for RbpfConfig {
@@ -67,6 +94,8 @@ impl Default for RbpfConfig {
             prior_b_ut: 30.0,
             heading_gauge_bound_rad: Some(1f64.to_radians()),
             map_sigma: true,
+            health: RbpfHealthConfig::default(),
+            outlier_chi2: Some(OUTLIER_CHI2),
         }
     }
 }
@@ -87,8 +116,23 @@ impl RbpfConfig {
         if let Some(bound) = self.heading_gauge_bound_rad {
             require_at_least("heading_gauge_bound_rad", bound, 0.0)?;
         }
-        Ok(())
+        if let Some(g2) = self.outlier_chi2 {
+            require_positive("outlier_chi2", g2)?;
+        }
+        self.health.check()
     }
+}
+
+/// The default [`RbpfConfig::outlier_chi2`]: the 99.9 % point of χ² with three
+/// degrees of freedom.
+const OUTLIER_CHI2: f64 = 16.27;
+
+/// A reading's log-likelihood as a mixture of the Gaussian and an outlier
+/// density equal to it at νᵀ S⁻¹ ν = `g2`: ln(e^(−d²/2) + e^(−g²/2)).
+fn robust_log_likelihood(d2: f64, g2: f64) -> f64 {
+    let (a, b) = (-0.5 * d2, -0.5 * g2);
+    let m = a.max(b);
+    m + ((a - m).exp() + (b - m).exp()).ln()
 }
 
 /// One sensor's shared Kalman quantities for a frame: H, the gain, S⁻¹.
@@ -107,6 +151,10 @@ pub struct Rbpf {
     calibration: Vec<Calibration>,
     gauge: Option<(crate::roslac::HeadingGauge, f64)>,
     map_sigma: bool,
+    watch: Watch,
+    outlier_chi2: Option<f64>,
+    /// The farthest sensor's horizontal distance from the base's origin, m.
+    lever_m: f64,
 }
 
 impl Rbpf {
@@ -152,10 +200,14 @@ impl Rbpf {
             calibration: vec![Calibration::identity(); n],
             gauge,
             map_sigma: config.map_sigma,
+            watch: Watch::new(config.health),
+            outlier_chi2: config.outlier_chi2,
+            lever_m,
         }
     }
 
-    fn update(&mut self, readings: &[Option<Vector3<f64>>]) {
+    /// One update after `moved_m` of the farthest sensor's travel.
+    fn update(&mut self, readings: &[Option<Vector3<f64>>], moved_m: f64) {
         let s2 = self.set.config.reading_sigma_ut.powi(2);
         let gains: Vec<Option<Gain>> = (0..self.extrinsics.len())
             .map(|i| {
@@ -179,12 +231,16 @@ impl Rbpf {
                 Some((h, self.covariances[i] * h.transpose() * s_inv, s_inv))
             })
             .collect();
+        let used = gains.iter().filter(|g| g.is_some()).count();
+        if used == 0 {
+            return;
+        }
         let this = &*self;
-        let updates: Vec<(f64, Vec<V12>)> = (0..this.set.poses.len())
+        let updates: Vec<(f64, f64, Vec<V12>)> = (0..this.set.poses.len())
             .into_par_iter()
             .with_min_len(64)
             .map(|k| {
-                let mut log_l = 0.0;
+                let (mut log_l, mut nis) = (0.0, 0.0);
                 let mut means = this.means[k].clone();
                 for (i, g) in gains.iter().enumerate() {
                     let Some((h, gain, s_inv)) = g else { continue };
@@ -192,13 +248,38 @@ impl Rbpf {
                         field_only(&this.map, &this.set.poses[k], this.z0, &this.extrinsics[i]);
                     // Innovation of the linear model: expected map value vs H θ.
                     let nu = expected - h * means[i];
-                    log_l -= 0.5 * (nu.transpose() * s_inv * nu)[(0, 0)];
+                    let d2 = (nu.transpose() * s_inv * nu)[(0, 0)];
+                    log_l += match this.outlier_chi2 {
+                        Some(g2) => robust_log_likelihood(d2, g2),
+                        None => -0.5 * d2,
+                    };
+                    nis += d2;
                     means[i] += gain * nu;
                 }
-                (log_l, means)
+                (log_l, nis, means)
             })
             .collect();
-        let (log_ls, means): (Vec<f64>, Vec<Vec<V12>>) = updates.into_iter().unzip();
+        let mut log_ls = Vec::with_capacity(updates.len());
+        let mut nis = Vec::with_capacity(updates.len());
+        let mut means = Vec::with_capacity(updates.len());
+        for (l, d2, m) in updates {
+            log_ls.push(l);
+            nis.push(d2);
+            means.push(m);
+        }
+        // The set's prediction of these readings: the particles' weighted mean
+        // νᵀ S⁻¹ ν per component, before reweighing.
+        let q_update = {
+            let (sum, total) = self
+                .set
+                .relative_weights()
+                .iter()
+                .zip(&nis)
+                .filter(|(w, d2)| **w > 0.0 && d2.is_finite())
+                .fold((0.0, 0.0), |(s, t), (w, d2)| (s + w * d2, t + w));
+            sum / total / (3 * used) as f64
+        };
+        let redraw = self.watch.observe(q_update, moved_m);
         let picks = self.set.reweight(&log_ls);
         if self.set.collapsed() {
             // The update is dropped whole: θ keeps what it had, as the pose does.
@@ -220,6 +301,22 @@ impl Rbpf {
                 .par_iter_mut()
                 .with_min_len(64)
                 .for_each(|m| gauge.hold_vectors(m, bound));
+        }
+        if let Some(redraw) = redraw {
+            self.redraw(redraw);
+        }
+    }
+
+    /// Redraw every `every`-th particle around the estimate, with θ from before
+    /// the drift ([`Watch::snapshot`]; the set's mean θ before any).
+    fn redraw(&mut self, r: Redraw) {
+        let theta = match self.watch.snapshot() {
+            Some(t) => t.clone(),
+            None => self.calibration.iter().map(Calibration::vector).collect(),
+        };
+        let centre = self.set.estimate;
+        for k in self.set.scatter(r.every, centre, r.sigma_m, r.sigma_rad) {
+            self.means[k].clone_from(&theta);
         }
     }
 
@@ -257,17 +354,32 @@ impl Localizer for Rbpf {
 
     fn step(&mut self, odom: Planar, readings_ut: &[Option<Vector3<f64>>]) -> Estimate {
         if let Some(increment) = self.set.advance(odom) {
+            // The farthest sensor's travel, as the update schedule counts it.
+            let moved_m = increment.x.hypot(increment.y) + increment.yaw.abs() * self.lever_m;
             self.set.predict(&increment);
-            self.update(readings_ut);
+            self.update(readings_ut, moved_m);
             self.set.finish_update(&increment);
             self.calibration = self.mean_calibration();
+            if self.watch.state() == crate::roslac::TrackState::Tracking {
+                let calibration = &self.calibration;
+                self.watch.tracked(moved_m, || {
+                    calibration.iter().map(Calibration::vector).collect()
+                });
+            }
         }
         Estimate {
             pose: self.set.estimate,
             calibration: self.calibration.clone(),
             residual_ut: 0.0,
             degeneracy: None,
-            health: None,
+            health: Some(Health {
+                state: self.watch.state(),
+                consistency: self.watch.q,
+                sigma_r_ut: self.set.config.reading_sigma_ut,
+            }),
         }
     }
 }
+
+#[cfg(test)]
+mod tests;

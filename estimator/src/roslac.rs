@@ -54,7 +54,7 @@ mod window;
 
 pub use config::{RoslacConfig, DEGENERATE_GRADIENT_UT_PER_M};
 pub use gauge::HeadingGauge;
-pub use health::{HealthConfig, TrackState};
+pub use health::{HealthConfig, LossDetector, TrackState};
 pub use recovery::RecoveryConfig;
 
 use magsim_msgs::calibration::{regressor, Calibration, M12};

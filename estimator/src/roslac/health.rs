@@ -124,15 +124,63 @@ impl WindowFit {
     }
 }
 
+/// The states' rule, shared by RoSLAC and RBPF: `degraded` above `degraded_q`,
+/// `lost` once q has stayed above `lost_q` for a whole window of travel.
+#[derive(Clone, Debug)]
+pub struct LossDetector {
+    degraded_q: f64,
+    lost_q: f64,
+    state: TrackState,
+    /// Travel since q last stayed below `lost_q`, m.
+    inconsistent_m: f64,
+}
+
+impl LossDetector {
+    pub fn new(degraded_q: f64, lost_q: f64) -> Self {
+        Self {
+            degraded_q,
+            lost_q,
+            state: TrackState::Tracking,
+            inconsistent_m: 0.0,
+        }
+    }
+
+    pub fn state(&self) -> TrackState {
+        self.state
+    }
+
+    /// Take a consistency q after `moved_m` of travel, with `window_m` the travel
+    /// a loss needs; returns the new state.
+    pub fn update(&mut self, q: f64, moved_m: f64, window_m: f64) -> TrackState {
+        if q > self.lost_q {
+            self.inconsistent_m += moved_m;
+        } else {
+            self.inconsistent_m = 0.0;
+        }
+        self.state = if self.inconsistent_m >= window_m && self.inconsistent_m > 0.0 {
+            TrackState::Lost
+        } else if q > self.degraded_q {
+            TrackState::Degraded
+        } else {
+            TrackState::Tracking
+        };
+        self.state
+    }
+
+    /// Start again after a relocalization: tracking.
+    pub fn reset(&mut self) {
+        self.state = TrackState::Tracking;
+        self.inconsistent_m = 0.0;
+    }
+}
+
 /// The state machine and the learnt residual scale.
 #[derive(Clone, Debug)]
 pub struct Health {
     pub config: HealthConfig,
     /// The learnt reading scale σ_r², µT².
     scale_var_ut2: f64,
-    state: TrackState,
-    /// Travel since q last stayed below `lost_q`, m.
-    inconsistent_m: f64,
+    detector: LossDetector,
     pub last: WindowFit,
 }
 
@@ -151,10 +199,9 @@ const MIN_SCALE_UT: f64 = 1e-3;
 impl Health {
     pub fn new(config: HealthConfig, prior_sigma_ut: f64) -> Self {
         Self {
+            detector: LossDetector::new(config.degraded_q, config.lost_q),
             config,
             scale_var_ut2: prior_sigma_ut.max(MIN_SCALE_UT).powi(2),
-            state: TrackState::Tracking,
-            inconsistent_m: 0.0,
             last: WindowFit::default(),
         }
     }
@@ -165,7 +212,7 @@ impl Health {
     }
 
     pub fn state(&self) -> TrackState {
-        self.state
+        self.detector.state()
     }
 
     /// Take a frame's window fit after `moved_m` of travel since the last frame,
@@ -173,26 +220,15 @@ impl Health {
     pub fn update(&mut self, fit: WindowFit, moved_m: f64, window_m: f64) -> TrackState {
         self.last = fit;
         if fit.samples == 0 {
-            return self.state;
+            return self.state();
         }
-        if fit.q > self.config.lost_q {
-            self.inconsistent_m += moved_m;
-        } else {
-            self.inconsistent_m = 0.0;
-        }
-        self.state = if self.inconsistent_m >= window_m && self.inconsistent_m > 0.0 {
-            TrackState::Lost
-        } else if fit.q > self.config.degraded_q {
-            TrackState::Degraded
-        } else {
-            TrackState::Tracking
-        };
+        let state = self.detector.update(fit.q, moved_m, window_m);
         if fit.q <= self.config.lost_q && moved_m > 0.0 {
             let a = (moved_m / self.config.scale_memory_m).min(1.0);
             let target = fit.excess_var_ut2.max(MIN_SCALE_UT * MIN_SCALE_UT);
             self.scale_var_ut2 += a * (target - self.scale_var_ut2);
         }
-        self.state
+        state
     }
 
     /// Take a window's excess residual variance as the reading scale if it is
@@ -207,8 +243,7 @@ impl Health {
 
     /// Start again after a relocalization: tracking, the scale kept.
     pub fn reset(&mut self) {
-        self.state = TrackState::Tracking;
-        self.inconsistent_m = 0.0;
+        self.detector.reset();
     }
 }
 

@@ -1,0 +1,207 @@
+//! Test scenarios shared by the estimators' unit tests: an informative synthetic
+//! floor, and the kidnapping run on it (the robustness issue's criterion).
+
+use nalgebra::{Matrix3, Vector3};
+
+use crate::localizer::{rot_z, wrap, Estimate, Planar};
+use crate::map::GridMap;
+use crate::roslac::TrackState;
+
+/// A floor with anomalies of several µT over tens of centimetres: Earth's field
+/// plus seeded dipoles half a metre below the floor, sampled on a grid map.
+pub fn informative_floor() -> (GridMap, impl Fn([f64; 3]) -> Vector3<f64> + Clone) {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let dipoles: Vec<(Vector3<f64>, Vector3<f64>)> = (0..120)
+        .map(|_| {
+            let p = Vector3::new(
+                rng.random_range(0.0..20.0),
+                rng.random_range(0.0..20.0),
+                -0.3,
+            );
+            let m = Vector3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            ) * 20.0;
+            (p, m)
+        })
+        .collect();
+    let field = move |p: [f64; 3]| {
+        let mut b = Vector3::new(18.0, 4.0, -42.0);
+        for (q, m) in &dipoles {
+            let r = Vector3::from(p) - q;
+            let d = r.norm();
+            let u = r / d;
+            // µ0/4π = 1e-7 T·m/A; ×1e6 for µT.
+            b += (u * (3.0 * m.dot(&u)) - m) * (0.1 / d.powi(3));
+        }
+        b
+    };
+    let f = field.clone();
+    let map = GridMap::sample(
+        [0.0, 0.0],
+        0.1,
+        201,
+        201,
+        vec![0.05, 0.15, 0.25],
+        "dipoles",
+        move |p| f(p).into(),
+    );
+    (map, field)
+}
+
+/// A four-sensor array driving a 5 m circle at 1 m/s on [`informative_floor`],
+/// started 2 m and 30° off, then teleported 2 m after a minute without odometry
+/// knowing (readings with 0.2 µT noise, 100 Hz, two minutes).
+pub struct Kidnap<F> {
+    pub map: GridMap,
+    field: F,
+    pub extrinsics: Vec<(Matrix3<f64>, Vector3<f64>)>,
+    pub z0: f64,
+}
+
+/// Per frame: time (s), position error (m), state.
+pub type KidnapLog = Vec<(f64, f64, Option<TrackState>)>;
+
+const CENTRE: [f64; 2] = [10.0, 10.0];
+const RADIUS_M: f64 = 5.0;
+const SPEED_MPS: f64 = 1.0;
+const RATE_HZ: f64 = 100.0;
+const KIDNAP_S: f64 = 60.0;
+const RUN_S: f64 = 120.0;
+
+impl Kidnap<()> {
+    #[allow(clippy::new_ret_no_self)]
+    pub fn new() -> Kidnap<impl Fn([f64; 3]) -> Vector3<f64> + Clone> {
+        let (map, field) = informative_floor();
+        Kidnap {
+            map,
+            field,
+            extrinsics: [(0.2, 0.15), (0.2, -0.15), (-0.2, 0.15), (-0.2, -0.15)]
+                .iter()
+                .map(|&(x, y)| (Matrix3::identity(), Vector3::new(x, y, 0.1)))
+                .collect(),
+            z0: 0.05,
+        }
+    }
+}
+
+impl<F: Fn([f64; 3]) -> Vector3<f64>> Kidnap<F> {
+    /// The circle, as odometry sees it (in its own frame, without the kidnap).
+    fn circle(t: f64) -> Planar {
+        let a = SPEED_MPS * t / RADIUS_M;
+        Planar::new(
+            CENTRE[0] + RADIUS_M * a.cos(),
+            CENTRE[1] + RADIUS_M * a.sin(),
+            wrap(a + std::f64::consts::FRAC_PI_2),
+        )
+    }
+
+    fn true_pose(t: f64) -> Planar {
+        let p = Self::circle(t);
+        match t >= KIDNAP_S {
+            true => Planar::new(p.x + 1.6, p.y - 1.2, p.yaw), // 2 m, in map
+            false => p,
+        }
+    }
+
+    /// Where the run starts.
+    pub fn true_start(&self) -> Planar {
+        Self::circle(0.0)
+    }
+
+    /// The estimator's start: 2 m and 30° off.
+    pub fn start(&self) -> Planar {
+        Self::circle(0.0).compose(&Planar::new(1.2, 1.6, 30f64.to_radians()))
+    }
+
+    /// Drive the run through `step(odometry, readings)`.
+    pub fn run(
+        &self,
+        mut step: impl FnMut(Planar, &[Option<Vector3<f64>>]) -> Estimate,
+    ) -> KidnapLog {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let noise = Normal::new(0.0, 0.2).unwrap();
+        let mut log = Vec::new();
+        for k in 0..(RUN_S * RATE_HZ) as usize {
+            let t = k as f64 / RATE_HZ;
+            let x = Self::true_pose(t);
+            let readings: Vec<Option<Vector3<f64>>> = self
+                .extrinsics
+                .iter()
+                .map(|(r, p)| {
+                    let at = rot_z(x.yaw) * p + Vector3::new(x.x, x.y, self.z0);
+                    let b = (self.field)([at.x, at.y, at.z]);
+                    let b_sensor = (rot_z(x.yaw) * r).transpose() * b;
+                    Some(b_sensor + Vector3::from_fn(|_, _| noise.sample(&mut rng)))
+                })
+                .collect();
+            let e = step(Self::circle(t), &readings);
+            let err = ((e.pose.x - x.x).powi(2) + (e.pose.y - x.y).powi(2)).sqrt();
+            log.push((t, err, e.health.map(|h| h.state)));
+        }
+        log
+    }
+
+    /// The wrong start and the kidnap: each is declared `lost` within 5 s and
+    /// tracking regained within 30 s ([`Self::assert_recovered_from`]).
+    pub fn assert_detected_and_recovered(&self, log: &KidnapLog) {
+        self.assert_recovered_from(log, &[(0.0, "wrong start"), (KIDNAP_S, "kidnap")]);
+    }
+
+    /// The kidnap alone (for an estimator started where the robot is), and no
+    /// loss declared before it.
+    pub fn assert_kidnap_detected_and_recovered(&self, log: &KidnapLog) {
+        let before = log.iter().filter(|(t, ..)| *t < KIDNAP_S);
+        assert!(
+            before
+                .clone()
+                .all(|(_, err, s)| *err < 0.2 && *s != Some(TrackState::Lost)),
+            "before the kidnap: {:?}",
+            before
+                .filter(|(_, err, s)| *err >= 0.2 || *s == Some(TrackState::Lost))
+                .take(5)
+                .collect::<Vec<_>>()
+        );
+        self.assert_recovered_from(log, &[(KIDNAP_S, "kidnap")]);
+    }
+
+    /// Each event (its time, its name) is declared `lost` within 5 s and
+    /// tracking regained within 30 s: from some instant on, the error stays under
+    /// 0.2 m and the state is never `lost` again until the next event (or the end),
+    /// and it is `tracking` at that instant (a `degraded` frame later, where one
+    /// window's residuals were large, is not a loss).
+    fn assert_recovered_from(&self, log: &KidnapLog, events: &[(f64, &str)]) {
+        for &(from, what) in events {
+            let lost_at = log
+                .iter()
+                .find(|(t, _, s)| *t >= from && *s == Some(TrackState::Lost))
+                .map(|(t, ..)| t - from);
+            assert!(
+                lost_at.is_some_and(|t| t <= 5.0),
+                "{what}: lost declared after {lost_at:?} s"
+            );
+            let until = if from == 0.0 { KIDNAP_S } else { f64::INFINITY };
+            let regained = log
+                .iter()
+                .filter(|(t, ..)| *t >= from && *t < until)
+                .rev()
+                .take_while(|(_, err, s)| *err < 0.2 && *s != Some(TrackState::Lost))
+                .filter(|(.., s)| *s == Some(TrackState::Tracking))
+                .last()
+                .map(|(t, ..)| t - from);
+            assert!(
+                regained.is_some_and(|t| t <= 30.0),
+                "{what}: tracking regained after {regained:?} s; errors {:?}",
+                log.iter()
+                    .filter(|(t, ..)| *t >= from && *t < until)
+                    .step_by(200)
+                    .map(|(t, e, s)| format!("{t:.0}s {e:.2}m {s:?}"))
+                    .collect::<Vec<_>>()
+            );
+        }
+    }
+}
