@@ -109,6 +109,23 @@ impl ParticleConfig {
 /// The turning between updates when the settings leave it unset, rad.
 pub const UPDATE_RAD: f64 = 0.03;
 
+/// The normalised innovation νᵀ S⁻¹ ν at which a reading's likelihood turns from
+/// the Gaussian to the outlier density ([`outlier_mixture`]): the 99.9 % point of χ²
+/// with three degrees of freedom, so one reading in a thousand that the model
+/// explains is flattened.
+pub const OUTLIER_CHI2: f64 = 16.27;
+
+/// A reading's log-likelihood, up to its normaliser, as a mixture of the Gaussian
+/// and an outlier density equal to it at νᵀ S⁻¹ ν = `g2`: ln(e^(−d²/2) + e^(−g²/2))
+/// for d² = νᵀ S⁻¹ ν. A reading no pose explains (the robot's own field, an
+/// object the map lacks) then costs every particle about the same, instead of
+/// drawing the set to wherever a wrong pose happens to fit it.
+pub fn outlier_mixture(d2: f64, g2: f64) -> f64 {
+    let (a, b) = (-0.5 * d2, -0.5 * g2);
+    let m = a.max(b);
+    m + ((a - m).exp() + (b - m).exp()).ln()
+}
+
 /// Weighted planar poses with their motion and resampling.
 pub struct ParticleSet {
     pub config: ParticleConfig,

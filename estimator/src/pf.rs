@@ -123,6 +123,9 @@ pub fn shared_log_likelihoods(
 /// reading) is kept: σ differs between particles (a GP map is surer near its
 /// survey; off the map σ is huge), and without it a particle where the map knows
 /// nothing would fit every reading best.
+///
+/// With `outlier_chi2`, each reading's Gaussian is mixed with an outlier density
+/// ([`crate::particles::outlier_mixture`]).
 pub fn log_likelihoods(
     poses: &[Planar],
     at: &Placement,
@@ -130,6 +133,7 @@ pub fn log_likelihoods(
     readings: &[Option<Vector3<f64>>],
     reading_sigma_ut: f64,
     heading_spread_rad: f64,
+    outlier_chi2: Option<f64>,
 ) -> Vec<f64> {
     poses
         .par_iter()
@@ -143,7 +147,13 @@ pub fn log_likelihoods(
                 reading_sigma_ut,
                 heading_spread_rad,
             )
-            .map(|(r2, var)| -(0.5 * r2 / var + 1.5 * var.ln()))
+            .map(|(r2, var)| {
+                let fit = match outlier_chi2 {
+                    Some(g2) => crate::particles::outlier_mixture(r2 / var, g2),
+                    None => -0.5 * r2 / var,
+                };
+                fit - 1.5 * var.ln()
+            })
             .sum()
         })
         .collect()
@@ -218,8 +228,9 @@ mod tests {
         let pose = Planar::new(1.0, 1.0, 0.0);
         let reading = vec![Some(Vector3::new(31.0, 0.0, -40.0))];
         let calibration = vec![Calibration::identity()];
-        let log_l =
-            |spread: f64| log_likelihoods(&[pose], &at, &calibration, &reading, 0.3, spread)[0];
+        let log_l = |spread: f64| {
+            log_likelihoods(&[pose], &at, &calibration, &reading, 0.3, spread, None)[0]
+        };
         let expect = |var: f64| -0.5 / var - 1.5 * f64::ln(var);
         assert!((log_l(0.0) - expect(0.09)).abs() < 1e-9, "{}", log_l(0.0));
         assert!(
@@ -264,7 +275,15 @@ mod tests {
             .map(|m| Some(field_only(&map, &truth, 0.0, m).0))
             .collect();
         let calibration = vec![Calibration::identity(); 4];
-        let own = log_likelihoods(&[truth, wrong], &at, &calibration, &readings, 1.0, 0.0);
+        let own = log_likelihoods(
+            &[truth, wrong],
+            &at,
+            &calibration,
+            &readings,
+            1.0,
+            0.0,
+            None,
+        );
         assert!(
             own[1] > own[0],
             "per-particle σ: the sure, wrong pose wins {own:?}"
@@ -275,5 +294,52 @@ mod tests {
             shared_log_likelihoods(&[truth, wrong], &at, &calibration, &readings, &variances);
         assert!(shared[0] > shared[1], "shared σ: the truth wins {shared:?}");
         assert_eq!(shared[0], 0.0, "the truth fits exactly");
+    }
+
+    /// The search's outlier mixture: one sensor disturbed by 30 µT (an object the
+    /// map lacks) draws a Gaussian likelihood to a wrong pose whose map field
+    /// happens to be nearer the disturbed reading; with the mixture that reading
+    /// costs both poses nearly the same and the other three sensors pick the truth.
+    #[test]
+    fn an_unexplained_reading_does_not_pick_the_pose_with_the_mixture() {
+        use std::f64::consts::TAU;
+        let map = GridMap::sample([0.0, 0.0], 0.05, 200, 120, vec![0.1, 0.2], "test", |p| {
+            [
+                20.0 + 6.0 * (TAU * p[0] / 3.0).sin(),
+                4.0 * (TAU * p[1] / 2.0).cos(),
+                -40.0,
+            ]
+        });
+        let extrinsics = crate::sensor_model::ring_of_four();
+        let at = Placement {
+            map: &map,
+            extrinsics: &extrinsics,
+            z0: 0.0,
+        };
+        let (truth, wrong) = (Planar::new(3.5, 3.0, 0.0), Planar::new(4.0, 3.0, 0.0));
+        let mut readings: Vec<_> = extrinsics
+            .iter()
+            .map(|m| Some(field_only(&map, &truth, 0.0, m).0))
+            .collect();
+        // Sensor 0 reads the wrong pose's field there, plus 30 µT along it: the
+        // wrong pose misfits it least.
+        let at_wrong = field_only(&map, &wrong, 0.0, &extrinsics[0]).0;
+        readings[0] = Some(at_wrong + (at_wrong - readings[0].unwrap()).normalize() * 30.0);
+        let calibration = vec![Calibration::identity(); 4];
+        let l = |outliers| {
+            log_likelihoods(
+                &[truth, wrong],
+                &at,
+                &calibration,
+                &readings,
+                1.0,
+                0.0,
+                outliers,
+            )
+        };
+        let gaussian = l(None);
+        assert!(gaussian[1] > gaussian[0], "Gaussian: {gaussian:?}");
+        let mixture = l(Some(crate::particles::OUTLIER_CHI2));
+        assert!(mixture[0] > mixture[1], "mixture: {mixture:?}");
     }
 }

@@ -95,7 +95,7 @@ impl Default for RbpfConfig {
             heading_gauge_bound_rad: Some(1f64.to_radians()),
             map_sigma: true,
             health: RbpfHealthConfig::default(),
-            outlier_chi2: Some(OUTLIER_CHI2),
+            outlier_chi2: Some(crate::particles::OUTLIER_CHI2),
         }
     }
 }
@@ -121,18 +121,6 @@ impl RbpfConfig {
         }
         self.health.check()
     }
-}
-
-/// The default [`RbpfConfig::outlier_chi2`]: the 99.9 % point of χ² with three
-/// degrees of freedom.
-const OUTLIER_CHI2: f64 = 16.27;
-
-/// A reading's log-likelihood as a mixture of the Gaussian and an outlier
-/// density equal to it at νᵀ S⁻¹ ν = `g2`: ln(e^(−d²/2) + e^(−g²/2)).
-fn robust_log_likelihood(d2: f64, g2: f64) -> f64 {
-    let (a, b) = (-0.5 * d2, -0.5 * g2);
-    let m = a.max(b);
-    m + ((a - m).exp() + (b - m).exp()).ln()
 }
 
 /// One sensor's shared Kalman quantities for a frame: H, the gain, S⁻¹.
@@ -250,7 +238,7 @@ impl Rbpf {
                     let nu = expected - h * means[i];
                     let d2 = (nu.transpose() * s_inv * nu)[(0, 0)];
                     log_l += match this.outlier_chi2 {
-                        Some(g2) => robust_log_likelihood(d2, g2),
+                        Some(g2) => crate::particles::outlier_mixture(d2, g2),
                         None => -0.5 * d2,
                     };
                     nis += d2;

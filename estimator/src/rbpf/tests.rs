@@ -2,7 +2,8 @@ use super::*;
 use crate::test_floor::Kidnap;
 
 #[test]
-fn the_robust_likelihood_is_gaussian_near_the_prediction_and_bounded_beyond() {
+fn the_outlier_mixture_is_gaussian_near_the_prediction_and_bounded_beyond() {
+    use crate::particles::{outlier_mixture as robust_log_likelihood, OUTLIER_CHI2};
     let g2 = OUTLIER_CHI2;
     // Well inside: −d²/2, above it by at most e^(−(g² − d²)/2).
     for d2 in [0.0, 1.0, 3.0] {

@@ -73,6 +73,14 @@ pub struct RecoveryConfig {
     /// indoor field's anomalies) and 50 000.
     pub particles_per_m2_rad: f64,
     pub max_particles: usize,
+    /// The search weighs each reading with a Gaussian-outlier mixture that turns
+    /// at this normalised residual ([`crate::particles::outlier_mixture`];
+    /// `None`: Gaussian). Default [`crate::particles::OUTLIER_CHI2`], the 99.9 %
+    /// point of χ²₃: readings beside an object the map lacks, which no pose
+    /// explains, then cost every particle the same instead of drawing the search
+    /// to a place that happens to fit them (the realism ablation's changes since
+    /// the survey, seed 1: 1.81 → 0.51 m; the suite's 72 runs unchanged).
+    pub outlier_chi2: Option<f64>,
 }
 
 impl Default for RecoveryConfig {
@@ -84,6 +92,7 @@ impl Default for RecoveryConfig {
             give_up_m: 10.0,
             particles_per_m2_rad: 2000.0,
             max_particles: 50_000,
+            outlier_chi2: Some(crate::particles::OUTLIER_CHI2),
         }
     }
 }
@@ -171,6 +180,7 @@ impl Relocalizer {
             readings,
             sigma_r_ut,
             self.heading_spread_rad,
+            config.outlier_chi2,
         );
         self.set.reweight(&log_ls);
         self.set.finish_update(&increment);
