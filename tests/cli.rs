@@ -263,8 +263,33 @@ fn estimate_refuses_bad_or_mismatched_settings_files() {
         est("rbpf", "--roslac-config", &roslac),
         &["roslac.toml", "the method is rbpf"],
     );
+    // RoSLAC's impossible settings: a window of no length, a forgetting factor
+    // above 1, a NaN rate, RBPF's consistency thresholds out of order.
+    for (name, text, needle) in [
+        ("window.toml", "window_m = -1.0\n", "window_m"),
+        (
+            "forget.toml",
+            "rls_forgetting = 2.0\n",
+            "rls_forgetting must be at most 1",
+        ),
+        ("rate.toml", "learning_rate = nan\n", "learning_rate"),
+        (
+            "search.toml",
+            "[recovery]\nmax_particles = 0\n",
+            "recovery.max_particles",
+        ),
+    ] {
+        let file = write(name, text);
+        run(est("roslac", "--roslac-config", &file), &[name, needle]);
+    }
+    let order = write("order.toml", "[health]\nlost_q = 1.0\n");
+    run(
+        est("rbpf", "--rbpf-config", &order),
+        &["order.toml", "health.lost_q"],
+    );
     // Good settings pass the check and the run fails on the missing log, named.
     run(est("rbpf", "--rbpf-config", &valid), &["/no/log.mcap"]);
+    run(est("roslac", "--roslac-config", &roslac), &["/no/log.mcap"]);
 }
 
 #[test]

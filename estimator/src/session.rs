@@ -169,7 +169,7 @@ pub fn estimate(
     match config.method {
         Method::Pf => config.pf.check()?,
         Method::Rbpf => config.rbpf.check()?,
-        Method::Roslac => {}
+        Method::Roslac => config.roslac.check()?,
     }
     if let Some(pre) = &config.precalibration {
         if pre.len() != input.sensors.len() {

@@ -112,7 +112,75 @@ impl RoslacConfig {
     /// Settings from a TOML file with any of the fields (the rest keep their
     /// defaults; an unknown key is an error naming the file and line).
     pub fn from_file(path: &std::path::Path) -> crate::Result<Self> {
-        crate::settings::from_toml_file(path)
+        crate::settings::from_checked_toml_file(path, Self::check)
+    }
+
+    /// Refuse settings RoSLAC cannot run with, naming the first: a window that
+    /// holds nothing, a σ or prior that is not a positive number, a forgetting
+    /// factor outside (0, 1], thresholds out of order, a search without
+    /// particles.
+    pub fn check(&self) -> crate::Result<()> {
+        use crate::settings::{require_at_least, require_positive};
+        for (name, v) in [
+            ("window_m", self.window_m),
+            ("window_rad", self.window_rad),
+            ("learning_rate", self.learning_rate),
+            ("residual_sigma_ut", self.residual_sigma_ut),
+            ("prior_xy_m", self.prior_xy_m),
+            ("prior_yaw_rad", self.prior_yaw_rad),
+            ("prior_c", self.prior_c),
+            ("prior_b_ut", self.prior_b_ut),
+            ("huber_k", self.huber_k),
+            ("rls_forgetting", self.rls_forgetting),
+            ("health.degraded_q", self.health.degraded_q),
+            ("health.scale_memory_m", self.health.scale_memory_m),
+            ("recovery.spread_m", self.recovery.spread_m),
+            ("recovery.spread_rad", self.recovery.spread_rad),
+            ("recovery.give_up_m", self.recovery.give_up_m),
+            (
+                "recovery.particles_per_m2_rad",
+                self.recovery.particles_per_m2_rad,
+            ),
+        ] {
+            require_positive(name, v)?;
+        }
+        for (name, v) in [
+            ("l2", self.l2),
+            ("heading_gauge_bound_rad", self.heading_gauge_bound_rad),
+            ("heading_after_turn_rad", self.heading_after_turn_rad),
+            (
+                "degenerate_gradient_ut_per_m",
+                self.degenerate_gradient_ut_per_m,
+            ),
+            ("recovery.attempt_memory_m", self.recovery.attempt_memory_m),
+        ] {
+            require_at_least(name, v, 0.0)?;
+        }
+        require_at_least("health.lost_q", self.health.lost_q, self.health.degraded_q)?;
+        if self.rls_forgetting > 1.0 {
+            return Err(crate::Error::Invalid {
+                what: format!(
+                    "rls_forgetting must be at most 1 (1 forgets nothing), got {}",
+                    self.rls_forgetting
+                ),
+            });
+        }
+        for (name, n) in [
+            ("window_samples", self.window_samples),
+            ("max_window_frames", self.max_window_frames),
+            ("alternations", self.alternations),
+            ("recovery.max_particles", self.recovery.max_particles),
+        ] {
+            if n == 0 {
+                return Err(crate::Error::Invalid {
+                    what: format!("{name} must be at least 1"),
+                });
+            }
+        }
+        if let Some(g2) = self.recovery.outlier_chi2 {
+            require_positive("recovery.outlier_chi2", g2)?;
+        }
+        Ok(())
     }
 }
 
