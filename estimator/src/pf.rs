@@ -240,6 +240,18 @@ mod tests {
         );
     }
 
+    /// Every sensor's map field at `pose` (z = 0), as raw identity-calibrated readings.
+    fn noiseless_readings(
+        map: &GridMap,
+        extrinsics: &[crate::sensor_model::Mounting],
+        pose: &Planar,
+    ) -> Vec<Option<Vector3<f64>>> {
+        extrinsics
+            .iter()
+            .map(|m| Some(field_only(map, pose, 0.0, m).0))
+            .collect()
+    }
+
     /// The failure a per-particle σ has and the shared one does not: the true pose
     /// where the map is unsure (σ 3 µT) against a wrong one, three metres on (the
     /// field repeats every metre but for a 0.8 µT/m slope), where the map is sure
@@ -270,10 +282,7 @@ mod tests {
             z0: 0.0,
         };
         let (truth, wrong) = (Planar::new(3.5, 3.0, 0.0), Planar::new(6.5, 3.0, 0.0));
-        let readings: Vec<_> = extrinsics
-            .iter()
-            .map(|m| Some(field_only(&map, &truth, 0.0, m).0))
-            .collect();
+        let readings = noiseless_readings(&map, &extrinsics, &truth);
         let calibration = vec![Calibration::identity(); 4];
         let own = log_likelihoods(
             &[truth, wrong],
@@ -317,10 +326,7 @@ mod tests {
             z0: 0.0,
         };
         let (truth, wrong) = (Planar::new(3.5, 3.0, 0.0), Planar::new(4.0, 3.0, 0.0));
-        let mut readings: Vec<_> = extrinsics
-            .iter()
-            .map(|m| Some(field_only(&map, &truth, 0.0, m).0))
-            .collect();
+        let mut readings = noiseless_readings(&map, &extrinsics, &truth);
         // Sensor 0 reads the wrong pose's field there, plus 30 µT along it: the
         // wrong pose misfits it least.
         let at_wrong = field_only(&map, &wrong, 0.0, &extrinsics[0]).0;
