@@ -71,8 +71,7 @@ pub struct RbpfConfig {
     pub heading_gauge_bound_rad: Option<f64>,
     /// Add the map's σ at the estimate to the reading σ. Default true.
     pub map_sigma: bool,
-    /// The consistency test, θ held while inconsistent, and the redraw when lost
-    /// ([`RbpfHealthConfig`]).
+    /// The consistency test and the opt-in redraw when lost ([`RbpfHealthConfig`]).
     pub health: RbpfHealthConfig,
     /// Where a reading's likelihood turns from the Gaussian to the outlier
     /// density: the normalised innovation νᵀ S⁻¹ ν (χ² with three degrees of
