@@ -25,6 +25,11 @@
 //!   where a wrong map happens to fit, so the set collapsed onto wrong places
 //!   (warehouse, RM3100 readouts, seed 1: handed over 3.2 m off, ATE 4.96 m;
 //!   widened, 0.034 m).
+//! - Each reading weighed with a Gaussian-outlier mixture (`outlier_chi2`,
+//!   [`crate::particles::outlier_mixture`]): readings no pose explains (an
+//!   object the map lacks) cost every particle the same instead of drawing the
+//!   set to a place that happens to fit them (the realism ablation's changes
+//!   since the survey, seed 1: handed over 1.6 m off, 1.81 m; now 0.51 m).
 //! - Handed over only if the found pose explains the search's readings as the
 //!   model predicts and better than dead reckoning: both trajectories (the found
 //!   pose carried back by odometry, and the dead-reckoned one) are scored over
