@@ -83,6 +83,14 @@ pub struct RbpfConfig {
     /// `everything` profile, seed 1, 8.15 → 0.17 m; the `busy-floor` profile
     /// 0.10 → 0.065 m.
     pub outlier_chi2: Option<f64>,
+    /// Where the map's strongest floor gradient at the estimate (RMS over the
+    /// array) is below this, µT/m, and the set is `tracking` (its readings agree
+    /// with the flat map), the readings do not weigh the particles: the set follows odometry,
+    /// as RoSLAC leaves a flat direction to it, while θ still learns. Measured
+    /// (README, "RBPF: outliers and knowing when it is lost"): the suite's arctic
+    /// plant 0.22–0.31 → 0.21–0.25 m. Default RoSLAC's [`crate::roslac::DEGENERATE_GRADIENT_UT_PER_M`];
+    /// 0 turns it off.
+    pub degenerate_gradient_ut_per_m: f64,
 }
 
 impl Default for RbpfConfig {
@@ -95,6 +103,7 @@ impl Default for RbpfConfig {
             map_sigma: true,
             health: RbpfHealthConfig::default(),
             outlier_chi2: Some(crate::particles::OUTLIER_CHI2),
+            degenerate_gradient_ut_per_m: crate::roslac::DEGENERATE_GRADIENT_UT_PER_M,
         }
     }
 }
@@ -118,6 +127,11 @@ impl RbpfConfig {
         if let Some(g2) = self.outlier_chi2 {
             require_positive("outlier_chi2", g2)?;
         }
+        require_at_least(
+            "degenerate_gradient_ut_per_m",
+            self.degenerate_gradient_ut_per_m,
+            0.0,
+        )?;
         self.health.check()
     }
 }
@@ -140,6 +154,7 @@ pub struct Rbpf {
     map_sigma: bool,
     watch: Watch,
     outlier_chi2: Option<f64>,
+    degenerate_gradient_ut_per_m: f64,
     /// The farthest sensor's horizontal distance from the base's origin, m.
     lever_m: f64,
 }
@@ -189,6 +204,7 @@ impl Rbpf {
             map_sigma: config.map_sigma,
             watch: Watch::new(config.health),
             outlier_chi2: config.outlier_chi2,
+            degenerate_gradient_ut_per_m: config.degenerate_gradient_ut_per_m,
             lever_m,
         }
     }
@@ -267,7 +283,25 @@ impl Rbpf {
             sum / total / (3 * used) as f64
         };
         let redraw = self.watch.observe(q_update, moved_m);
-        let picks = self.set.reweight(&log_ls);
+        // Where the field is flat and the readings agree with it the likelihoods
+        // differ by noise and map error alone: weighing by them would walk the
+        // set's mean at random. (Readings that disagree with a flat map say the
+        // set is elsewhere: then they weigh it, as after a kidnap or a redraw.)
+        let flat = self.degenerate_gradient_ut_per_m > 0.0
+            && self.watch.state() == crate::roslac::TrackState::Tracking
+            && crate::observability::array_pose_information(
+                &self.map,
+                &self.extrinsics,
+                self.z0,
+                &self.set.estimate,
+            )
+            .conditioning()
+            .gradients_ut_per_m[1]
+                < self.degenerate_gradient_ut_per_m;
+        let picks = match flat {
+            true => self.set.reweight(&vec![0.0; log_ls.len()]),
+            false => self.set.reweight(&log_ls),
+        };
         if self.set.collapsed() {
             // The update is dropped whole: θ keeps what it had, as the pose does.
             return;
