@@ -185,6 +185,12 @@ impl ParticleSet {
         self
     }
 
+    /// The farthest sensor's travel over `increment`, m, as the update schedule
+    /// counts it: the base's travel plus the turn times the lever.
+    pub fn sensor_travel_m(&self, increment: &Planar) -> f64 {
+        increment.x.hypot(increment.y) + increment.yaw.abs() * self.lever_m
+    }
+
     /// Take the frame's odometry; `Some(increment)` when it is time to predict and
     /// update (the motion since the last update), `None` when the estimate just
     /// follows odometry.
@@ -531,6 +537,30 @@ mod tests {
         }
         d.check().unwrap();
         crate::rbpf::RbpfConfig::default().check().unwrap();
+    }
+
+    #[test]
+    fn the_outlier_mixture_is_gaussian_near_the_prediction_and_bounded_beyond() {
+        let g2 = OUTLIER_CHI2;
+        // Well inside: −d²/2, above it by at most e^(−(g² − d²)/2).
+        for d2 in [0.0, 1.0, 3.0] {
+            let excess = outlier_mixture(d2, g2) + 0.5 * d2;
+            assert!(
+                excess > 0.0 && excess <= (-0.5 * (g2 - d2)).exp(),
+                "{d2}: {excess}"
+            );
+        }
+        // At the crossing ln 2 above either density; beyond, flat at −g²/2.
+        assert!((outlier_mixture(g2, g2) - (-0.5 * g2 + 2f64.ln())).abs() < 1e-12);
+        for d2 in [100.0, 1e4, 1e12] {
+            let l = outlier_mixture(d2, g2);
+            assert!((l + 0.5 * g2).abs() < 1e-9, "{d2}: {l}");
+        }
+        // Monotone: a worse fit is never more likely.
+        let ls: Vec<f64> = (0..200)
+            .map(|k| outlier_mixture(k as f64 * 0.5, g2))
+            .collect();
+        assert!(ls.windows(2).all(|w| w[1] <= w[0]));
     }
 
     /// A likelihood of NaN everywhere once made the weighted mean, and so the pose,

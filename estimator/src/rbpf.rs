@@ -155,8 +155,6 @@ pub struct Rbpf {
     watch: Watch,
     outlier_chi2: Option<f64>,
     degenerate_gradient_ut_per_m: f64,
-    /// The farthest sensor's horizontal distance from the base's origin, m.
-    lever_m: f64,
 }
 
 impl Rbpf {
@@ -205,7 +203,6 @@ impl Rbpf {
             watch: Watch::new(config.health),
             outlier_chi2: config.outlier_chi2,
             degenerate_gradient_ut_per_m: config.degenerate_gradient_ut_per_m,
-            lever_m,
         }
     }
 
@@ -375,8 +372,7 @@ impl Localizer for Rbpf {
 
     fn step(&mut self, odom: Planar, readings_ut: &[Option<Vector3<f64>>]) -> Estimate {
         if let Some(increment) = self.set.advance(odom) {
-            // The farthest sensor's travel, as the update schedule counts it.
-            let moved_m = increment.x.hypot(increment.y) + increment.yaw.abs() * self.lever_m;
+            let moved_m = self.set.sensor_travel_m(&increment);
             self.set.predict(&increment);
             self.update(readings_ut, moved_m);
             self.set.finish_update(&increment);
