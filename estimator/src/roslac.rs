@@ -127,6 +127,12 @@ pub struct Roslac {
     snapshots: u32,
     /// Odometry's turning since the start (the sum of |Δψ|), rad.
     turned_rad: f64,
+    /// Travel in frames whose readings left a floor direction to odometry, since
+    /// the floor was last informative for [`SNAPSHOT_WINDOWS`] windows, m
+    /// (see [`RoslacConfig::odometry_drift`]).
+    dead_reckoned_m: f64,
+    /// Travel since the readings last left a floor direction to odometry, m.
+    informative_m: f64,
     /// The held heading gauge, in the RLS's current information.
     gauge: HeadingGauge,
 }
@@ -181,6 +187,8 @@ impl Roslac {
             tracked_since_snapshot_m: 0.0,
             snapshots: 0,
             turned_rad: 0.0,
+            dead_reckoned_m: 0.0,
+            informative_m: 0.0,
             gauge: {
                 let mut gauge = HeadingGauge::new(&rotations);
                 gauge.learn(&vec![prior; n]);
@@ -336,9 +344,28 @@ impl Roslac {
     }
 
     /// Whether the heading is odometry's alone this frame: until the array has
-    /// turned by `heading_after_turn_rad` ([`RoslacConfig`]).
+    /// turned by `heading_after_turn_rad` ([`RoslacConfig`]), and while the
+    /// position is dead-reckoned beyond the window's reach
+    /// ([`RoslacConfig::odometry_drift`]).
     fn holds_yaw(&self) -> bool {
         self.turned_rad < self.config.heading_after_turn_rad
+            || self.config.odometry_drift * self.dead_reckoned_m > self.config.window_m / 2.0
+    }
+
+    /// Count the travel the readings leave to odometry (a degenerate floor
+    /// direction), forgotten once the floor has been informative for
+    /// [`SNAPSHOT_WINDOWS`] windows: the window's descent has had that long to
+    /// pull the position back in.
+    fn count_dead_reckoning(&mut self, degeneracy: &Degeneracy, moved_m: f64) {
+        if degeneracy.suppressed > 0 {
+            self.dead_reckoned_m += moved_m;
+            self.informative_m = 0.0;
+        } else {
+            self.informative_m += moved_m;
+            if self.informative_m >= self.config.window_m * SNAPSHOT_WINDOWS {
+                self.dead_reckoned_m = 0.0;
+            }
+        }
     }
 
     /// The pose a search starts from: the last tracking pose moved by odometry since.
@@ -534,6 +561,7 @@ impl Localizer for Roslac {
             degeneracy = d;
         }
         self.pose = pose;
+        self.count_dead_reckoning(&degeneracy, moved_m);
         // The consistency test gates the calibration and detects a loss.
         let fit = self.window_fit(&pose, &window);
         // From the raw readings' prior θ (C = I, b = 0) the first windows are

@@ -101,6 +101,49 @@ fn degenerate_directions_are_left_to_odometry() {
     assert!((without.y - prediction.y).abs() > 0.001, "y {}", without.y);
 }
 
+#[test]
+fn the_heading_is_held_while_the_position_is_dead_reckoned() {
+    // After 5 m of frames whose readings leave the floor to odometry (drift 5 %
+    // of 5 m = 0.25 m, half the 0.5 m window) the heading is odometry's; a short
+    // informative stretch does not release it, 2 m (four windows) do.
+    let map = GridMap::sample([0.0, 0.0], 0.1, 40, 40, vec![0.1, 0.2, 0.3], "flat", |_| {
+        [10.0, 0.0, -50.0]
+    });
+    let extrinsics = vec![(Matrix3::identity(), Vector3::new(0.2, 0.0, 0.08))];
+    let mut roslac = Roslac::new(
+        RoslacConfig::default(),
+        map,
+        extrinsics,
+        Planar::new(2.0, 2.0, 0.0),
+        0.12,
+    );
+    roslac.turned_rad = std::f64::consts::PI; // past the start's own hold
+    let flat = Degeneracy {
+        suppressed: 2,
+        ..Default::default()
+    };
+    let informative = Degeneracy::default();
+    let drive = |roslac: &mut Roslac, d: &Degeneracy, metres: f64| {
+        for _ in 0..(metres / 0.01).round() as usize {
+            roslac.count_dead_reckoning(d, 0.01);
+        }
+    };
+    drive(&mut roslac, &flat, 4.9);
+    assert!(!roslac.holds_yaw(), "4.9 m of flat floor: 0.245 m of drift");
+    drive(&mut roslac, &flat, 0.2);
+    assert!(roslac.holds_yaw(), "5.1 m of flat floor");
+    drive(&mut roslac, &informative, 1.9);
+    drive(&mut roslac, &flat, 0.01);
+    drive(&mut roslac, &informative, 1.9);
+    assert!(roslac.holds_yaw(), "never 2 m informative in a row");
+    drive(&mut roslac, &informative, 0.2);
+    assert!(!roslac.holds_yaw(), "2.1 m informative in a row");
+    // 0 turns the hold off.
+    roslac.config.odometry_drift = 0.0;
+    drive(&mut roslac, &flat, 100.0);
+    assert!(!roslac.holds_yaw());
+}
+
 /// A four-sensor array driving a 5 m circle at 1 m/s, started 2 m and 30° off,
 /// then teleported 2 m after a minute without odometry knowing: each time the loss
 /// is declared within 5 s and tracking (error under 0.2 m) regained within 30 s,
