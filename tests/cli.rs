@@ -264,8 +264,7 @@ fn estimate_refuses_bad_or_mismatched_settings_files() {
         &["roslac.toml", "the method is rbpf"],
     );
     // RoSLAC's impossible settings: a window of no length, a forgetting factor
-    // above 1, a NaN rate, a negative odometry drift, RBPF's consistency
-    // thresholds out of order.
+    // above 1, a NaN rate, RBPF's consistency thresholds out of order.
     for (name, text, needle) in [
         ("window.toml", "window_m = -1.0\n", "window_m"),
         (
@@ -274,7 +273,6 @@ fn estimate_refuses_bad_or_mismatched_settings_files() {
             "rls_forgetting must be at most 1",
         ),
         ("rate.toml", "learning_rate = nan\n", "learning_rate"),
-        ("drift.toml", "odometry_drift = -0.05\n", "odometry_drift"),
         (
             "search.toml",
             "[recovery]\nmax_particles = 0\n",

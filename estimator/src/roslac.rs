@@ -127,12 +127,11 @@ pub struct Roslac {
     snapshots: u32,
     /// Odometry's turning since the start (the sum of |Δψ|), rad.
     turned_rad: f64,
-    /// Travel in frames whose readings left a floor direction to odometry, since
-    /// the floor was last informative for [`SNAPSHOT_WINDOWS`] windows, m
-    /// (see [`RoslacConfig::odometry_drift`]).
-    dead_reckoned_m: f64,
-    /// Travel since the readings last left a floor direction to odometry, m.
-    informative_m: f64,
+    /// Travel since `turned_rad` reached `heading_after_turn_rad`, m.
+    after_turn_m: f64,
+    /// The last frame's readings left both floor directions to odometry: its
+    /// window's field was uniform.
+    uniform_field: bool,
     /// The held heading gauge, in the RLS's current information.
     gauge: HeadingGauge,
 }
@@ -187,8 +186,8 @@ impl Roslac {
             tracked_since_snapshot_m: 0.0,
             snapshots: 0,
             turned_rad: 0.0,
-            dead_reckoned_m: 0.0,
-            informative_m: 0.0,
+            after_turn_m: 0.0,
+            uniform_field: false,
             gauge: {
                 let mut gauge = HeadingGauge::new(&rotations);
                 gauge.learn(&vec![prior; n]);
@@ -344,28 +343,21 @@ impl Roslac {
     }
 
     /// Whether the heading is odometry's alone this frame: until the array has
-    /// turned by `heading_after_turn_rad` ([`RoslacConfig`]), and while the
-    /// position is dead-reckoned beyond the window's reach
-    /// ([`RoslacConfig::odometry_drift`]).
+    /// turned by `heading_after_turn_rad` ([`RoslacConfig`]), and after that,
+    /// where the last window's field was uniform (both floor directions
+    /// degenerate), until [`SNAPSHOT_WINDOWS`] windows of travel past the turn
+    /// (the span after which a calibration snapshot is trusted). A uniform field tells the heading only through
+    /// its direction in the calibrated readings, and a sensor's hard iron b
+    /// is told from a heading error only once the RLS has readings from the
+    /// second heading; a varying field also tells it by its pattern across the
+    /// array, whatever b. The suite's arctic plant (random distortions, seed 2)
+    /// turns its first corner on flat floor: freed there at once, the heading
+    /// went 5–7° off within two seconds (the horizontal field is weak; a degree
+    /// of heading is a tenth of a µT), the position then 1.7 m, and the run
+    /// was lost (4.78 m; README "Flat fields and degeneracy").
     fn holds_yaw(&self) -> bool {
         self.turned_rad < self.config.heading_after_turn_rad
-            || self.config.odometry_drift * self.dead_reckoned_m > self.config.window_m / 2.0
-    }
-
-    /// Count the travel the readings leave to odometry (a degenerate floor
-    /// direction), forgotten once the floor has been informative for
-    /// [`SNAPSHOT_WINDOWS`] windows: the window's descent has had that long to
-    /// pull the position back in.
-    fn count_dead_reckoning(&mut self, degeneracy: &Degeneracy, moved_m: f64) {
-        if degeneracy.suppressed > 0 {
-            self.dead_reckoned_m += moved_m;
-            self.informative_m = 0.0;
-        } else {
-            self.informative_m += moved_m;
-            if self.informative_m >= self.config.window_m * SNAPSHOT_WINDOWS {
-                self.dead_reckoned_m = 0.0;
-            }
-        }
+            || (self.uniform_field && self.after_turn_m < self.config.window_m * SNAPSHOT_WINDOWS)
     }
 
     /// The pose a search starts from: the last tracking pose moved by odometry since.
@@ -516,6 +508,9 @@ impl Localizer for Roslac {
         let increment = self.last_odom.map(|o| o.between(&odom)).unwrap_or_default();
         let moved_m = (increment.x.powi(2) + increment.y.powi(2)).sqrt();
         self.turned_rad += increment.yaw.abs();
+        if self.turned_rad >= self.config.heading_after_turn_rad {
+            self.after_turn_m += moved_m;
+        }
         self.travelled_m += moved_m;
         self.last_odom = Some(odom);
         let prediction = self.pose.compose(&increment);
@@ -561,7 +556,7 @@ impl Localizer for Roslac {
             degeneracy = d;
         }
         self.pose = pose;
-        self.count_dead_reckoning(&degeneracy, moved_m);
+        self.uniform_field = degeneracy.suppressed == 2;
         // The consistency test gates the calibration and detects a loss.
         let fit = self.window_fit(&pose, &window);
         // From the raw readings' prior θ (C = I, b = 0) the first windows are

@@ -86,26 +86,13 @@ pub struct RoslacConfig {
     /// the first frame builds a 1–2° error there and walks the estimate 0.45 m
     /// sideways in the flat stretch (ATE 0.13 m against 0.065 m with the gauge
     /// held at 0; π/4 and π gave 0.065 and 0.066 m; 0.074 m with today's
-    /// settings). 0 lets the readings steer the heading from the start.
+    /// settings). 0 lets the readings steer the heading from the start. Past
+    /// the turn, a uniform field (both floor directions degenerate) steers the
+    /// heading only after four more windows of travel: before the RLS has
+    /// readings from the new heading, a uniform field's direction in them
+    /// cannot tell b from a heading error (the suite's arctic plant turns its
+    /// first corner on flat floor; see `Roslac::holds_yaw`).
     pub heading_after_turn_rad: f64,
-    /// Odometry's drift per metre of travel (a fraction): where the readings
-    /// leave a floor direction to odometry (`degenerate_gradient_ut_per_m`), the
-    /// position drifts as odometry does, unseen by the readings (a flat map fits
-    /// any pose). Once that drift, `odometry_drift` × the travel dead-reckoned,
-    /// exceeds half a window (the reach of the window's descent), the heading is
-    /// odometry's too, until the floor has been informative for
-    /// [`super::SNAPSHOT_WINDOWS`] windows: a window fitted from a
-    /// position that far off explains the misfit by turning the array as much as
-    /// by moving it, and where the horizontal field is weak (the arctic, where a
-    /// degree of heading is a tenth of a µT) the heading then runs off by
-    /// degrees. The suite's arctic plant, random distortions, seed 2: 0.35 m
-    /// dead-reckoned over 14 m of flat floor, the freed heading 6–8° off within
-    /// a second, the run lost (4.78 m); with the hold, see README "Flat fields
-    /// and degeneracy". Default 0.05: wheel odometry drifts 1–5 % of the
-    /// distance, skid steering at the high end (the real lab log of the
-    /// robustness issue, 5 %); the high end holds the heading after 5 m of flat
-    /// floor. 0 turns the hold off.
-    pub odometry_drift: f64,
     /// Huber threshold on the normalised residual. Default 2.
     pub huber_k: f64,
     /// RLS forgetting factor per frame. Default 0.9998: a memory of about 5000
@@ -171,7 +158,6 @@ impl RoslacConfig {
                 self.degenerate_gradient_ut_per_m,
             ),
             ("recovery.attempt_memory_m", self.recovery.attempt_memory_m),
-            ("odometry_drift", self.odometry_drift),
         ] {
             require_at_least(name, v, 0.0)?;
         }
@@ -223,7 +209,6 @@ impl Default for RoslacConfig {
             hold_heading_gauge: true,
             heading_gauge_bound_rad: 1f64.to_radians(),
             heading_after_turn_rad: std::f64::consts::FRAC_PI_2,
-            odometry_drift: 0.05,
             huber_k: 2.0,
             rls_forgetting: 0.9998,
             degenerate_gradient_ut_per_m: DEGENERATE_GRADIENT_UT_PER_M,

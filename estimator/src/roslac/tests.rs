@@ -102,46 +102,52 @@ fn degenerate_directions_are_left_to_odometry() {
 }
 
 #[test]
-fn the_heading_is_held_while_the_position_is_dead_reckoned() {
-    // After 5 m of frames whose readings leave the floor to odometry (drift 5 %
-    // of 5 m = 0.25 m, half the 0.5 m window) the heading is odometry's; a short
-    // informative stretch does not release it, 2 m (four windows) do.
-    let map = GridMap::sample([0.0, 0.0], 0.1, 40, 40, vec![0.1, 0.2, 0.3], "flat", |_| {
-        [10.0, 0.0, -50.0]
-    });
-    let extrinsics = vec![(Matrix3::identity(), Vector3::new(0.2, 0.0, 0.08))];
-    let mut roslac = Roslac::new(
-        RoslacConfig::default(),
-        map,
-        extrinsics,
-        Planar::new(2.0, 2.0, 0.0),
-        0.12,
+fn a_uniform_field_steers_the_heading_only_windows_after_the_turn() {
+    // A uniform field, so both floor directions are degenerate; the one
+    // sensor's readings carry a hard-iron offset of 1 µT across the 10 µT
+    // horizontal field, which a heading 0.1 rad off would also explain.
+    let map = GridMap::sample(
+        [0.0, 0.0],
+        0.1,
+        40,
+        40,
+        vec![0.1, 0.2, 0.3],
+        "uniform",
+        |_| [10.0, 0.0, -50.0],
     );
-    roslac.turned_rad = std::f64::consts::PI; // past the start's own hold
-    let flat = Degeneracy {
-        suppressed: 2,
-        ..Default::default()
+    let extrinsics = vec![(Matrix3::identity(), Vector3::new(0.2, 0.0, 0.08))];
+    let prediction = Planar::new(2.0, 2.0, 0.0);
+    let heading_after = |after_turn_m: f64| {
+        let mut roslac = Roslac::new(
+            RoslacConfig::default(),
+            map.clone(),
+            extrinsics.clone(),
+            prediction,
+            0.12,
+        );
+        roslac.turned_rad = std::f64::consts::PI;
+        roslac.after_turn_m = after_turn_m;
+        roslac.uniform_field = true;
+        let (r, p) = extrinsics[0];
+        let mut s = Sample {
+            r_in_base: r,
+            p_in_base: p,
+            raw_ut: Vector3::zeros(),
+        };
+        s.raw_ut = roslac.predict(&prediction, &s).field_ut + Vector3::new(0.0, 1.0, 0.0);
+        let window = vec![vec![s; 12]];
+        let calib = vec![Calibration::identity()];
+        let (x, _, d) = roslac.gauss_newton(prediction, &prediction, &window, &calib);
+        assert_eq!(d.suppressed, 2, "{d:?}");
+        x.yaw - prediction.yaw
     };
-    let informative = Degeneracy::default();
-    let drive = |roslac: &mut Roslac, d: &Degeneracy, metres: f64| {
-        for _ in 0..(metres / 0.01).round() as usize {
-            roslac.count_dead_reckoning(d, 0.01);
-        }
-    };
-    drive(&mut roslac, &flat, 4.9);
-    assert!(!roslac.holds_yaw(), "4.9 m of flat floor: 0.245 m of drift");
-    drive(&mut roslac, &flat, 0.2);
-    assert!(roslac.holds_yaw(), "5.1 m of flat floor");
-    drive(&mut roslac, &informative, 1.9);
-    drive(&mut roslac, &flat, 0.01);
-    drive(&mut roslac, &informative, 1.9);
-    assert!(roslac.holds_yaw(), "never 2 m informative in a row");
-    drive(&mut roslac, &informative, 0.2);
-    assert!(!roslac.holds_yaw(), "2.1 m informative in a row");
-    // 0 turns the hold off.
-    roslac.config.odometry_drift = 0.0;
-    drive(&mut roslac, &flat, 100.0);
-    assert!(!roslac.holds_yaw());
+    // Half a window past the turn: odometry's heading, exactly.
+    assert_eq!(heading_after(0.25), 0.0);
+    // Four windows past it the readings steer the heading: in this one frame
+    // against odometry's prior of 0.003 rad a frame, by 0.004 rad towards the
+    // 0.1 rad they claim.
+    let steered = heading_after(2.5);
+    assert!(steered.abs() > 0.002, "{steered}");
 }
 
 /// A four-sensor array driving a 5 m circle at 1 m/s, started 2 m and 30° off,
