@@ -86,12 +86,13 @@ pub struct RoslacConfig {
     /// the first frame builds a 1–2° error there and walks the estimate 0.45 m
     /// sideways in the flat stretch (ATE 0.13 m against 0.065 m with the gauge
     /// held at 0; π/4 and π gave 0.065 and 0.066 m; 0.074 m with today's
-    /// settings). 0 lets the readings steer the heading from the start. Past
-    /// the turn, a uniform field (both floor directions degenerate) steers the
-    /// heading only after four more windows of travel: before the RLS has
-    /// readings from the new heading, a uniform field's direction in them
-    /// cannot tell b from a heading error (the suite's arctic plant turns its
-    /// first corner on flat floor; see `Roslac::holds_yaw`).
+    /// settings). Past the turn, a uniform field (both floor directions
+    /// degenerate) steers the heading only after four more windows of travel:
+    /// before the RLS has readings from the new heading, a uniform field's
+    /// direction in them cannot tell b from a heading error (the suite's arctic
+    /// plant turns its first corner on flat floor; see `Roslac::holds_yaw`).
+    /// 0 lets the readings steer the heading from the start (a uniform field's
+    /// after the first four windows).
     pub heading_after_turn_rad: f64,
     /// Huber threshold on the normalised residual. Default 2.
     pub huber_k: f64,
