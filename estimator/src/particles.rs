@@ -126,6 +126,16 @@ pub fn outlier_mixture(d2: f64, g2: f64) -> f64 {
     m + ((a - m).exp() + (b - m).exp()).ln()
 }
 
+/// A reading's log-likelihood for normalised innovation `d2`, up to its
+/// normaliser: the [`outlier_mixture`] turning at `outlier_chi2`, or the
+/// Gaussian's −d²/2 without one.
+pub fn reading_log_likelihood(d2: f64, outlier_chi2: Option<f64>) -> f64 {
+    match outlier_chi2 {
+        Some(g2) => outlier_mixture(d2, g2),
+        None => -0.5 * d2,
+    }
+}
+
 /// Weighted planar poses with their motion and resampling.
 pub struct ParticleSet {
     pub config: ParticleConfig,

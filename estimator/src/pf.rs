@@ -148,11 +148,7 @@ pub fn log_likelihoods(
                 heading_spread_rad,
             )
             .map(|(r2, var)| {
-                let fit = match outlier_chi2 {
-                    Some(g2) => crate::particles::outlier_mixture(r2 / var, g2),
-                    None => -0.5 * r2 / var,
-                };
-                fit - 1.5 * var.ln()
+                crate::particles::reading_log_likelihood(r2 / var, outlier_chi2) - 1.5 * var.ln()
             })
             .sum()
         })

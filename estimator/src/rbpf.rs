@@ -249,10 +249,7 @@ impl Rbpf {
                     // Innovation of the linear model: expected map value vs H θ.
                     let nu = expected - h * means[i];
                     let d2 = (nu.transpose() * s_inv * nu)[(0, 0)];
-                    log_l += match this.outlier_chi2 {
-                        Some(g2) => crate::particles::outlier_mixture(d2, g2),
-                        None => -0.5 * d2,
-                    };
+                    log_l += crate::particles::reading_log_likelihood(d2, this.outlier_chi2);
                     nis += d2;
                     means[i] += gain * nu;
                 }

@@ -439,49 +439,6 @@ impl Roslac {
             }
         }
     }
-
-    /// Eq. 22–25: add the current frame to each sensor's least squares at the
-    /// optimized pose.
-    fn post_filter(&mut self, readings: &[Option<Vector3<f64>>], degenerate: bool) {
-        let pose = self.pose;
-        for (i, (reading, &(r_m, p_m))) in readings.iter().zip(&self.extrinsics).enumerate() {
-            let Some(raw) = *reading else { continue };
-            let s = Sample {
-                r_in_base: r_m,
-                p_in_base: p_m,
-                raw_ut: raw,
-            };
-            let SensorPrediction {
-                field_ut: g,
-                map_sigma_ut: map_sigma,
-                ..
-            } = self.predict(&pose, &s);
-            // Samples where the map is unsure teach the calibration little.
-            let s2 = self.health.sigma_r_ut().powi(2);
-            let weight = s2 / (s2 + map_sigma * map_sigma);
-            let hm = regressor(&raw); // Eq. 7
-                                      // In a flat stretch the readings excite only some directions of θ;
-                                      // forgetting there would let the others decay to the prior.
-            let f = if degenerate {
-                1.0
-            } else {
-                self.config.rls_forgetting
-            };
-            self.rls_a[i] = self.rls_a[i] * f + hm.transpose() * hm * weight;
-            self.rls_c[i] = self.rls_c[i] * f + hm.transpose() * g * weight;
-            let factor = self.rls_a[i].cholesky();
-            if let Some(c) = &factor {
-                self.rls[i] = Calibration::from_vector(&c.solve(&self.rls_c[i]));
-            }
-            if self.config.hold_heading_gauge {
-                self.gauge.learn_sensor(i, factor.as_ref());
-            }
-        }
-        if self.config.hold_heading_gauge {
-            self.gauge
-                .hold(&mut self.rls, self.config.heading_gauge_bound_rad);
-        }
-    }
 }
 
 impl Localizer for Roslac {

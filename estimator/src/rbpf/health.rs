@@ -34,7 +34,7 @@
 
 use magsim_msgs::calibration::V12;
 
-use crate::roslac::{LossDetector, TrackState};
+use crate::roslac::{LossDetector, TrackState, SNAPSHOT_WINDOWS};
 
 /// RBPF's consistency test and relocalization (`[health]` in `--rbpf-config`).
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
@@ -92,10 +92,6 @@ const REDRAW_EVERY: usize = 2;
 /// tracking in between, up to [`MAX_SPREAD_GROWTH`] times the first's.
 const SPREAD_GROWTH: f64 = 2.0;
 const MAX_SPREAD_GROWTH: f64 = 4.0;
-/// Tracking travel between calibration snapshots, m: a loss is declared within a
-/// window or two of the drift that causes it, so the older snapshot (two to four
-/// metres back) predates it.
-const SNAPSHOT_M: f64 = 2.0;
 
 /// The test's state, the calibration snapshots and the redraw schedule.
 #[derive(Clone, Debug)]
@@ -179,10 +175,12 @@ impl Watch {
     }
 
     /// After a tracking update, `moved_m` of travel: keep the mean θ every
-    /// [`SNAPSHOT_M`].
+    /// [`SNAPSHOT_WINDOWS`] windows of tracking travel, as RoSLAC does (a loss is
+    /// declared within a window or two of the drift that causes it, so the older
+    /// snapshot, two to four metres back at the default window, predates it).
     pub fn tracked(&mut self, moved_m: f64, mean_theta: impl FnOnce() -> Vec<V12>) {
         self.tracked_since_snapshot_m += moved_m;
-        if self.tracked_since_snapshot_m >= SNAPSHOT_M {
+        if self.tracked_since_snapshot_m >= SNAPSHOT_WINDOWS * self.config.window_m {
             self.older = self.recent.replace(mean_theta());
             self.tracked_since_snapshot_m = 0.0;
         }
