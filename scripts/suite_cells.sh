@@ -3,7 +3,7 @@
 # behind (each world's map.mcap, each cell's run.mcap and pcal.toml: seed 1's in the
 # distortion's folder, seed k's in its seed-k/), on raw and p-cal input, with the
 # cell's seed as start-pose noise, as the suite has; print one line per cell:
-#   world distortion seed K input: ATE_m e_theta_uT longest_over_1m_s
+#   world distortion seed K input: ATE_m e_theta_uT longest_over_1m_s field_error_uT
 # For comparing an estimator change on the suite in a minute instead of re-making
 # the suite's logs and maps.
 #
@@ -44,8 +44,10 @@ for world in "$dir"/*/; do
       fi
       "$bin" score --log "$cell/run.mcap" --estimate "$est" --json |
         python3 -c "import json, sys; d = json.load(sys.stdin); e = d['calib_error_ut']
+f = d.get('calib_field_error_ut')
 print('$label', round(d['ate_m'], 4),
-      '-' if e is None else round(e, 3), d['longest_over_1m_s'])"
+      '-' if e is None else round(e, 3), d['longest_over_1m_s'],
+      '-' if f is None else round(f, 3))"
     done
   done
 done

@@ -141,6 +141,52 @@ fn roslac_converges_from_identity_on_random_distortions() {
     assert!(e_theta <= 1.5 * RANDOM_E_THETA_UT, "e_θ {e_theta}");
 }
 
+/// e_B, which `score` takes from the readings' moments, is the RMS of
+/// ‖θ_e(B_raw) − θ_g(B_raw)‖ over the log's readings taken one by one (20 s of
+/// random distortions, RoSLAC from identity).
+#[test]
+fn the_field_error_is_the_calibrations_error_on_each_reading() {
+    let (dir, map) = gp_map();
+    let config = RunConfig {
+        seed: 23,
+        duration_s: Some(20.0),
+        distortion: sim::sensors::DistortionSpec::Random,
+        ..Default::default()
+    };
+    let (log, _) = common::generate(dir.path(), "field_error.mcap", &config);
+    let outcome = estimate_files(&log, map, None, SessionConfig::default()).expect("estimate runs");
+    let truth = estimator::log::read_truth(&log).unwrap();
+    let track = EstimateTrack::from_outcome(&outcome);
+    let s = score(&truth, &track).unwrap();
+    let scored = s.calib_field_error_ut_per_sensor.expect("e_B is scored");
+    let input = estimator::log::read_robot_input(&log).unwrap();
+    let true_theta = truth.calibration();
+    let estimated = track.calibration.unwrap();
+    let frames = input.frame_ids();
+    for (k, (frame, theta)) in estimated.iter().enumerate() {
+        let i = frames.iter().position(|f| f == frame).unwrap();
+        let g = true_theta[frame];
+        let errors: Vec<f64> = input
+            .frames
+            .iter()
+            .filter_map(|f| f.readings_ut[i])
+            .map(|raw| (theta.apply(&raw) - g.apply(&raw)).norm_squared())
+            .collect();
+        assert!(errors.len() > 1000, "{frame}: {} readings", errors.len());
+        let direct = (errors.iter().sum::<f64>() / errors.len() as f64).sqrt();
+        assert!(
+            (direct - scored[k]).abs() <= 1e-6 * direct.max(1.0),
+            "{frame}: scored {} µT, reading by reading {direct} µT",
+            scored[k]
+        );
+    }
+    eprintln!(
+        "e_θ {:.3} µT, e_B {:.3} µT",
+        s.calib_error_ut.unwrap(),
+        s.calib_field_error_ut.unwrap()
+    );
+}
+
 #[test]
 fn magsim_ate_equals_evo_ate() {
     let have_evo = Command::new("evo_ape")
@@ -648,6 +694,7 @@ fn compare_writes_the_tables_and_rows() {
             "ate_m",
             "calib_error_ut",
             "frame_ms_mean",
+            "calib_field_error_ut",
         ] {
             assert!(r.get(key).is_some(), "{key} in {r}");
         }

@@ -161,6 +161,11 @@ fn print_table(
         ) {
             println!("  up to a common heading rotation ({deg:+.2}°): e_θ {a:.3} µT mean");
         }
+        if let Some(f) = score.calib_field_error_ut {
+            println!(
+                "  on this run's readings: calibrated-field error {f:.3} µT RMS, mean over sensors"
+            );
+        }
     } else {
         println!(
             "  calibration: not scored ({})",

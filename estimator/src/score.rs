@@ -28,7 +28,7 @@ mod calibration;
 pub mod external;
 pub mod tum;
 
-pub use calibration::{aligned_calibration_error, calibration_errors};
+pub use calibration::{aligned_calibration_error, calibration_errors, calibration_field_errors};
 
 /// The score, as `magsim score --json` prints it.
 #[derive(Clone, Debug, Default, Serialize)]
@@ -51,6 +51,14 @@ pub struct Score {
     pub calib_error_aligned_ut: Option<f64>,
     /// That angle, degrees.
     pub calib_aligned_rotation_deg: Option<f64>,
+    /// Mean over the sensors of what θ's error does to this run's raw readings,
+    /// µT: the RMS of ‖θ_e(B_raw) − θ_g(B_raw)‖ over them
+    /// ([`calibration_field_errors`]). Unlike e_θ it leaves out the directions of
+    /// θ the run's readings never excited (on a level robot, a C column on the
+    /// near-constant vertical field traded for a bias), which no estimator can
+    /// learn from the run. `null` without e_θ or without the log's raw readings.
+    pub calib_field_error_ut: Option<f64>,
+    pub calib_field_error_ut_per_sensor: Option<Vec<f64>>,
     /// ‖C_e − C_g‖_F per sensor.
     pub calib_error_c_per_sensor: Option<Vec<f64>>,
     /// ‖b_e − b_g‖ per sensor, µT.
@@ -227,13 +235,14 @@ pub fn score(truth: &Truth, estimate: &EstimateTrack) -> Result<Score> {
             Some((
                 errors,
                 aligned_calibration_error(c, &truth_then, &truth.mountings),
+                calibration_field_errors(c, &truth_then, &truth.reading_moments),
             ))
         }
         _ => None,
     };
-    let (errors, aligned) = match calibration {
-        Some((errors, aligned)) => (Some(errors), aligned),
-        None => (None, None),
+    let (errors, aligned, field) = match calibration {
+        Some((errors, aligned, field)) => (Some(errors), aligned, field),
+        None => (None, None, None),
     };
     let (frame_ms_mean, frame_ms_p99) = mean_p99(&estimate.frame_ms);
     let column = |f: fn(&msgs::calibration::ThetaError) -> f64| {
@@ -251,6 +260,10 @@ pub fn score(truth: &Truth, estimate: &EstimateTrack) -> Result<Score> {
         calib_error_ut_per_sensor: total,
         calib_error_aligned_ut: aligned.map(|(e, _)| e),
         calib_aligned_rotation_deg: aligned.map(|(_, a)| a.to_degrees()),
+        calib_field_error_ut: field
+            .as_ref()
+            .map(|f| f.iter().sum::<f64>() / f.len().max(1) as f64),
+        calib_field_error_ut_per_sensor: field,
         calib_error_c_per_sensor: column(|e| e.c),
         calib_error_b_ut_per_sensor: column(|e| e.b_ut),
         frame_ms_mean,

@@ -5,7 +5,8 @@
 //! One survey and its map per comparison; per seed, the recipe's calibration drive,
 //! p-cal and run ([`crate::recipe`]). Rows: `method`, `input` (`raw` or `pcal`),
 //! `seed`, `ate_m`, `calib_error_ut` (null for a method that does not estimate θ),
-//! `frame_ms_mean`.
+//! `frame_ms_mean`, `longest_over_1m_s`, `calib_field_error_ut` (what θ's error does
+//! to the run's readings, [`estimator::score::Score::calib_field_error_ut`]).
 
 use std::path::Path;
 
@@ -28,6 +29,8 @@ pub struct Row {
     pub frame_ms_mean: f64,
     /// The longest stretch with a position error above 1 m, s.
     pub longest_over_1m_s: f64,
+    /// θ's error on the run's own readings, µT (null where e_θ is).
+    pub calib_field_error_ut: Option<f64>,
 }
 
 /// The two inputs every method runs on.
@@ -110,6 +113,7 @@ impl<'a> Evaluation<'a> {
             calib_error_ut: score.calib_error_ut,
             frame_ms_mean: score.frame_ms_mean,
             longest_over_1m_s: score.longest_over_1m_s,
+            calib_field_error_ut: score.calib_field_error_ut,
         };
         Ok((row, outcome))
     }
@@ -240,18 +244,21 @@ pub fn rows_json(rows: &[Row]) -> String {
     serde_json::to_string_pretty(rows).expect("rows serialize") + "\n"
 }
 
-/// The rows as CSV (`calib_error_ut` empty where null).
+/// The rows as CSV (`calib_error_ut` and `calib_field_error_ut` empty where null).
 pub fn rows_csv(rows: &[Row]) -> String {
-    let mut text = String::from("method,input,seed,ate_m,calib_error_ut,frame_ms_mean\n");
+    let mut text =
+        String::from("method,input,seed,ate_m,calib_error_ut,frame_ms_mean,calib_field_error_ut\n");
+    let opt = |v: Option<f64>| v.map(|v| v.to_string()).unwrap_or_default();
     for r in rows {
         text += &format!(
-            "{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{}\n",
             r.method,
             r.input,
             r.seed,
             r.ate_m,
-            r.calib_error_ut.map(|v| v.to_string()).unwrap_or_default(),
-            r.frame_ms_mean
+            opt(r.calib_error_ut),
+            r.frame_ms_mean,
+            opt(r.calib_field_error_ut)
         );
     }
     text

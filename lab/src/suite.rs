@@ -119,6 +119,11 @@ pub struct SuiteRow {
     /// The longest stretch with a position error above 1 m, s.
     #[serde(default)]
     pub longest_over_1m_s: Option<f64>,
+    /// θ's error on the run's own readings, µT
+    /// ([`estimator::score::Score::calib_field_error_ut`]); rows saved before it
+    /// was scored have none.
+    #[serde(default)]
+    pub calib_field_error_ut: Option<f64>,
     /// Why there is no figure: the estimator refused, a step failed.
     pub error: Option<String>,
 }
@@ -200,6 +205,7 @@ pub fn compare_suite(
                 ate_m: None,
                 calib_error_ut: None,
                 longest_over_1m_s: None,
+                calib_field_error_ut: None,
                 error: Some(what),
             };
             let surveyed = match &surveyed {
@@ -291,6 +297,7 @@ fn run_cell(
                     ate_m: Some(r.ate_m),
                     calib_error_ut: r.calib_error_ut,
                     longest_over_1m_s: Some(r.longest_over_1m_s),
+                    calib_field_error_ut: r.calib_field_error_ut,
                     error: None,
                 },
                 Err(e) => SuiteRow {
@@ -302,6 +309,7 @@ fn run_cell(
                     ate_m: None,
                     calib_error_ut: None,
                     longest_over_1m_s: None,
+                    calib_field_error_ut: None,
                     error: Some(e.to_string()),
                 },
             };
@@ -318,7 +326,7 @@ fn row_line(r: &SuiteRow) -> String {
             r.world, r.distortion, r.seed, r.method, r.input
         ),
         None => format!(
-            "{} {} seed {} {} {}: ATE {:.3} m, e_θ {}, longest > 1 m {:.1} s",
+            "{} {} seed {} {} {}: ATE {:.3} m, e_θ {}, on the readings {}, longest > 1 m {:.1} s",
             r.world,
             r.distortion,
             r.seed,
@@ -326,6 +334,8 @@ fn row_line(r: &SuiteRow) -> String {
             r.input,
             r.ate_m.unwrap_or(f64::NAN),
             r.calib_error_ut
+                .map_or("—".into(), |v| format!("{v:.2} µT")),
+            r.calib_field_error_ut
                 .map_or("—".into(), |v| format!("{v:.2} µT")),
             r.longest_over_1m_s.unwrap_or(f64::NAN)
         ),
@@ -336,15 +346,15 @@ fn row_line(r: &SuiteRow) -> String {
 /// stayed lost, s (the robustness issue's criterion).
 pub const STAYED_LOST_S: f64 = 5.0;
 
-/// The per-row table and a summary per method and input: median and worst ATE and
-/// e_θ over the cells that ran, how many failed, and how many stayed lost (error
+/// The per-row table and a summary per method and input: median and worst ATE,
+/// e_θ and θ's error on the run's readings (e_B) over the cells that ran, how many failed, and how many stayed lost (error
 /// above 1 m for more than [`STAYED_LOST_S`]).
 pub fn tables(rows: &[SuiteRow]) -> String {
     let f = |v: Option<f64>, unit: &str| v.map_or("—".to_string(), |v| format!("{v:.3} {unit}"));
-    let mut out = String::from("| world | distortion | seed | method | input | ATE | e_θ | longest > 1 m | error |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n");
+    let mut out = String::from("| world | distortion | seed | method | input | ATE | e_θ | e_B | longest > 1 m | error |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n");
     for r in rows {
         out += &format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             r.world,
             r.distortion,
             r.seed,
@@ -352,12 +362,13 @@ pub fn tables(rows: &[SuiteRow]) -> String {
             r.input,
             f(r.ate_m, "m"),
             f(r.calib_error_ut, "µT"),
+            f(r.calib_field_error_ut, "µT"),
             r.longest_over_1m_s
                 .map_or("—".to_string(), |v| format!("{v:.1} s")),
             r.error.as_deref().unwrap_or("")
         );
     }
-    out += "\n| method | input | cells | failed | median ATE | worst ATE | median e_θ | worst e_θ | runs > 1 m for > 5 s |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
+    out += "\n| method | input | cells | failed | median ATE | worst ATE | median e_θ | worst e_θ | median e_B | worst e_B | runs > 1 m for > 5 s |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
     for method in Method::ALL {
         for input in INPUTS {
             let mine: Vec<&SuiteRow> = rows
@@ -368,13 +379,14 @@ pub fn tables(rows: &[SuiteRow]) -> String {
                 .collect();
             let ate: Vec<f64> = mine.iter().filter_map(|r| r.ate_m).collect();
             let eth: Vec<f64> = mine.iter().filter_map(|r| r.calib_error_ut).collect();
-            let (ate, eth) = (Spread::of(&ate), Spread::of(&eth));
+            let e_b: Vec<f64> = mine.iter().filter_map(|r| r.calib_field_error_ut).collect();
+            let (ate, eth, e_b) = (Spread::of(&ate), Spread::of(&eth), Spread::of(&e_b));
             let stayed_lost = mine
                 .iter()
                 .filter(|r| r.longest_over_1m_s.is_some_and(|s| s > STAYED_LOST_S))
                 .count();
             out += &format!(
-                "| {} | {input} | {} | {} | {} | {} | {} | {} | {stayed_lost} |\n",
+                "| {} | {input} | {} | {} | {} | {} | {} | {} | {} | {} | {stayed_lost} |\n",
                 method.name(),
                 mine.len(),
                 mine.iter().filter(|r| r.error.is_some()).count(),
@@ -382,6 +394,8 @@ pub fn tables(rows: &[SuiteRow]) -> String {
                 f(ate.map(|s| s.max), "m"),
                 f(eth.map(|s| s.median), "µT"),
                 f(eth.map(|s| s.max), "µT"),
+                f(e_b.map(|s| s.median), "µT"),
+                f(e_b.map(|s| s.max), "µT"),
             );
         }
     }

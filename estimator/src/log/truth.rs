@@ -64,6 +64,11 @@ pub struct Truth {
     /// Each sensor's rotation in `base_link` (`/tf_static`), by frame id: what
     /// scoring needs to align θ by a common heading rotation.
     pub mountings: BTreeMap<String, nalgebra::Matrix3<f64>>,
+    /// Each sensor's raw readings over the log (`/mag/<i>`, µT), by frame id, as
+    /// the sum of x xᵀ with x = (B_raw, 1): entry (3, 3) counts the readings. What
+    /// scoring needs to say what a θ error does to this run's readings
+    /// ([`crate::score::calibration_field_errors`]).
+    pub reading_moments: BTreeMap<String, nalgebra::Matrix4<f64>>,
     pub report: ReadReport,
     /// Poses and θ that were not finite (a NaN, a zero quaternion): dropped, counted.
     pub non_finite: u64,
@@ -151,8 +156,17 @@ fn truth_from(reader: impl Read, len: u64) -> Result<Truth> {
     let mut history: BTreeMap<String, BTreeMap<u64, Calibration>> = BTreeMap::new();
     let mut non_finite = 0;
     let mut mountings = BTreeMap::new();
+    let mut moments: BTreeMap<String, nalgebra::Matrix4<f64>> = BTreeMap::new();
     let report = read_messages_from(reader, len, |topic, _, t, data| {
-        if topic == msgs::topics::TF_STATIC {
+        if topic.starts_with(msgs::topics::MAG_PREFIX) {
+            if let Ok(m) = msgs::decode::<msgs::MagneticField>(data) {
+                let b = m.magnetic_field;
+                let x = nalgebra::Vector4::new(b.x * 1e6, b.y * 1e6, b.z * 1e6, 1.0);
+                if x.iter().all(|v| v.is_finite()) {
+                    *moments.entry(m.header.frame_id).or_default() += x * x.transpose();
+                }
+            }
+        } else if topic == msgs::topics::TF_STATIC {
             if let Ok(tf) = msgs::decode::<msgs::TfMessage>(data) {
                 for t in tf.transforms {
                     let pose = msgs::Pose {
@@ -199,6 +213,7 @@ fn truth_from(reader: impl Read, len: u64) -> Result<Truth> {
     truth.poses = poses;
     truth.calibration_history = history;
     truth.mountings = mountings;
+    truth.reading_moments = moments;
     truth.report = report;
     truth.non_finite = non_finite;
     Ok(truth)

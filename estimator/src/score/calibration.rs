@@ -27,6 +27,38 @@ pub fn calibration_errors(
         .collect()
 }
 
+/// What each sensor's θ error does to this run's own readings, µT: the RMS over
+/// the log's raw readings B_raw of ‖θ_e(B_raw) − θ_g(B_raw)‖ = ‖δC B_raw + δb‖,
+/// from their moments Σ x xᵀ (x = (B_raw, 1), [`crate::log::Truth::reading_moments`]):
+/// √(tr(δΘ M δΘᵀ) / n) with δΘ = [C_e − C_g | b_e − b_g].
+///
+/// e_θ weighs every direction of θ alike, including those the run never excited:
+/// on a level robot the raw field's vertical component hardly changes, so a C
+/// column error u on it and a bias error −B_z u give the same readings, and no
+/// estimator can tell them apart there (paper Section III-C; README "Scoring").
+/// This error is zero along such directions and is the calibrated field's error
+/// on the readings the run had. `None` if a sensor has no truth or no readings.
+pub fn calibration_field_errors(
+    estimated: &[(String, Calibration)],
+    truth: &BTreeMap<String, Calibration>,
+    moments: &BTreeMap<String, nalgebra::Matrix4<f64>>,
+) -> Option<Vec<f64>> {
+    estimated
+        .iter()
+        .map(|(frame, theta)| {
+            let (g, m) = (truth.get(frame)?, moments.get(frame)?);
+            let n = m[(3, 3)];
+            if n.is_nan() || n <= 0.0 {
+                return None;
+            }
+            let mut d = nalgebra::Matrix3x4::zeros();
+            d.fixed_view_mut::<3, 3>(0, 0).copy_from(&(theta.c - g.c));
+            d.set_column(3, &(theta.b_ut - g.b_ut));
+            Some(((d * m * d.transpose()).trace() / n).max(0.0).sqrt())
+        })
+        .collect()
+}
+
 /// The mean e_θ over the sensors after the common base-z rotation α of the
 /// estimate that minimises Σ e_θ², and α (rad). e_θ² is ‖[C_e | b_e] −
 /// [C_g | b_g]‖²_F, unchanged by expressing both in `base_link` (X_i = R_i
@@ -131,5 +163,42 @@ mod tests {
         assert!(aligned > 1.0, "aligned e_θ {aligned}");
         let no_mounting: BTreeMap<String, Matrix3<f64>> = BTreeMap::new();
         assert!(aligned_calibration_error(&estimated, &truth, &no_mounting).is_none());
+    }
+
+    /// Readings of a level sensor turning in a uniform field: the horizontal
+    /// part sweeps a circle, the vertical stays −40 µT. A θ error along the
+    /// direction those readings cannot see (a C column error u on z with a bias
+    /// error 40 u) has e_θ > 1 µT and no field error; a bias error of 3 µT is
+    /// 3 µT in both.
+    #[test]
+    fn the_field_error_ignores_what_the_readings_did_not_excite() {
+        let mut m = nalgebra::Matrix4::zeros();
+        for k in 0..360 {
+            let a = (k as f64).to_radians();
+            let x = nalgebra::Vector4::new(20.0 * a.cos(), 20.0 * a.sin(), -40.0, 1.0);
+            m += x * x.transpose();
+        }
+        let moments = BTreeMap::from([("mag_0".to_string(), m)]);
+        let truth_theta = Calibration {
+            c: Matrix3::new(1.05, 0.02, 0.0, -0.03, 0.97, 0.01, 0.0, 0.02, 1.02),
+            b_ut: Vector3::new(12.0, -8.0, 5.0),
+        };
+        let truth = BTreeMap::from([("mag_0".to_string(), truth_theta)]);
+        let u = Vector3::new(0.03, -0.02, 0.04);
+        let mut unseen = truth_theta;
+        unseen.c.set_column(2, &(truth_theta.c.column(2) + u));
+        unseen.b_ut += u * 40.0;
+        let estimated = vec![("mag_0".to_string(), unseen)];
+        assert!(calibration_errors(&estimated, &truth).unwrap()[0].total_ut > 1.0);
+        let field = calibration_field_errors(&estimated, &truth, &moments).unwrap();
+        // Zero up to the rounding of the moments' sum (terms of ~|B_raw|² n).
+        assert!(field[0] < 1e-6, "field error {}", field[0]);
+        let mut biased = truth_theta;
+        biased.b_ut.y += 3.0;
+        let estimated = vec![("mag_0".to_string(), biased)];
+        let field = calibration_field_errors(&estimated, &truth, &moments).unwrap();
+        assert!((field[0] - 3.0).abs() < 1e-9, "field error {}", field[0]);
+        let none = BTreeMap::new();
+        assert!(calibration_field_errors(&estimated, &truth, &none).is_none());
     }
 }
