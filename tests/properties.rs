@@ -140,9 +140,10 @@ fn distortion() -> impl Strategy<Value = magsim_msgs::Calibration> {
 /// Worst figures over the cases run: (ATE, e_θ, C-diagonal error, field error).
 static WORST: Mutex<(f64, f64, f64, f64)> = Mutex::new((0.0, 0.0, 0.0, 0.0));
 
-/// ATE (m), mean e_θ (µT), mean C-diagonal error, and the calibrated-field error:
-/// the RMS over every frame and sensor of ‖θ_est(B_raw) − C_true B_raw − b_true‖
-/// with the final θ, µT — the part of the calibration error the readings see.
+/// ATE (m), mean e_θ (µT), mean C-diagonal error, and the calibrated-field error
+/// e_B as `score` gives it: per sensor the RMS over the frames of
+/// ‖θ_est(B_raw) − C_true B_raw − b_true‖ with the final θ, µT, meaned over the
+/// sensors — the part of the calibration error the readings see.
 fn roslac_case(distortions: &[magsim_msgs::Calibration], noise_seed: u64) -> (f64, f64, f64, f64) {
     let base = base();
     let noise = sim::sensors::Noise::new(0.2).unwrap();
@@ -170,6 +171,7 @@ fn roslac_case(distortions: &[magsim_msgs::Calibration], noise_seed: u64) -> (f6
             .into_iter()
             .zip(distortions.iter().copied()),
     );
+    truth.set_readings(&input);
     let score = score(&truth, &EstimateTrack::from_outcome(&outcome)).unwrap();
     let last = outcome.run.estimates.last().unwrap();
     let c_diag = last
@@ -183,26 +185,12 @@ fn roslac_case(distortions: &[magsim_msgs::Calibration], noise_seed: u64) -> (f6
                 / 3.0
         })
         .sum::<f64>();
-    let (mut se, mut count) = (0.0, 0.0);
-    for frame in &input.frames {
-        for ((r, est), truth) in frame
-            .readings_ut
-            .iter()
-            .zip(&last.calibration)
-            .zip(distortions)
-        {
-            if let Some(raw) = r {
-                se += (est.apply(raw) - truth.apply(raw)).norm_squared();
-                count += 1.0;
-            }
-        }
-    }
     let n = distortions.len() as f64;
     (
         score.ate_m,
         score.calib_error_ut.unwrap(),
         c_diag / n,
-        (se / count).sqrt(),
+        score.calib_field_error_ut.unwrap(),
     )
 }
 
@@ -230,8 +218,10 @@ proptest! {
             );
         }
         // Bounds: ATE at 2× and the field error at 2× the worst of the 32 CI cases
-        // (0.041 m, 0.258 µT; wider searches reach further into the tails); the
-        // C diagonal at the paper's 0.02 (worst 0.010); e_θ as the module says.
+        // when they were set (0.041 m, 0.258 µT; wider searches reach further into
+        // the tails); the C diagonal at the paper's 0.02 (worst 0.010); e_θ as the
+        // module says. Today's worst of the 32 (2026-12-22, e_B as `score` gives
+        // it): 0.029 m, 0.317 µT, C diagonal 0.0094, e_θ 1.36 µT.
         prop_assert!(ate <= 0.08, "ATE {ate:.3} m");
         prop_assert!(e_theta <= 3.0, "e_θ {e_theta:.2} µT");
         prop_assert!(field <= 0.5, "calibrated-field error {field:.3} µT");

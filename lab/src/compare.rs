@@ -159,10 +159,14 @@ pub fn compare(
     Ok(rows)
 }
 
-/// "  roslac raw : ATE 0.031 m, e_θ 0.898 µT, 0.078 ms per frame".
+/// "  roslac raw : ATE 0.031 m, e_θ 0.898 µT (e_B 0.212 µT), 0.078 ms per frame".
 pub fn row_line(r: &Row) -> String {
+    let e_b = r
+        .calib_field_error_ut
+        .map(|v| format!(" (e_B {v:.3} µT)"))
+        .unwrap_or_default();
     format!(
-        "  {:6} {:4}: ATE {:.3} m, e_θ {}, {:.3} ms per frame",
+        "  {:6} {:4}: ATE {:.3} m, e_θ {}{e_b}, {:.3} ms per frame",
         r.method,
         r.input,
         r.ate_m,
@@ -210,15 +214,19 @@ pub fn tables(rows: &[Row], world: &str, threads: usize) -> String {
         );
     }
     let _ = writeln!(t);
-    let _ = writeln!(t, "Table II: calibration error e_θ (µT), raw input");
-    let _ = writeln!(t, "| method | ours | paper |");
-    let _ = writeln!(t, "| --- | --- | --- |");
+    let _ = writeln!(
+        t,
+        "Table II: calibration error e_θ (µT), raw input; and e_B, θ's error on the run's own readings (µT)"
+    );
+    let _ = writeln!(t, "| method | ours | paper | e_B |");
+    let _ = writeln!(t, "| --- | --- | --- | --- |");
     for (m, _, _, pe, _) in PAPER.iter().filter(|p| p.0.estimates_calibration()) {
         let _ = writeln!(
             t,
-            "| {m} | {} | {} |",
+            "| {m} | {} | {} | {} |",
             fmt(mean(rows, *m, "raw", |r| r.calib_error_ut)),
-            fmt(*pe)
+            fmt(*pe),
+            fmt(mean(rows, *m, "raw", |r| r.calib_field_error_ut))
         );
     }
     let _ = writeln!(t);

@@ -89,6 +89,21 @@ impl Truth {
         history.values().next_back().copied()
     }
 
+    /// Replaces the readings' moments with those of `input`'s frames: a test that
+    /// changes a log's readings in memory scores e_B on the readings it changed.
+    pub fn set_readings(&mut self, input: &super::RobotInput) {
+        let frames = input.frame_ids();
+        let mut moments = BTreeMap::new();
+        for frame in &input.frames {
+            for (id, reading) in frames.iter().zip(&frame.readings_ut) {
+                if let Some(b) = reading {
+                    add_reading(&mut moments, id, [b.x, b.y, b.z]);
+                }
+            }
+        }
+        self.reading_moments = moments;
+    }
+
     /// Replaces the true θ with one θ per sensor for the whole log (a test that
     /// distorts a log's readings itself says here what it applied).
     pub fn set_calibration(
@@ -149,6 +164,14 @@ pub fn read_truth_bytes(bytes: &[u8]) -> Result<Truth> {
     truth_from(bytes, bytes.len() as u64)
 }
 
+/// Adds a finite raw reading (µT) of sensor `frame` to its moments Σ x xᵀ, x = (b, 1).
+fn add_reading(moments: &mut BTreeMap<String, nalgebra::Matrix4<f64>>, frame: &str, b: [f64; 3]) {
+    let x = nalgebra::Vector4::new(b[0], b[1], b[2], 1.0);
+    if x.iter().all(|v| v.is_finite()) {
+        *moments.entry(frame.to_string()).or_default() += x * x.transpose();
+    }
+}
+
 fn truth_from(reader: impl Read, len: u64) -> Result<Truth> {
     let path = Path::new(IN_MEMORY);
     let mut truth = Truth::default();
@@ -161,10 +184,11 @@ fn truth_from(reader: impl Read, len: u64) -> Result<Truth> {
         if topic.starts_with(msgs::topics::MAG_PREFIX) {
             if let Ok(m) = msgs::decode::<msgs::MagneticField>(data) {
                 let b = m.magnetic_field;
-                let x = nalgebra::Vector4::new(b.x * 1e6, b.y * 1e6, b.z * 1e6, 1.0);
-                if x.iter().all(|v| v.is_finite()) {
-                    *moments.entry(m.header.frame_id).or_default() += x * x.transpose();
-                }
+                add_reading(
+                    &mut moments,
+                    &m.header.frame_id,
+                    [b.x, b.y, b.z].map(|v| v * 1e6),
+                );
             }
         } else if topic == msgs::topics::TF_STATIC {
             if let Ok(tf) = msgs::decode::<msgs::TfMessage>(data) {
