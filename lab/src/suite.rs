@@ -326,7 +326,7 @@ fn row_line(r: &SuiteRow) -> String {
             r.world, r.distortion, r.seed, r.method, r.input
         ),
         None => format!(
-            "{} {} seed {} {} {}: ATE {:.3} m, e_θ {}, on the readings {}, longest > 1 m {:.1} s",
+            "{} {} seed {} {} {}: ATE {:.3} m, e_θ {}, e_B {}, longest > 1 m {:.1} s",
             r.world,
             r.distortion,
             r.seed,
@@ -347,8 +347,9 @@ fn row_line(r: &SuiteRow) -> String {
 pub const STAYED_LOST_S: f64 = 5.0;
 
 /// The per-row table and a summary per method and input: median and worst ATE,
-/// e_θ and θ's error on the run's readings (e_B) over the cells that ran, how many failed, and how many stayed lost (error
-/// above 1 m for more than [`STAYED_LOST_S`]).
+/// e_θ and θ's error on the run's readings (e_B) over the cells that ran, how
+/// many failed, and how many stayed lost (error above 1 m for more than
+/// [`STAYED_LOST_S`]).
 pub fn tables(rows: &[SuiteRow]) -> String {
     let f = |v: Option<f64>, unit: &str| v.map_or("—".to_string(), |v| format!("{v:.3} {unit}"));
     let mut out = String::from("| world | distortion | seed | method | input | ATE | e_θ | e_B | longest > 1 m | error |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n");

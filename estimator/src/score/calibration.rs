@@ -35,9 +35,11 @@ pub fn calibration_errors(
 /// e_θ weighs every direction of θ alike, including those the run never excited:
 /// on a level robot the raw field's vertical component hardly changes, so a C
 /// column error u on it and a bias error −B_z u give the same readings, and no
-/// estimator can tell them apart there (paper Section III-C; README "Scoring").
-/// This error is zero along such directions and is the calibrated field's error
-/// on the readings the run had. `None` if a sensor has no truth or no readings.
+/// estimator can tell them apart there ([`crate::observability`]; README "Scoring
+/// calibration: e_θ and e_B"). This error is zero along such directions and is
+/// the calibrated field's error on the readings the run had; with a drifting θ,
+/// that of the θ scored (the estimate's instant's) on all of them. `None` if a
+/// sensor has no truth or no readings.
 pub fn calibration_field_errors(
     estimated: &[(String, Calibration)],
     truth: &BTreeMap<String, Calibration>,
