@@ -27,9 +27,10 @@
 //!   heading error, is held at the mounting ([`gauge`]), and the readings steer
 //!   the heading only once the array has turned by a right angle
 //!   (`heading_after_turn_rad`: before, a free hard iron absorbs a heading error).
-//! - The RLS prior is θ = (I, 0) with the range of real soft and hard iron (`prior_c`, `prior_b_ut`), and the RLS
-//!   forgets slowly (`rls_forgetting`, memory ≈ 50 m) so that the first,
-//!   uncalibrated metres do not bias θ for ever.
+//! - The RLS prior is θ = (I, 0) with the range of real soft and hard iron
+//!   (`prior_c`, `prior_b_ut`), and the RLS forgets what it learnt while
+//!   calibrating (`rls_forgetting`, memory ≈ 50 m) so that the first,
+//!   uncalibrated metres do not bias θ for ever; the prior and later frames stay.
 //! - Residuals are weighted by the map's own σ where it has one (a GP map), with a
 //!   Huber loss; the RLS down-weights samples where the map is unsure.
 //! - The reading scale σ_r is learnt from the residuals while tracking, starting
@@ -102,6 +103,14 @@ pub struct Roslac {
     rls_a: Vec<M12>,
     rls_c: Vec<magsim_msgs::calibration::V12>,
     rls: Vec<Calibration>,
+    /// The part of `rls_a` and `rls_c` learnt while calibrating (before a learnt
+    /// θ was confirmed, see `calibrating`), which the RLS forgets
+    /// (`rls_forgetting`): those frames were placed with a θ still near the prior,
+    /// and their biased targets would otherwise stay for ever. The prior and the
+    /// frames after are kept: the range of real hard and soft iron does not expire,
+    /// and a direction of θ the readings barely excite would, with the whole
+    /// information forgotten, follow the last few readings' pose and map errors.
+    rls_early: Vec<(M12, magsim_msgs::calibration::V12)>,
     health: Health,
     /// The search while lost.
     search: Option<Relocalizer>,
@@ -167,6 +176,7 @@ impl Roslac {
             rls_a: vec![prior; n],
             rls_c: vec![prior * theta0; n],
             rls: vec![Calibration::identity(); n],
+            rls_early: vec![(M12::zeros(), magsim_msgs::calibration::V12::zeros()); n],
             health: Health::new(config.health.clone(), config.residual_sigma_ut),
             search: None,
             good: None,
@@ -177,11 +187,13 @@ impl Roslac {
                 a: vec![prior; n],
                 c: vec![prior * theta0; n],
                 theta: vec![Calibration::identity(); n],
+                early: vec![(M12::zeros(), magsim_msgs::calibration::V12::zeros()); n],
             },
             pending: RlsState {
                 a: vec![prior; n],
                 c: vec![prior * theta0; n],
                 theta: vec![Calibration::identity(); n],
+                early: vec![(M12::zeros(), magsim_msgs::calibration::V12::zeros()); n],
             },
             tracked_since_snapshot_m: 0.0,
             snapshots: 0,
@@ -360,6 +372,12 @@ impl Roslac {
             || (self.uniform_field && self.after_turn_m < self.config.window_m * SNAPSHOT_WINDOWS)
     }
 
+    /// Until a learnt θ has been confirmed (two snapshots), the calibration is
+    /// still converging from the prior.
+    fn calibrating(&self) -> bool {
+        self.snapshots < 2
+    }
+
     /// The pose a search starts from: the last tracking pose moved by odometry since.
     fn propagated(&self, odom: &Planar) -> Planar {
         match self.good {
@@ -522,7 +540,7 @@ impl Localizer for Roslac {
         // still feeds it (withholding it there kept the suite's real-lab run
         // degraded until it was declared lost, 3.5 s in, and relocalized wrongly).
         // A window inconsistent past `lost_q` is still a loss.
-        let calibrating = self.snapshots < 2;
+        let calibrating = self.calibrating();
         match self.health.update(fit, moved_m, self.config.window_m) {
             // 4. RLS post-filter (Eq. 22–25), only from a consistent window.
             TrackState::Tracking => self.feed_calibration(readings_ut, &degeneracy, odom, moved_m),
@@ -532,8 +550,8 @@ impl Localizer for Roslac {
             TrackState::Degraded => {}
             TrackState::Lost => {
                 // Back to the calibration from before the drift.
-                let RlsState { a, c, theta } = self.confirmed.clone();
-                (self.rls_a, self.rls_c, self.rls) = (a, c, theta);
+                let RlsState { a, c, theta, early } = self.confirmed.clone();
+                (self.rls_a, self.rls_c, self.rls, self.rls_early) = (a, c, theta, early);
                 self.gauge.learn(&self.rls_a);
                 self.pending = self.confirmed.clone();
                 self.tracked_since_snapshot_m = 0.0;

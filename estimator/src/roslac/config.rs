@@ -96,11 +96,18 @@ pub struct RoslacConfig {
     pub heading_after_turn_rad: f64,
     /// Huber threshold on the normalised residual. Default 2.
     pub huber_k: f64,
-    /// RLS forgetting factor per frame. Default 0.9998: a memory of about 5000
-    /// frames (50 s, 50 m). The paper keeps every frame (λ = 1) since θ is constant,
-    /// but the first metres are estimated with an uncalibrated array and their
-    /// biased contributions would then stay for ever; on the warehouse forgetting
-    /// them halves e_θ (10-minute run, random distortions: 1.69 → 0.93 µT).
+    /// RLS forgetting factor per frame of what the RLS learnt while calibrating
+    /// (before a learnt θ is confirmed: two snapshots, [`super::SNAPSHOT_WINDOWS`]
+    /// windows of tracking travel each). Default 0.9998: a memory of about 5000
+    /// frames (50 s, 50 m). The paper keeps every frame (λ = 1) since θ is
+    /// constant, but the first metres are estimated with an uncalibrated array and
+    /// their biased contributions would then stay for ever; on the warehouse
+    /// forgetting them halves e_θ (10-minute run, random distortions: 1.69 → 0.93
+    /// µT). The prior and the frames after are never forgotten: θ is constant, and
+    /// with everything forgotten the estimate is the last 50 m's, which follow
+    /// their own pose and map errors. On the suite's fine-grained arctic plant
+    /// that cost 1.5–3.5 µT of e_θ and twice the field error e_B of keeping them
+    /// (worst run 0.32 against 0.28 m; README "What the calibration forgets").
     pub rls_forgetting: f64,
     /// A floor direction whose RMS field gradient over the window is below this is
     /// degenerate, µT/m. Default 1.0. Its readings are left out of the pose update

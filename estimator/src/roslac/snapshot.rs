@@ -19,6 +19,7 @@ pub(super) struct RlsState {
     pub(super) a: Vec<M12>,
     pub(super) c: Vec<magsim_msgs::calibration::V12>,
     pub(super) theta: Vec<Calibration>,
+    pub(super) early: Vec<(M12, magsim_msgs::calibration::V12)>,
 }
 
 impl Roslac {
@@ -39,6 +40,7 @@ impl Roslac {
                 a: self.rls_a.clone(),
                 c: self.rls_c.clone(),
                 theta: self.rls.clone(),
+                early: self.rls_early.clone(),
             };
             self.confirmed = std::mem::replace(&mut self.pending, now);
             self.tracked_since_snapshot_m = 0.0;
@@ -50,6 +52,7 @@ impl Roslac {
     /// optimized pose.
     pub(super) fn post_filter(&mut self, readings: &[Option<Vector3<f64>>], degenerate: bool) {
         let pose = self.pose;
+        let calibrating = self.calibrating();
         for (i, (reading, &(r_m, p_m))) in readings.iter().zip(&self.extrinsics).enumerate() {
             let Some(raw) = *reading else { continue };
             let s = Sample {
@@ -73,8 +76,20 @@ impl Roslac {
             } else {
                 self.config.rls_forgetting
             };
-            self.rls_a[i] = self.rls_a[i] * f + hm.transpose() * hm * weight;
-            self.rls_c[i] = self.rls_c[i] * f + hm.transpose() * g * weight;
+            let (da, dc) = (hm.transpose() * hm * weight, hm.transpose() * g * weight);
+            // Forgotten are the frames learnt while calibrating, never the prior
+            // nor the frames after: see `Roslac::rls_early`.
+            let (early_a, early_c) = &mut self.rls_early[i];
+            self.rls_a[i] -= *early_a * (1.0 - f);
+            self.rls_c[i] -= *early_c * (1.0 - f);
+            *early_a *= f;
+            *early_c *= f;
+            if calibrating {
+                *early_a += da;
+                *early_c += dc;
+            }
+            self.rls_a[i] += da;
+            self.rls_c[i] += dc;
             let factor = self.rls_a[i].cholesky();
             if let Some(c) = &factor {
                 self.rls[i] = Calibration::from_vector(&c.solve(&self.rls_c[i]));

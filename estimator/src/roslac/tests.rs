@@ -168,3 +168,64 @@ fn a_wrong_start_and_a_kidnap_are_detected_and_recovered() {
     let log = kidnap.run(|odom, readings| roslac.step(odom, readings));
     kidnap.assert_detected_and_recovered(&log);
 }
+
+#[test]
+fn the_rls_forgets_only_what_it_learnt_while_calibrating() {
+    // A uniform field read by one sensor at rest: every frame excites one
+    // direction of θ per axis; the others are the prior's alone.
+    let field = [20.0, 3.0, -44.0];
+    let map = GridMap::sample(
+        [0.0, 0.0],
+        0.5,
+        20,
+        20,
+        vec![0.1, 0.2, 0.3],
+        "uniform",
+        |_| field,
+    );
+    let extrinsics = vec![(Matrix3::identity(), Vector3::new(0.1, 0.0, 0.08))];
+    let start = Planar::new(5.0, 5.0, 0.0);
+    let config = RoslacConfig::default();
+    let forgetting = config.rls_forgetting;
+    let readings = vec![Some(Vector3::from(field) + Vector3::new(4.0, -2.0, 1.0))];
+    let (early_frames, later_frames) = (2000, 20000);
+
+    let mut roslac = Roslac::new(config.clone(), map.clone(), extrinsics.clone(), start, 0.12);
+    let prior = roslac.rls_a[0];
+    assert!(roslac.calibrating());
+    for _ in 0..early_frames {
+        roslac.post_filter(&readings, false);
+    }
+    let learnt_early = roslac.rls_a[0] - prior;
+    roslac.snapshots = 2;
+    for _ in 0..later_frames {
+        roslac.post_filter(&readings, false);
+    }
+    // The same later frames alone, from the prior.
+    let mut fresh = Roslac::new(config, map, extrinsics, start, 0.12);
+    fresh.snapshots = 2;
+    for _ in 0..later_frames {
+        fresh.post_filter(&readings, false);
+    }
+
+    // What was learnt while calibrating has decayed by λ per later frame ...
+    let left = roslac.rls_a[0] - fresh.rls_a[0];
+    let decayed = learnt_early * forgetting.powi(later_frames);
+    assert!(
+        (left - decayed).norm() <= 1e-6 * learnt_early.norm(),
+        "left {:.4e}, expected {:.4e}",
+        left.norm(),
+        decayed.norm()
+    );
+    assert!(decayed.norm() < 0.05 * learnt_early.norm());
+    // ... while the later frames and the prior are all kept: along a direction
+    // no reading excites (a change of C's first row orthogonal to the reading),
+    // the information is the prior's, not λ^n of it.
+    let raw = readings[0].unwrap();
+    let mut v = magsim_msgs::calibration::V12::zeros();
+    (v[0], v[1]) = (-raw.y, raw.x);
+    assert!((regressor(&raw) * v).norm() < 1e-9);
+    let info = |a: &M12| (v.transpose() * a * v)[(0, 0)];
+    assert!((info(&roslac.rls_a[0]) / info(&prior) - 1.0).abs() < 1e-9);
+    assert!((info(&fresh.rls_a[0]) / info(&prior) - 1.0).abs() < 1e-9);
+}
