@@ -221,7 +221,8 @@ proptest! {
         // when they were set (0.041 m, 0.258 µT; wider searches reach further into
         // the tails); the C diagonal at the paper's 0.02 (worst 0.010); e_θ as the
         // module says. Today's worst of the 32 (2026-12-22, e_B as `score` gives
-        // it): 0.029 m, 0.317 µT, C diagonal 0.0094, e_θ 1.36 µT.
+        // it; the RLS keeping what it learns once calibrated): 0.029 m, 0.304 µT,
+        // C diagonal 0.0081, e_θ 1.06 µT (0.317 µT, 0.0094, 1.36 µT before).
         prop_assert!(ate <= 0.08, "ATE {ate:.3} m");
         prop_assert!(e_theta <= 3.0, "e_θ {e_theta:.2} µT");
         prop_assert!(field <= 0.5, "calibrated-field error {field:.3} µT");
