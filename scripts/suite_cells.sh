@@ -3,7 +3,8 @@
 # behind (each world's map.mcap, each cell's run.mcap and pcal.toml: seed 1's in the
 # distortion's folder, seed k's in its seed-k/), on raw and p-cal input, with the
 # cell's seed as start-pose noise, as the suite has; print one line per cell:
-#   world distortion seed K input: ATE_m e_theta_uT longest_over_1m_s field_error_uT
+#   world distortion seed K input ATE_m e_theta_uT longest_over_1m_s field_error_uT
+# (`scripts/suite_cells_summary.py FILE` turns them into the suite's tables).
 # For comparing an estimator change on the suite in a minute instead of re-making
 # the suite's logs and maps.
 #
