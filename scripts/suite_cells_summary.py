@@ -10,13 +10,16 @@ prints, per input (raw, pcal), the runs, median and worst ATE, e_θ and e_B, and
 runs beyond 1 m for more than 5 s (the robustness issue's bounds), then per world
 the medians of ATE, e_θ and e_B with the worst e_B and ATE. A `-` figure (no
 calibration, e.g. PF) is left out of its median. Worlds are named by their folder's
-first two dash-separated words (`plant-s104`).
+first two dash-separated words (`plant-s104`). The per-input table is
+`lab::suite::tables`' summary (which `compare --suite` prints from its own rows),
+with the same lost criterion (`lab::suite::STAYED_LOST_S`), for the lines of a
+re-run that has no rows.
 """
 
 import statistics
 import sys
 
-LOST_S = 5.0
+LOST_S = 5.0  # lab::suite::STAYED_LOST_S
 
 
 def figure(text):

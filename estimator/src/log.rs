@@ -390,9 +390,7 @@ fn robot_input_from(reader: impl Read, len: u64, options: &ReadOptions) -> Resul
         {
             match msgs::decode::<msgs::MagneticField>(data) {
                 Ok(m) => {
-                    let b =
-                        Vector3::new(m.magnetic_field.x, m.magnetic_field.y, m.magnetic_field.z)
-                            * 1e6;
+                    let b = m.field_ut();
                     let finite = b.iter().all(|v| v.is_finite());
                     if !finite {
                         non_finite += 1;

@@ -288,6 +288,14 @@ pub struct MagneticField {
     pub magnetic_field_covariance: FixedF64<9>,
 }
 
+impl MagneticField {
+    /// The field in µT (the estimator's unit), not checked for finiteness.
+    pub fn field_ut(&self) -> nalgebra::Vector3<f64> {
+        let b = &self.magnetic_field;
+        nalgebra::Vector3::new(b.x, b.y, b.z) * 1e6
+    }
+}
+
 /// `sensor_msgs/msg/JointState`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct JointState {

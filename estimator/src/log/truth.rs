@@ -97,7 +97,7 @@ impl Truth {
         for frame in &input.frames {
             for (id, reading) in frames.iter().zip(&frame.readings_ut) {
                 if let Some(b) = reading {
-                    add_reading(&mut moments, id, [b.x, b.y, b.z]);
+                    add_reading(&mut moments, id, b);
                 }
             }
         }
@@ -165,8 +165,12 @@ pub fn read_truth_bytes(bytes: &[u8]) -> Result<Truth> {
 }
 
 /// Adds a finite raw reading (µT) of sensor `frame` to its moments Σ x xᵀ, x = (b, 1).
-fn add_reading(moments: &mut BTreeMap<String, nalgebra::Matrix4<f64>>, frame: &str, b: [f64; 3]) {
-    let x = nalgebra::Vector4::new(b[0], b[1], b[2], 1.0);
+fn add_reading(
+    moments: &mut BTreeMap<String, nalgebra::Matrix4<f64>>,
+    frame: &str,
+    b: &nalgebra::Vector3<f64>,
+) {
+    let x = b.push(1.0);
     if x.iter().all(|v| v.is_finite()) {
         *moments.entry(frame.to_string()).or_default() += x * x.transpose();
     }
@@ -183,12 +187,7 @@ fn truth_from(reader: impl Read, len: u64) -> Result<Truth> {
     let report = read_messages_from(reader, len, |topic, _, t, data| {
         if topic.starts_with(msgs::topics::MAG_PREFIX) {
             if let Ok(m) = msgs::decode::<msgs::MagneticField>(data) {
-                let b = m.magnetic_field;
-                add_reading(
-                    &mut moments,
-                    &m.header.frame_id,
-                    [b.x, b.y, b.z].map(|v| v * 1e6),
-                );
+                add_reading(&mut moments, &m.header.frame_id, &m.field_ut());
             }
         } else if topic == msgs::topics::TF_STATIC {
             if let Ok(tf) = msgs::decode::<msgs::TfMessage>(data) {

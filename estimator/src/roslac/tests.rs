@@ -1,5 +1,18 @@
 use super::*;
 
+/// A 10 m × 10 m map of one field everywhere (µT): both floor directions degenerate.
+fn uniform_map(field_ut: [f64; 3]) -> GridMap {
+    GridMap::sample(
+        [0.0, 0.0],
+        0.5,
+        20,
+        20,
+        vec![0.1, 0.2, 0.3],
+        "uniform",
+        |_| field_ut,
+    )
+}
+
 #[test]
 fn calibration_gradient_matches_finite_differences() {
     let raw = [
@@ -106,15 +119,7 @@ fn a_uniform_field_steers_the_heading_only_windows_after_the_turn() {
     // A uniform field, so both floor directions are degenerate; the one
     // sensor's readings carry a hard-iron offset of 1 µT across the 10 µT
     // horizontal field, which a heading 0.1 rad off would also explain.
-    let map = GridMap::sample(
-        [0.0, 0.0],
-        0.1,
-        40,
-        40,
-        vec![0.1, 0.2, 0.3],
-        "uniform",
-        |_| [10.0, 0.0, -50.0],
-    );
+    let map = uniform_map([10.0, 0.0, -50.0]);
     let extrinsics = vec![(Matrix3::identity(), Vector3::new(0.2, 0.0, 0.08))];
     let prediction = Planar::new(2.0, 2.0, 0.0);
     let heading_after = |after_turn_m: f64| {
@@ -174,15 +179,7 @@ fn the_rls_forgets_only_what_it_learnt_while_calibrating() {
     // A uniform field read by one sensor at rest: every frame excites one
     // direction of θ per axis; the others are the prior's alone.
     let field = [20.0, 3.0, -44.0];
-    let map = GridMap::sample(
-        [0.0, 0.0],
-        0.5,
-        20,
-        20,
-        vec![0.1, 0.2, 0.3],
-        "uniform",
-        |_| field,
-    );
+    let map = uniform_map(field);
     let extrinsics = vec![(Matrix3::identity(), Vector3::new(0.1, 0.0, 0.08))];
     let start = Planar::new(5.0, 5.0, 0.0);
     let config = RoslacConfig::default();
