@@ -39,8 +39,10 @@
 //!   ([`health`]): the calibration (RLS) learns only from frames that pass
 //!   (`tracking`); a whole window that fails badly is `lost`, and a particle set
 //!   relocalizes from readings and odometry ([`recovery`]) while the estimate
-//!   follows odometry and θ stays frozen. (The paper resets the pose to ground
-//!   truth instead; magsim never does.)
+//!   follows odometry and θ stays frozen; a hand-over is undone if the pose it
+//!   replaced, refined alongside, explains the readings after it better
+//!   ([`recovery`]). (The paper resets the pose to ground truth instead; magsim
+//!   never does.)
 
 use nalgebra::{Matrix3, SVector, Vector3};
 
@@ -66,7 +68,7 @@ use crate::observability::PoseInformation;
 use crate::pf::Placement;
 use crate::sensor_model::{field_only, predict, SensorPrediction};
 use health::{Health, WindowFit};
-use recovery::{Relocalizer, Search};
+use recovery::{Probation, Relocalizer, Search, Verdict};
 use snapshot::RlsState;
 pub use snapshot::SNAPSHOT_WINDOWS;
 use window::{History, Past, Sample};
@@ -120,8 +122,11 @@ pub struct Roslac {
     /// Travel since the last hand-over from a search, m (`None` before any), and
     /// that search's doubling.
     since_handover: Option<(f64, u32)>,
-    /// Hand-overs so far.
+    /// The last hand-over while on probation (recovery's module docs).
+    probation: Option<Probation>,
+    /// Hand-overs so far, and those undone on probation.
     pub relocalizations: u64,
+    pub undone_handovers: u64,
     seed: u64,
     /// The calibration a loss restores and the search runs with: the RLS as it
     /// was between one and two [`SNAPSHOT_WINDOWS`] spans of tracking travel
@@ -181,7 +186,9 @@ impl Roslac {
             search: None,
             good: None,
             since_handover: None,
+            probation: None,
             relocalizations: 0,
+            undone_handovers: 0,
             seed: 0,
             confirmed: RlsState {
                 a: vec![prior; n],
@@ -434,10 +441,12 @@ impl Roslac {
                 let degraded_q = self.health.config.degraded_q;
                 let hand_over =
                     search.hands_over(pose, prediction, odom, &at, &self.rls, sigma_r, degraded_q);
+                let chance = search.chance();
                 self.search = None;
                 if hand_over {
                     self.pose = pose;
                     self.relocalizations += 1;
+                    self.probation = Some(Probation::new(prediction, sigma_r, chance));
                 } else {
                     // No pose explains the readings better: the residuals are the
                     // floor's, not a wrong pose's, so the reading scale takes them,
@@ -470,6 +479,12 @@ impl Localizer for Roslac {
             w.push(format!(
                 "RoSLAC lost track and relocalized {} time(s) (see `state` in /estimate/diagnostics)",
                 self.relocalizations
+            ));
+        }
+        if self.undone_handovers > 0 {
+            w.push(format!(
+                "RoSLAC undid {} of those: the pose it had replaced, refined alongside, explained the readings after better",
+                self.undone_handovers
             ));
         }
         if self.search.is_some() {
@@ -532,8 +547,14 @@ impl Localizer for Roslac {
         }
         self.pose = pose;
         self.uniform_field = degeneracy.suppressed == 2;
-        // The consistency test gates the calibration and detects a loss.
-        let fit = self.window_fit(&pose, &window);
+        let on_probation = self.probation.is_some();
+        if let Some(probation) = self.probation.take() {
+            self.probation =
+                self.try_handover(probation, &increment, &window, readings_ut, moved_m);
+        }
+        // The consistency test gates the calibration and detects a loss (at the
+        // replaced pose if the probation just went back to it).
+        let fit = self.window_fit(&self.pose, &window);
         // From the raw readings' prior θ (C = I, b = 0) the first windows are
         // inconsistent because θ is wrong, not the pose, and only the RLS can make
         // them consistent: until a learnt θ has been confirmed, a degraded window
@@ -543,12 +564,15 @@ impl Localizer for Roslac {
         let calibrating = self.calibrating();
         match self.health.update(fit, moved_m, self.config.window_m) {
             // 4. RLS post-filter (Eq. 22–25), only from a consistent window.
+            // Nor while a hand-over is on probation: its pose may be the wrong one.
+            TrackState::Tracking | TrackState::Degraded if on_probation => {}
             TrackState::Tracking => self.feed_calibration(readings_ut, &degeneracy, odom, moved_m),
             TrackState::Degraded if calibrating => {
                 self.feed_calibration(readings_ut, &degeneracy, odom, moved_m)
             }
             TrackState::Degraded => {}
             TrackState::Lost => {
+                self.probation = None;
                 // Back to the calibration from before the drift.
                 let RlsState { a, c, theta, early } = self.confirmed.clone();
                 (self.rls_a, self.rls_c, self.rls, self.rls_early) = (a, c, theta, early);
@@ -570,6 +594,41 @@ impl Localizer for Roslac {
 }
 
 impl Roslac {
+    /// A frame of a hand-over's probation: move the replaced pose by odometry and
+    /// refine it on this frame's window as RoSLAC refined its own, score both on
+    /// the readings with the long-run θ, and at the end keep the found pose or go
+    /// back to the replaced one. Returns the probation if it goes on.
+    fn try_handover(
+        &mut self,
+        mut probation: Probation,
+        increment: &Planar,
+        window: &[Vec<Sample>],
+        readings_ut: &[Option<Vector3<f64>>],
+        moved_m: f64,
+    ) -> Option<Probation> {
+        let prediction = probation.replaced.compose(increment);
+        probation.replaced = self
+            .gauss_newton(prediction, &prediction, window, &self.rls)
+            .0;
+        let at = Placement {
+            map: &self.map,
+            extrinsics: &self.extrinsics,
+            z0: self.z0,
+        };
+        probation.add(&self.pose, &at, &self.rls, readings_ut, moved_m);
+        match probation.verdict(self.config.window_m, self.config.recovery.confirm_m) {
+            Verdict::OnProbation => Some(probation),
+            Verdict::Confirmed => None,
+            Verdict::Undone => {
+                // The misfit the loss detector counted was the found pose's.
+                self.pose = probation.replaced;
+                self.undone_handovers += 1;
+                self.health.reset();
+                None
+            }
+        }
+    }
+
     fn estimate(&self, residual_ut: f64, degeneracy: Option<Degeneracy>) -> Estimate {
         Estimate {
             pose: self.pose,

@@ -30,11 +30,7 @@ pub fn informative_floor() -> (GridMap, impl Fn([f64; 3]) -> Vector3<f64> + Clon
     let field = move |p: [f64; 3]| {
         let mut b = Vector3::new(18.0, 4.0, -42.0);
         for (q, m) in &dipoles {
-            let r = Vector3::from(p) - q;
-            let d = r.norm();
-            let u = r / d;
-            // µ0/4π = 1e-7 T·m/A; ×1e6 for µT.
-            b += (u * (3.0 * m.dot(&u)) - m) * (0.1 / d.powi(3));
+            b += dipole_ut(Vector3::from(p) - q, *m);
         }
         b
     };
@@ -49,6 +45,14 @@ pub fn informative_floor() -> (GridMap, impl Fn([f64; 3]) -> Vector3<f64> + Clon
         move |p| f(p).into(),
     );
     (map, field)
+}
+
+/// The field of a point dipole of moment `m` (A·m²) at offset `r` (m) from it, µT.
+fn dipole_ut(r: Vector3<f64>, m: Vector3<f64>) -> Vector3<f64> {
+    let d = r.norm();
+    let u = r / d;
+    // µ0/4π = 1e-7 T·m/A; ×1e6 for µT.
+    (u * (3.0 * m.dot(&u)) - m) * (0.1 / d.powi(3))
 }
 
 /// A four-sensor array driving a 5 m circle at 1 m/s on [`informative_floor`],
@@ -98,9 +102,9 @@ impl<F: Fn([f64; 3]) -> Vector3<f64>> Kidnap<F> {
         )
     }
 
-    fn true_pose(t: f64) -> Planar {
+    fn true_pose(t: f64, kidnapped: bool) -> Planar {
         let p = Self::circle(t);
-        match t >= KIDNAP_S {
+        match kidnapped && t >= KIDNAP_S {
             true => Planar::new(p.x + 1.6, p.y - 1.2, p.yaw), // 2 m, in map
             false => p,
         }
@@ -117,8 +121,26 @@ impl<F: Fn([f64; 3]) -> Vector3<f64>> Kidnap<F> {
     }
 
     /// Drive the run through `step(odometry, readings)`.
-    pub fn run(
+    pub fn run(&self, step: impl FnMut(Planar, &[Option<Vector3<f64>>]) -> Estimate) -> KidnapLog {
+        self.drive(true, None, step)
+    }
+
+    /// The same circle without the kidnap, past a steel object the map lacks: a
+    /// dipole of `moment` (A·m²) at `at` (m, in `map`), whose field every sensor
+    /// reads on top of the map's.
+    pub fn run_past_unmapped(
         &self,
+        at: Vector3<f64>,
+        moment: Vector3<f64>,
+        step: impl FnMut(Planar, &[Option<Vector3<f64>>]) -> Estimate,
+    ) -> KidnapLog {
+        self.drive(false, Some((at, moment)), step)
+    }
+
+    fn drive(
+        &self,
+        kidnapped: bool,
+        unmapped: Option<(Vector3<f64>, Vector3<f64>)>,
         mut step: impl FnMut(Planar, &[Option<Vector3<f64>>]) -> Estimate,
     ) -> KidnapLog {
         use rand::SeedableRng;
@@ -128,13 +150,16 @@ impl<F: Fn([f64; 3]) -> Vector3<f64>> Kidnap<F> {
         let mut log = Vec::new();
         for k in 0..(RUN_S * RATE_HZ) as usize {
             let t = k as f64 / RATE_HZ;
-            let x = Self::true_pose(t);
+            let x = Self::true_pose(t, kidnapped);
             let readings: Vec<Option<Vector3<f64>>> = self
                 .extrinsics
                 .iter()
                 .map(|(r, p)| {
                     let at = rot_z(x.yaw) * p + Vector3::new(x.x, x.y, self.z0);
-                    let b = (self.field)([at.x, at.y, at.z]);
+                    let mut b = (self.field)([at.x, at.y, at.z]);
+                    if let Some((q, m)) = unmapped {
+                        b += dipole_ut(at - q, m);
+                    }
                     let b_sensor = (rot_z(x.yaw) * r).transpose() * b;
                     Some(b_sensor + Vector3::from_fn(|_, _| noise.sample(&mut rng)))
                 })

@@ -166,6 +166,7 @@ impl RoslacConfig {
                 self.degenerate_gradient_ut_per_m,
             ),
             ("recovery.attempt_memory_m", self.recovery.attempt_memory_m),
+            ("recovery.confirm_m", self.recovery.confirm_m),
         ] {
             require_at_least(name, v, 0.0)?;
         }

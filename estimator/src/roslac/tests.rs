@@ -1,4 +1,5 @@
 use super::*;
+use recovery::Probation;
 
 /// A 10 m × 10 m map of one field everywhere (µT): both floor directions degenerate.
 fn uniform_map(field_ut: [f64; 3]) -> GridMap {
@@ -225,4 +226,65 @@ fn the_rls_forgets_only_what_it_learnt_while_calibrating() {
     let info = |a: &M12| (v.transpose() * a * v)[(0, 0)];
     assert!((info(&roslac.rls_a[0]) / info(&prior) - 1.0).abs() < 1e-9);
     assert!((info(&fresh.rls_a[0]) / info(&prior) - 1.0).abs() < 1e-9);
+}
+
+/// A hand-over on probation, in closed loop on the informative floor: a search
+/// that handed over to a place 1.6 m off (forced here, as a wrong place that
+/// fits a wrong map does on the changed warehouse) is undone within two windows
+/// of travel, back to the pose it replaced; one that handed over to the right
+/// place, replacing a pose 1.6 m off, is confirmed after `confirm_m` and kept.
+#[test]
+fn a_hand_over_is_undone_when_the_pose_it_replaced_explains_the_readings_after() {
+    let kidnap = crate::test_floor::Kidnap::new();
+    const HANDOVER_S: f64 = 20.0;
+    let sideways = Planar::new(0.0, 1.6, 0.0);
+    for wrong in [true, false] {
+        let mut roslac = Roslac::new(
+            RoslacConfig::default(),
+            kidnap.map.clone(),
+            kidnap.extrinsics.clone(),
+            kidnap.true_start(),
+            kidnap.z0,
+        )
+        .with_seed(1);
+        let mut handed_over = false;
+        let log = kidnap.run_past_unmapped(Vector3::zeros(), Vector3::zeros(), |odom, readings| {
+            if !handed_over && roslac.travelled_m >= HANDOVER_S {
+                handed_over = true;
+                let (found, replaced) = match wrong {
+                    true => (roslac.pose.compose(&sideways), roslac.pose),
+                    false => (roslac.pose, roslac.pose.compose(&sideways)),
+                };
+                roslac.pose = found;
+                roslac.probation = Some(Probation::new(
+                    replaced,
+                    roslac.health.sigma_r_ut(),
+                    (3000f64).ln(),
+                ));
+            }
+            roslac.step(odom, readings)
+        });
+        let after = |s: f64| log.iter().filter(move |(t, ..)| *t >= HANDOVER_S + s);
+        let window_s = roslac.config.window_m; // at 1 m/s
+        if wrong {
+            assert_eq!(roslac.undone_handovers, 1);
+            assert!(
+                after(2.0 * window_s).all(|(_, err, _)| *err < 0.2),
+                "{:?}",
+                after(0.0).step_by(50).take(10).collect::<Vec<_>>()
+            );
+        } else {
+            assert_eq!(roslac.undone_handovers, 0);
+            assert!(roslac.probation.is_none(), "confirmed");
+            assert!(after(0.0).all(|(_, err, _)| *err < 0.2));
+        }
+        assert!(
+            log.iter().all(|(.., s)| *s != Some(TrackState::Lost)),
+            "wrong {wrong}: {:?}",
+            log.iter()
+                .filter(|(.., s)| *s == Some(TrackState::Lost))
+                .take(3)
+                .collect::<Vec<_>>()
+        );
+    }
 }
