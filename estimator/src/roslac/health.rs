@@ -17,7 +17,8 @@
 //!
 //! σ_r, the scale of everything those σ do not cover (sensor noise, calibration
 //! bias, map error beyond its σ), is learnt online: an average over
-//! `scale_memory_m` of travel of each frame's median excess residual variance.
+//! `scale_memory_m` of travel of each frame's median excess residual variance,
+//! each frame counted at most `lost_q` times the scale (see [`Health::update`]).
 //! It starts from the configured prior (`RoslacConfig::residual_sigma_ut`) and is
 //! learnt from tracking and degraded frames, never from a frame beyond `lost_q`,
 //! so a persistent small misfit raises it (and the calibration learns again)
@@ -225,7 +226,21 @@ impl Health {
         let state = self.detector.update(fit.q, moved_m, window_m);
         if fit.q <= self.config.lost_q && moved_m > 0.0 {
             let a = (moved_m / self.config.scale_memory_m).min(1.0);
-            let target = fit.excess_var_ut2.max(MIN_SCALE_UT * MIN_SCALE_UT);
+            // A frame's excess counts at most `lost_q` times the scale, as in a
+            // Huber M-estimate of scale over travel: the few metres beside an
+            // object the map lacks, several µT off while still under `lost_q`,
+            // would otherwise teach σ_r their misfit in one memory, and the test
+            // would then pass a wrong pose for tens of metres (the realism
+            // ablation's changes since the survey, seed 2: σ_r 0.33 → 2.1 µT in
+            // 2 m, then 2.6 m ATE while `tracking`; bounded, the loss is declared,
+            // and the wrong hand-over after it is undone on probation: 0.11 m,
+            // [`super::recovery`]). The bound is
+            // `lost_q`, not `degraded_q`: at 4 the suite's plant, whose map is
+            // wrong by 8 µT, was lost for 12–16 s in four runs.
+            let target = fit
+                .excess_var_ut2
+                .min(self.config.lost_q * self.scale_var_ut2)
+                .max(MIN_SCALE_UT * MIN_SCALE_UT);
             self.scale_var_ut2 += a * (target - self.scale_var_ut2);
         }
         state
@@ -274,6 +289,37 @@ mod tests {
         }
         assert!((h.sigma_r_ut() - 0.3).abs() < 0.015, "{}", h.sigma_r_ut());
         assert_eq!(h.state(), TrackState::Tracking);
+    }
+
+    #[test]
+    fn a_frame_teaches_the_scale_at_most_lost_q_times_itself() {
+        // σ_r 0.3 µT and a window beside an object the map lacks, 5 µT off
+        // (excess 25 µT²) yet under `lost_q`: over 1 m (a tenth of the memory)
+        // the scale moves a tenth of the way to 16 × 0.09 µT², not to 25 µT².
+        let mut h = Health::new(HealthConfig::default(), 0.3);
+        let fit = WindowFit {
+            q: 15.0,
+            excess_var_ut2: 25.0,
+            samples: 40,
+        };
+        h.update(fit, 1.0, 0.5);
+        let expected = 0.09 + 0.1 * (16.0 * 0.09 - 0.09);
+        assert!(
+            (h.sigma_r_ut().powi(2) - expected).abs() < 1e-12,
+            "{}",
+            h.sigma_r_ut()
+        );
+        // Below the bound, the frame's own excess.
+        let mut h = Health::new(HealthConfig::default(), 0.3);
+        h.update(
+            WindowFit {
+                excess_var_ut2: 0.5,
+                ..fit
+            },
+            1.0,
+            0.5,
+        );
+        assert!((h.sigma_r_ut().powi(2) - (0.09 + 0.1 * (0.5 - 0.09))).abs() < 1e-12);
     }
 
     #[test]
