@@ -49,6 +49,7 @@ use nalgebra::{Matrix3, SVector, Vector3};
 mod config;
 mod gauge;
 mod health;
+mod probation;
 mod recovery;
 mod snapshot;
 #[cfg(test)]
@@ -68,7 +69,8 @@ use crate::observability::PoseInformation;
 use crate::pf::Placement;
 use crate::sensor_model::{field_only, predict, SensorPrediction};
 use health::{Health, WindowFit};
-use recovery::{Probation, Relocalizer, Search, Verdict};
+use probation::Probation;
+use recovery::{Relocalizer, Search};
 use snapshot::RlsState;
 pub use snapshot::SNAPSHOT_WINDOWS;
 use window::{History, Past, Sample};
@@ -547,10 +549,12 @@ impl Localizer for Roslac {
         }
         self.pose = pose;
         self.uniform_field = degeneracy.suppressed == 2;
+        // A hand-over on probation: the pose it replaced, refined alongside, may
+        // undo it ([`probation`]).
         let on_probation = self.probation.is_some();
         if let Some(probation) = self.probation.take() {
             self.probation =
-                self.try_handover(probation, &increment, &window, readings_ut, moved_m);
+                self.try_handover(probation, &increment, &window, readings_ut, odom, moved_m);
         }
         // The consistency test gates the calibration and detects a loss (at the
         // replaced pose if the probation just went back to it).
@@ -562,17 +566,26 @@ impl Localizer for Roslac {
         // degraded until it was declared lost, 3.5 s in, and relocalized wrongly).
         // A window inconsistent past `lost_q` is still a loss.
         let calibrating = self.calibrating();
-        match self.health.update(fit, moved_m, self.config.window_m) {
+        match self
+            .health
+            .update(fit, moved_m, self.config.window_m, !on_probation)
+        {
             // 4. RLS post-filter (Eq. 22–25), only from a consistent window.
             // Nor while a hand-over is on probation: its pose may be the wrong one.
-            TrackState::Tracking | TrackState::Degraded if on_probation => {}
+            TrackState::Tracking if on_probation => self.good = Some((self.pose, odom)),
+            TrackState::Degraded if on_probation => {}
             TrackState::Tracking => self.feed_calibration(readings_ut, &degeneracy, odom, moved_m),
             TrackState::Degraded if calibrating => {
                 self.feed_calibration(readings_ut, &degeneracy, odom, moved_m)
             }
             TrackState::Degraded => {}
             TrackState::Lost => {
-                self.probation = None;
+                // Lost on probation: search from the better of the two hypotheses.
+                if let Some(probation) = self.probation.take() {
+                    if probation.replaced_leads() {
+                        self.good = Some((probation.replaced, odom));
+                    }
+                }
                 // Back to the calibration from before the drift.
                 let RlsState { a, c, theta, early } = self.confirmed.clone();
                 (self.rls_a, self.rls_c, self.rls, self.rls_early) = (a, c, theta, early);
@@ -594,41 +607,6 @@ impl Localizer for Roslac {
 }
 
 impl Roslac {
-    /// A frame of a hand-over's probation: move the replaced pose by odometry and
-    /// refine it on this frame's window as RoSLAC refined its own, score both on
-    /// the readings with the long-run θ, and at the end keep the found pose or go
-    /// back to the replaced one. Returns the probation if it goes on.
-    fn try_handover(
-        &mut self,
-        mut probation: Probation,
-        increment: &Planar,
-        window: &[Vec<Sample>],
-        readings_ut: &[Option<Vector3<f64>>],
-        moved_m: f64,
-    ) -> Option<Probation> {
-        let prediction = probation.replaced.compose(increment);
-        probation.replaced = self
-            .gauss_newton(prediction, &prediction, window, &self.rls)
-            .0;
-        let at = Placement {
-            map: &self.map,
-            extrinsics: &self.extrinsics,
-            z0: self.z0,
-        };
-        probation.add(&self.pose, &at, &self.rls, readings_ut, moved_m);
-        match probation.verdict(self.config.window_m, self.config.recovery.confirm_m) {
-            Verdict::OnProbation => Some(probation),
-            Verdict::Confirmed => None,
-            Verdict::Undone => {
-                // The misfit the loss detector counted was the found pose's.
-                self.pose = probation.replaced;
-                self.undone_handovers += 1;
-                self.health.reset();
-                None
-            }
-        }
-    }
-
     fn estimate(&self, residual_ut: f64, degeneracy: Option<Degeneracy>) -> Estimate {
         Estimate {
             pose: self.pose,

@@ -122,25 +122,20 @@ impl<F: Fn([f64; 3]) -> Vector3<f64>> Kidnap<F> {
 
     /// Drive the run through `step(odometry, readings)`.
     pub fn run(&self, step: impl FnMut(Planar, &[Option<Vector3<f64>>]) -> Estimate) -> KidnapLog {
-        self.drive(true, None, step)
+        self.drive(true, step)
     }
 
-    /// The same circle without the kidnap, past a steel object the map lacks: a
-    /// dipole of `moment` (A·m²) at `at` (m, in `map`), whose field every sensor
-    /// reads on top of the map's.
-    pub fn run_past_unmapped(
+    /// The same circle without the kidnap.
+    pub fn run_without_kidnap(
         &self,
-        at: Vector3<f64>,
-        moment: Vector3<f64>,
         step: impl FnMut(Planar, &[Option<Vector3<f64>>]) -> Estimate,
     ) -> KidnapLog {
-        self.drive(false, Some((at, moment)), step)
+        self.drive(false, step)
     }
 
     fn drive(
         &self,
         kidnapped: bool,
-        unmapped: Option<(Vector3<f64>, Vector3<f64>)>,
         mut step: impl FnMut(Planar, &[Option<Vector3<f64>>]) -> Estimate,
     ) -> KidnapLog {
         use rand::SeedableRng;
@@ -156,10 +151,7 @@ impl<F: Fn([f64; 3]) -> Vector3<f64>> Kidnap<F> {
                 .iter()
                 .map(|(r, p)| {
                     let at = rot_z(x.yaw) * p + Vector3::new(x.x, x.y, self.z0);
-                    let mut b = (self.field)([at.x, at.y, at.z]);
-                    if let Some((q, m)) = unmapped {
-                        b += dipole_ut(at - q, m);
-                    }
+                    let b = (self.field)([at.x, at.y, at.z]);
                     let b_sensor = (rot_z(x.yaw) * r).transpose() * b;
                     Some(b_sensor + Vector3::from_fn(|_, _| noise.sample(&mut rng)))
                 })

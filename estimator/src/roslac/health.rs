@@ -18,7 +18,7 @@
 //! σ_r, the scale of everything those σ do not cover (sensor noise, calibration
 //! bias, map error beyond its σ), is learnt online: an average over
 //! `scale_memory_m` of travel of each frame's median excess residual variance,
-//! each frame counted at most `lost_q` times the scale (see [`Health::update`]).
+//! each frame counted at most `lost_q` times σ_r² (see [`Health::update`]).
 //! It starts from the configured prior (`RoslacConfig::residual_sigma_ut`) and is
 //! learnt from tracking and degraded frames, never from a frame beyond `lost_q`,
 //! so a persistent small misfit raises it (and the calibration learns again)
@@ -217,16 +217,23 @@ impl Health {
     }
 
     /// Take a frame's window fit after `moved_m` of travel since the last frame,
-    /// with `window_m` the window's length; returns the new state.
-    pub fn update(&mut self, fit: WindowFit, moved_m: f64, window_m: f64) -> TrackState {
+    /// with `window_m` the window's length, and learn the scale from it if
+    /// `learn_scale`; returns the new state.
+    pub fn update(
+        &mut self,
+        fit: WindowFit,
+        moved_m: f64,
+        window_m: f64,
+        learn_scale: bool,
+    ) -> TrackState {
         self.last = fit;
         if fit.samples == 0 {
             return self.state();
         }
         let state = self.detector.update(fit.q, moved_m, window_m);
-        if fit.q <= self.config.lost_q && moved_m > 0.0 {
+        if learn_scale && fit.q <= self.config.lost_q && moved_m > 0.0 {
             let a = (moved_m / self.config.scale_memory_m).min(1.0);
-            // A frame's excess counts at most `lost_q` times the scale, as in a
+            // A frame's excess counts at most `lost_q` times σ_r², as in a
             // Huber M-estimate of scale over travel: the few metres beside an
             // object the map lacks, several µT off while still under `lost_q`,
             // would otherwise teach σ_r their misfit in one memory, and the test
@@ -285,7 +292,7 @@ mod tests {
                 .map(|_| (0..3).map(|_| noise.sample(&mut rng).powi(2)).sum::<f64>())
                 .collect();
             let fit = WindowFit::of(&r2, &[0.0; 40], h.sigma_r_ut());
-            h.update(fit, 0.01, 0.5);
+            h.update(fit, 0.01, 0.5, true);
         }
         assert!((h.sigma_r_ut() - 0.3).abs() < 0.015, "{}", h.sigma_r_ut());
         assert_eq!(h.state(), TrackState::Tracking);
@@ -302,7 +309,7 @@ mod tests {
             excess_var_ut2: 25.0,
             samples: 40,
         };
-        h.update(fit, 1.0, 0.5);
+        h.update(fit, 1.0, 0.5, true);
         let expected = 0.09 + 0.1 * (16.0 * 0.09 - 0.09);
         assert!(
             (h.sigma_r_ut().powi(2) - expected).abs() < 1e-12,
@@ -318,7 +325,11 @@ mod tests {
             },
             1.0,
             0.5,
+            true,
         );
+        assert!((h.sigma_r_ut().powi(2) - (0.09 + 0.1 * (0.5 - 0.09))).abs() < 1e-12);
+        // Told not to learn (a hand-over on probation), the scale stays.
+        h.update(fit, 1.0, 0.5, false);
         assert!((h.sigma_r_ut().powi(2) - (0.09 + 0.1 * (0.5 - 0.09))).abs() < 1e-12);
     }
 
@@ -354,11 +365,11 @@ mod tests {
         };
         // 0.4 m of bad windows: degraded, not yet lost.
         for _ in 0..40 {
-            h.update(bad, 0.01, 0.5);
+            h.update(bad, 0.01, 0.5, true);
         }
         assert_eq!(h.state(), TrackState::Degraded);
         for _ in 0..15 {
-            h.update(bad, 0.01, 0.5);
+            h.update(bad, 0.01, 0.5, true);
         }
         assert_eq!(h.state(), TrackState::Lost);
         // Nothing was learnt from the inconsistent frames.
@@ -369,6 +380,6 @@ mod tests {
             excess_var_ut2: 0.25,
             samples: 40,
         };
-        assert_eq!(h.update(good, 0.01, 0.5), TrackState::Tracking);
+        assert_eq!(h.update(good, 0.01, 0.5, true), TrackState::Tracking);
     }
 }

@@ -44,18 +44,8 @@
 //!   the residuals into its reading scale ([`super::health::Health::accept_scale`]).
 //!   Warehouse, 180 s, seeds 1 / 2: the robot's own field 1.64 / 3.66 m → 0.083 /
 //!   0.078 m, the busy floor's forklift 5.14 / 1.51 → 0.052 / 0.055 m.
-//! - A hand-over is on probation for `confirm_m` of travel: the dead-reckoned
-//!   pose it replaced is kept as a second hypothesis, moved by odometry and refined
-//!   by RoSLAC's Gauss–Newton on each frame's window as the found pose is, and
-//!   both are scored on each frame's readings (the long-run θ, the reading scale
-//!   of the hand-over, Huber's loss). If the replaced pose leads by the hand-over's
-//!   margin (ln N) after a window of travel, the hand-over is undone; otherwise it
-//!   is confirmed at `confirm_m`. The calibration does not learn meanwhile. The
-//!   search chose the found pose on the frames beside the cause of the loss; the
-//!   frames after are evidence it never weighed. On the warehouse with changes
-//!   since its survey every search hands over beside a rebar pallet the map lacks
-//!   to a place 1.6 m off that fits the pallet's readings (seeds 1–6); undone,
-//!   the runs are 0.10–0.13 m (0.13–4.46 m before, 4 of 6 lost for good).
+//! - A hand-over is on probation for `confirm_m` of travel, and undone if the pose
+//!   it replaced explains the readings after it better ([`super::probation`]).
 
 use magsim_msgs::Calibration;
 use nalgebra::Vector3;
@@ -98,7 +88,7 @@ pub struct RecoveryConfig {
     /// to a place that happens to fit them (the realism ablation's changes since
     /// the survey, seed 1: 1.81 → 0.51 m; the suite's 72 runs unchanged).
     pub outlier_chi2: Option<f64>,
-    /// Travel a hand-over stays on probation, m (module docs). Default 5, the
+    /// Travel a hand-over stays on probation, m ([`super::probation`]). Default 5, the
     /// `attempt_memory_m` within which a new loss counts as this search's
     /// failure: ten 0.5 m windows of readings the search did not choose on.
     pub confirm_m: f64,
@@ -261,100 +251,20 @@ impl Relocalizer {
     }
 }
 
-/// A hand-over on probation: the dead-reckoned pose it replaced, refined by
-/// RoSLAC's Gauss–Newton on each frame's window as the found one is, and both
-/// trajectories' fits to the readings since (module docs).
-#[derive(Clone, Debug)]
-pub struct Probation {
-    /// The replaced hypothesis, now.
-    pub replaced: Planar,
-    found_fit: TrajectoryFit,
-    replaced_fit: TrajectoryFit,
-    travelled_m: f64,
-    /// The reading scale at the hand-over: the two fits are compared at one
-    /// scale, which the frames at a wrong found pose must not raise.
-    sigma_r_ut: f64,
-    /// The margin the hand-over needed, which undoing it needs too.
-    margin: f64,
-}
-
-/// What a probation concluded.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Verdict {
-    OnProbation,
-    /// The found pose explains the readings since at least as well.
-    Confirmed,
-    /// The replaced one explains them better by the hand-over's margin.
-    Undone,
-}
-
-impl Probation {
-    pub fn new(replaced: Planar, sigma_r_ut: f64, margin: f64) -> Self {
-        Self {
-            replaced,
-            found_fit: TrajectoryFit::default(),
-            replaced_fit: TrajectoryFit::default(),
-            travelled_m: 0.0,
-            sigma_r_ut,
-            margin,
-        }
-    }
-
-    /// Score one frame's readings at both hypotheses (`found` is RoSLAC's pose,
-    /// `self.replaced` already moved and refined).
-    pub fn add(
-        &mut self,
-        found: &Planar,
-        at: &Placement,
-        calibration: &[Calibration],
-        readings: &[Option<Vector3<f64>>],
-        moved_m: f64,
-    ) {
-        self.travelled_m += moved_m;
-        let sigma = self.sigma_r_ut;
-        self.found_fit
-            .add(&robust_fit(found, at, calibration, readings, sigma));
-        self.replaced_fit.add(&robust_fit(
-            &self.replaced,
-            at,
-            calibration,
-            readings,
-            sigma,
-        ));
-    }
-
-    /// Undone as soon as the replaced pose leads by the margin after `window_m`
-    /// of travel (one window: RoSLAC's own unit of evidence on a pose), and
-    /// confirmed only after `confirm_m`: straight after a hand-over the robot is
-    /// still where the search chose the found pose for fitting, so its lead
-    /// there says little, while the replaced pose leading on the readings after
-    /// is evidence the search never weighed.
-    pub fn verdict(&self, window_m: f64, confirm_m: f64) -> Verdict {
-        let undone = self.replaced_fit.log_l > self.found_fit.log_l + self.margin;
-        if undone && self.travelled_m >= window_m.min(confirm_m) {
-            Verdict::Undone
-        } else if self.travelled_m >= confirm_m {
-            Verdict::Confirmed
-        } else {
-            Verdict::OnProbation
-        }
-    }
-}
-
 /// Huber's k for the hand-over test: residuals beyond k σ count linearly.
 const HANDOVER_HUBER_K: f64 = 2.0;
 
 /// A trajectory's fit to its readings: Huber log-likelihood, and the sum of
 /// squared normalised residuals for the consistency test.
 #[derive(Clone, Copy, Debug, Default)]
-struct TrajectoryFit {
-    log_l: f64,
+pub(super) struct TrajectoryFit {
+    pub(super) log_l: f64,
     z2: f64,
     readings: usize,
 }
 
 impl TrajectoryFit {
-    fn add(&mut self, other: &TrajectoryFit) {
+    pub(super) fn add(&mut self, other: &TrajectoryFit) {
         self.log_l += other.log_l;
         self.z2 += other.z2;
         self.readings += other.readings;
@@ -369,7 +279,7 @@ impl TrajectoryFit {
 /// One frame's fit at `pose` with Huber's loss: a few readings the map
 /// or an unmodelled field (the robot's currents, a forklift) misses by several σ
 /// count linearly, so they cannot decide between two trajectories alone.
-fn robust_fit(
+pub(super) fn robust_fit(
     pose: &Planar,
     at: &Placement,
     calibration: &[Calibration],

@@ -1,5 +1,5 @@
 use super::*;
-use recovery::Probation;
+use probation::Probation;
 
 /// A 10 m × 10 m map of one field everywhere (µT): both floor directions degenerate.
 fn uniform_map(field_ut: [f64; 3]) -> GridMap {
@@ -173,6 +173,8 @@ fn a_wrong_start_and_a_kidnap_are_detected_and_recovered() {
     .with_seed(1);
     let log = kidnap.run(|odom, readings| roslac.step(odom, readings));
     kidnap.assert_detected_and_recovered(&log);
+    // Both hand-overs were right, and kept on probation.
+    assert_eq!(roslac.undone_handovers, 0);
 }
 
 #[test]
@@ -229,14 +231,15 @@ fn the_rls_forgets_only_what_it_learnt_while_calibrating() {
 }
 
 /// A hand-over on probation, in closed loop on the informative floor: a search
-/// that handed over to a place 1.6 m off (forced here, as a wrong place that
-/// fits a wrong map does on the changed warehouse) is undone within two windows
-/// of travel, back to the pose it replaced; one that handed over to the right
-/// place, replacing a pose 1.6 m off, is confirmed after `confirm_m` and kept.
+/// that handed over to a place 1.6 m off (forced here; on the changed warehouse
+/// a wrong place that fits the readings beside an unmapped pallet does it) is
+/// undone within two windows of travel, back to the pose it replaced, which is
+/// then where a new search would start; one that handed over to the right place,
+/// replacing a pose 1.6 m off, is confirmed after `confirm_m` and kept.
 #[test]
 fn a_hand_over_is_undone_when_the_pose_it_replaced_explains_the_readings_after() {
     let kidnap = crate::test_floor::Kidnap::new();
-    const HANDOVER_S: f64 = 20.0;
+    const HANDOVER_M: f64 = 20.0;
     let sideways = Planar::new(0.0, 1.6, 0.0);
     for wrong in [true, false] {
         let mut roslac = Roslac::new(
@@ -247,10 +250,10 @@ fn a_hand_over_is_undone_when_the_pose_it_replaced_explains_the_readings_after()
             kidnap.z0,
         )
         .with_seed(1);
-        let mut handed_over = false;
-        let log = kidnap.run_past_unmapped(Vector3::zeros(), Vector3::zeros(), |odom, readings| {
-            if !handed_over && roslac.travelled_m >= HANDOVER_S {
-                handed_over = true;
+        let (mut frame, mut handover_frame, mut undo_checked) = (0, None, false);
+        let log = kidnap.run_without_kidnap(|odom, readings| {
+            if handover_frame.is_none() && roslac.travelled_m >= HANDOVER_M {
+                handover_frame = Some(frame);
                 let (found, replaced) = match wrong {
                     true => (roslac.pose.compose(&sideways), roslac.pose),
                     false => (roslac.pose, roslac.pose.compose(&sideways)),
@@ -262,10 +265,18 @@ fn a_hand_over_is_undone_when_the_pose_it_replaced_explains_the_readings_after()
                     (3000f64).ln(),
                 ));
             }
-            roslac.step(odom, readings)
+            frame += 1;
+            let estimate = roslac.step(odom, readings);
+            if roslac.undone_handovers == 1 && !undo_checked {
+                undo_checked = true;
+                assert_eq!(roslac.good.map(|(pose, _)| pose), Some(roslac.pose));
+            }
+            estimate
         });
-        let after = |s: f64| log.iter().filter(move |(t, ..)| *t >= HANDOVER_S + s);
-        let window_s = roslac.config.window_m; // at 1 m/s
+        let t0 = log[handover_frame.expect("handed over")].0;
+        // The circle is driven at 1 m/s: a window of travel is `window_m` seconds.
+        let after = |s: f64| log.iter().filter(move |(t, ..)| *t >= t0 + s);
+        let window_s = roslac.config.window_m;
         if wrong {
             assert_eq!(roslac.undone_handovers, 1);
             assert!(
@@ -287,4 +298,49 @@ fn a_hand_over_is_undone_when_the_pose_it_replaced_explains_the_readings_after()
                 .collect::<Vec<_>>()
         );
     }
+}
+
+/// A loss while a hand-over is on probation searches from the hypothesis that
+/// leads: a hand-over forced 1.6 m off whose undo needs an unreachable margin is
+/// declared lost at the wrong place, and the search starts from the pose it had
+/// replaced, refined alongside, not from the wrong one.
+#[test]
+fn a_loss_on_probation_searches_from_the_leading_hypothesis() {
+    let kidnap = crate::test_floor::Kidnap::new();
+    let mut roslac = Roslac::new(
+        RoslacConfig::default(),
+        kidnap.map.clone(),
+        kidnap.extrinsics.clone(),
+        kidnap.true_start(),
+        kidnap.z0,
+    )
+    .with_seed(1);
+    let (mut handed_over, mut searched_from) = (false, None);
+    kidnap.run_without_kidnap(|odom, readings| {
+        if !handed_over && roslac.travelled_m >= 20.0 {
+            handed_over = true;
+            let replaced = roslac.pose;
+            roslac.pose = roslac.pose.compose(&Planar::new(0.0, 1.6, 0.0));
+            // As `search_step` leaves it: the found pose is the last good one.
+            roslac.good = Some((roslac.pose, roslac.last_odom.expect("moving")));
+            roslac.probation = Some(Probation::new(
+                replaced,
+                roslac.health.sigma_r_ut(),
+                f64::INFINITY,
+            ));
+        }
+        let replaced = roslac.probation.as_ref().map(|p| p.replaced);
+        let estimate = roslac.step(odom, readings);
+        if let (Some(replaced), true, None) = (replaced, roslac.search.is_some(), searched_from) {
+            searched_from = Some((replaced, roslac.good.expect("a start").0));
+        }
+        estimate
+    });
+    let (replaced, start) = searched_from.expect("lost on probation");
+    let d = ((start.x - replaced.x).powi(2) + (start.y - replaced.y).powi(2)).sqrt();
+    assert!(
+        d < 0.05,
+        "the search starts {d:.2} m from the replaced pose"
+    );
+    assert_eq!(roslac.undone_handovers, 0);
 }
