@@ -41,7 +41,7 @@
 //!   relocalizes from readings and odometry ([`recovery`]) while the estimate
 //!   follows odometry and θ stays frozen; a hand-over is undone if the pose it
 //!   replaced, refined alongside, explains the readings after it better
-//!   ([`recovery`]). (The paper resets the pose to ground truth instead; magsim
+//!   ([`probation`]). (The paper resets the pose to ground truth instead; magsim
 //!   never does.)
 
 use nalgebra::{Matrix3, SVector, Vector3};
@@ -66,11 +66,10 @@ use magsim_msgs::calibration::{regressor, Calibration, M12};
 use crate::localizer::{Degeneracy, Estimate, Localizer, Planar};
 use crate::map::GridMap;
 use crate::observability::PoseInformation;
-use crate::pf::Placement;
 use crate::sensor_model::{field_only, predict, SensorPrediction};
 use health::{Health, WindowFit};
 use probation::Probation;
-use recovery::{Relocalizer, Search};
+use recovery::Relocalizer;
 use snapshot::RlsState;
 pub use snapshot::SNAPSHOT_WINDOWS;
 use window::{History, Past, Sample};
@@ -124,7 +123,7 @@ pub struct Roslac {
     /// Travel since the last hand-over from a search, m (`None` before any), and
     /// that search's doubling.
     since_handover: Option<(f64, u32)>,
-    /// The last hand-over while on probation (recovery's module docs).
+    /// The last hand-over while on probation ([`probation`]).
     probation: Option<Probation>,
     /// Hand-overs so far, and those undone on probation.
     pub relocalizations: u64,
@@ -171,6 +170,12 @@ impl Roslac {
             (config.residual_sigma_ut / sigma).powi(2)
         }));
         let theta0 = Calibration::identity().vector();
+        let at_prior = RlsState {
+            a: vec![prior; n],
+            c: vec![prior * theta0; n],
+            theta: vec![Calibration::identity(); n],
+            early: vec![(M12::zeros(), magsim_msgs::calibration::V12::zeros()); n],
+        };
         let rotations: Vec<Matrix3<f64>> = extrinsics.iter().map(|(r, _)| *r).collect();
         Self {
             map,
@@ -180,10 +185,10 @@ impl Roslac {
             last_odom: None,
             travelled_m: 0.0,
             history: History::default(),
-            rls_a: vec![prior; n],
-            rls_c: vec![prior * theta0; n],
-            rls: vec![Calibration::identity(); n],
-            rls_early: vec![(M12::zeros(), magsim_msgs::calibration::V12::zeros()); n],
+            rls_a: at_prior.a.clone(),
+            rls_c: at_prior.c.clone(),
+            rls: at_prior.theta.clone(),
+            rls_early: at_prior.early.clone(),
             health: Health::new(config.health.clone(), config.residual_sigma_ut),
             search: None,
             good: None,
@@ -192,18 +197,8 @@ impl Roslac {
             relocalizations: 0,
             undone_handovers: 0,
             seed: 0,
-            confirmed: RlsState {
-                a: vec![prior; n],
-                c: vec![prior * theta0; n],
-                theta: vec![Calibration::identity(); n],
-                early: vec![(M12::zeros(), magsim_msgs::calibration::V12::zeros()); n],
-            },
-            pending: RlsState {
-                a: vec![prior; n],
-                c: vec![prior * theta0; n],
-                theta: vec![Calibration::identity(); n],
-                early: vec![(M12::zeros(), magsim_msgs::calibration::V12::zeros()); n],
-            },
+            confirmed: at_prior.clone(),
+            pending: at_prior,
             tracked_since_snapshot_m: 0.0,
             snapshots: 0,
             turned_rad: 0.0,
@@ -385,88 +380,6 @@ impl Roslac {
     /// still converging from the prior.
     fn calibrating(&self) -> bool {
         self.snapshots < 2
-    }
-
-    /// The pose a search starts from: the last tracking pose moved by odometry since.
-    fn propagated(&self, odom: &Planar) -> Planar {
-        match self.good {
-            Some((pose, at)) => pose.compose(&at.between(odom)),
-            None => self.pose,
-        }
-    }
-
-    /// Begin a search around the odometry-propagated pose, wider if the last
-    /// hand-over was recent.
-    fn start_search(&mut self, odom: Planar, attempt: u32) {
-        let mut search = Relocalizer::start(
-            &self.config.recovery,
-            self.propagated(&odom),
-            attempt,
-            self.seed,
-        );
-        search.follow(odom);
-        self.search = Some(search);
-    }
-
-    /// A frame while lost: the pose follows odometry, θ stays frozen, the search
-    /// runs; on success RoSLAC takes over from the found pose.
-    fn search_step(&mut self, odom: Planar, prediction: Planar, readings: &[Option<Vector3<f64>>]) {
-        self.pose = prediction;
-        let converge = (self.config.window_m / 2.0, self.config.window_rad / 2.0);
-        let Some(search) = self.search.as_mut() else {
-            return;
-        };
-        let at = Placement {
-            map: &self.map,
-            extrinsics: &self.extrinsics,
-            z0: self.z0,
-        };
-        let sigma_r = self.health.sigma_r_ut();
-        match search.step(
-            &self.config.recovery,
-            odom,
-            readings,
-            &at,
-            &self.rls,
-            sigma_r,
-            converge,
-        ) {
-            Search::Searching => {}
-            Search::Found(pose) => {
-                self.since_handover = Some((0.0, search.attempt));
-                // The found pose replaces dead reckoning only if it explains the
-                // search's readings as the model predicts and better than dead
-                // reckoning (recovery's module docs): a loss declared from a
-                // map's error or a field the map lacks leaves no pose consistent,
-                // and a particle search on that map then finds a wrong place as
-                // readily as the right one.
-                let degraded_q = self.health.config.degraded_q;
-                let hand_over =
-                    search.hands_over(pose, prediction, odom, &at, &self.rls, sigma_r, degraded_q);
-                let chance = search.chance();
-                self.search = None;
-                if hand_over {
-                    self.pose = pose;
-                    self.relocalizations += 1;
-                    self.probation = Some(Probation::new(prediction, sigma_r, chance));
-                } else {
-                    // No pose explains the readings better: the residuals are the
-                    // floor's, not a wrong pose's, so the reading scale takes them,
-                    // at most doubling per search (a disturbance above `lost_q`
-                    // times the scale never teaches it, and would keep RoSLAC
-                    // lost for good).
-                    let window = self.window(&odom);
-                    let fit = self.window_fit(&prediction, &window);
-                    self.health.accept_scale(&fit);
-                }
-                self.good = Some((self.pose, odom));
-                self.health.reset();
-            }
-            Search::GaveUp => {
-                let attempt = search.attempt + 1;
-                self.start_search(odom, attempt);
-            }
-        }
     }
 }
 

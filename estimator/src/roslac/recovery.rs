@@ -2,7 +2,8 @@
 //! seeded around the odometry-propagated pose, weighted by the readings calibrated
 //! with the frozen long-run θ (the PF's likelihood, [`crate::pf::log_likelihoods`]),
 //! handed back to RoSLAC's window once it has narrowed to within the window's
-//! reach. No ground truth is involved.
+//! reach. No ground truth is involved. RoSLAC's frames while lost
+//! (`Roslac::search_step`) are here too.
 //!
 //! Choices, documented:
 //! - The first search spreads `spread_m` (σ per axis) and `spread_rad`; each
@@ -51,6 +52,7 @@ use magsim_msgs::Calibration;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
+use super::probation::Probation;
 use crate::localizer::Planar;
 use crate::particles::{ParticleConfig, ParticleSet};
 use crate::pf::{log_likelihoods, residuals, Placement};
@@ -248,6 +250,95 @@ impl Relocalizer {
     /// Take the frame's odometry without weighing (the first frame of a search).
     pub fn follow(&mut self, odom: Planar) {
         self.set.advance(odom);
+    }
+}
+
+impl super::Roslac {
+    /// The pose a search starts from: the last tracking pose moved by odometry since.
+    pub(super) fn propagated(&self, odom: &Planar) -> Planar {
+        match self.good {
+            Some((pose, at)) => pose.compose(&at.between(odom)),
+            None => self.pose,
+        }
+    }
+
+    /// Begin a search around the odometry-propagated pose, wider if the last
+    /// hand-over was recent.
+    pub(super) fn start_search(&mut self, odom: Planar, attempt: u32) {
+        let mut search = Relocalizer::start(
+            &self.config.recovery,
+            self.propagated(&odom),
+            attempt,
+            self.seed,
+        );
+        search.follow(odom);
+        self.search = Some(search);
+    }
+
+    /// A frame while lost: the pose follows odometry, θ stays frozen, the search
+    /// runs; on success RoSLAC takes over from the found pose.
+    pub(super) fn search_step(
+        &mut self,
+        odom: Planar,
+        prediction: Planar,
+        readings: &[Option<Vector3<f64>>],
+    ) {
+        self.pose = prediction;
+        let converge = (self.config.window_m / 2.0, self.config.window_rad / 2.0);
+        let Some(search) = self.search.as_mut() else {
+            return;
+        };
+        let at = Placement {
+            map: &self.map,
+            extrinsics: &self.extrinsics,
+            z0: self.z0,
+        };
+        let sigma_r = self.health.sigma_r_ut();
+        match search.step(
+            &self.config.recovery,
+            odom,
+            readings,
+            &at,
+            &self.rls,
+            sigma_r,
+            converge,
+        ) {
+            Search::Searching => {}
+            Search::Found(pose) => {
+                self.since_handover = Some((0.0, search.attempt));
+                // The found pose replaces dead reckoning only if it explains the
+                // search's readings as the model predicts and better than dead
+                // reckoning (recovery's module docs): a loss declared from a
+                // map's error or a field the map lacks leaves no pose consistent,
+                // and a particle search on that map then finds a wrong place as
+                // readily as the right one.
+                let degraded_q = self.health.config.degraded_q;
+                let hand_over =
+                    search.hands_over(pose, prediction, odom, &at, &self.rls, sigma_r, degraded_q);
+                let chance = search.chance();
+                self.search = None;
+                if hand_over {
+                    self.pose = pose;
+                    self.relocalizations += 1;
+                    self.probation = Some(Probation::new(prediction, sigma_r, chance));
+                } else {
+                    // No pose explains the readings better: the residuals are the
+                    // floor's, not a wrong pose's, so the reading scale takes them,
+                    // at most doubling per search (a disturbance above `lost_q`
+                    // times the scale never teaches it, and would keep RoSLAC
+                    // lost for good).
+                    let window = self.window(&odom);
+                    let fit = self.window_fit(&prediction, &window);
+                    self.health.accept_scale(&fit);
+                }
+                self.good = Some((self.pose, odom));
+                self.health.reset();
+            }
+            Search::GaveUp => {
+                let attempt = search.attempt + 1;
+                self.start_search(odom, attempt);
+            }
+        }
     }
 }
 

@@ -156,6 +156,27 @@ fn a_uniform_field_steers_the_heading_only_windows_after_the_turn() {
     assert!(steered.abs() > 0.002, "{steered}");
 }
 
+/// RoSLAC on the kidnapping scenario's floor, started at `start`.
+fn on_kidnap_floor<F>(kidnap: &crate::test_floor::Kidnap<F>, start: Planar) -> Roslac {
+    Roslac::new(
+        RoslacConfig::default(),
+        kidnap.map.clone(),
+        kidnap.extrinsics.clone(),
+        start,
+        kidnap.z0,
+    )
+    .with_seed(1)
+}
+
+/// A hand-over from a search, as `search_step` leaves it: the estimate at `found`,
+/// which becomes the last good pose, on probation against `replaced`, undone only
+/// with a lead of `margin`.
+fn force_handover(roslac: &mut Roslac, found: Planar, replaced: Planar, margin: f64) {
+    roslac.pose = found;
+    roslac.good = Some((found, roslac.last_odom.expect("moving")));
+    roslac.probation = Some(Probation::new(replaced, roslac.health.sigma_r_ut(), margin));
+}
+
 /// A four-sensor array driving a 5 m circle at 1 m/s, started 2 m and 30° off,
 /// then teleported 2 m after a minute without odometry knowing: each time the loss
 /// is declared within 5 s and tracking (error under 0.2 m) regained within 30 s,
@@ -163,14 +184,7 @@ fn a_uniform_field_steers_the_heading_only_windows_after_the_turn() {
 #[test]
 fn a_wrong_start_and_a_kidnap_are_detected_and_recovered() {
     let kidnap = crate::test_floor::Kidnap::new();
-    let mut roslac = Roslac::new(
-        RoslacConfig::default(),
-        kidnap.map.clone(),
-        kidnap.extrinsics.clone(),
-        kidnap.start(),
-        kidnap.z0,
-    )
-    .with_seed(1);
+    let mut roslac = on_kidnap_floor(&kidnap, kidnap.start());
     let log = kidnap.run(|odom, readings| roslac.step(odom, readings));
     kidnap.assert_detected_and_recovered(&log);
     // Both hand-overs were right, and kept on probation.
@@ -242,14 +256,7 @@ fn a_hand_over_is_undone_when_the_pose_it_replaced_explains_the_readings_after()
     const HANDOVER_M: f64 = 20.0;
     let sideways = Planar::new(0.0, 1.6, 0.0);
     for wrong in [true, false] {
-        let mut roslac = Roslac::new(
-            RoslacConfig::default(),
-            kidnap.map.clone(),
-            kidnap.extrinsics.clone(),
-            kidnap.true_start(),
-            kidnap.z0,
-        )
-        .with_seed(1);
+        let mut roslac = on_kidnap_floor(&kidnap, kidnap.true_start());
         let (mut frame, mut handover_frame, mut undo_checked) = (0, None, false);
         let log = kidnap.run_without_kidnap(|odom, readings| {
             if handover_frame.is_none() && roslac.travelled_m >= HANDOVER_M {
@@ -258,12 +265,7 @@ fn a_hand_over_is_undone_when_the_pose_it_replaced_explains_the_readings_after()
                     true => (roslac.pose.compose(&sideways), roslac.pose),
                     false => (roslac.pose, roslac.pose.compose(&sideways)),
                 };
-                roslac.pose = found;
-                roslac.probation = Some(Probation::new(
-                    replaced,
-                    roslac.health.sigma_r_ut(),
-                    (3000f64).ln(),
-                ));
+                force_handover(&mut roslac, found, replaced, (3000f64).ln());
             }
             frame += 1;
             let estimate = roslac.step(odom, readings);
@@ -307,27 +309,14 @@ fn a_hand_over_is_undone_when_the_pose_it_replaced_explains_the_readings_after()
 #[test]
 fn a_loss_on_probation_searches_from_the_leading_hypothesis() {
     let kidnap = crate::test_floor::Kidnap::new();
-    let mut roslac = Roslac::new(
-        RoslacConfig::default(),
-        kidnap.map.clone(),
-        kidnap.extrinsics.clone(),
-        kidnap.true_start(),
-        kidnap.z0,
-    )
-    .with_seed(1);
+    let mut roslac = on_kidnap_floor(&kidnap, kidnap.true_start());
     let (mut handed_over, mut searched_from) = (false, None);
     kidnap.run_without_kidnap(|odom, readings| {
         if !handed_over && roslac.travelled_m >= 20.0 {
             handed_over = true;
             let replaced = roslac.pose;
-            roslac.pose = roslac.pose.compose(&Planar::new(0.0, 1.6, 0.0));
-            // As `search_step` leaves it: the found pose is the last good one.
-            roslac.good = Some((roslac.pose, roslac.last_odom.expect("moving")));
-            roslac.probation = Some(Probation::new(
-                replaced,
-                roslac.health.sigma_r_ut(),
-                f64::INFINITY,
-            ));
+            let found = replaced.compose(&Planar::new(0.0, 1.6, 0.0));
+            force_handover(&mut roslac, found, replaced, f64::INFINITY);
         }
         let replaced = roslac.probation.as_ref().map(|p| p.replaced);
         let estimate = roslac.step(odom, readings);
