@@ -29,6 +29,7 @@ pub mod output;
 pub mod particles;
 pub mod pf;
 pub mod rbpf;
+pub mod reading_noise;
 pub mod roslac;
 pub mod score;
 pub mod sensor_model;
