@@ -169,6 +169,49 @@ fn noise_residual_has_the_configured_sigma() {
     }
 }
 
+/// `random:SEED` gives another log the sensors a random run of that seed has: the
+/// calibration drive before a run (its own seed) calibrates the run's robot.
+#[test]
+fn random_of_a_seed_is_that_random_runs_sensors() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = RunConfig {
+        distortion: sim::sensors::DistortionSpec::Random,
+        ..short(42, 1.0)
+    };
+    let drive = RunConfig {
+        distortion: "random:42".parse().unwrap(),
+        ..short(1042, 1.0)
+    };
+    let other = RunConfig {
+        distortion: sim::sensors::DistortionSpec::Random,
+        ..short(1042, 1.0)
+    };
+    let truth = |config: &RunConfig, name: &str| {
+        let (log, _) = common::generate(dir.path(), name, config);
+        estimator::log::read_truth(&log).unwrap().calibration()
+    };
+    let (run, drive, other) = (
+        truth(&run, "run.mcap"),
+        truth(&drive, "drive.mcap"),
+        truth(&other, "other.mcap"),
+    );
+    assert_eq!(run.len(), 8);
+    for ((frame, r), (_, d)) in run.iter().zip(&drive) {
+        assert!((r.vector() - d.vector()).norm() < 1e-12, "{frame}");
+    }
+    let first = |m: &std::collections::BTreeMap<String, magsim_msgs::Calibration>| {
+        m.values().next().unwrap().vector()
+    };
+    assert!((first(&run) - first(&other)).norm() > 1.0);
+    assert_eq!(
+        "random:42"
+            .parse::<sim::sensors::DistortionSpec>()
+            .unwrap()
+            .to_string(),
+        "random:42"
+    );
+}
+
 #[test]
 fn same_seed_same_bytes_other_seed_other_bytes() {
     let dir = tempfile::tempdir().unwrap();

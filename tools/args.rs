@@ -273,7 +273,9 @@ pub struct GenerateArgs {
     /// Simulated seconds. Default: drive the route once.
     #[arg(long, allow_negative_numbers = true)]
     pub duration: Option<f64>,
-    /// Sensor distortions: default, random, identity, or a TOML file. [default: default]
+    /// Sensor distortions: default, random, random:SEED (the sensors a random run of
+    /// that seed has: the same robot in another log), identity, or a TOML file.
+    /// [default: default]
     #[arg(long)]
     pub distortion: Option<String>,
     /// Reading noise σ per axis of the ideal sensor, µT. [default: 0.2]

@@ -236,10 +236,15 @@ impl Recipe {
         (dir, suffix): (&Path, &str),
     ) -> Result<SeedRun> {
         let calibration_log = dir.join(format!("calibration{suffix}.mcap"));
-        let calibration = self.run_config(
+        let mut calibration = self.run_config(
             self.calibration_seed_offset + seed,
             Some(self.calibration_drive_s),
         );
+        // The drive calibrates the run's robot: random sensors are the run's, not
+        // the drive seed's own draw (which gave every random p-cal other sensors).
+        if calibration.distortion == DistortionSpec::Random {
+            calibration.distortion = DistortionSpec::RandomOf(seed);
+        }
         scene.generate(&calibration, &calibration_log)?;
         let (pcal, _) = estimator::calib::precalibrate(&calibration_log, &surveyed.map, seed)?;
         let pcal_path = dir.join(format!("pcal{suffix}.toml"));

@@ -5,7 +5,7 @@
 //! so the generator writes `B_raw = C⁻¹ (B_env_in_sensor − b) + n`, n ~ N(0, σ² I).
 
 use nalgebra::{Matrix3, Vector3};
-use rand::Rng;
+use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 
 use crate::error::{Error, Result};
@@ -22,6 +22,10 @@ pub enum DistortionSpec {
     /// Drawn from the run's RNG: diagonals U(0.85, 1.15), off-diagonals U(−0.1, 0.1),
     /// b U(−30, 30) µT per axis.
     Random,
+    /// The sensors a `Random` run of this seed has (`random:SEED`): the same robot
+    /// in another log, such as the calibration drive before a run (the drive has a
+    /// seed of its own, and `Random` would give it other sensors).
+    RandomOf(u64),
     /// None: C = I, b = 0 (ideal sensors, e.g. for a survey with calibrated sensors).
     Identity,
     /// Read from a TOML file ([`magsim_msgs::calibration`] has the format).
@@ -35,7 +39,10 @@ impl std::str::FromStr for DistortionSpec {
             "default" => Self::Default,
             "random" => Self::Random,
             "identity" | "none" => Self::Identity,
-            path => Self::File(path.into()),
+            other => match other.strip_prefix("random:").map(str::parse) {
+                Some(Ok(seed)) => Self::RandomOf(seed),
+                _ => Self::File(other.into()),
+            },
         })
     }
 }
@@ -45,6 +52,7 @@ impl std::fmt::Display for DistortionSpec {
         match self {
             Self::Default => f.write_str("default"),
             Self::Random => f.write_str("random"),
+            Self::RandomOf(seed) => write!(f, "random:{seed}"),
             Self::Identity => f.write_str("identity"),
             Self::File(p) => write!(f, "{}", p.display()),
         }
@@ -59,6 +67,11 @@ impl DistortionSpec {
             Self::Default => Ok(default_distortions(n)),
             Self::Identity => Ok(vec![Calibration::identity(); n]),
             Self::Random => Ok((0..n).map(|_| random_distortion(rng)).collect()),
+            // A run's distortions are its RNG's first draws (`sim::run::generate`).
+            Self::RandomOf(seed) => {
+                let mut own = rand_chacha::ChaCha8Rng::seed_from_u64(*seed);
+                Ok((0..n).map(|_| random_distortion(&mut own)).collect())
+            }
             Self::File(path) => {
                 let frames: Vec<String> = (0..n).map(magsim_msgs::mag_frame).collect();
                 Ok(magsim_msgs::calibration::read_file(path, &frames)?)
