@@ -531,6 +531,16 @@ fn every_method_on_the_same_scenario() {
             (dir.path(), "_harness"),
         )
         .unwrap();
+    // p-cal reads the readings' noise from the calibration drive itself: the
+    // simulated sensors' σ is 0.2 µT on every axis (the median of 12 000 squared
+    // second differences has a standard error of about 2 % of σ).
+    let p = estimator::calib::precalibrate(&files.calibration_log, &surveyed.map, 31).unwrap();
+    for (noise, (frame, _)) in p.noise_ut.iter().zip(&p.calibration) {
+        assert!(
+            noise.iter().all(|s| (s / 0.2 - 1.0).abs() < 0.06),
+            "{frame}: noise σ {noise} µT"
+        );
+    }
     let input = estimator::log::read_robot_input(&files.log).unwrap();
     let truth = estimator::log::read_truth(&files.log).unwrap();
     let evaluation =

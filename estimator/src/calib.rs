@@ -44,13 +44,21 @@ fn prior_information() -> V12 {
     })
 }
 
-/// θ of every sensor, by frame id, from a log with ground truth and a map; and the
-/// number of frames used.
-pub fn precalibrate(
-    log: &Path,
-    map: &GridMap,
-    seed: u64,
-) -> Result<(Vec<(String, Calibration)>, usize)> {
+/// What [`precalibrate`] found.
+#[derive(Clone, Debug)]
+pub struct Precalibration {
+    /// θ of every sensor, by frame id.
+    pub calibration: Vec<(String, Calibration)>,
+    /// Frames used by the least squares.
+    pub frames: usize,
+    /// Each sensor's reading noise σ per axis as read from its readings, µT (in
+    /// `calibration`'s order): what the samples were weighed by and what was taken
+    /// out of the least squares.
+    pub noise_ut: Vec<Vector3<f64>>,
+}
+
+/// θ of every sensor from a log with ground truth and a map.
+pub fn precalibrate(log: &Path, map: &GridMap, seed: u64) -> Result<Precalibration> {
     let input = crate::log::read_robot_input(log)?;
     let truth = crate::log::read_truth(log)?;
     let config = crate::gp::GpConfig::default();
@@ -119,5 +127,9 @@ pub fn precalibrate(
             (input.sensors[i].frame_id.clone(), theta)
         })
         .collect();
-    Ok((calib, used))
+    Ok(Precalibration {
+        calibration: calib,
+        frames: used,
+        noise_ut: noise.iter().map(|v| v.map(f64::sqrt)).collect(),
+    })
 }

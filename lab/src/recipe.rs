@@ -246,7 +246,8 @@ impl Recipe {
             calibration.distortion = DistortionSpec::RandomOf(seed);
         }
         scene.generate(&calibration, &calibration_log)?;
-        let (pcal, _) = estimator::calib::precalibrate(&calibration_log, &surveyed.map, seed)?;
+        let pcal =
+            estimator::calib::precalibrate(&calibration_log, &surveyed.map, seed)?.calibration;
         let pcal_path = dir.join(format!("pcal{suffix}.toml"));
         magsim_msgs::calibration::write_file(
             &pcal_path,
