@@ -534,8 +534,8 @@ fn every_method_on_the_same_scenario() {
     // p-cal reads the readings' noise from the calibration drive itself: the
     // simulated sensors' σ is 0.2 µT on every axis (the median of 12 000 squared
     // second differences has a standard error of about 2 % of σ).
-    let p = estimator::calib::precalibrate(&files.calibration_log, &surveyed.map, 31).unwrap();
-    for (noise, (frame, _)) in p.noise_ut.iter().zip(&p.calibration) {
+    assert_eq!(files.pcal_noise_ut.len(), files.pcal.len());
+    for (noise, (frame, _)) in files.pcal_noise_ut.iter().zip(&files.pcal) {
         assert!(
             noise.iter().all(|s| (s / 0.2 - 1.0).abs() < 0.06),
             "{frame}: noise σ {noise} µT"

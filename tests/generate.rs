@@ -174,26 +174,20 @@ fn noise_residual_has_the_configured_sigma() {
 #[test]
 fn random_of_a_seed_is_that_random_runs_sensors() {
     let dir = tempfile::tempdir().unwrap();
-    let run = RunConfig {
-        distortion: sim::sensors::DistortionSpec::Random,
-        ..short(42, 1.0)
-    };
-    let drive = RunConfig {
-        distortion: "random:42".parse().unwrap(),
-        ..short(1042, 1.0)
-    };
-    let other = RunConfig {
-        distortion: sim::sensors::DistortionSpec::Random,
-        ..short(1042, 1.0)
-    };
-    let truth = |config: &RunConfig, name: &str| {
-        let (log, _) = common::generate(dir.path(), name, config);
+    // The true θ of a 1 s log of `seed` with `distortion`.
+    let truth = |seed: u64, distortion: &str| {
+        let config = RunConfig {
+            distortion: distortion.parse().unwrap(),
+            ..short(seed, 1.0)
+        };
+        let name = format!("{seed}-{}.mcap", distortion.replace(':', "-"));
+        let (log, _) = common::generate(dir.path(), &name, &config);
         estimator::log::read_truth(&log).unwrap().calibration()
     };
     let (run, drive, other) = (
-        truth(&run, "run.mcap"),
-        truth(&drive, "drive.mcap"),
-        truth(&other, "other.mcap"),
+        truth(42, "random"),
+        truth(1042, "random:42"),
+        truth(1042, "random"),
     );
     assert_eq!(run.len(), 8);
     for ((frame, r), (_, d)) in run.iter().zip(&drive) {

@@ -117,9 +117,9 @@ pub fn precalibrate(log: &Path, map: &GridMap, seed: u64) -> Result<Precalibrati
         });
     }
     let theta0 = Calibration::identity().vector();
+    let prior = prior_information();
     let calib = (0..n)
         .map(|i| {
-            let prior = prior_information();
             let ai = a[i] + M12::from_diagonal(&prior);
             let bi = b[i] + prior.component_mul(&theta0);
             let theta = solve_compensated(&ai, &bi, &prior, &theta0, &noise[i])

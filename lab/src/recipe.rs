@@ -138,6 +138,9 @@ pub struct SeedRun {
     pub pcal_path: PathBuf,
     /// The p-cal by frame id.
     pub pcal: Vec<(String, Calibration)>,
+    /// Each sensor's reading noise σ per axis that p-cal read from the drive, µT
+    /// (in `pcal`'s order).
+    pub pcal_noise_ut: Vec<nalgebra::Vector3<f64>>,
     pub log: PathBuf,
 }
 
@@ -246,8 +249,11 @@ impl Recipe {
             calibration.distortion = DistortionSpec::RandomOf(seed);
         }
         scene.generate(&calibration, &calibration_log)?;
-        let pcal =
-            estimator::calib::precalibrate(&calibration_log, &surveyed.map, seed)?.calibration;
+        let estimator::calib::Precalibration {
+            calibration: pcal,
+            noise_ut: pcal_noise_ut,
+            ..
+        } = estimator::calib::precalibrate(&calibration_log, &surveyed.map, seed)?;
         let pcal_path = dir.join(format!("pcal{suffix}.toml"));
         magsim_msgs::calibration::write_file(
             &pcal_path,
@@ -260,6 +266,7 @@ impl Recipe {
             calibration_log,
             pcal_path,
             pcal,
+            pcal_noise_ut,
             log,
         })
     }

@@ -60,17 +60,21 @@ impl std::fmt::Display for DistortionSpec {
 }
 
 impl DistortionSpec {
+    /// `n` random distortions, drawn in turn from `rng`.
+    fn draw(n: usize, rng: &mut impl Rng) -> Result<Vec<Calibration>> {
+        Ok((0..n).map(|_| random_distortion(rng)).collect())
+    }
+
     /// The distortion of each of `n` sensors. `rng` is the run's RNG (used by `Random`).
     /// Sensors are `mag_0 … mag_<n-1>`, as the robot names them.
     pub fn resolve(&self, n: usize, rng: &mut impl Rng) -> Result<Vec<Calibration>> {
         match self {
             Self::Default => Ok(default_distortions(n)),
             Self::Identity => Ok(vec![Calibration::identity(); n]),
-            Self::Random => Ok((0..n).map(|_| random_distortion(rng)).collect()),
+            Self::Random => Self::draw(n, rng),
             // A run's distortions are its RNG's first draws (`sim::run::generate`).
             Self::RandomOf(seed) => {
-                let mut own = rand_chacha::ChaCha8Rng::seed_from_u64(*seed);
-                Ok((0..n).map(|_| random_distortion(&mut own)).collect())
+                Self::draw(n, &mut rand_chacha::ChaCha8Rng::seed_from_u64(*seed))
             }
             Self::File(path) => {
                 let frames: Vec<String> = (0..n).map(magsim_msgs::mag_frame).collect();
