@@ -87,6 +87,8 @@ pub fn precalibrate(log: &Path, map: &GridMap, seed: u64) -> Result<Precalibrati
         .collect::<Result<_>>()?;
     let mut a = vec![M12::zeros(); n];
     let mut b = vec![V12::zeros(); n];
+    // Σ w σ² per axis: the readings' noise as the weights average it.
+    let mut error = vec![Vector3::zeros(); n];
     let mut used = 0;
     for frame in input.frames.iter().step_by(FRAME_STRIDE) {
         let Some(pose) = truth.pose_at(frame.t_ns) else {
@@ -107,6 +109,7 @@ pub fn precalibrate(log: &Path, map: &GridMap, seed: u64) -> Result<Precalibrati
             let h = regressor(&raw);
             a[i] += h.transpose() * h * w;
             b[i] += h.transpose() * g * w;
+            error[i] += noise[i] * w;
         }
         used += 1;
     }
@@ -122,7 +125,7 @@ pub fn precalibrate(log: &Path, map: &GridMap, seed: u64) -> Result<Precalibrati
         .map(|i| {
             let ai = a[i] + M12::from_diagonal(&prior);
             let bi = b[i] + prior.component_mul(&theta0);
-            let theta = solve_compensated(&ai, &bi, &prior, &theta0, &noise[i])
+            let theta = solve_compensated(&ai, &bi, &prior, &theta0, &error[i])
                 .unwrap_or_else(|| Calibration::from_vector(&theta0));
             (input.sensors[i].frame_id.clone(), theta)
         })

@@ -17,6 +17,21 @@
 //! noise's expected share taken out ([`solve_compensated`]). The median of the
 //! squared differences is used, not their mean: passing close to steel at speed
 //! gives a few large second differences that are field, not noise.
+//!
+//!
+//! The map's own error biases the slope too, and is not taken out. With the
+//! true field f = f̂ + e (f̂ the map) and the raw reading r = C⁻¹(f − b) + n, the
+//! target is f̂ = C r + b − C n − e and r carries e through f; if e does not
+//! correlate with f̂ (a GP's posterior mean with the right hyperparameters), the
+//! bias is the map's error variance added to the noise's. If the map is the
+//! truth plus an error of its own (f̂ = f + u), there is none. Real maps lie
+//! between, and a GP's σ is not the error it has at the places driven: taking
+//! out σ_map² with the noise (measured, README "The readings' noise out of the
+//! filters' θ") helped the suite's worlds and overshot on two unseen plants
+//! (p-cal's C_zz 16 % above the truth on one). The noise is the sensor's own and
+//! is read from its readings; the callers take out that alone.
+
+use std::collections::VecDeque;
 
 use magsim_msgs::calibration::{Calibration, M12, V12};
 use nalgebra::{Matrix3, Matrix4, Vector3, Vector4};
@@ -28,10 +43,24 @@ const CHI2_1_MEDIAN: f64 = 0.454_936_423_119_572_7;
 #[derive(Clone, Debug, Default)]
 pub struct ReadingNoise {
     last: [Option<Vector3<f64>>; 2],
-    squares: [Vec<f64>; 3],
+    squares: [VecDeque<f64>; 3],
+    /// Keep only the last this many second differences (`None`: all).
+    capacity: Option<usize>,
+    /// Second differences taken in all, kept or not.
+    taken: usize,
 }
 
 impl ReadingNoise {
+    /// Noise read from the last `capacity` second differences only, for a
+    /// filter that runs as the readings come: its memory stays bounded, and a
+    /// sensor whose noise changes (warming up, a motor starting) is followed.
+    pub fn recent(capacity: usize) -> Self {
+        Self {
+            capacity: Some(capacity.max(1)),
+            ..Self::default()
+        }
+    }
+
     /// Take the sensor's next reading. A missing or non-finite one (`None`, NaN)
     /// is passed over: a log whose sensors read at their own stamps has most
     /// frames without a given sensor, and over a few frames the field moves
@@ -42,17 +71,26 @@ impl ReadingNoise {
             return;
         };
         if let [Some(a), Some(b)] = self.last {
+            self.taken += 1;
             let d = r - b * 2.0 + a;
             for (squares, v) in self.squares.iter_mut().zip(d.iter()) {
-                squares.push(v * v);
+                if self.capacity.is_some_and(|c| squares.len() >= c) {
+                    squares.pop_front();
+                }
+                squares.push_back(v * v);
             }
         }
         self.last = [self.last[1], Some(r)];
     }
 
-    /// Second differences taken so far.
+    /// Second differences held (at most the capacity of [`ReadingNoise::recent`]).
     pub fn count(&self) -> usize {
         self.squares[0].len()
+    }
+
+    /// Second differences taken in all, including those no longer held.
+    pub fn taken(&self) -> usize {
+        self.taken
     }
 
     /// The noise variance per axis, µT² (`None` before any three consecutive
@@ -63,12 +101,64 @@ impl ReadingNoise {
         }
         let mut v = Vector3::zeros();
         for (k, squares) in self.squares.iter().enumerate() {
-            let mut s = squares.clone();
+            let mut s: Vec<f64> = squares.iter().copied().collect();
             let mid = s.len() / 2;
             let (_, median, _) = s.select_nth_unstable_by(mid, f64::total_cmp);
             v[k] = *median / (CHI2_1_MEDIAN * 6.0);
         }
         Some(v)
+    }
+}
+
+/// Second differences a filter reads a sensor's noise from (about 40 s at
+/// 100 Hz): enough that the median's own error is about 3 % (the median of n
+/// squares has a relative spread of about 1.9 / √n), few enough to follow a
+/// sensor whose noise changes as it warms.
+pub const NOISE_MEMORY: usize = 4096;
+
+/// Readings between two reads of the noise by [`NoiseTracker`] (each a median
+/// over [`NOISE_MEMORY`]): the noise changes slowly, the median costs a pass
+/// over the memory.
+const NOISE_REFRESH: usize = 256;
+
+/// Second differences needed before [`NoiseTracker`] reads the noise at all
+/// (zero until then): the median of 64 squares is within about 25 % of the
+/// noise's.
+const NOISE_MIN: usize = 64;
+
+/// A sensor's noise as a filter running over the readings knows it: read from
+/// the last [`NOISE_MEMORY`] second differences, anew every [`NOISE_REFRESH`].
+#[derive(Clone, Debug)]
+pub struct NoiseTracker {
+    noise: ReadingNoise,
+    variance_ut2: Vector3<f64>,
+}
+
+impl Default for NoiseTracker {
+    fn default() -> Self {
+        Self {
+            noise: ReadingNoise::recent(NOISE_MEMORY),
+            variance_ut2: Vector3::zeros(),
+        }
+    }
+}
+
+impl NoiseTracker {
+    /// Take the sensor's next reading (`None` or NaN passed over).
+    pub fn add(&mut self, reading: Option<Vector3<f64>>) {
+        let before = self.noise.taken();
+        self.noise.add(reading);
+        let n = self.noise.taken();
+        if n > before && n >= NOISE_MIN && (n - NOISE_MIN) % NOISE_REFRESH == 0 {
+            if let Some(v) = self.noise.variance_ut2() {
+                self.variance_ut2 = v;
+            }
+        }
+    }
+
+    /// The noise variance per axis as last read, µT² (zero before it is read).
+    pub fn variance_ut2(&self) -> Vector3<f64> {
+        self.variance_ut2
     }
 }
 
@@ -80,8 +170,10 @@ impl ReadingNoise {
 pub const EXCITED_OVER_NOISE: f64 = 2.0;
 
 /// θ from the normal equations `a` θ = `c` of Eq. 8 (data plus a diagonal prior
-/// `prior` on θ's twelve entries, centred on `theta0`), with the readings' noise
-/// `noise_ut2` (per axis, µT²) taken out of the data part.
+/// `prior` on θ's twelve entries, centred on `theta0`), with the regressor's
+/// error taken out of the data part: `error_ut2` is Σ w σ² over the samples,
+/// per axis (µT², each sample's variance times the weight it has in `a`), so
+/// that samples of unequal weight and error are averaged as `a` averages them.
 ///
 /// Each output row k of θ (C_k1, C_k2, C_k3, b_k) is its own 4 × 4 problem: the
 /// regressor couples no two rows. Its data part is Σ w x xᵀ with x = (raw, 1):
@@ -96,11 +188,9 @@ pub fn solve_compensated(
     c: &V12,
     prior: &V12,
     theta0: &V12,
-    noise_ut2: &Vector3<f64>,
+    error_ut2: &Vector3<f64>,
 ) -> Option<Calibration> {
     let mut theta = V12::zeros();
-    let noisy = noise_ut2.iter().all(|&v| v > 0.0 && v.is_finite());
-    let root = noise_ut2.map(f64::sqrt);
     for k in 0..3 {
         let idx = [3 * k, 3 * k + 1, 3 * k + 2, 9 + k];
         let p = Matrix4::from_diagonal(&Vector4::from_fn(|r, _| prior[idx[r]]));
@@ -109,7 +199,10 @@ pub fn solve_compensated(
         let mut rhs = Vector4::from_fn(|r, _| c[idx[r]]) - p_rhs;
         // Σ w over the readings: the b entry's regressor is 1.
         let weight = data[(3, 3)];
-        if noisy && weight > 0.0 {
+        let noise = error_ut2 / weight;
+        let noisy = weight > 0.0 && noise.iter().all(|&v| v > 0.0 && v.is_finite());
+        let root = noise.map(f64::sqrt);
+        if noisy {
             let mean = data.fixed_view::<3, 1>(0, 3) / weight;
             let target = rhs[3] / weight;
             let cov = data.fixed_view::<3, 3>(0, 0) / weight - mean * mean.transpose();
@@ -225,7 +318,8 @@ mod tests {
         }
         let plain = Calibration::from_vector(&a.cholesky().unwrap().solve(&c));
         let noise = estimate.variance_ut2().unwrap();
-        let fixed = solve_compensated(&a, &c, &prior, &theta0, &noise).unwrap();
+        // Every sample has weight 1.
+        let fixed = solve_compensated(&a, &c, &prior, &theta0, &(noise * 12_000.0)).unwrap();
         assert!(plain.c[(2, 2)] < 0.5, "plain: {}", plain.c[(2, 2)]);
         assert!(
             (fixed.c[(2, 2)] - 1.0).abs() < 0.1,
@@ -239,5 +333,59 @@ mod tests {
         // Without noise the solve is plain least squares.
         let zero = solve_compensated(&a, &c, &prior, &theta0, &Vector3::zeros()).unwrap();
         assert!((zero.vector() - plain.vector()).norm() < 1e-9);
+    }
+
+    /// A regressor error known per sample is taken out as the samples' weights
+    /// average it: here a target whose error does not correlate with it (as a
+    /// GP's posterior error, of 0.7 µT) and the readings' noise, over a field
+    /// whose vertical part varies by 1.5 µT RMS under a strong B_z. Plain least
+    /// squares shrinks C_zz by σ² / (s + σ²) ≈ 19 % and puts 0.19 × 45 µT into
+    /// b_z; the noise alone taken out leaves most of it; the whole error taken
+    /// out, both are within a few per cent of the truth.
+    #[test]
+    fn a_regressor_error_known_per_sample_is_taken_out() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let unit = Normal::new(0.0, 1.0).unwrap();
+        let theta0 = Calibration::identity().vector();
+        let prior = V12::from_fn(|k, _| {
+            if k < 9 {
+                (0.5f64 / 0.15).powi(2)
+            } else {
+                (0.5f64 / 30.0).powi(2)
+            }
+        });
+        let (noise_sd, map_sd) = (0.2, 0.7);
+        let mut a = M12::from_diagonal(&prior);
+        let mut c = a * theta0;
+        let mut error = Vector3::zeros();
+        for k in 0..20_000 {
+            let t = k as f64 * 0.01;
+            // What the map says, and the truth beside it.
+            let map = Vector3::new(
+                20.0 + 4.0 * (0.7 * t).sin(),
+                5.0 + 4.0 * (0.5 * t).cos(),
+                -45.0 + 2.1 * (0.3 * t).sin(),
+            );
+            let truth = map + Vector3::from_fn(|_, _| map_sd * unit.sample(&mut rng));
+            let raw = truth + Vector3::from_fn(|_, _| noise_sd * unit.sample(&mut rng));
+            let w = 1.0 / (noise_sd * noise_sd + map_sd * map_sd);
+            let h = regressor(&raw);
+            a += h.transpose() * h * w;
+            c += h.transpose() * map * w;
+            error += Vector3::repeat(noise_sd * noise_sd + map_sd * map_sd) * w;
+        }
+        let plain = Calibration::from_vector(&a.cholesky().unwrap().solve(&c));
+        let noise_only =
+            solve_compensated(&a, &c, &prior, &theta0, &(error * (0.04 / 0.53))).unwrap();
+        let fixed = solve_compensated(&a, &c, &prior, &theta0, &error).unwrap();
+        assert!(plain.c[(2, 2)] < 0.85, "plain: {}", plain.c);
+        assert!(plain.b_ut.z < -5.0, "plain: {}", plain.b_ut);
+        // The readings' noise alone is a small part of it.
+        assert!(noise_only.c[(2, 2)] < 0.86, "noise only: {}", noise_only.c);
+        assert!((fixed.c[(2, 2)] - 1.0).abs() < 0.03, "fixed: {}", fixed.c);
+        assert!(fixed.b_ut.z.abs() < 1.5, "fixed: {}", fixed.b_ut);
+        for k in 0..2 {
+            assert!((fixed.c[(k, k)] - 1.0).abs() < 0.02, "fixed: {}", fixed.c);
+        }
     }
 }
