@@ -33,6 +33,11 @@
 //!   uncalibrated metres do not bias θ for ever; the prior and later frames stay.
 //! - Residuals are weighted by the map's own σ where it has one (a GP map), with a
 //!   Huber loss; the RLS down-weights samples where the map is unsure.
+//! - The θ reported is the RLS's with each sensor's noise, read online from its
+//!   last readings, taken out (errors in variables, [`crate::reading_noise`]):
+//!   plain least squares on a noisy regressor shrinks C along the directions the
+//!   floor barely excites, and under a strong vertical field b_z takes the rest.
+//!   The windows start from the RLS's own θ (`Roslac::reported`).
 //! - The reading scale σ_r is learnt from the residuals while tracking, starting
 //!   from `residual_sigma_ut` ([`health`]).
 //! - Each frame's window is tested against the map with the long-run θ
@@ -66,12 +71,13 @@ use magsim_msgs::calibration::{regressor, Calibration, M12};
 use crate::localizer::{Degeneracy, Estimate, Localizer, Planar};
 use crate::map::GridMap;
 use crate::observability::PoseInformation;
+use crate::reading_noise::NoiseTracker;
 use crate::sensor_model::{field_only, predict, SensorPrediction};
 use health::{Health, WindowFit};
 use probation::Probation;
 use recovery::Relocalizer;
-use snapshot::RlsState;
 pub use snapshot::SNAPSHOT_WINDOWS;
+use snapshot::{RlsPart, RlsState};
 use window::{History, Past, Sample};
 
 /// Gradient of ½ Σ ‖C B_raw + b − g‖² / n with respect to C and b (Eq. 17 without
@@ -106,14 +112,21 @@ pub struct Roslac {
     rls_a: Vec<M12>,
     rls_c: Vec<magsim_msgs::calibration::V12>,
     rls: Vec<Calibration>,
-    /// The part of `rls_a` and `rls_c` learnt while calibrating (before a learnt
+    /// Σ w σ² per axis over the RLS's frames, σ² the reading's noise: the error
+    /// of its regressor, taken out of the θ reported ([`crate::reading_noise`]).
+    rls_error: Vec<Vector3<f64>>,
+    /// The RLS prior's diagonal (information per entry of θ, centred on I, 0).
+    rls_prior: magsim_msgs::calibration::V12,
+    /// Each sensor's reading noise, read from its last readings.
+    noise: Vec<NoiseTracker>,
+    /// The part of `rls_a`, `rls_c` and `rls_error` learnt while calibrating (before a learnt
     /// θ was confirmed, see `calibrating`), which the RLS forgets
     /// (`rls_forgetting`): those frames were placed with a θ still near the prior,
     /// and their biased targets would otherwise stay for ever. The prior and the
     /// frames after are kept: the range of real hard and soft iron does not expire,
     /// and a direction of θ the readings barely excite would, with the whole
     /// information forgotten, follow the last few readings' pose and map errors.
-    rls_early: Vec<(M12, magsim_msgs::calibration::V12)>,
+    rls_early: Vec<RlsPart>,
     health: Health,
     /// The search while lost.
     search: Option<Relocalizer>,
@@ -161,20 +174,22 @@ impl Roslac {
         z0: f64,
     ) -> Self {
         let n = extrinsics.len();
-        let prior = M12::from_diagonal(&magsim_msgs::calibration::V12::from_fn(|k, _| {
+        let rls_prior = magsim_msgs::calibration::V12::from_fn(|k, _| {
             let sigma = if k < 9 {
                 config.prior_c
             } else {
                 config.prior_b_ut
             };
             (config.residual_sigma_ut / sigma).powi(2)
-        }));
+        });
+        let prior = M12::from_diagonal(&rls_prior);
         let theta0 = Calibration::identity().vector();
         let at_prior = RlsState {
             a: vec![prior; n],
             c: vec![prior * theta0; n],
             theta: vec![Calibration::identity(); n],
-            early: vec![(M12::zeros(), magsim_msgs::calibration::V12::zeros()); n],
+            error: vec![Vector3::zeros(); n],
+            early: vec![RlsPart::default(); n],
         };
         let rotations: Vec<Matrix3<f64>> = extrinsics.iter().map(|(r, _)| *r).collect();
         Self {
@@ -188,6 +203,9 @@ impl Roslac {
             rls_a: at_prior.a.clone(),
             rls_c: at_prior.c.clone(),
             rls: at_prior.theta.clone(),
+            rls_error: at_prior.error.clone(),
+            rls_prior,
+            noise: vec![NoiseTracker::default(); n],
             rls_early: at_prior.early.clone(),
             health: Health::new(config.health.clone(), config.residual_sigma_ut),
             search: None,
@@ -420,6 +438,9 @@ impl Localizer for Roslac {
         self.last_odom = Some(odom);
         let prediction = self.pose.compose(&increment);
         self.good.get_or_insert((self.pose, odom));
+        for (noise, reading) in self.noise.iter_mut().zip(readings_ut) {
+            noise.add(*reading);
+        }
         self.history.push(
             Past {
                 odom,
@@ -500,8 +521,20 @@ impl Localizer for Roslac {
                     }
                 }
                 // Back to the calibration from before the drift.
-                let RlsState { a, c, theta, early } = self.confirmed.clone();
-                (self.rls_a, self.rls_c, self.rls, self.rls_early) = (a, c, theta, early);
+                let RlsState {
+                    a,
+                    c,
+                    theta,
+                    error,
+                    early,
+                } = self.confirmed.clone();
+                (
+                    self.rls_a,
+                    self.rls_c,
+                    self.rls,
+                    self.rls_error,
+                    self.rls_early,
+                ) = (a, c, theta, error, early);
                 self.gauge.learn(&self.rls_a);
                 self.pending = self.confirmed.clone();
                 self.tracked_since_snapshot_m = 0.0;
@@ -523,7 +556,7 @@ impl Roslac {
     fn estimate(&self, residual_ut: f64, degeneracy: Option<Degeneracy>) -> Estimate {
         Estimate {
             pose: self.pose,
-            calibration: self.rls.clone(),
+            calibration: self.reported(),
             residual_ut,
             degeneracy,
             health: Some(crate::localizer::Health {

@@ -222,3 +222,63 @@ impl<F: Fn([f64; 3]) -> Vector3<f64>> Kidnap<F> {
         }
     }
 }
+
+/// A floor whose horizontal field varies by several µT (the pose is well told)
+/// and whose vertical field varies by 0.5 µT (amplitude) under a strong B_z:
+/// for a level array the vertical column of C is excited by that alone, about
+/// three times the variance of 0.2 µT of noise, so plain least squares
+/// shrinks C_zz by about a quarter ([`crate::reading_noise`]).
+pub fn weak_vertical_floor() -> GridMap {
+    GridMap::sample(
+        [0.0, 0.0],
+        0.1,
+        201,
+        201,
+        vec![0.0, 0.1, 0.2],
+        "weak vertical",
+        |p| {
+            [
+                20.0 + 3.0 * (0.9 * p[0]).sin(),
+                5.0 + 3.0 * (0.8 * p[1]).cos(),
+                -45.0 + 0.5 * (0.7 * p[0] + 0.5 * p[1]).sin(),
+            ]
+        },
+    )
+}
+
+/// Pose at `t` s of a Lissajous drive over the middle of a 20 m floor at about
+/// 1 m/s, heading along the path.
+pub fn lissajous(t: f64) -> Planar {
+    let (x, y) = (10.0 + 8.0 * (0.09 * t).sin(), 10.0 + 8.0 * (0.13 * t).sin());
+    let (dx, dy) = (0.72 * (0.09 * t).cos(), 1.04 * (0.13 * t).cos());
+    Planar::new(x, y, dy.atan2(dx))
+}
+
+/// Drive `step` (a localizer's) over [`weak_vertical_floor`] along
+/// [`lissajous`] for `seconds`, with exact odometry and readings of the map at
+/// the true pose plus 0.2 µT of noise, 100 Hz; the last estimate.
+pub fn drive_weak_vertical(
+    map: &GridMap,
+    extrinsics: &[crate::sensor_model::Mounting],
+    z0: f64,
+    seconds: f64,
+    mut step: impl FnMut(Planar, &[Option<Vector3<f64>>]) -> Estimate,
+) -> Estimate {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let noise = Normal::new(0.0, 0.2).expect("σ > 0");
+    let mut last = None;
+    for k in 0..(seconds * RATE_HZ) as usize {
+        let pose = lissajous(k as f64 / RATE_HZ);
+        let readings: Vec<_> = extrinsics
+            .iter()
+            .map(|m| {
+                let (b, _) = crate::sensor_model::field_only(map, &pose, z0, m);
+                Some(b + Vector3::from_fn(|_, _| noise.sample(&mut rng)))
+            })
+            .collect();
+        last = Some(step(pose, &readings));
+    }
+    last.expect("a drive of at least one frame")
+}

@@ -1,11 +1,12 @@
 //! The calibration's RLS post-filter (Eq. 22–25), the step that feeds it a
 //! trusted window, and the snapshots a loss rolls back to.
 
-use magsim_msgs::calibration::{regressor, Calibration, M12};
+use magsim_msgs::calibration::{regressor, Calibration, M12, V12};
 use nalgebra::Vector3;
 
 use super::{Roslac, Sample};
 use crate::localizer::{Degeneracy, Planar};
+use crate::reading_noise::solve_compensated;
 use crate::sensor_model::SensorPrediction;
 
 /// Windows of tracking travel between calibration snapshots (see
@@ -17,9 +18,33 @@ pub const SNAPSHOT_WINDOWS: f64 = 4.0;
 #[derive(Clone)]
 pub(super) struct RlsState {
     pub(super) a: Vec<M12>,
-    pub(super) c: Vec<magsim_msgs::calibration::V12>,
+    pub(super) c: Vec<V12>,
     pub(super) theta: Vec<Calibration>,
-    pub(super) early: Vec<(M12, magsim_msgs::calibration::V12)>,
+    pub(super) error: Vec<Vector3<f64>>,
+    pub(super) early: Vec<RlsPart>,
+}
+
+/// A part of one sensor's RLS sums: information, its right-hand side, and the
+/// regressor's error Σ w σ² per axis.
+#[derive(Clone, Default)]
+pub(super) struct RlsPart {
+    pub(super) a: M12,
+    pub(super) c: V12,
+    pub(super) error: Vector3<f64>,
+}
+
+impl RlsPart {
+    fn add(&mut self, other: &RlsPart) {
+        self.a += other.a;
+        self.c += other.c;
+        self.error += other.error;
+    }
+
+    fn scale(&mut self, f: f64) {
+        self.a *= f;
+        self.c *= f;
+        self.error *= f;
+    }
 }
 
 impl Roslac {
@@ -40,12 +65,41 @@ impl Roslac {
                 a: self.rls_a.clone(),
                 c: self.rls_c.clone(),
                 theta: self.rls.clone(),
+                error: self.rls_error.clone(),
                 early: self.rls_early.clone(),
             };
             self.confirmed = std::mem::replace(&mut self.pending, now);
             self.tracked_since_snapshot_m = 0.0;
             self.snapshots += 1;
         }
+    }
+
+    /// The θ RoSLAC reports: the RLS's normal equations solved with the
+    /// readings' noise taken out ([`crate::reading_noise`]), held to the heading
+    /// gauge as the RLS's own θ is. The windows keep starting from the RLS's own
+    /// θ: with the corrected one in the loop (measured, README "The readings'
+    /// noise out of the filters' θ") the suite's θ was better still, but on the
+    /// unseen plants more runs were lost; reported only, the poses are the same
+    /// to the bit and every θ measured is better.
+    pub(super) fn reported(&self) -> Vec<Calibration> {
+        let theta0 = Calibration::identity().vector();
+        let mut calib: Vec<Calibration> = (0..self.rls.len())
+            .map(|i| {
+                solve_compensated(
+                    &self.rls_a[i],
+                    &self.rls_c[i],
+                    &self.rls_prior,
+                    &theta0,
+                    &self.rls_error[i],
+                )
+                .unwrap_or(self.rls[i])
+            })
+            .collect();
+        if self.config.hold_heading_gauge {
+            self.gauge
+                .hold(&mut calib, self.config.heading_gauge_bound_rad);
+        }
+        calib
     }
 
     /// Eq. 22–25: add the current frame to each sensor's least squares at the
@@ -76,20 +130,26 @@ impl Roslac {
             } else {
                 self.config.rls_forgetting
             };
-            let (da, dc) = (hm.transpose() * hm * weight, hm.transpose() * g * weight);
+            let part = RlsPart {
+                a: hm.transpose() * hm * weight,
+                c: hm.transpose() * g * weight,
+                // The regressor's error, per axis: the reading's noise (not the
+                // map's σ²: see `crate::reading_noise`).
+                error: self.noise[i].variance_ut2() * weight,
+            };
             // Forgotten are the frames learnt while calibrating, never the prior
             // nor the frames after: see `Roslac::rls_early`.
-            let (early_a, early_c) = &mut self.rls_early[i];
-            self.rls_a[i] -= *early_a * (1.0 - f);
-            self.rls_c[i] -= *early_c * (1.0 - f);
-            *early_a *= f;
-            *early_c *= f;
+            let early = &mut self.rls_early[i];
+            self.rls_a[i] -= early.a * (1.0 - f);
+            self.rls_c[i] -= early.c * (1.0 - f);
+            self.rls_error[i] -= early.error * (1.0 - f);
+            early.scale(f);
             if calibrating {
-                *early_a += da;
-                *early_c += dc;
+                early.add(&part);
             }
-            self.rls_a[i] += da;
-            self.rls_c[i] += dc;
+            self.rls_a[i] += part.a;
+            self.rls_c[i] += part.c;
+            self.rls_error[i] += part.error;
             let factor = self.rls_a[i].cholesky();
             if let Some(c) = &factor {
                 self.rls[i] = Calibration::from_vector(&c.solve(&self.rls_c[i]));

@@ -333,3 +333,46 @@ fn a_loss_on_probation_searches_from_the_leading_hypothesis() {
     );
     assert_eq!(roslac.undone_handovers, 0);
 }
+
+/// RoSLAC reports θ with the readings' noise taken out of its RLS
+/// ([`crate::reading_noise`]), in closed loop: four sensors driven over a floor
+/// whose vertical field varies by 0.5 µT under B_z = −45 µT, read with 0.2 µT of
+/// noise. The RLS's own least squares, which the windows start from, shrinks
+/// C_zz by about a quarter and puts the rest of the vertical field into b_z;
+/// the θ reported keeps both near the truth (θ = I, 0), and the pose is the
+/// RLS's either way.
+#[test]
+fn the_reported_calibration_has_the_readings_noise_taken_out() {
+    let map = crate::test_floor::weak_vertical_floor();
+    let extrinsics = crate::sensor_model::ring_of_four();
+    let z0 = 0.0;
+    let start = crate::test_floor::lissajous(0.0);
+    let mut roslac = Roslac::new(
+        RoslacConfig::default(),
+        map.clone(),
+        extrinsics.clone(),
+        start,
+        z0,
+    );
+    let last = crate::test_floor::drive_weak_vertical(&map, &extrinsics, z0, 120.0, |odom, r| {
+        roslac.step(odom, r)
+    });
+    let truth = crate::test_floor::lissajous(119.99);
+    assert!(
+        (last.pose.x - truth.x).hypot(last.pose.y - truth.y) < 0.05,
+        "lost: {:?} against {:?}",
+        last.pose,
+        truth
+    );
+    for (plain, reported) in roslac.rls.iter().zip(&last.calibration) {
+        // Shrunk by 0.04 / (0.125 + 0.04): about 0.76.
+        assert!(plain.c[(2, 2)] < 0.85, "the RLS's own: {}", plain.c);
+        assert!(plain.b_ut.z < -5.0, "the RLS's own: {}", plain.b_ut);
+        assert!(
+            (reported.c[(2, 2)] - 1.0).abs() < 0.05,
+            "reported: {}",
+            reported.c
+        );
+        assert!(reported.b_ut.z.abs() < 2.0, "reported: {}", reported.b_ut);
+    }
+}
