@@ -10,6 +10,10 @@
 //! the covariance: the map has no field there. The array's mean rotation about
 //! base z, which reads as a heading error, is bounded as RoSLAC bounds it.)
 //!
+//! The θ reported is the particles' mean with the readings' noise (read online
+//! from each sensor's last readings) taken out of the Kalman filters' least
+//! squares ([`Rbpf::mean_calibration`], [`crate::reading_noise`]).
+//!
 //! The noise of a reading is the reading σ and the map's σ at the estimate, one
 //! value per sensor for the whole set (so the likelihood's normaliser is common and
 //! does not draw particles to where the map is sure). The set updates after 5 cm of
@@ -40,6 +44,7 @@ use health::{Redraw, Watch};
 use crate::localizer::{Estimate, Health, Localizer, Planar};
 use crate::map::GridMap;
 use crate::particles::{ParticleConfig, ParticleSet};
+use crate::reading_noise::{solve_compensated, NoiseTracker};
 use crate::sensor_model::{field_only, Mounting};
 
 /// The most turning between RBPF's updates, rad, for sensors near the turning axis
@@ -136,8 +141,14 @@ impl RbpfConfig {
     }
 }
 
-/// One sensor's shared Kalman quantities for a frame: H, the gain, S⁻¹.
-type Gain = (SMatrix<f64, 3, 12>, SMatrix<f64, 12, 3>, Matrix3<f64>);
+/// One sensor's shared Kalman quantities for a frame: H, the gain, S⁻¹, and the
+/// regressor's error this frame adds (per axis, its variance over R).
+type Gain = (
+    SMatrix<f64, 3, 12>,
+    SMatrix<f64, 12, 3>,
+    Matrix3<f64>,
+    Vector3<f64>,
+);
 
 pub struct Rbpf {
     set: ParticleSet,
@@ -148,8 +159,20 @@ pub struct Rbpf {
     means: Vec<Vec<V12>>,
     /// Per sensor: θ's covariance, shared by every particle.
     covariances: Vec<M12>,
-    /// The weighted mean θ, recomputed only when the particles change.
+    /// The weighted mean θ, recomputed only when the particles change, with the
+    /// regressor's error taken out ([`Rbpf::mean_calibration`]).
     calibration: Vec<Calibration>,
+    /// The particles' weighted mean of their own Kalman means: what a redraw
+    /// gives the particles it scatters (the error is taken out of what is
+    /// reported, not of what the filters hold).
+    kalman: Vec<Calibration>,
+    /// Per sensor: Σ σ²/R per axis over the updates, σ² the reading's noise and
+    /// R the update's noise variance.
+    error: Vec<Vector3<f64>>,
+    /// Each sensor's reading noise, read from its last readings.
+    noise: Vec<NoiseTracker>,
+    /// The prior's information per entry of θ (the diagonal of P₀⁻¹).
+    prior_information: V12,
     gauge: Option<(crate::roslac::HeadingGauge, f64)>,
     map_sigma: bool,
     watch: Watch,
@@ -198,6 +221,10 @@ impl Rbpf {
             means: vec![vec![theta0; n]; particles],
             covariances: vec![p0; n],
             calibration: vec![Calibration::identity(); n],
+            kalman: vec![Calibration::identity(); n],
+            error: vec![Vector3::zeros(); n],
+            noise: vec![NoiseTracker::default(); n],
+            prior_information: V12::from_fn(|k, _| 1.0 / p0[(k, k)]),
             gauge,
             map_sigma: config.map_sigma,
             watch: Watch::new(config.health),
@@ -228,7 +255,8 @@ impl Rbpf {
                 };
                 let s = h * self.covariances[i] * h.transpose() + Matrix3::identity() * s2;
                 let s_inv = s.try_inverse()?;
-                Some((h, self.covariances[i] * h.transpose() * s_inv, s_inv))
+                let error = self.noise[i].variance_ut2() / s2;
+                Some((h, self.covariances[i] * h.transpose() * s_inv, s_inv, error))
             })
             .collect();
         let used = gains.iter().filter(|g| g.is_some()).count();
@@ -243,7 +271,9 @@ impl Rbpf {
                 let (mut log_l, mut nis) = (0.0, 0.0);
                 let mut means = this.means[k].clone();
                 for (i, g) in gains.iter().enumerate() {
-                    let Some((h, gain, s_inv)) = g else { continue };
+                    let Some((h, gain, s_inv, _)) = g else {
+                        continue;
+                    };
                     let (expected, _) =
                         field_only(&this.map, &this.set.poses[k], this.z0, &this.extrinsics[i]);
                     // Innovation of the linear model: expected map value vs H θ.
@@ -302,8 +332,9 @@ impl Rbpf {
         }
         self.means = means;
         for (i, g) in gains.iter().enumerate() {
-            if let Some((h, gain, _)) = g {
+            if let Some((h, gain, _, error)) = g {
                 self.covariances[i] = (M12::identity() - gain * h) * self.covariances[i];
+                self.error[i] += error;
             }
         }
         if let Some(picks) = picks {
@@ -327,7 +358,7 @@ impl Rbpf {
     fn redraw(&mut self, r: Redraw) {
         let theta = match self.watch.snapshot() {
             Some(t) => t.clone(),
-            None => self.calibration.iter().map(Calibration::vector).collect(),
+            None => self.kalman.iter().map(Calibration::vector).collect(),
         };
         let centre = self.set.estimate;
         for k in self.set.scatter(r.every, centre, r.sigma_m, r.sigma_rad) {
@@ -336,8 +367,42 @@ impl Rbpf {
     }
 
     /// The weighted mean θ per sensor, over the particles that carry weight (a
-    /// particle whose likelihood was not a number has none, and its θ may be NaN).
-    fn mean_calibration(&self) -> Vec<Calibration> {
+    /// particle whose likelihood was not a number has none, and its θ may be NaN),
+    /// with the readings' noise taken out as RoSLAC's RLS and p-cal take it
+    /// ([`crate::reading_noise`]). The Kalman filter is least squares in
+    /// recursive form, with the same bias: its mean is P (P₀⁻¹ θ₀ + Σ Hᵀ z / R),
+    /// so the normal equations P⁻¹ θ = P⁻¹ mean are solved again with the error
+    /// out (the solve is affine in the right-hand side, so doing it on the mean
+    /// is doing it on every particle and averaging). The particles keep their
+    /// own Kalman means for their likelihoods.
+    fn mean_calibration(&self, mean: &[Calibration]) -> Vec<Calibration> {
+        let theta0 = Calibration::identity().vector();
+        let mut thetas: Vec<V12> = mean
+            .iter()
+            .enumerate()
+            .map(|(i, m)| {
+                let m = m.vector();
+                let Some(a) = self.covariances[i].cholesky().map(|c| c.inverse()) else {
+                    return m;
+                };
+                solve_compensated(
+                    &a,
+                    &(a * m),
+                    &self.prior_information,
+                    &theta0,
+                    &self.error[i],
+                )
+                .map_or(m, |t| t.vector())
+            })
+            .collect();
+        if let Some((gauge, bound)) = &self.gauge {
+            gauge.hold_vectors(&mut thetas, *bound);
+        }
+        thetas.iter().map(Calibration::from_vector).collect()
+    }
+
+    /// The particles' weighted mean of their Kalman means.
+    fn kalman_mean(&self) -> Vec<Calibration> {
         let ws = self.set.relative_weights();
         (0..self.extrinsics.len())
             .map(|i| {
@@ -351,7 +416,7 @@ impl Rbpf {
                     });
                 match total > 0.0 {
                     true => Calibration::from_vector(&(sum / total)),
-                    false => self.calibration[i],
+                    false => self.kalman[i],
                 }
             })
             .collect()
@@ -368,14 +433,18 @@ impl Localizer for Rbpf {
     }
 
     fn step(&mut self, odom: Planar, readings_ut: &[Option<Vector3<f64>>]) -> Estimate {
+        for (noise, reading) in self.noise.iter_mut().zip(readings_ut) {
+            noise.add(*reading);
+        }
         if let Some(increment) = self.set.advance(odom) {
             let moved_m = self.set.sensor_travel_m(&increment);
             self.set.predict(&increment);
             self.update(readings_ut, moved_m);
             self.set.finish_update(&increment);
-            self.calibration = self.mean_calibration();
+            self.kalman = self.kalman_mean();
+            self.calibration = self.mean_calibration(&self.kalman);
             if self.watch.state() == crate::roslac::TrackState::Tracking {
-                let calibration = &self.calibration;
+                let calibration = &self.kalman;
                 self.watch.tracked(moved_m, || {
                     calibration.iter().map(Calibration::vector).collect()
                 });

@@ -98,3 +98,36 @@ fn rbpf_on(map: GridMap, extrinsics: &[crate::sensor_model::Mounting], start: Pl
     };
     Rbpf::new(config, map, extrinsics.to_vec(), start, 0.0)
 }
+
+/// RBPF reports θ with the readings' noise taken out of its Kalman filters'
+/// least squares ([`Rbpf::mean_calibration`]), in closed loop on the floor of
+/// RoSLAC's test of the same: the particles' own Kalman means shrink C_zz by
+/// about a quarter (b_z taking the rest of the vertical field), the θ reported
+/// keeps both near the truth (θ = I, 0).
+#[test]
+fn the_reported_calibration_has_the_readings_noise_taken_out() {
+    let map = crate::test_floor::weak_vertical_floor();
+    let extrinsics = crate::sensor_model::ring_of_four();
+    let start = crate::test_floor::lissajous(0.0);
+    let mut filter = rbpf_on(map.clone(), &extrinsics, start);
+    let last = crate::test_floor::drive_weak_vertical(&map, &extrinsics, 0.0, 120.0, |odom, r| {
+        filter.step(odom, r)
+    });
+    let truth = crate::test_floor::lissajous(119.99);
+    assert!(
+        (last.pose.x - truth.x).hypot(last.pose.y - truth.y) < 0.05,
+        "lost: {:?} against {:?}",
+        last.pose,
+        truth
+    );
+    for (kalman, reported) in filter.kalman.iter().zip(&last.calibration) {
+        assert!(kalman.c[(2, 2)] < 0.85, "Kalman means: {}", kalman.c);
+        assert!(kalman.b_ut.z < -5.0, "Kalman means: {}", kalman.b_ut);
+        assert!(
+            (reported.c[(2, 2)] - 1.0).abs() < 0.05,
+            "reported: {}",
+            reported.c
+        );
+        assert!(reported.b_ut.z.abs() < 2.0, "reported: {}", reported.b_ut);
+    }
+}
