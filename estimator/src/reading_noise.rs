@@ -244,6 +244,17 @@ mod tests {
     use rand::SeedableRng;
     use rand_distr::{Distribution, Normal};
 
+    /// RoSLAC's RLS prior at σ_r = 0.5 µT: σ 0.15 on a C entry, 30 µT on a b entry.
+    fn physical_prior() -> V12 {
+        V12::from_fn(|k, _| {
+            if k < 9 {
+                (0.5f64 / 0.15).powi(2)
+            } else {
+                (0.5f64 / 30.0).powi(2)
+            }
+        })
+    }
+
     #[test]
     fn the_noise_is_read_per_axis_from_second_differences_whatever_the_field_does() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
@@ -293,13 +304,7 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
         let noise = Normal::new(0.0, 0.2).unwrap();
         let theta0 = Calibration::identity().vector();
-        let prior = V12::from_fn(|k, _| {
-            if k < 9 {
-                (0.5f64 / 0.15).powi(2)
-            } else {
-                (0.5f64 / 30.0).powi(2)
-            }
-        });
+        let prior = physical_prior();
         let mut a = M12::from_diagonal(&prior);
         let mut c = a * theta0;
         let mut estimate = ReadingNoise::default();
@@ -347,13 +352,7 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
         let unit = Normal::new(0.0, 1.0).unwrap();
         let theta0 = Calibration::identity().vector();
-        let prior = V12::from_fn(|k, _| {
-            if k < 9 {
-                (0.5f64 / 0.15).powi(2)
-            } else {
-                (0.5f64 / 30.0).powi(2)
-            }
-        });
+        let prior = physical_prior();
         let (noise_sd, map_sd) = (0.2, 0.7);
         let mut a = M12::from_diagonal(&prior);
         let mut c = a * theta0;

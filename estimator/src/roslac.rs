@@ -115,6 +115,8 @@ pub struct Roslac {
     /// Σ w σ² per axis over the RLS's frames, σ² the reading's noise: the error
     /// of its regressor, taken out of the θ reported ([`crate::reading_noise`]).
     rls_error: Vec<Vector3<f64>>,
+    /// The θ reported, [`Roslac::reported`] as of the RLS's last change.
+    reported: Vec<Calibration>,
     /// The RLS prior's diagonal (information per entry of θ, centred on I, 0).
     rls_prior: magsim_msgs::calibration::V12,
     /// Each sensor's reading noise, read from its last readings.
@@ -204,6 +206,7 @@ impl Roslac {
             rls_c: at_prior.c.clone(),
             rls: at_prior.theta.clone(),
             rls_error: at_prior.error.clone(),
+            reported: at_prior.theta.clone(),
             rls_prior,
             noise: vec![NoiseTracker::default(); n],
             rls_early: at_prior.early.clone(),
@@ -536,6 +539,7 @@ impl Localizer for Roslac {
                     self.rls_early,
                 ) = (a, c, theta, error, early);
                 self.gauge.learn(&self.rls_a);
+                self.refresh_reported();
                 self.pending = self.confirmed.clone();
                 self.tracked_since_snapshot_m = 0.0;
                 let attempt = match self.since_handover {
@@ -556,7 +560,7 @@ impl Roslac {
     fn estimate(&self, residual_ut: f64, degeneracy: Option<Degeneracy>) -> Estimate {
         Estimate {
             pose: self.pose,
-            calibration: self.reported(),
+            calibration: self.reported.clone(),
             residual_ut,
             degeneracy,
             health: Some(crate::localizer::Health {

@@ -282,3 +282,32 @@ pub fn drive_weak_vertical(
     }
     last.expect("a drive of at least one frame")
 }
+
+/// What a filter's run over [`drive_weak_vertical`] for 120 s must show: it
+/// ends within 5 cm of the truth; its own θ (`own`, what it tracks with) has
+/// C_zz shrunk by the readings' noise, about 0.04 / (0.125 + 0.04) ≈ a quarter,
+/// with b_z taking the rest of the vertical field; the θ it reports keeps both
+/// near the truth (θ = I, 0).
+pub fn assert_weak_vertical_reported(
+    last: &Estimate,
+    own: &[magsim_msgs::calibration::Calibration],
+) {
+    let truth = lissajous(119.99);
+    assert!(
+        (last.pose.x - truth.x).hypot(last.pose.y - truth.y) < 0.05,
+        "lost: {:?} against {:?}",
+        last.pose,
+        truth
+    );
+    assert_eq!(own.len(), last.calibration.len());
+    for (own, reported) in own.iter().zip(&last.calibration) {
+        assert!(own.c[(2, 2)] < 0.85, "its own: {}", own.c);
+        assert!(own.b_ut.z < -5.0, "its own: {}", own.b_ut);
+        assert!(
+            (reported.c[(2, 2)] - 1.0).abs() < 0.05,
+            "reported: {}",
+            reported.c
+        );
+        assert!(reported.b_ut.z.abs() < 2.0, "reported: {}", reported.b_ut);
+    }
+}

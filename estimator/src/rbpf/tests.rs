@@ -113,21 +113,5 @@ fn the_reported_calibration_has_the_readings_noise_taken_out() {
     let last = crate::test_floor::drive_weak_vertical(&map, &extrinsics, 0.0, 120.0, |odom, r| {
         filter.step(odom, r)
     });
-    let truth = crate::test_floor::lissajous(119.99);
-    assert!(
-        (last.pose.x - truth.x).hypot(last.pose.y - truth.y) < 0.05,
-        "lost: {:?} against {:?}",
-        last.pose,
-        truth
-    );
-    for (kalman, reported) in filter.kalman.iter().zip(&last.calibration) {
-        assert!(kalman.c[(2, 2)] < 0.85, "Kalman means: {}", kalman.c);
-        assert!(kalman.b_ut.z < -5.0, "Kalman means: {}", kalman.b_ut);
-        assert!(
-            (reported.c[(2, 2)] - 1.0).abs() < 0.05,
-            "reported: {}",
-            reported.c
-        );
-        assert!(reported.b_ut.z.abs() < 2.0, "reported: {}", reported.b_ut);
-    }
+    crate::test_floor::assert_weak_vertical_reported(&last, &filter.kalman);
 }

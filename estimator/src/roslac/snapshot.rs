@@ -74,6 +74,12 @@ impl Roslac {
         }
     }
 
+    /// Solve [`Roslac::reported`] again: after the RLS has changed (a frame
+    /// added, a snapshot restored), not every frame.
+    pub(super) fn refresh_reported(&mut self) {
+        self.reported = self.reported();
+    }
+
     /// The θ RoSLAC reports: the RLS's normal equations solved with the
     /// readings' noise taken out ([`crate::reading_noise`]), held to the heading
     /// gauge as the RLS's own θ is. The windows keep starting from the RLS's own
@@ -162,5 +168,6 @@ impl Roslac {
             self.gauge
                 .hold(&mut self.rls, self.config.heading_gauge_bound_rad);
         }
+        self.refresh_reported();
     }
 }

@@ -357,22 +357,5 @@ fn the_reported_calibration_has_the_readings_noise_taken_out() {
     let last = crate::test_floor::drive_weak_vertical(&map, &extrinsics, z0, 120.0, |odom, r| {
         roslac.step(odom, r)
     });
-    let truth = crate::test_floor::lissajous(119.99);
-    assert!(
-        (last.pose.x - truth.x).hypot(last.pose.y - truth.y) < 0.05,
-        "lost: {:?} against {:?}",
-        last.pose,
-        truth
-    );
-    for (plain, reported) in roslac.rls.iter().zip(&last.calibration) {
-        // Shrunk by 0.04 / (0.125 + 0.04): about 0.76.
-        assert!(plain.c[(2, 2)] < 0.85, "the RLS's own: {}", plain.c);
-        assert!(plain.b_ut.z < -5.0, "the RLS's own: {}", plain.b_ut);
-        assert!(
-            (reported.c[(2, 2)] - 1.0).abs() < 0.05,
-            "reported: {}",
-            reported.c
-        );
-        assert!(reported.b_ut.z.abs() < 2.0, "reported: {}", reported.b_ut);
-    }
+    crate::test_floor::assert_weak_vertical_reported(&last, &roslac.rls);
 }
