@@ -22,7 +22,11 @@
 //!   fields of ~50 µT, the b entries 1), and the L2 term pulls C toward I rather than
 //!   toward 0, which would bias the scale.
 //! - Each frame's descent starts from the RLS estimate (all data so far) rather than
-//!   from the previous window's, and Gauss-Newton uses the descended θ.
+//!   from the previous window's, and Gauss-Newton uses the descended θ. Where the
+//!   last window's field was uniform, the window's θ is the RLS's posterior
+//!   updated with the window instead (`uniform_field_posterior`): a descended
+//!   hard iron absorbs the field's direction, the only heading a uniform field
+//!   tells.
 //! - The array's common rotation about base z, which no reading can tell from a
 //!   heading error, is held at the mounting ([`gauge`]), and the readings steer
 //!   the heading only once the array has turned by a right angle
@@ -272,6 +276,29 @@ impl Roslac {
         }
     }
 
+    /// Sensor `i`'s θ on the window: the RLS's posterior (its θ, held to the
+    /// gauge, in its information) updated with the window's samples at `pose`,
+    /// weighted as the RLS weighs a frame. Once the RLS has learnt from many
+    /// frames the window moves θ little, so a uniform window's common offset
+    /// is left for the heading to explain; while the RLS is still at its prior
+    /// the window's samples decide, as the descent's would.
+    fn window_posterior(&self, i: usize, samples: &[Sample], pose: &Planar) -> Calibration {
+        let theta = self.rls[i].vector();
+        let mut a = self.rls_a[i];
+        let mut c = a * theta;
+        let s2 = self.health.sigma_r_ut().powi(2);
+        for s in samples {
+            let p = self.predict(pose, s);
+            let w = s2 / (s2 + p.map_sigma_ut * p.map_sigma_ut);
+            let h = regressor(&s.raw_ut);
+            a += h.transpose() * h * w;
+            c += h.transpose() * p.field_ut * w;
+        }
+        a.cholesky()
+            .map(|f| Calibration::from_vector(&f.solve(&c)))
+            .unwrap_or(self.rls[i])
+    }
+
     /// Eq. 18–21: Gauss-Newton of the pose with the odometry prior, updating only
     /// the floor directions the window's field can see (see [`Degeneracy`]).
     fn gauss_newton(
@@ -467,9 +494,15 @@ impl Localizer for Roslac {
         let mut degeneracy = Degeneracy::default();
         let mut calib: Vec<Calibration> = self.rls.clone();
         for _ in 0..self.config.alternations {
-            // a. calibration by gradient descent (Eq. 15–17), warm-started from the RLS θ
-            for (theta, samples) in calib.iter_mut().zip(&window) {
-                self.descend(theta, samples, &pose);
+            // a. calibration by gradient descent (Eq. 15–17), warm-started from the
+            //    RLS θ; in a uniform field the RLS's posterior instead
+            //    (`uniform_field_posterior`)
+            for (i, (theta, samples)) in calib.iter_mut().zip(&window).enumerate() {
+                if self.config.uniform_field_posterior && self.uniform_field {
+                    *theta = self.window_posterior(i, samples, &pose);
+                } else {
+                    self.descend(theta, samples, &pose);
+                }
             }
             if self.config.hold_heading_gauge {
                 // A window cannot tell a heading error from a common rotation:

@@ -39,6 +39,26 @@ pub struct RoslacConfig {
     pub l2: f64,
     /// Gauss-Newton iterations per alternation. Default 2.
     pub gn_iterations: usize,
+    /// Where the last window's field was uniform (both floor directions
+    /// degenerate), the window's θ is the RLS's posterior updated with the
+    /// window's samples (`Roslac::window_posterior`) instead of the paper's
+    /// descent from the RLS's θ. Default true. Within a short window a free
+    /// hard iron b absorbs any offset common to the window's readings, and in a
+    /// uniform field the heading is told by nothing else (the field's direction
+    /// in the calibrated readings): descended, the window fits b to whatever
+    /// heading odometry predicts, and a heading that odometry misjudged in a
+    /// turn (skid-steer turns slip by a few per cent) is never corrected. With
+    /// the posterior the long-run θ, learnt at many headings, steers it. In a
+    /// varying field the descent stays: there the window's b absorbs a local map
+    /// bias that would otherwise move the pose, and the field's pattern across
+    /// the array and along the window still tells the heading. Measured with
+    /// `estimate` + `score`: unseen plant s304 at full size (27 × 51 m, its
+    /// 4 runs) 3.7–5.0 m → 0.13–0.20 m ATE; the suite's arctic plant median
+    /// 0.239 → 0.198 m; the warehouse to the digit. The posterior everywhere
+    /// lost the suite's flat hall (0.17 → 8.5 m) and mild warehouse (0.07 →
+    /// 0.98 m): map biases there moved the pose (README "A uniform field's
+    /// heading").
+    pub uniform_field_posterior: bool,
     /// Prior of the reading scale σ_r (sensor noise, calibration error and map
     /// error beyond the map's own σ), µT, used until the residuals have taught it
     /// (see [`health`]). Default 0.5: a few times a typical magnetometer's noise,
@@ -210,6 +230,7 @@ impl Default for RoslacConfig {
             learning_rate: 0.5,
             l2: 1e-3,
             gn_iterations: 2,
+            uniform_field_posterior: true,
             residual_sigma_ut: 0.5,
             prior_xy_m: 0.01,
             prior_yaw_rad: 0.003,

@@ -359,3 +359,82 @@ fn the_reported_calibration_has_the_readings_noise_taken_out() {
     });
     crate::test_floor::assert_weak_vertical_reported(&last, &roslac.rls);
 }
+
+/// A drive on a uniform field with a hard iron: a 2 m circle (odometry exact:
+/// the RLS learns θ at every heading), 4 m straight, a 100° left turn on a 1 m
+/// arc that odometry misjudges by 4 % (as skid-steer turns slip), 20 m
+/// straight. Readings 0.2 µT noise, 100 Hz; RoSLAC (four sensors, `config`)
+/// from the true start; the last estimate's heading error (rad) and position
+/// error (m).
+fn uniform_field_corner(config: RoslacConfig) -> (f64, f64) {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    let map = GridMap::sample(
+        [0.0, 0.0],
+        0.5,
+        81,
+        81,
+        vec![0.05, 0.15, 0.25],
+        "uniform",
+        |_| [20.0, 5.0, -40.0],
+    );
+    let extrinsics = crate::sensor_model::ring_of_four();
+    let hard_iron = Vector3::new(3.0, -2.0, 1.0);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let noise = Normal::new(0.0, 0.2).expect("σ > 0");
+    let (dt, turn) = (0.01, 100f64.to_radians());
+    let circle = 4.0 * std::f64::consts::PI;
+    // (distance driven at 1 m/s, turn rate rad/m, odometry's share of the turn)
+    let legs = [
+        (circle, 0.5, 1.0),
+        (4.0, 0.0, 1.0),
+        (turn, 1.0, 0.96),
+        (20.0, 0.0, 1.0),
+    ];
+    let start = Planar::new(10.0, 5.0, 0.0);
+    let mut roslac = Roslac::new(config, map.clone(), extrinsics.clone(), start, 0.0);
+    let (mut truth, mut odom) = (start, start);
+    let mut last = None;
+    for (length, omega, share) in legs {
+        for _ in 0..(length / dt).round() as usize {
+            truth = truth.compose(&Planar::new(dt, 0.0, omega * dt));
+            odom = odom.compose(&Planar::new(dt, 0.0, share * omega * dt));
+            let readings: Vec<_> = extrinsics
+                .iter()
+                .map(|m| {
+                    let (b, _) = crate::sensor_model::field_only(&map, &truth, 0.0, m);
+                    Some(b - hard_iron + Vector3::from_fn(|_, _| noise.sample(&mut rng)))
+                })
+                .collect();
+            last = Some(roslac.step(odom, &readings));
+        }
+    }
+    let last = last.expect("a drive of many frames");
+    (
+        crate::localizer::wrap(last.pose.yaw - truth.yaw),
+        (last.pose.x - truth.x).hypot(last.pose.y - truth.y),
+    )
+}
+
+#[test]
+fn in_a_uniform_field_the_long_run_calibration_corrects_a_slipped_turn() {
+    // Odometry ends the turn 4° off (0.07 rad), i.e. about 1.4 m off after the
+    // 20 m straight. The RLS learnt θ on the circle; with its posterior as the
+    // window's θ, the field's direction steers the heading back once it may
+    // (four windows past the turn): to within a fifth of odometry's error.
+    let (yaw, position) = uniform_field_corner(RoslacConfig::default());
+    assert!(yaw.abs() < 0.8f64.to_radians(), "heading {yaw} rad");
+    assert!(position < 0.3, "position {position} m");
+    // The paper's descent in every window lets b take part of the offset the
+    // heading error makes (here 0.84° left against 0.48°; on unseen plant s304
+    // all of it, README "A uniform field's heading").
+    let descended = RoslacConfig {
+        uniform_field_posterior: false,
+        ..RoslacConfig::default()
+    };
+    let (descended_yaw, _) = uniform_field_corner(descended);
+    assert!(
+        yaw.abs() < descended_yaw.abs(),
+        "posterior {yaw} rad, descent {descended_yaw} rad"
+    );
+}
