@@ -44,6 +44,45 @@ fn prior_information() -> V12 {
     })
 }
 
+/// One sensor's weighted normal equations of Eq. 8 over the samples so far,
+/// with Σ w σ² per axis, the readings' noise as the weights average it.
+#[derive(Clone, Debug, Default)]
+struct NormalEquations {
+    a: M12,
+    b: V12,
+    error: Vector3<f64>,
+}
+
+impl NormalEquations {
+    /// A raw reading against the map's field `g` (µT) where the map's σ is
+    /// `map_sigma_ut`, of a sensor whose noise variance per axis is `noise_ut2`:
+    /// weighed by the reading's variance (its axes' mean) plus the map's own.
+    fn add(
+        &mut self,
+        raw: &Vector3<f64>,
+        g: &Vector3<f64>,
+        map_sigma_ut: f64,
+        noise_ut2: &Vector3<f64>,
+    ) {
+        let w = 1.0 / (noise_ut2.mean() + map_sigma_ut.powi(2));
+        let h = regressor(raw);
+        self.a += h.transpose() * h * w;
+        self.b += h.transpose() * g * w;
+        self.error += noise_ut2 * w;
+    }
+
+    /// θ with the prior toward (I, 0) and the readings' noise taken out
+    /// ([`solve_compensated`]); the prior's θ if the system is singular.
+    fn solve(&self) -> Calibration {
+        let theta0 = Calibration::identity().vector();
+        let prior = prior_information();
+        let a = self.a + M12::from_diagonal(&prior);
+        let b = self.b + prior.component_mul(&theta0);
+        solve_compensated(&a, &b, &prior, &theta0, &self.error)
+            .unwrap_or_else(|| Calibration::from_vector(&theta0))
+    }
+}
+
 /// What [`precalibrate`] found.
 #[derive(Clone, Debug)]
 pub struct Precalibration {
@@ -85,10 +124,7 @@ pub fn precalibrate(log: &Path, map: &GridMap, seed: u64) -> Result<Precalibrati
             })
         })
         .collect::<Result<_>>()?;
-    let mut a = vec![M12::zeros(); n];
-    let mut b = vec![V12::zeros(); n];
-    // Σ w σ² per axis: the readings' noise as the weights average it.
-    let mut error = vec![Vector3::zeros(); n];
+    let mut sums = vec![NormalEquations::default(); n];
     let mut used = 0;
     for frame in input.frames.iter().step_by(FRAME_STRIDE) {
         let Some(pose) = truth.pose_at(frame.t_ns) else {
@@ -104,12 +140,7 @@ pub fn precalibrate(log: &Path, map: &GridMap, seed: u64) -> Result<Precalibrati
                 continue;
             };
             let (g, map_sigma) = field_at(map, &(lidar * s.base_from_sensor));
-            // The reading's variance (its axes' mean) plus the map's own.
-            let w = 1.0 / (noise[i].mean() + map_sigma.powi(2));
-            let h = regressor(&raw);
-            a[i] += h.transpose() * h * w;
-            b[i] += h.transpose() * g * w;
-            error[i] += noise[i] * w;
+            sums[i].add(&raw, &g, map_sigma, &noise[i]);
         }
         used += 1;
     }
@@ -119,20 +150,54 @@ pub fn precalibrate(log: &Path, map: &GridMap, seed: u64) -> Result<Precalibrati
             what: format!("only {used} frames with poses on the map: too few to calibrate"),
         });
     }
-    let theta0 = Calibration::identity().vector();
-    let prior = prior_information();
-    let calib = (0..n)
-        .map(|i| {
-            let ai = a[i] + M12::from_diagonal(&prior);
-            let bi = b[i] + prior.component_mul(&theta0);
-            let theta = solve_compensated(&ai, &bi, &prior, &theta0, &error[i])
-                .unwrap_or_else(|| Calibration::from_vector(&theta0));
-            (input.sensors[i].frame_id.clone(), theta)
-        })
+    let calib = sums
+        .iter()
+        .zip(&input.sensors)
+        .map(|(sums, s)| (s.frame_id.clone(), sums.solve()))
         .collect();
     Ok(Precalibration {
         calibration: calib,
         frames: used,
         noise_ut: noise.iter().map(|v| v.map(f64::sqrt)).collect(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+
+    /// p-cal takes the readings' noise out of its least squares: on a drive
+    /// whose vertical field varies by 0.5 µT (amplitude) under −45 µT, as on
+    /// [`crate::test_floor::weak_vertical_floor`], 0.2 µT of noise shrinks a
+    /// plain least squares' C_zz by about a quarter (measured 0.76, b_z −10.8 µT
+    /// taking the rest of the vertical field); p-cal's θ keeps it, and b, near
+    /// the truth (θ = I, 0).
+    #[test]
+    fn the_readings_noise_is_taken_out_of_the_least_squares() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let noise = Normal::new(0.0, 0.2).expect("σ > 0");
+        let noise_ut2 = Vector3::repeat(0.04);
+        let mut sums = NormalEquations::default();
+        for k in 0..20_000 {
+            let t = k as f64 * 0.05;
+            let g = Vector3::new(
+                20.0 + 3.0 * (0.9 * t).sin(),
+                5.0 + 3.0 * (0.8 * t).cos(),
+                -45.0 + 0.5 * (0.37 * t).sin(),
+            );
+            let raw = g + Vector3::from_fn(|_, _| noise.sample(&mut rng));
+            sums.add(&raw, &g, 0.0, &noise_ut2);
+        }
+        let plain = NormalEquations {
+            error: Vector3::zeros(),
+            ..sums.clone()
+        }
+        .solve();
+        assert!(plain.c[(2, 2)] < 0.85, "plain: {}", plain.c);
+        let theta = sums.solve();
+        assert!((theta.c[(2, 2)] - 1.0).abs() < 0.05, "p-cal: {}", theta.c);
+        assert!(theta.b_ut.norm() < 2.0, "p-cal: {}", theta.b_ut);
+    }
 }
