@@ -22,11 +22,11 @@
 //!   fields of ~50 µT, the b entries 1), and the L2 term pulls C toward I rather than
 //!   toward 0, which would bias the scale.
 //! - Each frame's descent starts from the RLS estimate (all data so far) rather than
-//!   from the previous window's, and Gauss-Newton uses the descended θ. Where the
-//!   last window's field was uniform, the window's θ is the RLS's posterior
-//!   updated with the window instead (`uniform_field_posterior`): a descended
-//!   hard iron absorbs the field's direction, the only heading a uniform field
-//!   tells.
+//!   from the previous window's, and Gauss-Newton uses the descended θ. A
+//!   setting (`uniform_field_posterior`, off by default) makes the window's θ
+//!   the RLS's posterior updated with the window where the field is uniform: a
+//!   descended hard iron absorbs the field's direction, the only heading a
+//!   uniform field tells.
 //! - The array's common rotation about base z, which no reading can tell from a
 //!   heading error, is held at the mounting ([`gauge`]), and the readings steer
 //!   the heading only once the array has turned by a right angle
@@ -495,8 +495,8 @@ impl Localizer for Roslac {
         let mut calib: Vec<Calibration> = self.rls.clone();
         for _ in 0..self.config.alternations {
             // a. calibration by gradient descent (Eq. 15–17), warm-started from the
-            //    RLS θ; in a uniform field the RLS's posterior instead
-            //    (`uniform_field_posterior`)
+            //    RLS θ; with `uniform_field_posterior`, in a uniform field, the
+            //    RLS's posterior instead
             for (i, (theta, samples)) in calib.iter_mut().zip(&window).enumerate() {
                 if self.config.uniform_field_posterior && self.uniform_field {
                     *theta = self.window_posterior(i, samples, &pose);

@@ -40,24 +40,24 @@ pub struct RoslacConfig {
     /// Gauss-Newton iterations per alternation. Default 2.
     pub gn_iterations: usize,
     /// Where the last window's field was uniform (both floor directions
-    /// degenerate), the window's θ is the RLS's posterior updated with the
+    /// degenerate), make the window's θ the RLS's posterior updated with the
     /// window's samples (`Roslac::window_posterior`) instead of the paper's
-    /// descent from the RLS's θ. Default true. Within a short window a free
+    /// descent from the RLS's θ. Default false. Within a short window a free
     /// hard iron b absorbs any offset common to the window's readings, and in a
     /// uniform field the heading is told by nothing else (the field's direction
     /// in the calibrated readings): descended, the window fits b to whatever
     /// heading odometry predicts, and a heading that odometry misjudged in a
-    /// turn (skid-steer turns slip by a few per cent) is never corrected. With
-    /// the posterior the long-run θ, learnt at many headings, steers it. In a
-    /// varying field the descent stays: there the window's b absorbs a local map
-    /// bias that would otherwise move the pose, and the field's pattern across
-    /// the array and along the window still tells the heading. Measured with
-    /// `estimate` + `score`: unseen plant s304 at full size (27 × 51 m, its
-    /// 4 runs) 3.7–5.0 m → 0.13–0.20 m ATE; the suite's arctic plant median
-    /// 0.239 → 0.198 m; the warehouse to the digit. The posterior everywhere
-    /// lost the suite's flat hall (0.17 → 8.5 m) and mild warehouse (0.07 →
-    /// 0.98 m): map biases there moved the pose (README "A uniform field's
-    /// heading").
+    /// turn on flat floor (skid-steer turns slip by a few per cent) stays
+    /// misjudged; with the posterior the long-run θ steers it. Measured with
+    /// `estimate` + `score` (README "A uniform field's heading"): on unseen
+    /// plant s304 at full size (27 × 51 m, 4 runs) 3.7–5.0 m → 0.13–0.20 m; the
+    /// suite's arctic plant median 0.239 → 0.198 m, its worst 0.258 → 0.271 m;
+    /// the warehouse to the digit. Not the default: on the flat hall with its GP
+    /// map the heading follows that map's field direction, and in a 13 m flat
+    /// stretch the error left dead reckoning's from the stretch's entry by 6 cm
+    /// (`tests/flat_hall.rs` allows 2). Used only after a turn on flat floor
+    /// (more than `window_rad` there) the flat hall kept within 2 cm, but the
+    /// arctic plant's worst run was 0.303 m, over the robustness issue's 0.30.
     pub uniform_field_posterior: bool,
     /// Prior of the reading scale σ_r (sensor noise, calibration error and map
     /// error beyond the map's own σ), µT, used until the residuals have taught it
@@ -230,7 +230,7 @@ impl Default for RoslacConfig {
             learning_rate: 0.5,
             l2: 1e-3,
             gn_iterations: 2,
-            uniform_field_posterior: true,
+            uniform_field_posterior: false,
             residual_sigma_ut: 0.5,
             prior_xy_m: 0.01,
             prior_yaw_rad: 0.003,

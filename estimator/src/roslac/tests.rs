@@ -420,19 +420,20 @@ fn uniform_field_corner(config: RoslacConfig) -> (f64, f64) {
 fn in_a_uniform_field_the_long_run_calibration_corrects_a_slipped_turn() {
     // Odometry ends the turn 4° off (0.07 rad), i.e. about 1.4 m off after the
     // 20 m straight. The RLS learnt θ on the circle; with its posterior as the
-    // window's θ, the field's direction steers the heading back once it may
-    // (four windows past the turn): to within a fifth of odometry's error.
-    let (yaw, position) = uniform_field_corner(RoslacConfig::default());
-    assert!(yaw.abs() < 0.8f64.to_radians(), "heading {yaw} rad");
-    assert!(position < 0.3, "position {position} m");
-    // The paper's descent in every window lets b take part of the offset the
-    // heading error makes (here 0.84° left against 0.48°; on unseen plant s304
-    // all of it, README "A uniform field's heading").
-    let descended = RoslacConfig {
-        uniform_field_posterior: false,
+    // window's θ (`uniform_field_posterior`), the field's direction steers the
+    // heading back once it may (four windows past the turn): to within a fifth
+    // of odometry's error.
+    let posterior = RoslacConfig {
+        uniform_field_posterior: true,
         ..RoslacConfig::default()
     };
-    let (descended_yaw, _) = uniform_field_corner(descended);
+    let (yaw, position) = uniform_field_corner(posterior);
+    assert!(yaw.abs() < 0.8f64.to_radians(), "heading {yaw} rad");
+    assert!(position < 0.3, "position {position} m");
+    // The paper's descent in every window (the default) lets b take part of
+    // the offset the heading error makes (here 0.84° left against 0.48°; on
+    // unseen plant s304 all of it, README "A uniform field's heading").
+    let (descended_yaw, _) = uniform_field_corner(RoslacConfig::default());
     assert!(
         yaw.abs() < descended_yaw.abs(),
         "posterior {yaw} rad, descent {descended_yaw} rad"
