@@ -168,25 +168,24 @@ mod tests {
     use rand::SeedableRng;
     use rand_distr::{Distribution, Normal};
 
-    /// p-cal takes the readings' noise out of its least squares: on a drive
-    /// whose vertical field varies by 0.5 µT (amplitude) under −45 µT, as on
-    /// [`crate::test_floor::weak_vertical_floor`], 0.2 µT of noise shrinks a
-    /// plain least squares' C_zz by about a quarter (measured 0.76, b_z −10.8 µT
-    /// taking the rest of the vertical field); p-cal's θ keeps it, and b, near
-    /// the truth (θ = I, 0).
+    /// p-cal takes the readings' noise out of its least squares: on
+    /// [`crate::test_floor::weak_vertical_floor`], whose vertical field varies
+    /// by 0.5 µT (amplitude) under −45 µT, 0.2 µT of noise shrinks a plain least
+    /// squares' C_zz by about a quarter (b_z taking the rest of the vertical
+    /// field); p-cal's θ keeps it, and b, near the truth (θ = I, 0).
     #[test]
     fn the_readings_noise_is_taken_out_of_the_least_squares() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
         let noise = Normal::new(0.0, 0.2).expect("σ > 0");
         let noise_ut2 = Vector3::repeat(0.04);
         let mut sums = NormalEquations::default();
-        for k in 0..20_000 {
-            let t = k as f64 * 0.05;
-            let g = Vector3::new(
-                20.0 + 3.0 * (0.9 * t).sin(),
-                5.0 + 3.0 * (0.8 * t).cos(),
-                -45.0 + 0.5 * (0.37 * t).sin(),
-            );
+        let map = crate::test_floor::weak_vertical_floor();
+        let level = (nalgebra::Matrix3::identity(), Vector3::new(0.0, 0.0, 0.1));
+        // 200 s of the Lissajous drive, one frame in five of 100 Hz as p-cal
+        // takes them.
+        for k in 0..4_000 {
+            let pose = crate::test_floor::lissajous(k as f64 * 0.05);
+            let (g, _) = crate::sensor_model::field_only(&map, &pose, 0.0, &level);
             let raw = g + Vector3::from_fn(|_, _| noise.sample(&mut rng));
             sums.add(&raw, &g, 0.0, &noise_ut2);
         }

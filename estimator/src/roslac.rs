@@ -64,11 +64,13 @@ mod snapshot;
 #[cfg(test)]
 mod tests;
 mod window;
+mod window_theta;
 
 pub use config::{RoslacConfig, DEGENERATE_GRADIENT_UT_PER_M};
 pub use gauge::HeadingGauge;
 pub use health::{HealthConfig, LossDetector, TrackState};
 pub use recovery::RecoveryConfig;
+pub use window_theta::calibration_gradient;
 
 use magsim_msgs::calibration::{regressor, Calibration, M12};
 
@@ -83,23 +85,6 @@ use recovery::Relocalizer;
 pub use snapshot::SNAPSHOT_WINDOWS;
 use snapshot::{RlsPart, RlsState};
 use window::{History, Past, Sample};
-
-/// Gradient of ½ Σ ‖C B_raw + b − g‖² / n with respect to C and b (Eq. 17 without
-/// the regularisation).
-pub fn calibration_gradient(
-    theta: &Calibration,
-    raw_ut: &[Vector3<f64>],
-    targets_ut: &[Vector3<f64>],
-) -> (Matrix3<f64>, Vector3<f64>) {
-    let n = raw_ut.len().max(1) as f64;
-    let (mut grad_c, mut grad_b) = (Matrix3::zeros(), Vector3::zeros());
-    for (b, g) in raw_ut.iter().zip(targets_ut) {
-        let r = theta.apply(b) - g;
-        grad_c += r * b.transpose();
-        grad_b += r;
-    }
-    (grad_c / n, grad_b / n)
-}
 
 /// The RoSLAC localizer.
 pub struct Roslac {
@@ -254,49 +239,6 @@ impl Roslac {
     /// Jacobian with respect to (x, y, yaw), and the map's σ there (µT).
     fn predict(&self, x: &Planar, s: &Sample) -> SensorPrediction {
         predict(&self.map, x, self.z0, &(s.r_in_base, s.p_in_base))
-    }
-
-    /// Eq. 15–17: preconditioned mini-batch descent of one sensor's θ on the window.
-    fn descend(&self, theta: &mut Calibration, samples: &[Sample], pose: &Planar) {
-        if samples.is_empty() {
-            return;
-        }
-        let targets: Vec<Vector3<f64>> = samples
-            .iter()
-            .map(|s| self.predict(pose, s).field_ut)
-            .collect();
-        let n = samples.len() as f64;
-        let b2 = samples.iter().map(|s| s.raw_ut.norm_squared()).sum::<f64>() / n / 3.0;
-        let raw: Vec<Vector3<f64>> = samples.iter().map(|s| s.raw_ut).collect();
-        for _ in 0..self.config.sgd_iterations {
-            let (mut grad_c, grad_b) = calibration_gradient(theta, &raw, &targets);
-            grad_c += (theta.c - Matrix3::identity()) * (self.config.l2 * b2);
-            theta.c -= grad_c * (self.config.learning_rate / (b2 * 3.0).max(1e-9));
-            theta.b_ut -= grad_b * self.config.learning_rate;
-        }
-    }
-
-    /// Sensor `i`'s θ on the window: the RLS's posterior (its θ, held to the
-    /// gauge, in its information) updated with the window's samples at `pose`,
-    /// weighted as the RLS weighs a frame. Once the RLS has learnt from many
-    /// frames the window moves θ little, so a uniform window's common offset
-    /// is left for the heading to explain; while the RLS is still at its prior
-    /// the window's samples decide, as the descent's would.
-    fn window_posterior(&self, i: usize, samples: &[Sample], pose: &Planar) -> Calibration {
-        let theta = self.rls[i].vector();
-        let mut a = self.rls_a[i];
-        let mut c = a * theta;
-        let s2 = self.health.sigma_r_ut().powi(2);
-        for s in samples {
-            let p = self.predict(pose, s);
-            let w = s2 / (s2 + p.map_sigma_ut * p.map_sigma_ut);
-            let h = regressor(&s.raw_ut);
-            a += h.transpose() * h * w;
-            c += h.transpose() * p.field_ut * w;
-        }
-        a.cholesky()
-            .map(|f| Calibration::from_vector(&f.solve(&c)))
-            .unwrap_or(self.rls[i])
     }
 
     /// Eq. 18–21: Gauss-Newton of the pose with the odometry prior, updating only

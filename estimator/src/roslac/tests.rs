@@ -1,13 +1,15 @@
 use super::*;
 use probation::Probation;
 
-/// A 10 m × 10 m map of one field everywhere (µT): both floor directions degenerate.
-fn uniform_map(field_ut: [f64; 3]) -> GridMap {
+/// A square map `side_m` across, nodes every 0.5 m, of one field everywhere (µT):
+/// both floor directions degenerate.
+fn uniform_map(field_ut: [f64; 3], side_m: f64) -> GridMap {
+    let nodes = (side_m / 0.5).round() as usize;
     GridMap::sample(
         [0.0, 0.0],
         0.5,
-        20,
-        20,
+        nodes,
+        nodes,
         vec![0.1, 0.2, 0.3],
         "uniform",
         |_| field_ut,
@@ -120,7 +122,7 @@ fn a_uniform_field_steers_the_heading_only_windows_after_the_turn() {
     // A uniform field, so both floor directions are degenerate; the one
     // sensor's readings carry a hard-iron offset of 1 µT across the 10 µT
     // horizontal field, which a heading 0.1 rad off would also explain.
-    let map = uniform_map([10.0, 0.0, -50.0]);
+    let map = uniform_map([10.0, 0.0, -50.0], 10.0);
     let extrinsics = vec![(Matrix3::identity(), Vector3::new(0.2, 0.0, 0.08))];
     let prediction = Planar::new(2.0, 2.0, 0.0);
     let heading_after = |after_turn_m: f64| {
@@ -196,7 +198,7 @@ fn the_rls_forgets_only_what_it_learnt_while_calibrating() {
     // A uniform field read by one sensor at rest: every frame excites one
     // direction of θ per axis; the others are the prior's alone.
     let field = [20.0, 3.0, -44.0];
-    let map = uniform_map(field);
+    let map = uniform_map(field, 10.0);
     let extrinsics = vec![(Matrix3::identity(), Vector3::new(0.1, 0.0, 0.08))];
     let start = Planar::new(5.0, 5.0, 0.0);
     let config = RoslacConfig::default();
@@ -369,15 +371,7 @@ fn the_reported_calibration_has_the_readings_noise_taken_out() {
 fn uniform_field_corner(config: RoslacConfig) -> (f64, f64) {
     use rand::SeedableRng;
     use rand_distr::{Distribution, Normal};
-    let map = GridMap::sample(
-        [0.0, 0.0],
-        0.5,
-        81,
-        81,
-        vec![0.05, 0.15, 0.25],
-        "uniform",
-        |_| [20.0, 5.0, -40.0],
-    );
+    let map = uniform_map([20.0, 5.0, -40.0], 40.0);
     let extrinsics = crate::sensor_model::ring_of_four();
     let hard_iron = Vector3::new(3.0, -2.0, 1.0);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
