@@ -42,6 +42,13 @@
 //!   plain least squares on a noisy regressor shrinks C along the directions the
 //!   floor barely excites, and under a strong vertical field b_z takes the rest.
 //!   The windows start from the RLS's own θ (`Roslac::reported`).
+//! - The RLS learns only from frames where the field's pattern tells the pose
+//!   (`learn_in_uniform_field`, off): on a uniform field a straight drive's
+//!   readings vary by their noise alone, which least squares would fit C to,
+//!   and their targets carry the heading error odometry or θ itself put there.
+//!   There the heading is odometry's until odometry has turned by
+//!   `uniform_field_turn_rad` (a straight drive keeps it better than a map's
+//!   field direction; a turn's slip does not).
 //! - The reading scale σ_r is learnt from the residuals while tracking, starting
 //!   from `residual_sigma_ut` ([`health`]).
 //! - Each frame's window is tested against the map with the long-run θ
@@ -151,6 +158,8 @@ pub struct Roslac {
     /// The last frame's readings left both floor directions to odometry: its
     /// window's field was uniform.
     uniform_field: bool,
+    /// Odometry's turning since the field became uniform (the sum of |Δψ|), rad.
+    turned_in_uniform_rad: f64,
     /// The held heading gauge, in the RLS's current information.
     gauge: HeadingGauge,
 }
@@ -214,6 +223,7 @@ impl Roslac {
             turned_rad: 0.0,
             after_turn_m: 0.0,
             uniform_field: false,
+            turned_in_uniform_rad: 0.0,
             gauge: {
                 let mut gauge = HeadingGauge::new(&rotations);
                 gauge.learn(&vec![prior; n]);
@@ -360,10 +370,15 @@ impl Roslac {
     /// turns its first corner on flat floor: freed there at once, the heading
     /// went 5–7° off within two seconds (the horizontal field is weak; a degree
     /// of heading is a tenth of a µT), the position then 1.7 m, and the run
-    /// was lost (4.78 m; README "Flat fields and degeneracy").
+    /// was lost (4.78 m; README "Flat fields and degeneracy"). And where the
+    /// field is uniform, until odometry has turned there by
+    /// `uniform_field_turn_rad`: a straight drive keeps odometry's heading
+    /// better than a map's field direction does.
     fn holds_yaw(&self) -> bool {
         self.turned_rad < self.config.heading_after_turn_rad
             || (self.uniform_field && self.after_turn_m < self.config.window_m * SNAPSHOT_WINDOWS)
+            || (self.uniform_field
+                && self.turned_in_uniform_rad < self.config.uniform_field_turn_rad)
     }
 
     /// Until a learnt θ has been confirmed (two snapshots), the calibration is
@@ -461,6 +476,11 @@ impl Localizer for Roslac {
         }
         self.pose = pose;
         self.uniform_field = degeneracy.suppressed == 2;
+        if self.uniform_field {
+            self.turned_in_uniform_rad += increment.yaw.abs();
+        } else {
+            self.turned_in_uniform_rad = 0.0;
+        }
         // A hand-over on probation: the pose it replaced, refined alongside, may
         // undo it ([`probation`]).
         let on_probation = self.probation.is_some();

@@ -59,6 +59,40 @@ pub struct RoslacConfig {
     /// (more than `window_rad` there) the flat hall kept within 2 cm, but the
     /// arctic plant's worst run was 0.303 m, over the robustness issue's 0.30.
     pub uniform_field_posterior: bool,
+    /// Let the calibration (RLS) learn from frames whose window's field was
+    /// uniform (both floor directions degenerate), as the paper learns from
+    /// every frame. Default false. Driving straight there, a sensor's
+    /// readings are one field plus noise: least squares fits C to the noise,
+    /// which does not follow the target, so C shrinks towards zero (errors in
+    /// variables: below 0.5 after 10 m in the test
+    /// `a_straight_uniform_drive_is_kept_out_of_the_calibration`) and b takes
+    /// the target, with the heading error the target holds (a start's, or a
+    /// slipped turn's); the windows then start from that θ. Only frames where
+    /// the field's pattern tells the pose teach θ. Measured with `estimate` +
+    /// `score` on worlds drawn for it and not tuned on (README "What a
+    /// uniform field teaches the calibration"), with `uniform_field_turn_rad`:
+    /// unseen plant s304 at full size 3.7–5.0 m → 0.18–0.27 m, plant s308
+    /// 0.53–15.1 m → 0.26–0.32 m, s301 1.2–1.5 → 0.63–1.07 m (still lost);
+    /// the suite's worst run 0.258 → 0.250 m, the warehouse the same to the
+    /// digit. Learning only while the heading is odometry's from the start,
+    /// only while calibrating, one frame per window of travel, only within a
+    /// window of a turn, or learning b alone: s304, s303 or the flat hall
+    /// was lost.
+    pub learn_in_uniform_field: bool,
+    /// Where the field is uniform, the readings steer the heading only once
+    /// odometry has turned there by this much since the field became
+    /// uniform, rad; until then the heading is odometry's. Default 0.3 (a
+    /// window's turning bound, `window_rad`): a skid-steer turn slips by a few
+    /// per cent, so after 0.3 rad odometry's heading may be 0.5–1° off, what a
+    /// map's field direction is off by where a few tenths of a µT of map or θ
+    /// error lie across a 20 µT horizontal field; driving straight, odometry
+    /// keeps the heading better. With θ kept out of uniform windows
+    /// (`learn_in_uniform_field` off) the field's direction in readings
+    /// calibrated elsewhere otherwise steered the flat hall's heading in its
+    /// straight flat stretch off dead reckoning's by 2.0 cm (the limit of
+    /// `tests/flat_hall.rs`; with this hold 0.3 cm). 0 leaves the heading to the
+    /// readings at once.
+    pub uniform_field_turn_rad: f64,
     /// Prior of the reading scale σ_r (sensor noise, calibration error and map
     /// error beyond the map's own σ), µT, used until the residuals have taught it
     /// (see [`health`]). Default 0.5: a few times a typical magnetometer's noise,
@@ -181,6 +215,7 @@ impl RoslacConfig {
             ("l2", self.l2),
             ("heading_gauge_bound_rad", self.heading_gauge_bound_rad),
             ("heading_after_turn_rad", self.heading_after_turn_rad),
+            ("uniform_field_turn_rad", self.uniform_field_turn_rad),
             (
                 "degenerate_gradient_ut_per_m",
                 self.degenerate_gradient_ut_per_m,
@@ -231,6 +266,8 @@ impl Default for RoslacConfig {
             l2: 1e-3,
             gn_iterations: 2,
             uniform_field_posterior: false,
+            learn_in_uniform_field: false,
+            uniform_field_turn_rad: 0.3,
             residual_sigma_ut: 0.5,
             prior_xy_m: 0.01,
             prior_yaw_rad: 0.003,

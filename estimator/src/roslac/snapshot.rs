@@ -57,7 +57,10 @@ impl Roslac {
         odom: Planar,
         moved_m: f64,
     ) {
-        self.post_filter(readings_ut, degeneracy.degenerate());
+        // With `learn_in_uniform_field` off, a uniform window does not teach θ.
+        if self.config.learn_in_uniform_field || degeneracy.suppressed < 2 {
+            self.post_filter(readings_ut, degeneracy.degenerate());
+        }
         self.good = Some((self.pose, odom));
         self.tracked_since_snapshot_m += moved_m;
         if self.tracked_since_snapshot_m >= self.config.window_m * SNAPSHOT_WINDOWS {

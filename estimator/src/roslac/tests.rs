@@ -136,6 +136,7 @@ fn a_uniform_field_steers_the_heading_only_windows_after_the_turn() {
         roslac.turned_rad = std::f64::consts::PI;
         roslac.after_turn_m = after_turn_m;
         roslac.uniform_field = true;
+        roslac.turned_in_uniform_rad = std::f64::consts::PI;
         let (r, p) = extrinsics[0];
         let mut s = Sample {
             r_in_base: r,
@@ -365,10 +366,14 @@ fn the_reported_calibration_has_the_readings_noise_taken_out() {
 /// A drive on a uniform field with a hard iron: a 2 m circle (odometry exact:
 /// the RLS learns θ at every heading), 4 m straight, a 100° left turn on a 1 m
 /// arc that odometry misjudges by 4 % (as skid-steer turns slip), 20 m
-/// straight. Readings 0.2 µT noise, 100 Hz; RoSLAC (four sensors, `config`)
-/// from the true start; the last estimate's heading error (rad) and position
-/// error (m).
+/// straight. Readings 0.2 µT noise, 100 Hz; RoSLAC (four sensors, `config`,
+/// learning θ in the uniform field, here the only field there is) from the
+/// true start; the last estimate's heading error (rad) and position error (m).
 fn uniform_field_corner(config: RoslacConfig) -> (f64, f64) {
+    let config = RoslacConfig {
+        learn_in_uniform_field: true,
+        ..config
+    };
     use rand::SeedableRng;
     use rand_distr::{Distribution, Normal};
     let map = uniform_map([20.0, 5.0, -40.0], 40.0);
@@ -432,4 +437,55 @@ fn in_a_uniform_field_the_long_run_calibration_corrects_a_slipped_turn() {
         yaw.abs() < descended_yaw.abs(),
         "posterior {yaw} rad, descent {descended_yaw} rad"
     );
+}
+
+/// A straight 10 m at 1 m/s on a uniform field, RoSLAC started 3° off in
+/// heading (odometry exact, no hard iron, readings 0.2 µT noise at 100 Hz):
+/// the RLS's θ at the end.
+fn uniform_straight(config: RoslacConfig) -> Vec<Calibration> {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    let map = uniform_map([20.0, 5.0, -40.0], 40.0);
+    let extrinsics = crate::sensor_model::ring_of_four();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let noise = Normal::new(0.0, 0.2).expect("σ > 0");
+    let mut truth = Planar::new(5.0, 20.0, 0.0);
+    let start = Planar::new(5.0, 20.0, 3f64.to_radians());
+    let mut roslac = Roslac::new(config, map.clone(), extrinsics.clone(), start, 0.0);
+    let dt = 0.01;
+    for _ in 0..1000 {
+        truth = truth.compose(&Planar::new(dt, 0.0, 0.0));
+        let readings: Vec<_> = extrinsics
+            .iter()
+            .map(|m| {
+                let (b, _) = crate::sensor_model::field_only(&map, &truth, 0.0, m);
+                Some(b + Vector3::from_fn(|_, _| noise.sample(&mut rng)))
+            })
+            .collect();
+        let odom = Planar::new(truth.x, truth.y, truth.yaw);
+        roslac.step(odom, &readings);
+    }
+    roslac.rls
+}
+
+#[test]
+fn a_straight_uniform_drive_is_kept_out_of_the_calibration() {
+    // By default the uniform windows teach θ nothing: it stays the prior's.
+    for theta in uniform_straight(RoslacConfig::default()) {
+        assert_eq!(theta.b_ut, Vector3::zeros());
+        assert_eq!(theta.c, Matrix3::identity());
+    }
+    // Learnt from (`learn_in_uniform_field`): a sensor's reading there is one
+    // field plus noise, only the noise varies it, and least squares fits C
+    // to the noise, which does not follow the target, so C shrinks (errors
+    // in variables) and b takes the target, the start's 3° heading error
+    // included: the calibrated reading barely follows the field any more.
+    let learning = RoslacConfig {
+        learn_in_uniform_field: true,
+        ..RoslacConfig::default()
+    };
+    for theta in uniform_straight(learning) {
+        let scale = theta.c.diagonal().max();
+        assert!(scale < 0.5, "C's diagonal up to {scale}");
+    }
 }
