@@ -137,6 +137,11 @@ impl Degeneracy {
         self.suppressed > 0
     }
 
+    /// Both floor directions are degenerate: the window's field is uniform.
+    pub fn uniform(&self) -> bool {
+        self.suppressed == 2
+    }
+
     /// Classify accumulated pose information against `threshold_ut_per_m`, for
     /// readings of noise `sigma_ut`.
     pub fn of(

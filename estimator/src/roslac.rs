@@ -376,9 +376,9 @@ impl Roslac {
     /// better than a map's field direction does.
     fn holds_yaw(&self) -> bool {
         self.turned_rad < self.config.heading_after_turn_rad
-            || (self.uniform_field && self.after_turn_m < self.config.window_m * SNAPSHOT_WINDOWS)
             || (self.uniform_field
-                && self.turned_in_uniform_rad < self.config.uniform_field_turn_rad)
+                && (self.after_turn_m < self.config.window_m * SNAPSHOT_WINDOWS
+                    || self.turned_in_uniform_rad < self.config.uniform_field_turn_rad))
     }
 
     /// Until a learnt θ has been confirmed (two snapshots), the calibration is
@@ -475,7 +475,7 @@ impl Localizer for Roslac {
             degeneracy = d;
         }
         self.pose = pose;
-        self.uniform_field = degeneracy.suppressed == 2;
+        self.uniform_field = degeneracy.uniform();
         if self.uniform_field {
             self.turned_in_uniform_rad += increment.yaw.abs();
         } else {

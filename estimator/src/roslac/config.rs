@@ -58,6 +58,9 @@ pub struct RoslacConfig {
     /// (`tests/flat_hall.rs` allows 2). Used only after a turn on flat floor
     /// (more than `window_rad` there) the flat hall kept within 2 cm, but the
     /// arctic plant's worst run was 0.303 m, over the robustness issue's 0.30.
+    /// (All measured while θ still learnt in uniform windows, before
+    /// `learn_in_uniform_field`; with `uniform_field_turn_rad` the heading
+    /// of a straight uniform stretch is odometry's whatever this is.)
     pub uniform_field_posterior: bool,
     /// Let the calibration (RLS) learn from frames whose window's field was
     /// uniform (both floor directions degenerate), as the paper learns from

@@ -58,7 +58,7 @@ impl Roslac {
         moved_m: f64,
     ) {
         // With `learn_in_uniform_field` off, a uniform window does not teach θ.
-        if self.config.learn_in_uniform_field || degeneracy.suppressed < 2 {
+        if self.config.learn_in_uniform_field || !degeneracy.uniform() {
             self.post_filter(readings_ut, degeneracy.degenerate());
         }
         self.good = Some((self.pose, odom));
@@ -111,6 +111,27 @@ impl Roslac {
         calib
     }
 
+    /// Sample `s`'s part of sensor `i`'s RLS sums at `pose` (Eq. 7–8): its
+    /// regressor weighed by σ_r² / (σ_r² + the map's σ²), so that samples
+    /// where the map is unsure teach the calibration little, and the
+    /// regressor's error per axis, the reading's noise (not the map's σ²: see
+    /// `crate::reading_noise`).
+    pub(super) fn rls_part(&self, i: usize, s: &Sample, pose: &Planar) -> RlsPart {
+        let SensorPrediction {
+            field_ut: g,
+            map_sigma_ut: map_sigma,
+            ..
+        } = self.predict(pose, s);
+        let s2 = self.health.sigma_r_ut().powi(2);
+        let weight = s2 / (s2 + map_sigma * map_sigma);
+        let hm = regressor(&s.raw_ut);
+        RlsPart {
+            a: hm.transpose() * hm * weight,
+            c: hm.transpose() * g * weight,
+            error: self.noise[i].variance_ut2() * weight,
+        }
+    }
+
     /// Eq. 22–25: add the current frame to each sensor's least squares at the
     /// optimized pose.
     pub(super) fn post_filter(&mut self, readings: &[Option<Vector3<f64>>], degenerate: bool) {
@@ -123,28 +144,13 @@ impl Roslac {
                 p_in_base: p_m,
                 raw_ut: raw,
             };
-            let SensorPrediction {
-                field_ut: g,
-                map_sigma_ut: map_sigma,
-                ..
-            } = self.predict(&pose, &s);
-            // Samples where the map is unsure teach the calibration little.
-            let s2 = self.health.sigma_r_ut().powi(2);
-            let weight = s2 / (s2 + map_sigma * map_sigma);
-            let hm = regressor(&raw); // Eq. 7
-                                      // In a flat stretch the readings excite only some directions of θ;
-                                      // forgetting there would let the others decay to the prior.
+            let part = self.rls_part(i, &s, &pose);
+            // In a flat stretch the readings excite only some directions of θ;
+            // forgetting there would let the others decay to the prior.
             let f = if degenerate {
                 1.0
             } else {
                 self.config.rls_forgetting
-            };
-            let part = RlsPart {
-                a: hm.transpose() * hm * weight,
-                c: hm.transpose() * g * weight,
-                // The regressor's error, per axis: the reading's noise (not the
-                // map's σ²: see `crate::reading_noise`).
-                error: self.noise[i].variance_ut2() * weight,
             };
             // Forgotten are the frames learnt while calibrating, never the prior
             // nor the frames after: see `Roslac::rls_early`.

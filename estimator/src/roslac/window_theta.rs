@@ -4,7 +4,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use magsim_msgs::calibration::{regressor, Calibration};
+use magsim_msgs::calibration::Calibration;
 
 use super::window::Sample;
 use super::Roslac;
@@ -50,7 +50,7 @@ impl Roslac {
 
     /// Sensor `i`'s θ on the window: the RLS's posterior (its θ, held to the
     /// gauge, in its information) updated with the window's samples at `pose`,
-    /// weighted as the RLS weighs a frame. Once the RLS has learnt from many
+    /// weighted as the RLS weighs a frame ([`Roslac::rls_part`]). Once the RLS has learnt from many
     /// frames the window moves θ little, so a uniform window's common offset
     /// is left for the heading to explain; while the RLS is still at its prior
     /// the window's samples decide, as the descent's would.
@@ -63,13 +63,10 @@ impl Roslac {
         let theta = self.rls[i].vector();
         let mut a = self.rls_a[i];
         let mut c = a * theta;
-        let s2 = self.health.sigma_r_ut().powi(2);
         for s in samples {
-            let p = self.predict(pose, s);
-            let w = s2 / (s2 + p.map_sigma_ut * p.map_sigma_ut);
-            let h = regressor(&s.raw_ut);
-            a += h.transpose() * h * w;
-            c += h.transpose() * p.field_ut * w;
+            let part = self.rls_part(i, s, pose);
+            a += part.a;
+            c += part.c;
         }
         a.cholesky()
             .map(|f| Calibration::from_vector(&f.solve(&c)))
