@@ -48,7 +48,10 @@
 //!   and their targets carry the heading error odometry or θ itself put there.
 //!   There the heading is odometry's until odometry has turned by
 //!   `uniform_field_turn_rad` (a straight drive keeps it better than a map's
-//!   field direction; a turn's slip does not).
+//!   field direction; a turn's slip does not). While odometry turns on a
+//!   uniform field the RLS learns b's part in the floor's plane alone, C
+//!   held (`hard_iron_in_uniform_turns`): the readings then trace the field
+//!   around b, and a heading error's share turns with the sensor.
 //! - The reading scale σ_r is learnt from the residuals while tracking, starting
 //!   from `residual_sigma_ut` ([`health`]).
 //! - Each frame's window is tested against the map with the long-run θ

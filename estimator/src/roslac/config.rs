@@ -79,9 +79,27 @@ pub struct RoslacConfig {
     /// the suite's worst run 0.258 → 0.250 m, the warehouse the same to the
     /// digit. Learning only while the heading is odometry's from the start,
     /// only while calibrating, one frame per window of travel, only within a
-    /// window of a turn, or learning b alone: s304, s303 or the flat hall
-    /// was lost.
+    /// window of a turn, or learning b alone in every uniform frame, straight
+    /// ones too: s304, s303 or the flat hall was lost.
     pub learn_in_uniform_field: bool,
+    /// With `learn_in_uniform_field` off, let a uniform window's frame teach
+    /// the hard iron b's part in the floor's plane alone (C at the RLS's)
+    /// while odometry turns by half a window's turning bound (`window_rad`) or
+    /// more over the window. Default true. Turning, a sensor's readings on a
+    /// uniform field trace the field's horizontal part around b, the textbook
+    /// hard-iron signal, and a heading error's share of the target (δψ × the
+    /// horizontal field, in the sensor frame) turns with the sensor and
+    /// averages out, where driving straight it is a constant b would take;
+    /// with C held nothing shrinks (the noise is in the target, not in the
+    /// regressor). A run that starts on uniform floor then meets the varying
+    /// field with b learnt instead of the prior's (unseen plant s303, whose
+    /// first 70 s are uniform, was lost even on its true field with b at the
+    /// prior). See `Roslac::hard_iron_part` for the vertical part and the
+    /// weights. Measured (README "A turn on a uniform field teaches the hard
+    /// iron"): s303's four runs 0.36–4.63 m → 0.40–1.55 m, s308's 0.26–0.32 →
+    /// 0.20–0.29 m; the suite's worst run 0.250 → 0.294 m; the warehouse the
+    /// same to the digit.
+    pub hard_iron_in_uniform_turns: bool,
     /// Where the field is uniform, the readings steer the heading only once
     /// odometry has turned there by this much since the field became
     /// uniform, rad; until then the heading is odometry's. Default 0.3 (a
@@ -270,6 +288,7 @@ impl Default for RoslacConfig {
             gn_iterations: 2,
             uniform_field_posterior: false,
             learn_in_uniform_field: false,
+            hard_iron_in_uniform_turns: true,
             uniform_field_turn_rad: 0.3,
             residual_sigma_ut: 0.5,
             prior_xy_m: 0.01,

@@ -2,7 +2,7 @@
 //! trusted window, and the snapshots a loss rolls back to.
 
 use magsim_msgs::calibration::{regressor, Calibration, M12, V12};
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 
 use super::{Roslac, Sample};
 use crate::localizer::{Degeneracy, Planar};
@@ -57,9 +57,18 @@ impl Roslac {
         odom: Planar,
         moved_m: f64,
     ) {
-        // With `learn_in_uniform_field` off, a uniform window does not teach θ.
+        // With `learn_in_uniform_field` off, a uniform window does not teach θ;
+        // with `hard_iron_in_uniform_turns`, while odometry turns there it
+        // teaches b's part in the floor's plane alone.
         if self.config.learn_in_uniform_field || !degeneracy.uniform() {
-            self.post_filter(readings_ut, degeneracy.degenerate());
+            self.post_filter(readings_ut, degeneracy.degenerate(), false);
+        } else if self.config.hard_iron_in_uniform_turns
+            && self
+                .history
+                .turned_rad(&odom, self.travelled_m, &self.config)
+                >= self.config.window_rad / 2.0
+        {
+            self.post_filter(readings_ut, true, true);
         }
         self.good = Some((self.pose, odom));
         self.tracked_since_snapshot_m += moved_m;
@@ -132,9 +141,57 @@ impl Roslac {
         }
     }
 
+    /// Sample `s`'s part of sensor `i`'s RLS sums at `pose` as a measurement of
+    /// b's part in the floor's plane alone, C at the RLS's: P b = P (g − C·raw),
+    /// P the projection onto the base's horizontal in the sensor's frame. A
+    /// turn on a uniform field turns only the field's horizontal part; along
+    /// the vertical, b and C's column for the constant vertical field are one
+    /// unknown (planar motion does not tell them apart), and a b learnt there
+    /// would pin that direction to whatever error the target has (unseen plant
+    /// s304: C_zz 0.2–0.6 off). Weighed by σ_r² over σ_r² + the map's σ² + what
+    /// the RLS does not know of C times the reading (C's covariance in the
+    /// RLS's information, mean over the axes), so that while C is still the
+    /// prior's the frames that teach C and b together decide. The regressor is
+    /// exact (no reading in it), so there is no error to take out
+    /// (`crate::reading_noise`).
+    pub(super) fn hard_iron_part(&self, i: usize, s: &Sample, pose: &Planar) -> RlsPart {
+        let SensorPrediction {
+            field_ut: g,
+            map_sigma_ut: map_sigma,
+            ..
+        } = self.predict(pose, s);
+        let mut part = RlsPart::default();
+        let Some(cov) = self.rls_a[i].cholesky().map(|c| c.inverse()) else {
+            return part;
+        };
+        let s2 = self.health.sigma_r_ut().powi(2);
+        let c_var = (0..3)
+            .map(|k| {
+                let c_block = cov.fixed_view::<3, 3>(3 * k, 3 * k);
+                s2 * (s.raw_ut.transpose() * c_block * s.raw_ut)[0]
+            })
+            .sum::<f64>()
+            / 3.0;
+        let weight = s2 / (s2 + map_sigma * map_sigma + c_var);
+        let r = self.extrinsics[i].0;
+        let horizontal = r.transpose() * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 0.0)) * r;
+        let target = horizontal * (g - self.rls[i].c * s.raw_ut);
+        part.a
+            .fixed_view_mut::<3, 3>(9, 9)
+            .copy_from(&(horizontal * weight));
+        part.c.fixed_rows_mut::<3>(9).copy_from(&(target * weight));
+        part
+    }
+
     /// Eq. 22–25: add the current frame to each sensor's least squares at the
-    /// optimized pose.
-    pub(super) fn post_filter(&mut self, readings: &[Option<Vector3<f64>>], degenerate: bool) {
+    /// optimized pose; with `hard_iron_only`, as a measurement of b alone
+    /// ([`Roslac::hard_iron_part`]).
+    pub(super) fn post_filter(
+        &mut self,
+        readings: &[Option<Vector3<f64>>],
+        degenerate: bool,
+        hard_iron_only: bool,
+    ) {
         let pose = self.pose;
         let calibrating = self.calibrating();
         for (i, (reading, &(r_m, p_m))) in readings.iter().zip(&self.extrinsics).enumerate() {
@@ -144,7 +201,11 @@ impl Roslac {
                 p_in_base: p_m,
                 raw_ut: raw,
             };
-            let part = self.rls_part(i, &s, &pose);
+            let part = if hard_iron_only {
+                self.hard_iron_part(i, &s, &pose)
+            } else {
+                self.rls_part(i, &s, &pose)
+            };
             // In a flat stretch the readings excite only some directions of θ;
             // forgetting there would let the others decay to the prior.
             let f = if degenerate {

@@ -211,18 +211,18 @@ fn the_rls_forgets_only_what_it_learnt_while_calibrating() {
     let prior = roslac.rls_a[0];
     assert!(roslac.calibrating());
     for _ in 0..early_frames {
-        roslac.post_filter(&readings, false);
+        roslac.post_filter(&readings, false, false);
     }
     let learnt_early = roslac.rls_a[0] - prior;
     roslac.snapshots = 2;
     for _ in 0..later_frames {
-        roslac.post_filter(&readings, false);
+        roslac.post_filter(&readings, false, false);
     }
     // The same later frames alone, from the prior.
     let mut fresh = Roslac::new(config, map, extrinsics, start, 0.12);
     fresh.snapshots = 2;
     for _ in 0..later_frames {
-        fresh.post_filter(&readings, false);
+        fresh.post_filter(&readings, false, false);
     }
 
     // What was learnt while calibrating has decayed by λ per later frame ...
@@ -487,5 +487,68 @@ fn a_straight_uniform_drive_is_kept_out_of_the_calibration() {
     for theta in uniform_straight(learning) {
         let scale = theta.c.diagonal().max();
         assert!(scale < 0.5, "C's diagonal up to {scale}");
+    }
+}
+
+/// One revolution on a 2 m circle at 1 m/s on a uniform field, RoSLAC started
+/// 3° off in heading, each sensor with the hard iron `hard_iron` (odometry
+/// exact, readings 0.2 µT noise at 100 Hz): the RLS's θ at the end.
+fn uniform_circle(config: RoslacConfig, hard_iron: Vector3<f64>) -> Vec<Calibration> {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    let map = uniform_map([20.0, 5.0, -40.0], 40.0);
+    let extrinsics = crate::sensor_model::ring_of_four();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let noise = Normal::new(0.0, 0.2).expect("σ > 0");
+    let mut truth = Planar::new(20.0, 18.0, 0.0);
+    let start = Planar::new(20.0, 18.0, 3f64.to_radians());
+    let mut roslac = Roslac::new(config, map.clone(), extrinsics.clone(), start, 0.0);
+    let (dt, omega) = (0.01, 0.5);
+    let mut odom = truth;
+    for _ in 0..(std::f64::consts::TAU / omega / dt).round() as usize {
+        truth = truth.compose(&Planar::new(dt, 0.0, omega * dt));
+        odom = odom.compose(&Planar::new(dt, 0.0, omega * dt));
+        let readings: Vec<_> = extrinsics
+            .iter()
+            .map(|m| {
+                let (b, _) = crate::sensor_model::field_only(&map, &truth, 0.0, m);
+                Some(b - hard_iron + Vector3::from_fn(|_, _| noise.sample(&mut rng)))
+            })
+            .collect();
+        roslac.step(odom, &readings);
+    }
+    roslac.rls
+}
+
+#[test]
+fn a_turn_on_a_uniform_field_teaches_the_hard_iron_in_the_floor_plane() {
+    // Turning, the readings trace the field's horizontal part around b, and
+    // the 3° heading error's share of the target turns with the sensor: over
+    // a revolution b's horizontal part (3.6 µT) is learnt to within half of
+    // what that error is worth (3° of the 20.6 µT horizontal field, 1.1 µT,
+    // all of which a straight drive would leave in b). Not to zero (0.42 µT
+    // for each sensor here): over one revolution the heading error's share
+    // does not average out fully, the frames being weighed unevenly (the
+    // weights follow the reading scale σ_r as it is learnt). Its vertical
+    // part, which planar motion cannot tell from C's, and C are left at the
+    // prior's.
+    let hard_iron = Vector3::new(3.0, -2.0, 1.0);
+    for theta in uniform_circle(RoslacConfig::default(), hard_iron) {
+        let error = (theta.b_ut - hard_iron).xy().norm();
+        assert!(error < 0.54, "b {:?}: {error} µT off", theta.b_ut);
+        assert!(theta.b_ut.z.abs() < 1e-9, "b_z {}", theta.b_ut.z);
+        assert!(
+            (theta.c - Matrix3::identity()).norm() < 1e-9,
+            "C {}",
+            theta.c
+        );
+    }
+    // Without it the uniform field teaches nothing: b stays the prior's 0.
+    let held = RoslacConfig {
+        hard_iron_in_uniform_turns: false,
+        ..RoslacConfig::default()
+    };
+    for theta in uniform_circle(held, hard_iron) {
+        assert_eq!(theta.b_ut, Vector3::zeros());
     }
 }

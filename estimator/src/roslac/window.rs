@@ -69,6 +69,20 @@ impl History {
         }
     }
 
+    /// How far odometry has turned over the window at `odom` after
+    /// `travelled_m` (the most its frames' headings differ from now's), rad.
+    pub(super) fn turned_rad(&self, odom: &Planar, travelled_m: f64, config: &RoslacConfig) -> f64 {
+        self.frames
+            .iter()
+            .rev()
+            .map(|p| (p, crate::localizer::wrap(odom.yaw - p.odom.yaw).abs()))
+            .take_while(|(p, turn)| {
+                travelled_m - p.travelled_m <= config.window_m && *turn <= config.window_rad
+            })
+            .map(|(_, turn)| turn)
+            .fold(0.0, f64::max)
+    }
+
     /// The window at odometry `odom` after `travelled_m` of travel: the frames
     /// within `window_m` and `window_rad`, evenly subsampled to `window_samples`,
     /// each sensor's samples placed in the current base frame.
