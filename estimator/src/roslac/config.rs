@@ -96,9 +96,9 @@ pub struct RoslacConfig {
     /// first 70 s are uniform, was lost even on its true field with b at the
     /// prior). See `Roslac::hard_iron_part` for the vertical part and the
     /// weights. Measured (README "A turn on a uniform field teaches the hard
-    /// iron"): s303's four runs 0.36–4.63 m → 0.40–1.55 m, s308's 0.26–0.32 →
-    /// 0.20–0.29 m; the suite's worst run 0.250 → 0.294 m; the warehouse the
-    /// same to the digit.
+    /// iron"): unseen plant s303's runs 4.63 / 0.36 / 1.69 / 1.19 m → 0.48 /
+    /// 0.43 / 2.01 / 0.41 m, s308's 0.26–0.32 → 0.21–0.30 m; the suite's
+    /// worst run 0.250 → 0.255 m; the warehouse the same to the digit.
     pub hard_iron_in_uniform_turns: bool,
     /// Where the field is uniform, the readings steer the heading only once
     /// odometry has turned there by this much since the field became

@@ -61,14 +61,14 @@ impl Roslac {
         // with `hard_iron_in_uniform_turns`, while odometry turns there it
         // teaches b's part in the floor's plane alone.
         if self.config.learn_in_uniform_field || !degeneracy.uniform() {
-            self.post_filter(readings_ut, degeneracy.degenerate(), false);
-        } else if self.config.hard_iron_in_uniform_turns
-            && self
+            self.post_filter(readings_ut, degeneracy.degenerate(), None);
+        } else if self.config.hard_iron_in_uniform_turns {
+            let (turned, frames) = self
                 .history
-                .turned_rad(&odom, self.travelled_m, &self.config)
-                >= self.config.window_rad / 2.0
-        {
-            self.post_filter(readings_ut, true, true);
+                .window_turn(&odom, self.travelled_m, &self.config);
+            if turned >= self.config.window_rad / 2.0 {
+                self.post_filter(readings_ut, true, Some(frames as f64));
+            }
         }
         self.good = Some((self.pose, odom));
         self.tracked_since_snapshot_m += moved_m;
@@ -151,10 +151,19 @@ impl Roslac {
     /// s304: C_zz 0.2–0.6 off). Weighed by σ_r² over σ_r² + the map's σ² + what
     /// the RLS does not know of C times the reading (C's covariance in the
     /// RLS's information, mean over the axes), so that while C is still the
-    /// prior's the frames that teach C and b together decide. The regressor is
-    /// exact (no reading in it), so there is no error to take out
-    /// (`crate::reading_noise`).
-    pub(super) fn hard_iron_part(&self, i: usize, s: &Sample, pose: &Planar) -> RlsPart {
+    /// prior's the frames that teach C and b together decide; that last part
+    /// is one error for all of the window's `window_frames` frames (the same
+    /// C), so it counts once per window, not once per frame (counted per
+    /// frame the suite's arctic plant's worst run was 0.294 m, now 0.255 m).
+    /// The regressor is exact (no reading in it), so there is no error to
+    /// take out (`crate::reading_noise`).
+    pub(super) fn hard_iron_part(
+        &self,
+        i: usize,
+        s: &Sample,
+        pose: &Planar,
+        window_frames: f64,
+    ) -> RlsPart {
         let SensorPrediction {
             field_ut: g,
             map_sigma_ut: map_sigma,
@@ -172,7 +181,7 @@ impl Roslac {
             })
             .sum::<f64>()
             / 3.0;
-        let weight = s2 / (s2 + map_sigma * map_sigma + c_var);
+        let weight = s2 / (s2 + map_sigma * map_sigma + c_var * window_frames.max(1.0));
         let r = self.extrinsics[i].0;
         let horizontal = r.transpose() * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 0.0)) * r;
         let target = horizontal * (g - self.rls[i].c * s.raw_ut);
@@ -190,7 +199,7 @@ impl Roslac {
         &mut self,
         readings: &[Option<Vector3<f64>>],
         degenerate: bool,
-        hard_iron_only: bool,
+        hard_iron_only: Option<f64>,
     ) {
         let pose = self.pose;
         let calibrating = self.calibrating();
@@ -201,10 +210,9 @@ impl Roslac {
                 p_in_base: p_m,
                 raw_ut: raw,
             };
-            let part = if hard_iron_only {
-                self.hard_iron_part(i, &s, &pose)
-            } else {
-                self.rls_part(i, &s, &pose)
+            let part = match hard_iron_only {
+                Some(frames) => self.hard_iron_part(i, &s, &pose, frames),
+                None => self.rls_part(i, &s, &pose),
             };
             // In a flat stretch the readings excite only some directions of θ;
             // forgetting there would let the others decay to the prior.

@@ -211,18 +211,18 @@ fn the_rls_forgets_only_what_it_learnt_while_calibrating() {
     let prior = roslac.rls_a[0];
     assert!(roslac.calibrating());
     for _ in 0..early_frames {
-        roslac.post_filter(&readings, false, false);
+        roslac.post_filter(&readings, false, None);
     }
     let learnt_early = roslac.rls_a[0] - prior;
     roslac.snapshots = 2;
     for _ in 0..later_frames {
-        roslac.post_filter(&readings, false, false);
+        roslac.post_filter(&readings, false, None);
     }
     // The same later frames alone, from the prior.
     let mut fresh = Roslac::new(config, map, extrinsics, start, 0.12);
     fresh.snapshots = 2;
     for _ in 0..later_frames {
-        fresh.post_filter(&readings, false, false);
+        fresh.post_filter(&readings, false, None);
     }
 
     // What was learnt while calibrating has decayed by λ per later frame ...
@@ -526,7 +526,7 @@ fn a_turn_on_a_uniform_field_teaches_the_hard_iron_in_the_floor_plane() {
     // the 3° heading error's share of the target turns with the sensor: over
     // a revolution b's horizontal part (3.6 µT) is learnt to within half of
     // what that error is worth (3° of the 20.6 µT horizontal field, 1.1 µT,
-    // all of which a straight drive would leave in b). Not to zero (0.42 µT
+    // all of which a straight drive would leave in b). Not to zero (0.43 µT
     // for each sensor here): over one revolution the heading error's share
     // does not average out fully, the frames being weighed unevenly (the
     // weights follow the reading scale σ_r as it is learnt). Its vertical

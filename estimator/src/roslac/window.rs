@@ -70,8 +70,14 @@ impl History {
     }
 
     /// How far odometry has turned over the window at `odom` after
-    /// `travelled_m` (the most its frames' headings differ from now's), rad.
-    pub(super) fn turned_rad(&self, odom: &Planar, travelled_m: f64, config: &RoslacConfig) -> f64 {
+    /// `travelled_m` (the most its frames' headings differ from now's), rad,
+    /// and the frames the window holds.
+    pub(super) fn window_turn(
+        &self,
+        odom: &Planar,
+        travelled_m: f64,
+        config: &RoslacConfig,
+    ) -> (f64, usize) {
         self.frames
             .iter()
             .rev()
@@ -79,8 +85,7 @@ impl History {
             .take_while(|(p, turn)| {
                 travelled_m - p.travelled_m <= config.window_m && *turn <= config.window_rad
             })
-            .map(|(_, turn)| turn)
-            .fold(0.0, f64::max)
+            .fold((0.0, 0), |(most, n), (_, turn)| (turn.max(most), n + 1))
     }
 
     /// The window at odometry `odom` after `travelled_m` of travel: the frames
