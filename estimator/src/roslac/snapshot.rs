@@ -193,7 +193,8 @@ impl Roslac {
     }
 
     /// Eq. 22–25: add the current frame to each sensor's least squares at the
-    /// optimized pose; with `hard_iron_only`, as a measurement of b alone
+    /// optimized pose; with `hard_iron_only` (the window's frames), as a
+    /// measurement of b's part in the floor's plane alone
     /// ([`Roslac::hard_iron_part`]).
     pub(super) fn post_filter(
         &mut self,

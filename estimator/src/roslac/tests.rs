@@ -439,33 +439,45 @@ fn in_a_uniform_field_the_long_run_calibration_corrects_a_slipped_turn() {
     );
 }
 
-/// A straight 10 m at 1 m/s on a uniform field, RoSLAC started 3° off in
-/// heading (odometry exact, no hard iron, readings 0.2 µT noise at 100 Hz):
-/// the RLS's θ at the end.
-fn uniform_straight(config: RoslacConfig) -> Vec<Calibration> {
+/// `frames` frames of 1 cm at 100 Hz (1 m/s) on a uniform field from `truth`,
+/// turning `omega` rad/m, RoSLAC started 3° off in heading, each sensor with
+/// the hard iron `hard_iron` (odometry exact, readings 0.2 µT noise, `seed`
+/// the noise's): the RLS's θ at the end.
+fn uniform_drive(
+    config: RoslacConfig,
+    mut truth: Planar,
+    omega: f64,
+    frames: usize,
+    hard_iron: Vector3<f64>,
+    seed: u64,
+) -> Vec<Calibration> {
     use rand::SeedableRng;
     use rand_distr::{Distribution, Normal};
     let map = uniform_map([20.0, 5.0, -40.0], 40.0);
     let extrinsics = crate::sensor_model::ring_of_four();
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let noise = Normal::new(0.0, 0.2).expect("σ > 0");
-    let mut truth = Planar::new(5.0, 20.0, 0.0);
-    let start = Planar::new(5.0, 20.0, 3f64.to_radians());
+    let start = Planar::new(truth.x, truth.y, truth.yaw + 3f64.to_radians());
     let mut roslac = Roslac::new(config, map.clone(), extrinsics.clone(), start, 0.0);
     let dt = 0.01;
-    for _ in 0..1000 {
-        truth = truth.compose(&Planar::new(dt, 0.0, 0.0));
+    for _ in 0..frames {
+        truth = truth.compose(&Planar::new(dt, 0.0, omega * dt));
         let readings: Vec<_> = extrinsics
             .iter()
             .map(|m| {
                 let (b, _) = crate::sensor_model::field_only(&map, &truth, 0.0, m);
-                Some(b + Vector3::from_fn(|_, _| noise.sample(&mut rng)))
+                Some(b - hard_iron + Vector3::from_fn(|_, _| noise.sample(&mut rng)))
             })
             .collect();
-        let odom = Planar::new(truth.x, truth.y, truth.yaw);
-        roslac.step(odom, &readings);
+        roslac.step(truth, &readings);
     }
     roslac.rls
+}
+
+/// A straight 10 m without hard iron ([`uniform_drive`]).
+fn uniform_straight(config: RoslacConfig) -> Vec<Calibration> {
+    let truth = Planar::new(5.0, 20.0, 0.0);
+    uniform_drive(config, truth, 0.0, 1000, Vector3::zeros(), 9)
 }
 
 #[test]
@@ -490,34 +502,11 @@ fn a_straight_uniform_drive_is_kept_out_of_the_calibration() {
     }
 }
 
-/// One revolution on a 2 m circle at 1 m/s on a uniform field, RoSLAC started
-/// 3° off in heading, each sensor with the hard iron `hard_iron` (odometry
-/// exact, readings 0.2 µT noise at 100 Hz): the RLS's θ at the end.
+/// One revolution on a 2 m circle ([`uniform_drive`]).
 fn uniform_circle(config: RoslacConfig, hard_iron: Vector3<f64>) -> Vec<Calibration> {
-    use rand::SeedableRng;
-    use rand_distr::{Distribution, Normal};
-    let map = uniform_map([20.0, 5.0, -40.0], 40.0);
-    let extrinsics = crate::sensor_model::ring_of_four();
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
-    let noise = Normal::new(0.0, 0.2).expect("σ > 0");
-    let mut truth = Planar::new(20.0, 18.0, 0.0);
-    let start = Planar::new(20.0, 18.0, 3f64.to_radians());
-    let mut roslac = Roslac::new(config, map.clone(), extrinsics.clone(), start, 0.0);
-    let (dt, omega) = (0.01, 0.5);
-    let mut odom = truth;
-    for _ in 0..(std::f64::consts::TAU / omega / dt).round() as usize {
-        truth = truth.compose(&Planar::new(dt, 0.0, omega * dt));
-        odom = odom.compose(&Planar::new(dt, 0.0, omega * dt));
-        let readings: Vec<_> = extrinsics
-            .iter()
-            .map(|m| {
-                let (b, _) = crate::sensor_model::field_only(&map, &truth, 0.0, m);
-                Some(b - hard_iron + Vector3::from_fn(|_, _| noise.sample(&mut rng)))
-            })
-            .collect();
-        roslac.step(odom, &readings);
-    }
-    roslac.rls
+    let (truth, omega) = (Planar::new(20.0, 18.0, 0.0), 0.5);
+    let frames = (std::f64::consts::TAU / omega / 0.01).round() as usize;
+    uniform_drive(config, truth, omega, frames, hard_iron, 11)
 }
 
 #[test]
@@ -527,11 +516,11 @@ fn a_turn_on_a_uniform_field_teaches_the_hard_iron_in_the_floor_plane() {
     // a revolution b's horizontal part (3.6 µT) is learnt to within half of
     // what that error is worth (3° of the 20.6 µT horizontal field, 1.1 µT,
     // all of which a straight drive would leave in b). Not to zero (0.43 µT
-    // for each sensor here): over one revolution the heading error's share
-    // does not average out fully, the frames being weighed unevenly (the
-    // weights follow the reading scale σ_r as it is learnt). Its vertical
-    // part, which planar motion cannot tell from C's, and C are left at the
-    // prior's.
+    // for each sensor here): one revolution does not average the heading
+    // error's share out fully, since not every heading is learnt from alike
+    // (the first 0.15 rad of turning are not, the window's frames and the
+    // reading scale σ_r change the weights). Its vertical part, which planar
+    // motion cannot tell from C's, and C are left at the prior's.
     let hard_iron = Vector3::new(3.0, -2.0, 1.0);
     for theta in uniform_circle(RoslacConfig::default(), hard_iron) {
         let error = (theta.b_ut - hard_iron).xy().norm();
