@@ -120,6 +120,13 @@ impl Roslac {
         calib
     }
 
+    /// A sample's weight in the RLS: σ_r² / (σ_r² + `extra_var_ut2`), the
+    /// variance its target has beyond the reading scale σ_r.
+    fn rls_weight(&self, extra_var_ut2: f64) -> f64 {
+        let s2 = self.health.sigma_r_ut().powi(2);
+        s2 / (s2 + extra_var_ut2)
+    }
+
     /// Sample `s`'s part of sensor `i`'s RLS sums at `pose` (Eq. 7–8): its
     /// regressor weighed by σ_r² / (σ_r² + the map's σ²), so that samples
     /// where the map is unsure teach the calibration little, and the
@@ -131,8 +138,7 @@ impl Roslac {
             map_sigma_ut: map_sigma,
             ..
         } = self.predict(pose, s);
-        let s2 = self.health.sigma_r_ut().powi(2);
-        let weight = s2 / (s2 + map_sigma * map_sigma);
+        let weight = self.rls_weight(map_sigma * map_sigma);
         let hm = regressor(&s.raw_ut);
         RlsPart {
             a: hm.transpose() * hm * weight,
@@ -181,7 +187,7 @@ impl Roslac {
             })
             .sum::<f64>()
             / 3.0;
-        let weight = s2 / (s2 + map_sigma * map_sigma + c_var * window_frames.max(1.0));
+        let weight = self.rls_weight(map_sigma * map_sigma + c_var * window_frames.max(1.0));
         let r = self.extrinsics[i].0;
         let horizontal = r.transpose() * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 0.0)) * r;
         let target = horizontal * (g - self.rls[i].c * s.raw_ut);

@@ -16,6 +16,26 @@ fn uniform_map(field_ut: [f64; 3], side_m: f64) -> GridMap {
     )
 }
 
+/// Each sensor's reading at `truth` on `map`: the field less `hard_iron`,
+/// plus 0.2 µT of noise per axis drawn from `rng`.
+fn noisy_readings(
+    map: &GridMap,
+    extrinsics: &[crate::sensor_model::Mounting],
+    truth: &Planar,
+    hard_iron: Vector3<f64>,
+    rng: &mut rand_chacha::ChaCha8Rng,
+) -> Vec<Option<Vector3<f64>>> {
+    use rand_distr::{Distribution, Normal};
+    let noise = Normal::new(0.0, 0.2).expect("σ > 0");
+    extrinsics
+        .iter()
+        .map(|m| {
+            let (b, _) = crate::sensor_model::field_only(map, truth, 0.0, m);
+            Some(b - hard_iron + Vector3::from_fn(|_, _| noise.sample(rng)))
+        })
+        .collect()
+}
+
 #[test]
 fn calibration_gradient_matches_finite_differences() {
     let raw = [
@@ -375,12 +395,10 @@ fn uniform_field_corner(config: RoslacConfig) -> (f64, f64) {
         ..config
     };
     use rand::SeedableRng;
-    use rand_distr::{Distribution, Normal};
     let map = uniform_map([20.0, 5.0, -40.0], 40.0);
     let extrinsics = crate::sensor_model::ring_of_four();
     let hard_iron = Vector3::new(3.0, -2.0, 1.0);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-    let noise = Normal::new(0.0, 0.2).expect("σ > 0");
     let (dt, turn) = (0.01, 100f64.to_radians());
     let circle = 4.0 * std::f64::consts::PI;
     // (distance driven at 1 m/s, turn rate rad/m, odometry's share of the turn)
@@ -398,13 +416,7 @@ fn uniform_field_corner(config: RoslacConfig) -> (f64, f64) {
         for _ in 0..(length / dt).round() as usize {
             truth = truth.compose(&Planar::new(dt, 0.0, omega * dt));
             odom = odom.compose(&Planar::new(dt, 0.0, share * omega * dt));
-            let readings: Vec<_> = extrinsics
-                .iter()
-                .map(|m| {
-                    let (b, _) = crate::sensor_model::field_only(&map, &truth, 0.0, m);
-                    Some(b - hard_iron + Vector3::from_fn(|_, _| noise.sample(&mut rng)))
-                })
-                .collect();
+            let readings = noisy_readings(&map, &extrinsics, &truth, hard_iron, &mut rng);
             last = Some(roslac.step(odom, &readings));
         }
     }
@@ -452,23 +464,15 @@ fn uniform_drive(
     seed: u64,
 ) -> Vec<Calibration> {
     use rand::SeedableRng;
-    use rand_distr::{Distribution, Normal};
     let map = uniform_map([20.0, 5.0, -40.0], 40.0);
     let extrinsics = crate::sensor_model::ring_of_four();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let noise = Normal::new(0.0, 0.2).expect("σ > 0");
     let start = Planar::new(truth.x, truth.y, truth.yaw + 3f64.to_radians());
     let mut roslac = Roslac::new(config, map.clone(), extrinsics.clone(), start, 0.0);
     let dt = 0.01;
     for _ in 0..frames {
         truth = truth.compose(&Planar::new(dt, 0.0, omega * dt));
-        let readings: Vec<_> = extrinsics
-            .iter()
-            .map(|m| {
-                let (b, _) = crate::sensor_model::field_only(&map, &truth, 0.0, m);
-                Some(b - hard_iron + Vector3::from_fn(|_, _| noise.sample(&mut rng)))
-            })
-            .collect();
+        let readings = noisy_readings(&map, &extrinsics, &truth, hard_iron, &mut rng);
         roslac.step(truth, &readings);
     }
     roslac.rls

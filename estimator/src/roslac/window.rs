@@ -70,17 +70,21 @@ impl History {
     }
 
     /// The frames of the window at odometry `odom` after `travelled_m` of
-    /// travel, newest first: those within `window_m` and `window_rad`.
+    /// travel, newest first: those within `window_m` and `window_rad`, each
+    /// with how far odometry has turned since it, rad.
     fn window_frames<'a>(
         &'a self,
         odom: &'a Planar,
         travelled_m: f64,
         config: &'a RoslacConfig,
-    ) -> impl Iterator<Item = &'a Past> + 'a {
-        self.frames.iter().rev().take_while(move |p| {
-            travelled_m - p.travelled_m <= config.window_m
-                && crate::localizer::wrap(odom.yaw - p.odom.yaw).abs() <= config.window_rad
-        })
+    ) -> impl Iterator<Item = (&'a Past, f64)> + 'a {
+        self.frames
+            .iter()
+            .rev()
+            .map(move |p| (p, crate::localizer::wrap(odom.yaw - p.odom.yaw).abs()))
+            .take_while(move |(p, turn)| {
+                travelled_m - p.travelled_m <= config.window_m && *turn <= config.window_rad
+            })
     }
 
     /// How far odometry has turned over the window at `odom` after
@@ -93,10 +97,7 @@ impl History {
         config: &RoslacConfig,
     ) -> (f64, usize) {
         self.window_frames(odom, travelled_m, config)
-            .fold((0.0, 0), |(most, n), p| {
-                let turn = crate::localizer::wrap(odom.yaw - p.odom.yaw).abs();
-                (turn.max(most), n + 1)
-            })
+            .fold((0.0, 0), |(most, n), (_, turn)| (turn.max(most), n + 1))
     }
 
     /// The window at odometry `odom` after `travelled_m` of travel: the frames
@@ -110,7 +111,10 @@ impl History {
         config: &RoslacConfig,
     ) -> Vec<Vec<Sample>> {
         let mut per_sensor = vec![Vec::new(); extrinsics.len()];
-        let frames: Vec<&Past> = self.window_frames(odom, travelled_m, config).collect();
+        let frames: Vec<&Past> = self
+            .window_frames(odom, travelled_m, config)
+            .map(|(p, _)| p)
+            .collect();
         let k = config.window_samples.max(1);
         let step = (frames.len() as f64 / k as f64).max(1.0);
         let mut f = 0.0;
