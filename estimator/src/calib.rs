@@ -3,19 +3,22 @@
 //!
 //! The poses are the log's ground truth plus the survey's LiDAR-like noise
 //! (`gp::GpConfig::pose_sigma_*`), as a LiDAR relocalization on a prebuilt point cloud
-//! would give them; samples where the map is unsure are down-weighted. Each
-//! sensor's reading noise is read from its own readings, and the least squares is
-//! corrected for it (errors in variables, [`crate::reading_noise`]).
+//! would give them; samples where the map is unsure are down-weighted. The least
+//! squares regresses the reading on the map's field, which neither the readings'
+//! noise nor the map's own error (a GP's posterior's) biases
+//! ([`crate::reading_on_map`]); each sensor's reading noise, read from its own
+//! readings ([`crate::reading_noise`]), weighs its samples.
 
 use std::path::Path;
 
 use nalgebra::Vector3;
 
-use magsim_msgs::calibration::{regressor, Calibration, M12, V12};
+use magsim_msgs::calibration::{Calibration, V12};
 
 use crate::error::{Error, Result};
 use crate::map::GridMap;
-use crate::reading_noise::{solve_compensated, ReadingNoise};
+use crate::reading_noise::ReadingNoise;
+use crate::reading_on_map::ReadingOnMap;
 use crate::sensor_model::field_at;
 
 /// Frames used: one in five (20 Hz at 100 Hz readings); neighbouring frames see
@@ -44,19 +47,17 @@ fn prior_information() -> V12 {
     })
 }
 
-/// One sensor's weighted normal equations of Eq. 8 over the samples so far,
-/// with Σ w σ² per axis, the readings' noise as the weights average it.
+/// One sensor's weighted least squares of the reading on the map's field
+/// ([`ReadingOnMap`]), each sample weighed by its reading's noise plus the map's
+/// variance.
 #[derive(Clone, Debug, Default)]
 struct NormalEquations {
-    a: M12,
-    b: V12,
-    error: Vector3<f64>,
+    sums: ReadingOnMap,
 }
 
 impl NormalEquations {
     /// A raw reading against the map's field `g` (µT) where the map's σ is
-    /// `map_sigma_ut`, of a sensor whose noise variance per axis is `noise_ut2`:
-    /// weighed by the reading's variance (its axes' mean) plus the map's own.
+    /// `map_sigma_ut`, of a sensor whose noise variance per axis is `noise_ut2`.
     fn add(
         &mut self,
         raw: &Vector3<f64>,
@@ -65,21 +66,15 @@ impl NormalEquations {
         noise_ut2: &Vector3<f64>,
     ) {
         let w = 1.0 / (noise_ut2.mean() + map_sigma_ut.powi(2));
-        let h = regressor(raw);
-        self.a += h.transpose() * h * w;
-        self.b += h.transpose() * g * w;
-        self.error += noise_ut2 * w;
+        self.sums.add(raw, g, w);
     }
 
-    /// θ with the prior toward (I, 0) and the readings' noise taken out
-    /// ([`solve_compensated`]); the prior's θ if the system is singular.
+    /// θ with the prior toward (I, 0); the prior's θ if the system is singular.
     fn solve(&self) -> Calibration {
-        let theta0 = Calibration::identity().vector();
         let prior = prior_information();
-        let a = self.a + M12::from_diagonal(&prior);
-        let b = self.b + prior.component_mul(&theta0);
-        solve_compensated(&a, &b, &prior, &theta0, &self.error)
-            .unwrap_or_else(|| Calibration::from_vector(&theta0))
+        self.sums
+            .solve(prior[0], prior[9])
+            .unwrap_or_else(Calibration::identity)
     }
 }
 
@@ -165,20 +160,23 @@ pub fn precalibrate(log: &Path, map: &GridMap, seed: u64) -> Result<Precalibrati
 #[cfg(test)]
 mod tests {
     use super::*;
+    use magsim_msgs::calibration::{regressor, M12};
     use rand::SeedableRng;
     use rand_distr::{Distribution, Normal};
 
-    /// p-cal takes the readings' noise out of its least squares: on
+    /// p-cal is not shrunk by the readings' noise: on
     /// [`crate::test_floor::weak_vertical_floor`], whose vertical field varies
-    /// by 0.5 µT (amplitude) under −45 µT, 0.2 µT of noise shrinks a plain least
-    /// squares' C_zz by about a quarter (b_z taking the rest of the vertical
-    /// field); p-cal's θ keeps it, and b, near the truth (θ = I, 0).
+    /// by 0.5 µT (amplitude) under −45 µT, 0.2 µT of noise shrinks a least
+    /// squares of the map on the reading by about a quarter along C_zz (b_z
+    /// taking the rest of the vertical field); regressing the reading on the
+    /// map, p-cal's θ keeps C_zz, and b, near the truth (θ = I, 0).
     #[test]
-    fn the_readings_noise_is_taken_out_of_the_least_squares() {
+    fn the_readings_noise_does_not_shrink_the_gain() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
         let noise = Normal::new(0.0, 0.2).expect("σ > 0");
         let noise_ut2 = Vector3::repeat(0.04);
         let mut sums = NormalEquations::default();
+        let (mut xx, mut xg) = (M12::zeros(), V12::zeros());
         let map = crate::test_floor::weak_vertical_floor();
         let level = (nalgebra::Matrix3::identity(), Vector3::new(0.0, 0.0, 0.1));
         // 200 s of the Lissajous drive, one frame in five of 100 Hz as p-cal
@@ -188,13 +186,21 @@ mod tests {
             let (g, _) = crate::sensor_model::field_only(&map, &pose, 0.0, &level);
             let raw = g + Vector3::from_fn(|_, _| noise.sample(&mut rng));
             sums.add(&raw, &g, 0.0, &noise_ut2);
+            let h = regressor(&raw);
+            xx += h.transpose() * h / 0.04;
+            xg += h.transpose() * g / 0.04;
         }
-        let plain = NormalEquations {
-            error: Vector3::zeros(),
-            ..sums.clone()
-        }
-        .solve();
-        assert!(plain.c[(2, 2)] < 0.85, "plain: {}", plain.c);
+        let prior = M12::from_diagonal(&prior_information());
+        let theta0 = Calibration::identity().vector();
+        let map_on_reading = (xx + prior)
+            .cholesky()
+            .expect("positive definite")
+            .solve(&(xg + prior * theta0));
+        assert!(
+            map_on_reading[8] < 0.85,
+            "map on reading: C_zz {}",
+            map_on_reading[8]
+        );
         let theta = sums.solve();
         assert!((theta.c[(2, 2)] - 1.0).abs() < 0.05, "p-cal: {}", theta.c);
         assert!(theta.b_ut.norm() < 2.0, "p-cal: {}", theta.b_ut);

@@ -30,6 +30,7 @@ pub mod particles;
 pub mod pf;
 pub mod rbpf;
 pub mod reading_noise;
+pub mod reading_on_map;
 pub mod roslac;
 pub mod score;
 pub mod sensor_model;
