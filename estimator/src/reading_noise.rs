@@ -30,6 +30,14 @@
 //! filters' θ") helped the suite's worlds and overshot on two unseen plants
 //! (p-cal's C_zz 16 % above the truth on one). The noise is the sensor's own and
 //! is read from its readings; the callers take out that alone.
+//!
+//! p-cal and the θ RoSLAC reports regress the reading on the map instead
+//! ([`crate::reading_on_map`]), which neither the noise nor a GP map's own
+//! error biases; p-cal reads the noise here to weigh its samples. RBPF's
+//! reported θ is still [`solve_compensated`]'s: the reading on the map at its
+//! set's estimate gave a worse θ on the unseen plants where the set is lost
+//! and a worse e_B on the warehouse (README "θ by regressing the reading on the
+//! map").
 
 use std::collections::VecDeque;
 

@@ -87,7 +87,6 @@ use magsim_msgs::calibration::{regressor, Calibration, M12};
 use crate::localizer::{Degeneracy, Estimate, Localizer, Planar};
 use crate::map::GridMap;
 use crate::observability::PoseInformation;
-use crate::reading_noise::NoiseTracker;
 use crate::sensor_model::{field_only, predict, SensorPrediction};
 use health::{Health, WindowFit};
 use probation::Probation;
@@ -111,16 +110,14 @@ pub struct Roslac {
     rls_a: Vec<M12>,
     rls_c: Vec<magsim_msgs::calibration::V12>,
     rls: Vec<Calibration>,
-    /// Σ w σ² per axis over the RLS's frames, σ² the reading's noise: the error
-    /// of its regressor, taken out of the θ reported ([`crate::reading_noise`]).
-    rls_error: Vec<Vector3<f64>>,
+    /// The RLS's frames as a regression of the reading on the map's field, from
+    /// which θ is reported ([`crate::reading_on_map`]).
+    rls_on_map: Vec<crate::reading_on_map::ReadingOnMap>,
     /// The θ reported, [`Roslac::reported`] as of the RLS's last change.
     reported: Vec<Calibration>,
     /// The RLS prior's diagonal (information per entry of θ, centred on I, 0).
     rls_prior: magsim_msgs::calibration::V12,
-    /// Each sensor's reading noise, read from its last readings.
-    noise: Vec<NoiseTracker>,
-    /// The part of `rls_a`, `rls_c` and `rls_error` learnt while calibrating (before a learnt
+    /// The part of `rls_a`, `rls_c` and `rls_on_map` learnt while calibrating (before a learnt
     /// θ was confirmed, see `calibrating`), which the RLS forgets
     /// (`rls_forgetting`): those frames were placed with a θ still near the prior,
     /// and their biased targets would otherwise stay for ever. The prior and the
@@ -191,7 +188,7 @@ impl Roslac {
             a: vec![prior; n],
             c: vec![prior * theta0; n],
             theta: vec![Calibration::identity(); n],
-            error: vec![Vector3::zeros(); n],
+            on_map: vec![Default::default(); n],
             early: vec![RlsPart::default(); n],
         };
         let rotations: Vec<Matrix3<f64>> = extrinsics.iter().map(|(r, _)| *r).collect();
@@ -206,10 +203,9 @@ impl Roslac {
             rls_a: at_prior.a.clone(),
             rls_c: at_prior.c.clone(),
             rls: at_prior.theta.clone(),
-            rls_error: at_prior.error.clone(),
+            rls_on_map: at_prior.on_map.clone(),
             reported: at_prior.theta.clone(),
             rls_prior,
-            noise: vec![NoiseTracker::default(); n],
             rls_early: at_prior.early.clone(),
             health: Health::new(config.health.clone(), config.residual_sigma_ut),
             search: None,
@@ -428,9 +424,6 @@ impl Localizer for Roslac {
         self.last_odom = Some(odom);
         let prediction = self.pose.compose(&increment);
         self.good.get_or_insert((self.pose, odom));
-        for (noise, reading) in self.noise.iter_mut().zip(readings_ut) {
-            noise.add(*reading);
-        }
         self.history.push(
             Past {
                 odom,
@@ -526,16 +519,16 @@ impl Localizer for Roslac {
                     a,
                     c,
                     theta,
-                    error,
+                    on_map,
                     early,
                 } = self.confirmed.clone();
                 (
                     self.rls_a,
                     self.rls_c,
                     self.rls,
-                    self.rls_error,
+                    self.rls_on_map,
                     self.rls_early,
-                ) = (a, c, theta, error, early);
+                ) = (a, c, theta, on_map, early);
                 self.gauge.learn(&self.rls_a);
                 self.refresh_reported();
                 self.pending = self.confirmed.clone();

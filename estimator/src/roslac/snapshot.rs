@@ -6,7 +6,7 @@ use nalgebra::{Matrix3, Vector3};
 
 use super::{Roslac, Sample};
 use crate::localizer::{Degeneracy, Planar};
-use crate::reading_noise::solve_compensated;
+use crate::reading_on_map::ReadingOnMap;
 use crate::sensor_model::SensorPrediction;
 
 /// Windows of tracking travel between calibration snapshots (see
@@ -20,30 +20,31 @@ pub(super) struct RlsState {
     pub(super) a: Vec<M12>,
     pub(super) c: Vec<V12>,
     pub(super) theta: Vec<Calibration>,
-    pub(super) error: Vec<Vector3<f64>>,
+    pub(super) on_map: Vec<ReadingOnMap>,
     pub(super) early: Vec<RlsPart>,
 }
 
-/// A part of one sensor's RLS sums: information, its right-hand side, and the
-/// regressor's error Σ w σ² per axis.
+/// A part of one sensor's RLS sums: information and its right-hand side, and
+/// the same samples as a regression of the reading on the map's field, from
+/// which θ is reported.
 #[derive(Clone, Default)]
 pub(super) struct RlsPart {
     pub(super) a: M12,
     pub(super) c: V12,
-    pub(super) error: Vector3<f64>,
+    pub(super) on_map: ReadingOnMap,
 }
 
 impl RlsPart {
     fn add(&mut self, other: &RlsPart) {
         self.a += other.a;
         self.c += other.c;
-        self.error += other.error;
+        self.on_map.add_sums(&other.on_map);
     }
 
     fn scale(&mut self, f: f64) {
         self.a *= f;
         self.c *= f;
-        self.error *= f;
+        self.on_map.scale(f);
     }
 }
 
@@ -77,7 +78,7 @@ impl Roslac {
                 a: self.rls_a.clone(),
                 c: self.rls_c.clone(),
                 theta: self.rls.clone(),
-                error: self.rls_error.clone(),
+                on_map: self.rls_on_map.clone(),
                 early: self.rls_early.clone(),
             };
             self.confirmed = std::mem::replace(&mut self.pending, now);
@@ -92,25 +93,23 @@ impl Roslac {
         self.reported = self.reported();
     }
 
-    /// The θ RoSLAC reports: the RLS's normal equations solved with the
-    /// readings' noise taken out ([`crate::reading_noise`]), held to the heading
-    /// gauge as the RLS's own θ is. The windows keep starting from the RLS's own
-    /// θ: with the corrected one in the loop (measured, README "The readings'
-    /// noise out of the filters' θ") the suite's θ was better still, but on the
-    /// unseen plants more runs were lost; reported only, the poses are the same
-    /// to the bit and every θ measured is better.
+    /// The θ RoSLAC reports: the RLS's frames solved as a regression of the
+    /// reading on the map's field ([`crate::reading_on_map`]), which neither
+    /// the readings' noise nor a GP map's own error shrinks, with the RLS's
+    /// prior, held to the heading gauge as the RLS's own θ is (the RLS's θ
+    /// where that system is singular). The windows keep starting from the
+    /// RLS's own θ: reported only, the poses are the same to the bit. Measured
+    /// (README "θ by regressing the reading on the map"), against the θ of the
+    /// RLS's normal equations with the readings' noise taken out: the suite's
+    /// median e_θ 2.69 / 2.74 → 2.25 / 2.28 µT (raw / p-cal), its worst 9.4 →
+    /// 4.6 µT.
     pub(super) fn reported(&self) -> Vec<Calibration> {
-        let theta0 = Calibration::identity().vector();
+        let (prior_c, prior_b) = (self.rls_prior[0], self.rls_prior[9]);
         let mut calib: Vec<Calibration> = (0..self.rls.len())
             .map(|i| {
-                solve_compensated(
-                    &self.rls_a[i],
-                    &self.rls_c[i],
-                    &self.rls_prior,
-                    &theta0,
-                    &self.rls_error[i],
-                )
-                .unwrap_or(self.rls[i])
+                self.rls_on_map[i]
+                    .solve(prior_c, prior_b)
+                    .unwrap_or(self.rls[i])
             })
             .collect();
         if self.config.hold_heading_gauge {
@@ -127,12 +126,10 @@ impl Roslac {
         s2 / (s2 + extra_var_ut2)
     }
 
-    /// Sample `s`'s part of sensor `i`'s RLS sums at `pose` (Eq. 7–8): its
-    /// regressor weighed by σ_r² / (σ_r² + the map's σ²), so that samples
-    /// where the map is unsure teach the calibration little, and the
-    /// regressor's error per axis, the reading's noise (not the map's σ²: see
-    /// `crate::reading_noise`).
-    pub(super) fn rls_part(&self, i: usize, s: &Sample, pose: &Planar) -> RlsPart {
+    /// Sample `s`'s part of its sensor's RLS sums at `pose` (Eq. 7–8) and of
+    /// its reading-on-map sums, each weighed by σ_r² / (σ_r² + the map's σ²), so
+    /// that samples where the map is unsure teach the calibration little.
+    pub(super) fn rls_part(&self, s: &Sample, pose: &Planar) -> RlsPart {
         let SensorPrediction {
             field_ut: g,
             map_sigma_ut: map_sigma,
@@ -140,10 +137,12 @@ impl Roslac {
         } = self.predict(pose, s);
         let weight = self.rls_weight(map_sigma * map_sigma);
         let hm = regressor(&s.raw_ut);
+        let mut on_map = ReadingOnMap::default();
+        on_map.add(&s.raw_ut, &g, weight);
         RlsPart {
             a: hm.transpose() * hm * weight,
             c: hm.transpose() * g * weight,
-            error: self.noise[i].variance_ut2() * weight,
+            on_map,
         }
     }
 
@@ -161,8 +160,8 @@ impl Roslac {
     /// is one error for all of the window's `window_frames` frames (the same
     /// C), so it counts once per window, not once per frame (counted per
     /// frame the suite's arctic plant's worst run was 0.294 m, now 0.255 m).
-    /// The regressor is exact (no reading in it), so there is no error to
-    /// take out (`crate::reading_noise`).
+    /// It adds nothing to the reading-on-map sums (C is not held there), so
+    /// the θ reported is what the frames that teach C and b together say.
     pub(super) fn hard_iron_part(
         &self,
         i: usize,
@@ -219,7 +218,7 @@ impl Roslac {
             };
             let part = match hard_iron_only {
                 Some(frames) => self.hard_iron_part(i, &s, &pose, frames),
-                None => self.rls_part(i, &s, &pose),
+                None => self.rls_part(&s, &pose),
             };
             // In a flat stretch the readings excite only some directions of θ;
             // forgetting there would let the others decay to the prior.
@@ -233,14 +232,14 @@ impl Roslac {
             let early = &mut self.rls_early[i];
             self.rls_a[i] -= early.a * (1.0 - f);
             self.rls_c[i] -= early.c * (1.0 - f);
-            self.rls_error[i] -= early.error * (1.0 - f);
+            self.rls_on_map[i].sub_scaled(&early.on_map, 1.0 - f);
             early.scale(f);
             if calibrating {
                 early.add(&part);
             }
             self.rls_a[i] += part.a;
             self.rls_c[i] += part.c;
-            self.rls_error[i] += part.error;
+            self.rls_on_map[i].add_sums(&part.on_map);
             let factor = self.rls_a[i].cholesky();
             if let Some(c) = &factor {
                 self.rls[i] = Calibration::from_vector(&c.solve(&self.rls_c[i]));

@@ -357,15 +357,15 @@ fn a_loss_on_probation_searches_from_the_leading_hypothesis() {
     assert_eq!(roslac.undone_handovers, 0);
 }
 
-/// RoSLAC reports θ with the readings' noise taken out of its RLS
-/// ([`crate::reading_noise`]), in closed loop: four sensors driven over a floor
+/// RoSLAC's reported θ is not shrunk by the readings' noise
+/// ([`crate::reading_on_map`]), in closed loop: four sensors driven over a floor
 /// whose vertical field varies by 0.5 µT under B_z = −45 µT, read with 0.2 µT of
 /// noise. The RLS's own least squares, which the windows start from, shrinks
 /// C_zz by about a quarter and puts the rest of the vertical field into b_z;
 /// the θ reported keeps both near the truth (θ = I, 0), and the pose is the
 /// RLS's either way.
 #[test]
-fn the_reported_calibration_has_the_readings_noise_taken_out() {
+fn the_reported_calibration_is_not_shrunk_by_the_readings_noise() {
     let map = crate::test_floor::weak_vertical_floor();
     let extrinsics = crate::sensor_model::ring_of_four();
     let z0 = 0.0;
@@ -543,5 +543,62 @@ fn a_turn_on_a_uniform_field_teaches_the_hard_iron_in_the_floor_plane() {
     };
     for theta in uniform_circle(held, hard_iron) {
         assert_eq!(theta.b_ut, Vector3::zeros());
+    }
+}
+
+/// RoSLAC's reported θ is not shrunk by a map that is the field's conditional
+/// mean, in closed loop: the map's vertical field varies by 2 µT (amplitude)
+/// under B_z = −45 µT, and the field the sensors read has 1 µT more of another
+/// pattern the map does not hold (an error that does not correlate with the
+/// map's value, as a GP's posterior's does not). The RLS's own least squares
+/// (the map on the reading) has C_zz shrunk by Var f̂ / Var f = 2 / 2.5 and
+/// more, since the windows place the pose where the map explains part of the
+/// error: measured 0.72–0.74. The θ reported (the reading on the map) keeps
+/// C_zz within 0.05 of the truth's 1 (measured 0.95–0.99; the pose's part is
+/// left). The readings miss the map by 0.7 µT RMS along z, so the estimate
+/// ends 0.14 m off; 0.25 m says it tracked.
+#[test]
+fn a_map_that_is_the_fields_conditional_mean_does_not_shrink_the_reported_gain() {
+    let floor = |error_ut: f64| {
+        move |p: [f64; 3]| {
+            [
+                20.0 + 3.0 * (0.9 * p[0]).sin(),
+                5.0 + 3.0 * (0.8 * p[1]).cos(),
+                -45.0
+                    + 2.0 * (0.7 * p[0] + 0.5 * p[1]).sin()
+                    + error_ut * (1.7 * p[0] - 1.3 * p[1] + 0.5).sin(),
+            ]
+        }
+    };
+    let sample = |error_ut: f64| {
+        GridMap::sample(
+            [0.0, 0.0],
+            0.1,
+            201,
+            201,
+            vec![0.0, 0.1, 0.2],
+            "conditional mean",
+            floor(error_ut),
+        )
+    };
+    let (map, field) = (sample(0.0), sample(1.0));
+    let extrinsics = crate::sensor_model::ring_of_four();
+    let start = crate::test_floor::lissajous(0.0);
+    let mut roslac = Roslac::new(RoslacConfig::default(), map, extrinsics.clone(), start, 0.0);
+    let last =
+        crate::test_floor::drive_weak_vertical(&field, &extrinsics, 0.0, 120.0, |odom, r| {
+            roslac.step(odom, r)
+        });
+    let truth = crate::test_floor::lissajous(119.99);
+    let error_m = (last.pose.x - truth.x).hypot(last.pose.y - truth.y);
+    assert!(error_m < 0.25, "lost: {error_m:.3} m");
+    for (own, reported) in roslac.rls.iter().zip(&last.calibration) {
+        assert!(own.c[(2, 2)] < 0.8, "its own C_zz {:.3}", own.c[(2, 2)]);
+        assert!(
+            (reported.c[(2, 2)] - 1.0).abs() < 0.05,
+            "reported C_zz {:.3} (its own {:.3})",
+            reported.c[(2, 2)],
+            own.c[(2, 2)]
+        );
     }
 }

@@ -64,7 +64,7 @@ impl Roslac {
         let mut a = self.rls_a[i];
         let mut c = a * theta;
         for s in samples {
-            let part = self.rls_part(i, s, pose);
+            let part = self.rls_part(s, pose);
             a += part.a;
             c += part.c;
         }
