@@ -37,11 +37,12 @@
 //!   uncalibrated metres do not bias θ for ever; the prior and later frames stay.
 //! - Residuals are weighted by the map's own σ where it has one (a GP map), with a
 //!   Huber loss; the RLS down-weights samples where the map is unsure.
-//! - The θ reported is the RLS's with each sensor's noise, read online from its
-//!   last readings, taken out (errors in variables, [`crate::reading_noise`]):
-//!   plain least squares on a noisy regressor shrinks C along the directions the
-//!   floor barely excites, and under a strong vertical field b_z takes the rest.
-//!   The windows start from the RLS's own θ (`Roslac::reported`).
+//! - The θ reported is the RLS's frames as a regression of the reading on the
+//!   map's field ([`crate::reading_on_map`]): the RLS's own least squares, of
+//!   the map on the reading, is shrunk by the readings' noise along the
+//!   directions the floor barely excites and by a GP map's own error everywhere,
+//!   and under a strong vertical field b_z takes the rest. The windows start
+//!   from the RLS's own θ (`Roslac::reported`).
 //! - The RLS learns only from frames where the field's pattern tells the pose
 //!   (`learn_in_uniform_field`, off): on a uniform field a straight drive's
 //!   readings vary by their noise alone, which least squares would fit C to,
