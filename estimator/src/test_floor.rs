@@ -223,27 +223,24 @@ impl<F: Fn([f64; 3]) -> Vector3<f64>> Kidnap<F> {
     }
 }
 
-/// A floor whose horizontal field varies by several µT (the pose is well told)
-/// and whose vertical field varies by 0.5 µT (amplitude) under a strong B_z:
+/// A 20 m floor whose horizontal field varies by several µT (the pose is well
+/// told) and whose vertical field is −45 µT plus `vertical` (µT, of the point).
+pub fn floor_with_vertical(name: &str, vertical: impl Fn([f64; 3]) -> f64 + Sync) -> GridMap {
+    GridMap::sample([0.0, 0.0], 0.1, 201, 201, vec![0.0, 0.1, 0.2], name, |p| {
+        [
+            20.0 + 3.0 * (0.9 * p[0]).sin(),
+            5.0 + 3.0 * (0.8 * p[1]).cos(),
+            -45.0 + vertical(p),
+        ]
+    })
+}
+
+/// [`floor_with_vertical`] whose vertical field varies by 0.5 µT (amplitude):
 /// for a level array the vertical column of C is excited by that alone, about
 /// three times the variance of 0.2 µT of noise, so plain least squares
 /// shrinks C_zz by about a quarter ([`crate::reading_noise`]).
 pub fn weak_vertical_floor() -> GridMap {
-    GridMap::sample(
-        [0.0, 0.0],
-        0.1,
-        201,
-        201,
-        vec![0.0, 0.1, 0.2],
-        "weak vertical",
-        |p| {
-            [
-                20.0 + 3.0 * (0.9 * p[0]).sin(),
-                5.0 + 3.0 * (0.8 * p[1]).cos(),
-                -45.0 + 0.5 * (0.7 * p[0] + 0.5 * p[1]).sin(),
-            ]
-        },
-    )
+    floor_with_vertical("weak vertical", |p| 0.5 * (0.7 * p[0] + 0.5 * p[1]).sin())
 }
 
 /// Pose at `t` s of a Lissajous drive over the middle of a 20 m floor at about

@@ -559,27 +559,10 @@ fn a_turn_on_a_uniform_field_teaches_the_hard_iron_in_the_floor_plane() {
 /// ends 0.14 m off; 0.25 m says it tracked.
 #[test]
 fn a_map_that_is_the_fields_conditional_mean_does_not_shrink_the_reported_gain() {
-    let floor = |error_ut: f64| {
-        move |p: [f64; 3]| {
-            [
-                20.0 + 3.0 * (0.9 * p[0]).sin(),
-                5.0 + 3.0 * (0.8 * p[1]).cos(),
-                -45.0
-                    + 2.0 * (0.7 * p[0] + 0.5 * p[1]).sin()
-                    + error_ut * (1.7 * p[0] - 1.3 * p[1] + 0.5).sin(),
-            ]
-        }
-    };
     let sample = |error_ut: f64| {
-        GridMap::sample(
-            [0.0, 0.0],
-            0.1,
-            201,
-            201,
-            vec![0.0, 0.1, 0.2],
-            "conditional mean",
-            floor(error_ut),
-        )
+        crate::test_floor::floor_with_vertical("conditional mean", move |p| {
+            2.0 * (0.7 * p[0] + 0.5 * p[1]).sin() + error_ut * (1.7 * p[0] - 1.3 * p[1] + 0.5).sin()
+        })
     };
     let (map, field) = (sample(0.0), sample(1.0));
     let extrinsics = crate::sensor_model::ring_of_four();
