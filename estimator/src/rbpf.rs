@@ -370,12 +370,13 @@ impl Rbpf {
     /// particle whose likelihood was not a number has none, and its θ may be NaN),
     /// with the readings' noise taken out ([`crate::reading_noise`]; p-cal and
     /// RoSLAC regress the reading on the map instead, which measured worse
-    /// here: README "θ by regressing the reading on the map"). The Kalman filter is least squares in
-    /// recursive form, with the same bias: its mean is P (P₀⁻¹ θ₀ + Σ Hᵀ z / R),
-    /// so the normal equations P⁻¹ θ = P⁻¹ mean are solved again with the error
-    /// out (the solve is affine in the right-hand side, so doing it on the mean
-    /// is doing it on every particle and averaging). The particles keep their
-    /// own Kalman means for their likelihoods.
+    /// here: README "θ by regressing the reading on the map"). The Kalman
+    /// filter is least squares in recursive form, with the same bias: its mean
+    /// is P (P₀⁻¹ θ₀ + Σ Hᵀ z / R), so the normal equations P⁻¹ θ = P⁻¹ mean
+    /// are solved again with the error out (the solve is affine in the
+    /// right-hand side, so doing it on the mean is doing it on every particle
+    /// and averaging). The particles keep their own Kalman means for their
+    /// likelihoods.
     fn mean_calibration(&self, mean: &[Calibration]) -> Vec<Calibration> {
         let theta0 = Calibration::identity().vector();
         let mut thetas: Vec<V12> = mean

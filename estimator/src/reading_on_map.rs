@@ -69,7 +69,8 @@ impl ReadingOnMap {
 
     /// θ = (A⁻¹, −A⁻¹ c) from the sums and a prior of information `prior_a` on
     /// each entry of A (toward I) and `prior_c` on each of c (toward 0), in the
-    /// weights' units. `None` if the system or A is singular.
+    /// weights' units. `None` if the system or A is singular, or θ is not one a
+    /// real sensor can have ([`Calibration::checked`]).
     pub fn solve(&self, prior_a: f64, prior_c: f64) -> Option<Calibration> {
         let p = Matrix4::from_diagonal(&Vector4::new(prior_a, prior_a, prior_a, prior_c));
         let factor = (self.xx + p).cholesky()?;
@@ -85,16 +86,7 @@ impl ReadingOnMap {
             c[j] = row[3];
         }
         let c_matrix = a.try_inverse()?;
-        let calibration = Calibration {
-            b_ut: -(c_matrix * c),
-            c: c_matrix,
-        };
-        let finite = calibration
-            .c
-            .iter()
-            .chain(calibration.b_ut.iter())
-            .all(|v| v.is_finite());
-        finite.then_some(calibration)
+        Calibration::checked(c_matrix, -(c_matrix * c)).ok()
     }
 }
 
