@@ -3,7 +3,9 @@
 //! IV-A: "bilinear interpolation on the grid"). The gradient is the model's own
 //! where the map holds it (a fitted GP map stores the posterior mean's analytic
 //! Jacobian at every node, interpolated like the values), else the interpolant's
-//! exact gradient.
+//! exact gradient. Where it holds the gradient, each corner's value is first
+//! carried halfway along it to the point, which makes the blend exact for a
+//! field quadratic in (x, y) ([`interp`]).
 //!
 //! A map file is an MCAP with a metadata record `magsim_map` (what it is: extent,
 //! resolution, heights, units, frame, how it was made) and an attachment `grid`
@@ -375,6 +377,65 @@ mod tests {
             let b = field(p);
             assert!((s.b_ut - Vector3::from(b)).norm() < 0.02);
         }
+    }
+
+    /// With the model's Jacobian at every node, the blend is exact for a field
+    /// quadratic in (x, y) and, on a field that bends over a few cells, far
+    /// closer than the values' bilinear blend, which flattens it.
+    #[test]
+    fn finer_than_the_values_blend_where_the_field_bends() {
+        // Node positions of an nx × ny grid at spacing h, one layer at 0.2 m.
+        let with_jacobian =
+            |h: f64, n: usize, f: &(dyn Fn(f64, f64) -> ([f64; 3], [f64; 9]) + Sync)| {
+                let mut map =
+                    GridMap::sample([0.0, 0.0], h, n, n, vec![0.2], "test", |p| f(p[0], p[1]).0);
+                let nodes = (0..n * n).map(|k| ((k % n) as f64 * h, (k / n) as f64 * h));
+                map.gradient_ut_per_m = Some(nodes.map(|(x, y)| f(x, y).1).collect());
+                map
+            };
+        let quadratic = |x: f64, y: f64| {
+            let b = [
+                3.0 * x * x - 2.0 * x * y + y,
+                -y * y + 0.5 * x,
+                1.5 * x * y - 4.0,
+            ];
+            let j = [6.0 * x - 2.0 * y, 1.0 - 2.0 * x, 0.0, 0.5, -2.0 * y, 0.0];
+            (
+                b,
+                [j[0], j[1], 0.0, j[3], j[4], 0.0, 1.5 * y, 1.5 * x, j[5]],
+            )
+        };
+        let map = with_jacobian(0.1, 30, &quadratic);
+        for (x, y) in [(0.537, 1.211), (2.049, 0.333), (1.5, 1.55)] {
+            let b = Vector3::from(quadratic(x, y).0);
+            assert!((map.sample_at([x, y, 0.2]).b_ut - b).norm() < 1e-9);
+        }
+        // A bump of ℓ = 0.33 m on 0.1 m cells.
+        let l2 = 0.33f64.powi(2);
+        let bump = |x: f64, y: f64| {
+            let (dx, dy) = (x - 1.52, y - 1.47);
+            let e = 10.0 * (-(dx * dx + dy * dy) / (2.0 * l2)).exp();
+            let (gx, gy) = (-e * dx / l2, -e * dy / l2);
+            ([e, 0.0, -e], [gx, gy, 0.0, 0.0, 0.0, 0.0, -gx, -gy, 0.0])
+        };
+        let map = with_jacobian(0.1, 30, &bump);
+        let values_only = GridMap {
+            gradient_ut_per_m: None,
+            ..map.clone()
+        };
+        let (mut err, mut err_values) = (0.0, 0.0);
+        for k in 0..400 {
+            let (x, y) = (0.9 + 0.031 * (k % 20) as f64, 0.9 + 0.029 * (k / 20) as f64);
+            let b = Vector3::from(bump(x, y).0);
+            err += (map.sample_at([x, y, 0.2]).b_ut - b).norm_squared();
+            err_values += (values_only.sample_at([x, y, 0.2]).b_ut - b).norm_squared();
+        }
+        // Bilinear: ~h²/8ℓ² of the bump's 10 µT where it bends most; the
+        // corners' half-tangents leave a third-order error.
+        assert!(
+            err_values.sqrt() > 10.0 * err.sqrt(),
+            "{err_values} vs {err}"
+        );
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! Reading a grid map at a point: the cell and layer a point falls in, and the
-//! same bilinear-in-(x, y), linear-in-z blend for the values, their σ and (where
-//! the map holds it) the model's Jacobian.
+//! same bilinear-in-(x, y), linear-in-z blend for the values (each corner's
+//! carried halfway along its gradient where the map holds the model's Jacobian),
+//! their σ and that Jacobian.
 
 use std::ops::{Add, Mul};
 
@@ -61,21 +62,25 @@ impl Cell {
         }
     }
 
-    /// Bilinear blend of `at(node index)` on layer `iz`.
-    fn layer<T>(&self, map: &GridMap, iz: usize, at: &impl Fn(usize) -> T) -> T
+    /// Bilinear blend of `at(node index, the point's (x, y) offset from the node
+    /// in m)` on layer `iz`.
+    fn layer<T>(&self, map: &GridMap, iz: usize, at: &impl Fn(usize, [f64; 2]) -> T) -> T
     where
         T: Add<Output = T> + Mul<f64, Output = T>,
     {
-        let k = |x: usize, y: usize| at((iz * map.ny + y) * map.nx + x);
-        let (u, v, ix, iy) = (self.u, self.v, self.ix, self.iy);
-        k(ix, iy) * ((1.0 - u) * (1.0 - v))
-            + k(ix + 1, iy) * (u * (1.0 - v))
-            + k(ix, iy + 1) * ((1.0 - u) * v)
-            + k(ix + 1, iy + 1) * (u * v)
+        let (u, v, ix, iy, r) = (self.u, self.v, self.ix, self.iy, map.resolution_m);
+        let k = |dx: usize, dy: usize| {
+            let offset = [(u - dx as f64) * r, (v - dy as f64) * r];
+            at((iz * map.ny + iy + dy) * map.nx + ix + dx, offset)
+        };
+        k(0, 0) * ((1.0 - u) * (1.0 - v))
+            + k(1, 0) * (u * (1.0 - v))
+            + k(0, 1) * ((1.0 - u) * v)
+            + k(1, 1) * (u * v)
     }
 
     /// The blend over both layers (bilinear, then linear in z).
-    fn blend<T>(&self, map: &GridMap, at: impl Fn(usize) -> T) -> T
+    fn blend<T>(&self, map: &GridMap, at: impl Fn(usize, [f64; 2]) -> T) -> T
     where
         T: Add<Output = T> + Mul<f64, Output = T>,
     {
@@ -91,9 +96,9 @@ impl Cell {
     /// The interpolant's own gradient of the values (columns ∂/∂x, ∂/∂y, ∂/∂z).
     fn interpolant_gradient(&self, map: &GridMap) -> Matrix3<f64> {
         let r = map.resolution_m;
-        let node = |k: usize| Vector3::from(map.values_ut[k]);
+        let node = |k: usize, _: [f64; 2]| Vector3::from(map.values_ut[k]);
         let on_layer = |iz: usize| {
-            let n = |x: usize, y: usize| node((iz * map.ny + y) * map.nx + x);
+            let n = |x: usize, y: usize| node((iz * map.ny + y) * map.nx + x, [0.0; 2]);
             let (u, v, ix, iy) = (self.u, self.v, self.ix, self.iy);
             let (b00, b10, b01, b11) = (n(ix, iy), n(ix + 1, iy), n(ix, iy + 1), n(ix + 1, iy + 1));
             let dx = ((b10 - b00) * (1.0 - v) + (b11 - b01) * v) / r;
@@ -125,7 +130,25 @@ impl GridMap {
     /// gradient and σ [`OFF_MAP_SIGMA_UT`] (a reading there carries no information).
     pub fn sample_at(&self, p: [f64; 3]) -> MapSample {
         let cell = Cell::of(self, p);
-        let b_ut = cell.blend(self, |k| Vector3::from(self.values_ut[k]));
+        let b_ut = match &self.gradient_ut_per_m {
+            // Each corner's value carried halfway along its own gradient to the
+            // point, then blended bilinearly. Along a cell edge the values'
+            // blend errs by ½ f'' u(1−u) h² (u the fraction across, h the
+            // spacing: a peak between nodes flattened by up to h²/8ℓ² of its
+            // height at length scale ℓ, and least squares on the map shrunk by
+            // as much), the blend of the corners' whole tangents by −½ f'' u(1−u) h²:
+            // this, their mean, is exact for a field quadratic in (x, y). On a
+            // bump of ℓ = 0.33 m at h = 0.1 m its RMS error is 1/35 of the
+            // values' blend (`finer_than_the_values_blend_where_the_field_bends`).
+            Some(g) => cell.blend(self, |k, [ox, oy]| {
+                let b = Vector3::from(self.values_ut[k]);
+                g.get(k).map_or(b, |j| {
+                    let j = Matrix3::from_row_slice(j);
+                    b + (j.column(0) * ox + j.column(1) * oy) * 0.5
+                })
+            }),
+            None => cell.blend(self, |k, _| Vector3::from(self.values_ut[k])),
+        };
         if !self.contains(p[0], p[1]) {
             // Off the map the field is unknown: the clamped edge value stays, with
             // no gradient (no pose information) and σ = OFF_MAP_SIGMA_UT, so every
@@ -137,14 +160,14 @@ impl GridMap {
             };
         }
         let grad = match &self.gradient_ut_per_m {
-            Some(g) => cell.blend(self, |k| {
+            Some(g) => cell.blend(self, |k, _| {
                 g.get(k)
                     .map_or_else(Matrix3::zeros, |j| Matrix3::from_row_slice(j))
             }),
             None => cell.interpolant_gradient(self),
         };
         let sigma_ut = match &self.sigma_ut {
-            Some(sig) => cell.blend(self, |k| sig.get(k).copied().unwrap_or(0.0)),
+            Some(sig) => cell.blend(self, |k, _| sig.get(k).copied().unwrap_or(0.0)),
             None => 0.0,
         };
         MapSample {
