@@ -14,6 +14,13 @@ use crate::sensor_model::SensorPrediction;
 /// that causes it, so a snapshot this old predates it.
 pub const SNAPSHOT_WINDOWS: f64 = 4.0;
 
+/// How many of the prior's σ (`prior_c`, `prior_b_ut`) a reported θ's entries
+/// may stand from (I, 0): 4, so that no real sensor's is refused (at the
+/// defaults ±0.6 on C's entries, where real scale and cross-axis errors are
+/// some per cent to 15 %, and ±120 µT of hard iron, four times a chassis's and
+/// motors' tens of µT; the generator's random distortions stay within 1 σ).
+pub const REPORTED_WITHIN_PRIOR_SIGMAS: f64 = 4.0;
+
 /// The RLS post-filter's state.
 #[derive(Clone)]
 pub(super) struct RlsState {
@@ -103,12 +110,20 @@ impl Roslac {
     /// RLS's normal equations with the readings' noise taken out: the suite's
     /// median e_θ 2.69 / 2.74 → 2.25 / 2.28 µT (raw / p-cal), its worst 9.4 →
     /// 4.6 µT.
+    ///
+    /// A θ of that regression beyond the prior's range of real soft and hard
+    /// iron ([`REPORTED_WITHIN_PRIOR_SIGMAS`]) gives way to the RLS's own, whose
+    /// prior bounds it: at poses that fit the wrong place the reading no longer
+    /// follows the map, the regression's slope A falls toward 0 and C = A⁻¹
+    /// grows without bound (unseen plant s303, lost unnoticed: C_zz 10, b_z
+    /// 221 µT), where the map on the reading shrinks C toward its prior instead.
     pub(super) fn reported(&self) -> Vec<Calibration> {
         let (prior_c, prior_b) = (self.rls_prior[0], self.rls_prior[9]);
         let mut calib: Vec<Calibration> = (0..self.rls.len())
             .map(|i| {
                 self.rls_on_map[i]
                     .solve(prior_c, prior_b)
+                    .filter(|theta| self.within_prior(theta))
                     .unwrap_or(self.rls[i])
             })
             .collect();
@@ -117,6 +132,14 @@ impl Roslac {
                 .hold(&mut calib, self.config.heading_gauge_bound_rad);
         }
         calib
+    }
+
+    /// Whether θ lies within [`REPORTED_WITHIN_PRIOR_SIGMAS`] prior σ of (I, 0)
+    /// on every entry (`prior_c`, `prior_b_ut`).
+    fn within_prior(&self, theta: &Calibration) -> bool {
+        let k = REPORTED_WITHIN_PRIOR_SIGMAS;
+        (theta.c - Matrix3::identity()).amax() <= k * self.config.prior_c
+            && theta.b_ut.amax() <= k * self.config.prior_b_ut
     }
 
     /// A sample's weight in the RLS: σ_r² / (σ_r² + `extra_var_ut2`), the
@@ -253,5 +276,40 @@ impl Roslac {
                 .hold(&mut self.rls, self.config.heading_gauge_bound_rad);
         }
         self.refresh_reported();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::map::GridMap;
+    use crate::roslac::RoslacConfig;
+
+    /// At poses that fit the wrong place the reading stops following the map:
+    /// here it moves by a tenth of the map's field, so the reading-on-map slope
+    /// is 0.1 and its C ≈ 10 I, b_z ≈ 360 µT. The θ reported is the RLS's,
+    /// within the prior's range.
+    #[test]
+    fn a_reading_that_stops_following_the_map_does_not_report_a_runaway_gain() {
+        let mean = Vector3::new(10.0, 0.0, -40.0);
+        let map = GridMap::sample([0.0, 0.0], 0.5, 4, 4, vec![0.2], "flat", |_| mean.into());
+        let one_sensor = vec![(Matrix3::identity(), Vector3::zeros())];
+        let start = Planar::new(0.5, 0.5, 0.0);
+        let mut roslac = Roslac::new(RoslacConfig::default(), map, one_sensor, start, 0.12);
+        for k in 0..2000 {
+            let t = k as f64;
+            let wave = Vector3::new((0.37 * t).sin(), (0.91 * t).cos(), (1.3 * t).sin()) * 5.0;
+            roslac.rls_on_map[0].add(&(mean + wave * 0.1), &(mean + wave), 1.0);
+        }
+        let (prior_c, prior_b) = (roslac.rls_prior[0], roslac.rls_prior[9]);
+        let own = roslac.rls_on_map[0].solve(prior_c, prior_b).unwrap();
+        assert!(own.c[(2, 2)] > 5.0 && own.b_ut.z > 200.0, "{own:?}");
+        let reported = &roslac.reported()[0];
+        let k = REPORTED_WITHIN_PRIOR_SIGMAS;
+        assert!(
+            (reported.c - Matrix3::identity()).amax() <= k * 0.15,
+            "{reported:?}"
+        );
+        assert!(reported.b_ut.amax() <= k * 30.0, "{reported:?}");
     }
 }
