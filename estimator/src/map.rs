@@ -384,7 +384,8 @@ mod tests {
     /// closer than the values' bilinear blend, which flattens it.
     #[test]
     fn finer_than_the_values_blend_where_the_field_bends() {
-        // Node positions of an nx × ny grid at spacing h, one layer at 0.2 m.
+        // An n × n grid at spacing h, one layer at 0.2 m, holding f's values and
+        // its Jacobian at every node.
         let with_jacobian =
             |h: f64, n: usize, f: &(dyn Fn(f64, f64) -> ([f64; 3], [f64; 9]) + Sync)| {
                 let mut map =
