@@ -41,8 +41,9 @@
 //!   map's field ([`crate::reading_on_map`]): the RLS's own least squares, of
 //!   the map on the reading, is shrunk by the readings' noise along the
 //!   directions the floor barely excites and by a GP map's own error everywhere,
-//!   and under a strong vertical field b_z takes the rest. The windows start
-//!   from the RLS's own θ (`Roslac::reported`).
+//!   and under a strong vertical field b_z takes the rest (`Roslac::reported`;
+//!   beyond the prior's range it gives way to the RLS's θ). The windows start
+//!   from the RLS's own θ.
 //! - The RLS learns only from frames where the field's pattern tells the pose
 //!   (`learn_in_uniform_field`, off): on a uniform field a straight drive's
 //!   readings vary by their noise alone, which least squares would fit C to,

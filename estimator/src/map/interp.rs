@@ -5,7 +5,7 @@
 
 use std::ops::{Add, Mul};
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, Matrix3x4, Vector3};
 
 use super::{GridMap, OFF_MAP_SIGMA_UT};
 
@@ -130,7 +130,7 @@ impl GridMap {
     /// gradient and σ [`OFF_MAP_SIGMA_UT`] (a reading there carries no information).
     pub fn sample_at(&self, p: [f64; 3]) -> MapSample {
         let cell = Cell::of(self, p);
-        let b_ut = match &self.gradient_ut_per_m {
+        let (b_ut, grad) = match &self.gradient_ut_per_m {
             // Each corner's value carried halfway along its own gradient to the
             // point, then blended bilinearly. Along a cell edge the values'
             // blend errs by ½ f'' u(1−u) h² (u the fraction across, h the
@@ -140,14 +140,28 @@ impl GridMap {
             // this, their mean, is exact for a field quadratic in (x, y). On a
             // bump of ℓ = 0.33 m at h = 0.1 m its RMS error is 1/35 of the
             // values' blend (`finer_than_the_values_blend_where_the_field_bends`).
-            Some(g) => cell.blend(self, |k, [ox, oy]| {
-                let b = Vector3::from(self.values_ut[k]);
-                g.get(k).map_or(b, |j| {
-                    let j = Matrix3::from_row_slice(j);
-                    b + (j.column(0) * ox + j.column(1) * oy) * 0.5
-                })
-            }),
-            None => cell.blend(self, |k, _| Vector3::from(self.values_ut[k])),
+            // The Jacobian is blended in the same pass over the corners.
+            Some(g) => {
+                let both = cell.blend(self, |k, [ox, oy]| {
+                    let j = g
+                        .get(k)
+                        .map_or_else(Matrix3::zeros, |j| Matrix3::from_row_slice(j));
+                    let b = Vector3::from(self.values_ut[k])
+                        + (j.column(0) * ox + j.column(1) * oy) * 0.5;
+                    let mut value_and_jacobian = Matrix3x4::zeros();
+                    value_and_jacobian.set_column(0, &b);
+                    value_and_jacobian.fixed_columns_mut::<3>(1).copy_from(&j);
+                    value_and_jacobian
+                });
+                (
+                    both.column(0).into_owned(),
+                    both.fixed_columns::<3>(1).into_owned(),
+                )
+            }
+            None => (
+                cell.blend(self, |k, _| Vector3::from(self.values_ut[k])),
+                cell.interpolant_gradient(self),
+            ),
         };
         if !self.contains(p[0], p[1]) {
             // Off the map the field is unknown: the clamped edge value stays, with
@@ -159,13 +173,6 @@ impl GridMap {
                 sigma_ut: OFF_MAP_SIGMA_UT,
             };
         }
-        let grad = match &self.gradient_ut_per_m {
-            Some(g) => cell.blend(self, |k, _| {
-                g.get(k)
-                    .map_or_else(Matrix3::zeros, |j| Matrix3::from_row_slice(j))
-            }),
-            None => cell.interpolant_gradient(self),
-        };
         let sigma_ut = match &self.sigma_ut {
             Some(sig) => cell.blend(self, |k, _| sig.get(k).copied().unwrap_or(0.0)),
             None => 0.0,
