@@ -23,23 +23,19 @@ while [ $# -gt 0 ]; do
     *) echo "suite_cells.sh: unknown argument $1" >&2; exit 2 ;;
   esac
 done
+# shellcheck source=suite_cells_lib.sh
+. "$(dirname "$0")/suite_cells_lib.sh"
 est=$(mktemp --suffix=.mcap)
 trap 'rm -f "$est" "$est.err"' EXIT
 for world in "$dir"/*/; do
   [ -f "$world/map.mcap" ] || continue
-  # Seed 1's cell is the distortion's folder, seed k's its seed-k/ (`lab::suite`).
-  for cell in "$world"*/ "$world"*/seed-*/; do
-    [ -f "$cell/run.mcap" ] || continue
-    case $(basename "$cell") in
-      seed-*) seed=${cell%/}; seed=${seed##*seed-}; distortion=$(basename "$(dirname "$cell")") ;;
-      *) seed=1; distortion=$(basename "$cell") ;;
-    esac
+  while IFS=$'\t' read -r cell seed distortion; do
     for input in raw pcal; do
       pre=(--seed "$seed")
       [ $input = pcal ] && pre+=(--precalibration "$cell/pcal.toml")
       label="$(basename "$world") $distortion seed $seed $input"
       if ! "$bin" estimate --method "$method" --log "$cell/run.mcap" --map "$world/map.mcap" \
-        "${pre[@]}" "$@" --out "$est" >/dev/null 2>"$est.err"; then
+        "${pre[@]}" "$@" --out "$est" </dev/null >/dev/null 2>"$est.err"; then
         echo "$label: estimate failed: $(tail -1 "$est.err")" >&2
         continue
       fi
@@ -50,5 +46,5 @@ print('$label', round(d['ate_m'], 4),
       '-' if e is None else round(e, 3), d['longest_over_1m_s'],
       '-' if f is None else round(f, 3))"
     done
-  done
+  done < <(suite_world_cells "$world")
 done

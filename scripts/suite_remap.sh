@@ -12,6 +12,8 @@
 #   e.g. scripts/suite_remap.sh work work-seed1 --map-seed 1 &&
 #        scripts/suite_cells.sh work-seed1 --method roslac
 set -euo pipefail
+# shellcheck source=suite_cells_lib.sh
+. "$(dirname "$0")/suite_cells_lib.sh"
 dir=${1:?usage: suite_remap.sh DIR OUT [--binary PATH] [--map-seed S] [-- MAP_ARGS...]}
 out=${2:?usage: suite_remap.sh DIR OUT [--binary PATH] [--map-seed S] [-- MAP_ARGS...]}
 shift 2
@@ -30,24 +32,18 @@ for world in "$dir"/*/; do
   target="$out/$(basename "$world")"
   mkdir -p "$target"
   "$bin" map --survey "$world/survey.mcap" --seed "$seed" "$@" --out "$target/map.mcap" \
-    > "$target/map.log" 2>&1 || { echo "$world: map failed: $(tail -1 "$target/map.log")" >&2; continue; }
-  # Seed 1's cell is the distortion's folder, seed k's its seed-k/ (`lab::suite`).
-  for cell in "$world"*/ "$world"*/seed-*/; do
-    [ -f "$cell/run.mcap" ] || continue
+    < /dev/null > "$target/map.log" 2>&1 || { echo "$world: map failed: $(tail -1 "$target/map.log")" >&2; continue; }
+  while IFS=$'\t' read -r cell cseed _; do
     rel=${cell#"$world"}
-    case $(basename "$cell") in
-      seed-*) cseed=${cell%/}; cseed=${cseed##*seed-} ;;
-      *) cseed=1 ;;
-    esac
     mkdir -p "$target/$rel"
     ln -sf "$(realpath "$cell/run.mcap")" "$target/$rel/run.mcap"
     [ -f "$cell/calibration.mcap" ] || continue
     # The cell's seed, as `compare --suite` calibrates it (`Recipe::seed_run`).
     if "$bin" calibrate --log "$cell/calibration.mcap" --map "$target/map.mcap" --seed "$cseed" \
-      --out "$target/$rel/pcal.toml" > /dev/null 2> "$target/$rel/pcal.err"; then
+      --out "$target/$rel/pcal.toml" < /dev/null > /dev/null 2> "$target/$rel/pcal.err"; then
       rm -f "$target/$rel/pcal.err"
     else
       echo "$cell: calibrate failed: $(tail -1 "$target/$rel/pcal.err")" >&2
     fi
-  done
+  done < <(suite_world_cells "$world")
 done

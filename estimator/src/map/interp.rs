@@ -155,12 +155,13 @@ impl GridMap {
                 });
                 (
                     both.column(0).into_owned(),
-                    both.fixed_columns::<3>(1).into_owned(),
+                    Some(both.fixed_columns::<3>(1).into_owned()),
                 )
             }
+            // The interpolant's own gradient, only once the point is on the map.
             None => (
                 cell.blend(self, |k, _| Vector3::from(self.values_ut[k])),
-                cell.interpolant_gradient(self),
+                None,
             ),
         };
         if !self.contains(p[0], p[1]) {
@@ -173,6 +174,7 @@ impl GridMap {
                 sigma_ut: OFF_MAP_SIGMA_UT,
             };
         }
+        let grad = grad.unwrap_or_else(|| cell.interpolant_gradient(self));
         let sigma_ut = match &self.sigma_ut {
             Some(sig) => cell.blend(self, |k, _| sig.get(k).copied().unwrap_or(0.0)),
             None => 0.0,
