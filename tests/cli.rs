@@ -195,6 +195,24 @@ fn bad_inputs_fail_cleanly() {
         &["malformed.toml:4"],
         &out,
     );
+
+    // No map draw is no suite: refused before anything is surveyed or written.
+    let suite = concat!(env!("CARGO_MANIFEST_DIR"), "/worlds/suite.toml");
+    let json = dir.path().join("suite.json");
+    let json_s = json.to_str().unwrap();
+    fails(
+        &[
+            "compare",
+            "--suite",
+            suite,
+            "--map-draws",
+            "0",
+            "--json",
+            json_s,
+        ],
+        &["--map-draws must be between 1 and 100, got 0"],
+        &json,
+    );
 }
 
 /// `estimate`'s settings files are read (and refused) before the log: a bad one is

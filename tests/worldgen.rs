@@ -149,12 +149,19 @@ fn the_suite_runs_every_seed_and_resumes_by_cell() {
     let suite = Suite::from_file(&suite_path).unwrap();
     let work = dir.path().join("work");
     let messages = std::sync::Mutex::new(Vec::<String>::new());
-    let run = |seeds: u64| -> Vec<SuiteRow> {
+    let run_draws = |seeds: u64, map_draws: u64| -> Vec<SuiteRow> {
         messages.lock().unwrap().clear();
         let log = |line: &str| messages.lock().unwrap().push(line.to_string());
-        let model = estimator::gp::model::MapModel::DEFAULT;
-        compare_suite(&suite, seeds, Some(3.0), None, model, &work, &log).unwrap()
+        let plan = lab::suite::SuitePlan {
+            seeds,
+            map_draws,
+            duration_s: Some(3.0),
+            shard: None,
+            map_model: estimator::gp::model::MapModel::DEFAULT,
+        };
+        compare_suite(&suite, &plan, &work, &log).unwrap()
     };
+    let run = |seeds: u64| run_draws(seeds, 1);
     let count = |needle: &str| {
         let m = messages.lock().unwrap();
         m.iter().filter(|l| l.contains(needle)).count()
@@ -229,7 +236,42 @@ fn the_suite_runs_every_seed_and_resumes_by_cell() {
     let resumed = run(1);
     assert_eq!(count("calibration drive and run"), 0);
     assert_eq!(resumed.len(), 12);
-    assert!(resumed.iter().all(|r| r.seed == 1));
+    assert!(resumed.iter().all(|r| r.seed == 1 && r.map_seed == 0));
+
+    // A second map draw: draw 0's cells are read back, draw 1's run on a map
+    // of its own (another draw of the survey's pose noise), in its own folder.
+    let drawn = run_draws(1, 2);
+    assert_eq!(count("done before, skipped"), 2);
+    assert_eq!(
+        count("map seed 1 default seed 1: calibration drive and run"),
+        1
+    );
+    assert_eq!(count("calibration drive and run"), 2);
+    assert_eq!(drawn.len(), 24);
+    let on = |draw: u64| -> Vec<SuiteRow> {
+        drawn
+            .iter()
+            .filter(|r| r.map_seed == draw)
+            .cloned()
+            .collect()
+    };
+    assert_eq!(
+        serde_json::to_string(&on(0)).unwrap(),
+        serde_json::to_string(&resumed).unwrap()
+    );
+    assert!(on(1).iter().all(|r| r.error.is_none() && r.ate_m.is_some()));
+    let map_0 = std::fs::read(world_dir.join("map.mcap")).unwrap();
+    let map_1 = std::fs::read(world_dir.join("map-seed-1").join("map.mcap")).unwrap();
+    assert_ne!(map_0, map_1);
+    // The run logs do not depend on the map: the same seed's run is the same bytes.
+    assert_eq!(
+        std::fs::read(world_dir.join("default").join("run.mcap")).unwrap(),
+        std::fs::read(world_dir.join("map-seed-1/default/run.mcap")).unwrap()
+    );
+    let tables = lab::suite::tables(&drawn);
+    assert!(tables.contains("| world | distortion | seed | map seed | method |"));
+    assert!(tables.contains("| roslac | raw | 1 | 2 | 0 |"), "{tables}");
+    assert!(!lab::suite::tables(&resumed).contains("map seed"));
 }
 
 #[test]

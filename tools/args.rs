@@ -87,6 +87,11 @@ pub struct CompareArgs {
     /// Number of seeds (runs 1 … N).
     #[arg(long, default_value_t = 1)]
     pub seeds: u64,
+    /// With --suite: maps per world, made from its survey at pose-noise seeds
+    /// 0 … N − 1 (`magsim map --seed`); every cell runs on each, and the summary
+    /// is given per draw too. Draw 0 is the suite's usual map.
+    #[arg(long = "map-draws", default_value_t = 1, requires = "suite")]
+    pub map_draws: u64,
     /// Simulated seconds per run. Default: the localization route once.
     #[arg(long, allow_negative_numbers = true)]
     pub duration: Option<f64>,

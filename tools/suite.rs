@@ -12,20 +12,24 @@ pub fn run(suite: &Path, args: &CompareArgs) -> Result<()> {
         args.csv.is_none(),
         "--csv is for a single world; use --json with --suite"
     );
+    anyhow::ensure!(
+        (1..=100).contains(&args.map_draws),
+        "--map-draws must be between 1 and 100, got {}",
+        args.map_draws
+    );
     let suite = lab::suite::Suite::from_file(suite)?;
     let dir = args.work_dir.clone().unwrap_or_else(|| {
         std::env::temp_dir().join(format!("magsim-suite-{}", std::process::id()))
     });
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let result = lab::suite::compare_suite(
-        &suite,
-        args.seeds,
-        args.duration,
-        args.shard,
-        args.map_model,
-        &dir,
-        &|l| eprintln!("{l}"),
-    );
+    let plan = lab::suite::SuitePlan {
+        seeds: args.seeds,
+        map_draws: args.map_draws,
+        duration_s: args.duration,
+        shard: args.shard,
+        map_model: args.map_model,
+    };
+    let result = lab::suite::compare_suite(&suite, &plan, &dir, &|l| eprintln!("{l}"));
     if args.work_dir.is_none() {
         let _ = std::fs::remove_dir_all(&dir);
     }

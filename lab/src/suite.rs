@@ -112,6 +112,11 @@ pub struct SuiteRow {
     /// before seeds were counted are seed 1's.
     #[serde(default = "first_seed")]
     pub seed: u64,
+    /// The map's draw: the seed of the survey's LiDAR-like pose noise it was
+    /// made with (`magsim map --seed`); rows saved before draws were counted are
+    /// draw 0's.
+    #[serde(default)]
+    pub map_seed: u64,
     pub method: String,
     pub input: String,
     pub ate_m: Option<f64>,
@@ -138,28 +143,32 @@ pub const DISTORTIONS: [&str; 2] = ["default", "random"];
 /// method needs (survey, map, run) failed, so the row counts as a failure of each.
 pub const EVERY_METHOD: &str = "all";
 
-/// Every method on every (shard's) world of the suite, with the distortions and
-/// seeds 1 … `seeds`, runs of `duration_s`.
+/// What a suite comparison runs: seeds 1 … `seeds` per distortion, each on
+/// `map_draws` maps of every world, runs of `duration_s`, the worlds of `shard`.
+#[derive(Clone, Copy, Debug)]
+pub struct SuitePlan {
+    pub seeds: u64,
+    /// Maps per world, from its one survey at pose-noise seeds 0 … N − 1
+    /// (`magsim map --seed`): a GP map is one draw of the survey's LiDAR-like
+    /// pose error, and the estimators' figures move with it (README "The
+    /// suite's map is one draw"), so a bound is checked over draws, not one.
+    pub map_draws: u64,
+    pub duration_s: Option<f64>,
+    pub shard: Option<Shard>,
+    pub map_model: estimator::gp::model::MapModel,
+}
+
+/// Every method on every (shard's) world of the suite, with the distortions,
+/// seeds and map draws of `plan`.
 pub fn compare_suite(
     suite: &Suite,
-    seeds: u64,
-    duration_s: Option<f64>,
-    shard: Option<Shard>,
-    map_model: estimator::gp::model::MapModel,
+    plan: &SuitePlan,
     dir: &Path,
     progress: Progress,
 ) -> Result<Vec<SuiteRow>> {
-    // Every run of the suite uses maps of this model.
-    let base = Recipe {
-        map: crate::recipe::MapSettings {
-            model: map_model,
-            ..Default::default()
-        },
-        ..Recipe::default()
-    };
     let mut rows = Vec::new();
     for (index, entry) in suite.entries.iter().enumerate() {
-        if shard.is_some_and(|s| !s.takes(index)) {
+        if plan.shard.is_some_and(|s| !s.takes(index)) {
             continue;
         }
         let world_path = suite.path_of(entry);
@@ -167,85 +176,127 @@ pub fn compare_suite(
         // Keyed by the file's bytes and the map model too: a changed world or
         // another model is never resumed from another's rows.
         let sha = crate::dataset::spec::sha256_hex(text.as_bytes());
-        let world_dir = dir.join(format!("{}-{}-{map_model}", world.name, &sha[..12]));
-        let mut pending = Vec::new();
-        for d in DISTORTIONS {
-            for seed in 1..=seeds {
-                let cell_dir = cell_dir(&world_dir, d, seed);
-                match std::fs::read(cell_dir.join("rows.json"))
-                    .ok()
-                    .and_then(|b| serde_json::from_slice::<Vec<SuiteRow>>(&b).ok())
-                {
-                    Some(done) => {
-                        progress(&format!(
-                            "suite: {} {d} seed {seed}: done before, skipped",
-                            world.name
-                        ));
-                        rows.extend(done);
-                    }
-                    None => pending.push((d, seed, cell_dir)),
-                }
-            }
-        }
-        if pending.is_empty() {
-            continue;
-        }
-        let scene = Scene::load(Some(&world_path), None)?;
-        progress(&format!("suite: {}: survey and map …", world.name));
-        std::fs::create_dir_all(&world_dir)
-            .map_err(|e| Error::invalid(format!("cannot create {}: {e}", world_dir.display())))?;
-        let surveyed = base.survey_and_map(&scene, &world_dir);
-        for (d, seed, cell_dir) in pending {
-            let failed = |what: String| SuiteRow {
-                world: world.name.clone(),
-                distortion: d.into(),
-                seed,
-                method: EVERY_METHOD.into(),
-                input: "-".into(),
-                ate_m: None,
-                calib_error_ut: None,
-                longest_over_1m_s: None,
-                calib_field_error_ut: None,
-                error: Some(what),
+        let model = plan.map_model;
+        let world_dir = dir.join(format!("{}-{}-{model}", world.name, &sha[..12]));
+        for map_seed in 0..plan.map_draws {
+            // Draw 0 keeps the world's folder (as before draws were counted).
+            let draw_dir = match map_seed {
+                0 => world_dir.clone(),
+                k => world_dir.join(format!("map-seed-{k}")),
             };
-            let surveyed = match &surveyed {
-                Ok(s) => s,
-                Err(e) => {
-                    rows.push(failed(format!("survey/map: {e}")));
-                    continue;
-                }
-            };
-            progress(&format!(
-                "suite: {} {d} seed {seed}: calibration drive and run …",
-                world.name
-            ));
-            let recipe = Recipe {
-                distortion: d.parse().unwrap_or_else(|never| match never {}),
-                ..base.clone()
-            };
-            std::fs::create_dir_all(&cell_dir).map_err(|e| {
-                Error::invalid(format!("cannot create {}: {e}", cell_dir.display()))
-            })?;
-            let cell = Cell {
+            let draw = Draw {
                 world: &world.name,
-                distortion: d,
-                seed,
-                dir: &cell_dir,
+                path: &world_path,
+                map_seed,
+                dir: &draw_dir,
             };
-            let cell_rows = match run_cell(&scene, &recipe, surveyed, duration_s, &cell) {
-                Ok(r) => r,
-                Err(e) => vec![failed(format!("run: {e}"))],
-            };
-            for r in &cell_rows {
-                progress(&format!("  {}", row_line(r)));
-            }
-            // Only complete cells are kept for a resume; a failed step is retried.
-            if cell_rows.iter().all(|r| r.method != EVERY_METHOD) {
-                let json = serde_json::to_string_pretty(&cell_rows).unwrap_or_default();
-                magsim_msgs::atomic::write_atomic(&cell_dir.join("rows.json"), json.as_bytes())?;
-            }
-            rows.extend(cell_rows);
+            rows.extend(compare_draw(&draw, plan, progress)?);
         }
+    }
+    Ok(rows)
+}
+
+/// One world on one map draw.
+struct Draw<'a> {
+    world: &'a str,
+    path: &'a Path,
+    map_seed: u64,
+    dir: &'a Path,
+}
+
+/// Every pending cell of one world on one map draw (finished ones read back).
+fn compare_draw(draw: &Draw, plan: &SuitePlan, progress: Progress) -> Result<Vec<SuiteRow>> {
+    // Every run of the suite uses maps of this model, made at this draw's seed.
+    let base = Recipe {
+        map: crate::recipe::MapSettings {
+            model: plan.map_model,
+            pose_seed: draw.map_seed,
+            ..Default::default()
+        },
+        ..Recipe::default()
+    };
+    let (name, world_dir, map_seed) = (draw.world, draw.dir, draw.map_seed);
+    let label = match map_seed {
+        0 => name.to_string(),
+        k => format!("{name} map seed {k}"),
+    };
+    let mut rows = Vec::new();
+    let mut pending = Vec::new();
+    for d in DISTORTIONS {
+        for seed in 1..=plan.seeds {
+            let cell_dir = cell_dir(world_dir, d, seed);
+            match std::fs::read(cell_dir.join("rows.json"))
+                .ok()
+                .and_then(|b| serde_json::from_slice::<Vec<SuiteRow>>(&b).ok())
+            {
+                Some(done) => {
+                    progress(&format!(
+                        "suite: {label} {d} seed {seed}: done before, skipped"
+                    ));
+                    rows.extend(done);
+                }
+                None => pending.push((d, seed, cell_dir)),
+            }
+        }
+    }
+    if pending.is_empty() {
+        return Ok(rows);
+    }
+    let scene = Scene::load(Some(draw.path), None)?;
+    progress(&format!("suite: {label}: survey and map …"));
+    std::fs::create_dir_all(world_dir)
+        .map_err(|e| Error::invalid(format!("cannot create {}: {e}", world_dir.display())))?;
+    let surveyed = base.survey_and_map(&scene, world_dir);
+    for (d, seed, cell_dir) in pending {
+        let failed = |what: String| SuiteRow {
+            world: name.into(),
+            distortion: d.into(),
+            seed,
+            map_seed,
+            method: EVERY_METHOD.into(),
+            input: "-".into(),
+            ate_m: None,
+            calib_error_ut: None,
+            longest_over_1m_s: None,
+            calib_field_error_ut: None,
+            error: Some(what),
+        };
+        let surveyed = match &surveyed {
+            Ok(s) => s,
+            Err(e) => {
+                rows.push(failed(format!("survey/map: {e}")));
+                continue;
+            }
+        };
+        progress(&format!(
+            "suite: {label} {d} seed {seed}: calibration drive and run …"
+        ));
+        let recipe = Recipe {
+            distortion: d.parse().unwrap_or_else(|never| match never {}),
+            ..base.clone()
+        };
+        std::fs::create_dir_all(&cell_dir)
+            .map_err(|e| Error::invalid(format!("cannot create {}: {e}", cell_dir.display())))?;
+        let cell = Cell {
+            world: name,
+            distortion: d,
+            seed,
+            map_seed,
+            dir: &cell_dir,
+        };
+        let cell_rows = match run_cell(&scene, &recipe, surveyed, plan.duration_s, &cell) {
+            Ok(r) => r,
+            Err(e) => vec![failed(format!("run: {e}"))],
+        };
+        for r in &cell_rows {
+            progress(&format!("  {}", row_line(r)));
+        }
+        // Only complete cells are kept for a resume; a failed step is retried.
+        if cell_rows.iter().all(|r| r.method != EVERY_METHOD) {
+            let json = serde_json::to_string_pretty(&cell_rows).unwrap_or_default();
+            magsim_msgs::atomic::write_atomic(&cell_dir.join("rows.json"), json.as_bytes())?;
+        }
+        rows.extend(cell_rows);
     }
     Ok(rows)
 }
@@ -264,6 +315,7 @@ struct Cell<'a> {
     world: &'a str,
     distortion: &'a str,
     seed: u64,
+    map_seed: u64,
     dir: &'a Path,
 }
 
@@ -278,6 +330,7 @@ fn run_cell(
         world,
         distortion: d,
         seed,
+        map_seed,
         dir,
     } = *cell;
     let files = recipe.seed_run(scene, surveyed, seed, duration_s, (dir, ""))?;
@@ -292,6 +345,7 @@ fn run_cell(
                     world: world.into(),
                     distortion: d.into(),
                     seed,
+                    map_seed,
                     method: r.method,
                     input: r.input,
                     ate_m: Some(r.ate_m),
@@ -304,6 +358,7 @@ fn run_cell(
                     world: world.into(),
                     distortion: d.into(),
                     seed,
+                    map_seed,
                     method: method.name().into(),
                     input: input.into(),
                     ate_m: None,
@@ -349,13 +404,30 @@ pub const STAYED_LOST_S: f64 = 5.0;
 /// The per-row table and a summary per method and input: median and worst ATE,
 /// e_θ and θ's error on the run's readings (e_B) over the cells that ran, how
 /// many failed, and how many stayed lost (error above 1 m for more than
-/// [`STAYED_LOST_S`]).
+/// [`STAYED_LOST_S`]). Rows of several map draws get a map-seed column and a
+/// second summary per draw, so a bound can be read on each draw as well as
+/// over all of them.
 pub fn tables(rows: &[SuiteRow]) -> String {
+    let draws: std::collections::BTreeSet<u64> = rows.iter().map(|r| r.map_seed).collect();
+    let several = draws.len() > 1;
     let f = |v: Option<f64>, unit: &str| v.map_or("—".to_string(), |v| format!("{v:.3} {unit}"));
-    let mut out = String::from("| world | distortion | seed | method | input | ATE | e_θ | e_B | longest > 1 m | error |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n");
+    let (draw_head, draw_rule) = if several {
+        ("| map seed ", "| --- ")
+    } else {
+        ("", "")
+    };
+    let mut out = format!(
+        "| world | distortion | seed {draw_head}| method | input | ATE | e_θ | e_B | longest > 1 m | error |\n\
+         | --- | --- | --- {draw_rule}| --- | --- | --- | --- | --- | --- | --- |\n"
+    );
     for r in rows {
+        let draw = if several {
+            format!(" {} |", r.map_seed)
+        } else {
+            String::new()
+        };
         out += &format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} |{draw} {} | {} | {} | {} | {} | {} | {} |\n",
             r.world,
             r.distortion,
             r.seed,
@@ -369,36 +441,56 @@ pub fn tables(rows: &[SuiteRow]) -> String {
             r.error.as_deref().unwrap_or("")
         );
     }
-    out += "\n| method | input | cells | failed | median ATE | worst ATE | median e_θ | worst e_θ | median e_B | worst e_B | runs > 1 m for > 5 s |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
+    let head = "| cells | failed | median ATE | worst ATE | median e_θ | worst e_θ | median e_B \
+                | worst e_B | runs > 1 m for > 5 s |\n";
+    let rule = "| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
+    out += &format!("\n| method | input {head}| --- | --- {rule}");
     for method in Method::ALL {
         for input in INPUTS {
-            let mine: Vec<&SuiteRow> = rows
-                .iter()
-                .filter(|r| {
-                    (r.method == method.name() && r.input == input) || r.method == EVERY_METHOD
-                })
-                .collect();
-            let ate: Vec<f64> = mine.iter().filter_map(|r| r.ate_m).collect();
-            let eth: Vec<f64> = mine.iter().filter_map(|r| r.calib_error_ut).collect();
-            let e_b: Vec<f64> = mine.iter().filter_map(|r| r.calib_field_error_ut).collect();
-            let (ate, eth, e_b) = (Spread::of(&ate), Spread::of(&eth), Spread::of(&e_b));
-            let stayed_lost = mine
-                .iter()
-                .filter(|r| r.longest_over_1m_s.is_some_and(|s| s > STAYED_LOST_S))
-                .count();
-            out += &format!(
-                "| {} | {input} | {} | {} | {} | {} | {} | {} | {} | {} | {stayed_lost} |\n",
-                method.name(),
-                mine.len(),
-                mine.iter().filter(|r| r.error.is_some()).count(),
-                f(ate.map(|s| s.median), "m"),
-                f(ate.map(|s| s.max), "m"),
-                f(eth.map(|s| s.median), "µT"),
-                f(eth.map(|s| s.max), "µT"),
-                f(e_b.map(|s| s.median), "µT"),
-                f(e_b.map(|s| s.max), "µT"),
-            );
+            let line = summary_line(rows, method.name(), input, None);
+            out += &format!("| {} | {input} {line}", method.name());
+        }
+    }
+    if several {
+        out += &format!("\n| method | input | map seed {head}| --- | --- | --- {rule}");
+        for method in Method::ALL {
+            for input in INPUTS {
+                for &draw in &draws {
+                    let line = summary_line(rows, method.name(), input, Some(draw));
+                    out += &format!("| {} | {input} | {draw} {line}", method.name());
+                }
+            }
         }
     }
     out
+}
+
+/// The summary's cells for one method and input (on one map draw, or all):
+/// `| cells | failed | … | runs > 1 m for > 5 s |` and a newline.
+fn summary_line(rows: &[SuiteRow], method: &str, input: &str, draw: Option<u64>) -> String {
+    let f = |v: Option<f64>, unit: &str| v.map_or("—".to_string(), |v| format!("{v:.3} {unit}"));
+    let mine: Vec<&SuiteRow> = rows
+        .iter()
+        .filter(|r| (r.method == method && r.input == input) || r.method == EVERY_METHOD)
+        .filter(|r| draw.is_none_or(|d| r.map_seed == d))
+        .collect();
+    let ate: Vec<f64> = mine.iter().filter_map(|r| r.ate_m).collect();
+    let eth: Vec<f64> = mine.iter().filter_map(|r| r.calib_error_ut).collect();
+    let e_b: Vec<f64> = mine.iter().filter_map(|r| r.calib_field_error_ut).collect();
+    let (ate, eth, e_b) = (Spread::of(&ate), Spread::of(&eth), Spread::of(&e_b));
+    let stayed_lost = mine
+        .iter()
+        .filter(|r| r.longest_over_1m_s.is_some_and(|s| s > STAYED_LOST_S))
+        .count();
+    format!(
+        "| {} | {} | {} | {} | {} | {} | {} | {} | {stayed_lost} |\n",
+        mine.len(),
+        mine.iter().filter(|r| r.error.is_some()).count(),
+        f(ate.map(|s| s.median), "m"),
+        f(ate.map(|s| s.max), "m"),
+        f(eth.map(|s| s.median), "µT"),
+        f(eth.map(|s| s.max), "µT"),
+        f(e_b.map(|s| s.median), "µT"),
+        f(e_b.map(|s| s.max), "µT"),
+    )
 }
