@@ -12,7 +12,8 @@
 //! (resume; a work dir from before seeds were counted resumes its seed-1 cells), and
 //! `--shard I/N` takes the worlds with index % N == I − 1, as `magsim dataset` does. A
 //! run the estimator refuses or that fails is a row with its error, never the end of
-//! the suite.
+//! the suite. With several map draws ([`SuitePlan::map_draws`]) draw k > 0 repeats
+//! all this in `…/map-seed-<k>/` on a map made at pose-noise seed k, on the same runs.
 
 use std::path::{Path, PathBuf};
 
@@ -375,16 +376,14 @@ fn run_cell(
 }
 
 fn row_line(r: &SuiteRow) -> String {
+    let cell = match r.map_seed {
+        0 => format!("{} {} seed {}", r.world, r.distortion, r.seed),
+        k => format!("{} map seed {k} {} seed {}", r.world, r.distortion, r.seed),
+    };
     match &r.error {
-        Some(e) => format!(
-            "{} {} seed {} {} {}: error: {e}",
-            r.world, r.distortion, r.seed, r.method, r.input
-        ),
+        Some(e) => format!("{cell} {} {}: error: {e}", r.method, r.input),
         None => format!(
-            "{} {} seed {} {} {}: ATE {:.3} m, e_θ {}, e_B {}, longest > 1 m {:.1} s",
-            r.world,
-            r.distortion,
-            r.seed,
+            "{cell} {} {}: ATE {:.3} m, e_θ {}, e_B {}, longest > 1 m {:.1} s",
             r.method,
             r.input,
             r.ate_m.unwrap_or(f64::NAN),
