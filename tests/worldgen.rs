@@ -263,11 +263,27 @@ fn the_suite_runs_every_seed_and_resumes_by_cell() {
     let map_0 = std::fs::read(world_dir.join("map.mcap")).unwrap();
     let map_1 = std::fs::read(world_dir.join("map-seed-1").join("map.mcap")).unwrap();
     assert_ne!(map_0, map_1);
-    // The run logs do not depend on the map: the same seed's run is the same bytes.
-    assert_eq!(
-        std::fs::read(world_dir.join("default").join("run.mcap")).unwrap(),
-        std::fs::read(world_dir.join("map-seed-1/default/run.mcap")).unwrap()
+    // The survey and the run logs do not depend on the map: draw 1 has none of
+    // its own, only its map, p-cals and rows, and its map names draw 0's survey.
+    for file in [
+        "survey.mcap",
+        "default/run.mcap",
+        "default/calibration.mcap",
+    ] {
+        assert!(world_dir.join(file).exists(), "{file}");
+        assert!(!world_dir.join("map-seed-1").join(file).exists(), "{file}");
+    }
+    for file in ["default/pcal.toml", "default/rows.json", "random/pcal.toml"] {
+        assert!(world_dir.join("map-seed-1").join(file).exists(), "{file}");
+    }
+    assert_ne!(
+        std::fs::read(world_dir.join("default/pcal.toml")).unwrap(),
+        std::fs::read(world_dir.join("map-seed-1/default/pcal.toml")).unwrap()
     );
+    // (An MCAP's metadata records are stored uncompressed.)
+    let names = |map: &[u8], survey: &[u8]| map.windows(survey.len()).any(|w| w == survey);
+    assert!(names(&map_1, b"../survey.mcap"));
+    assert!(!names(&map_0, b"../survey.mcap") && names(&map_0, b"survey.mcap"));
     let tables = lab::suite::tables(&drawn);
     assert!(tables.contains("| world | distortion | seed | map seed | method |"));
     assert!(tables.contains("| roslac | raw | 1 | 2 | 0 |"), "{tables}");

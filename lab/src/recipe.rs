@@ -184,12 +184,21 @@ impl Recipe {
     pub fn survey_and_map(&self, scene: &Scene, dir: &Path) -> Result<Surveyed> {
         let survey = dir.join("survey.mcap");
         self.survey(scene, &survey)?;
+        self.map_survey(survey, dir)
+    }
+
+    /// The GP map of the survey log `survey`, written to `dir/map.mcap`.
+    pub fn map_survey(&self, survey: PathBuf, dir: &Path) -> Result<Surveyed> {
         let (map, _) = self.survey_map(&survey)?;
         let map_path = dir.join("map.mcap");
-        map.write(
-            &map_path,
-            [("survey".to_string(), "survey.mcap".to_string())].into(),
-        )?;
+        // The survey as the map's folder reaches it.
+        let name = survey.file_name().unwrap_or_default().to_string_lossy();
+        let from_map = match survey.parent() {
+            Some(p) if p == dir => name.to_string(),
+            Some(p) if Some(p) == dir.parent() => format!("../{name}"),
+            _ => survey.display().to_string(),
+        };
+        map.write(&map_path, [("survey".to_string(), from_map)].into())?;
         Ok(Surveyed {
             survey,
             map_path,
@@ -238,6 +247,29 @@ impl Recipe {
         duration_s: Option<f64>,
         (dir, suffix): (&Path, &str),
     ) -> Result<SeedRun> {
+        let (calibration_log, log) = self.seed_logs(scene, seed, duration_s, (dir, suffix))?;
+        let (pcal_path, pcal, pcal_noise_ut) =
+            self.seed_pcal(&calibration_log, &surveyed.map, seed, (dir, suffix))?;
+        Ok(SeedRun {
+            seed,
+            calibration_log,
+            pcal_path,
+            pcal,
+            pcal_noise_ut,
+            log,
+        })
+    }
+
+    /// Seed `seed`'s calibration drive and run logs (`calibration<suffix>.mcap`,
+    /// `run<suffix>.mcap`) in `dir`: they do not depend on the map, so maps of
+    /// several draws share them.
+    pub fn seed_logs(
+        &self,
+        scene: &Scene,
+        seed: u64,
+        duration_s: Option<f64>,
+        (dir, suffix): (&Path, &str),
+    ) -> Result<(PathBuf, PathBuf)> {
         let calibration_log = dir.join(format!("calibration{suffix}.mcap"));
         let mut calibration = self.run_config(
             self.calibration_seed_offset + seed,
@@ -249,25 +281,35 @@ impl Recipe {
             calibration.distortion = DistortionSpec::RandomOf(seed);
         }
         scene.generate(&calibration, &calibration_log)?;
+        let log = dir.join(format!("run{suffix}.mcap"));
+        scene.generate(&self.run_config(seed, duration_s), &log)?;
+        Ok((calibration_log, log))
+    }
+
+    /// The p-cal of a calibration drive on `map` at seed `seed`, written to
+    /// `dir/pcal<suffix>.toml`: its path, the calibrations and the readings' noise.
+    #[allow(clippy::type_complexity)]
+    pub fn seed_pcal(
+        &self,
+        calibration_log: &Path,
+        map: &GridMap,
+        seed: u64,
+        (dir, suffix): (&Path, &str),
+    ) -> Result<(
+        PathBuf,
+        Vec<(String, Calibration)>,
+        Vec<nalgebra::Vector3<f64>>,
+    )> {
         let estimator::calib::Precalibration {
             calibration: pcal,
             noise_ut: pcal_noise_ut,
             ..
-        } = estimator::calib::precalibrate(&calibration_log, &surveyed.map, seed)?;
+        } = estimator::calib::precalibrate(calibration_log, map, seed)?;
         let pcal_path = dir.join(format!("pcal{suffix}.toml"));
         magsim_msgs::calibration::write_file(
             &pcal_path,
             pcal.iter().map(|(f, c)| (f.as_str(), c)),
         )?;
-        let log = dir.join(format!("run{suffix}.mcap"));
-        scene.generate(&self.run_config(seed, duration_s), &log)?;
-        Ok(SeedRun {
-            seed,
-            calibration_log,
-            pcal_path,
-            pcal,
-            pcal_noise_ut,
-            log,
-        })
+        Ok((pcal_path, pcal, pcal_noise_ut))
     }
 }

@@ -12,8 +12,9 @@
 //! (resume; a work dir from before seeds were counted resumes its seed-1 cells), and
 //! `--shard I/N` takes the worlds with index % N == I − 1, as `magsim dataset` does. A
 //! run the estimator refuses or that fails is a row with its error, never the end of
-//! the suite. With several map draws ([`SuitePlan::map_draws`]) draw k > 0 repeats
-//! all this in `…/map-seed-<k>/` on a map made at pose-noise seed k, on the same runs.
+//! the suite. With several map draws ([`SuitePlan::map_draws`]) draw k > 0 maps the
+//! same survey at pose-noise seed k and runs the same logs on it, keeping its map,
+//! p-cals and rows in `…/map-seed-<k>/`.
 
 use std::path::{Path, PathBuf};
 
@@ -179,6 +180,7 @@ pub fn compare_suite(
         let sha = crate::dataset::spec::sha256_hex(text.as_bytes());
         let model = plan.map_model;
         let world_dir = dir.join(format!("{}-{}-{model}", world.name, &sha[..12]));
+        let mut made = Made::default();
         for map_seed in 0..plan.map_draws {
             // Draw 0 keeps the world's folder (as before draws were counted).
             let draw_dir = match map_seed {
@@ -189,24 +191,40 @@ pub fn compare_suite(
                 world: &world.name,
                 path: &world_path,
                 map_seed,
+                world_dir: &world_dir,
                 dir: &draw_dir,
             };
-            rows.extend(compare_draw(&draw, plan, progress)?);
+            rows.extend(compare_draw(&draw, plan, &mut made, progress)?);
         }
     }
     Ok(rows)
 }
 
-/// One world on one map draw.
+/// One world on one map draw. The survey and every cell's logs live in draw 0's
+/// folders (`world_dir`) and serve every draw: they do not depend on the map.
 struct Draw<'a> {
     world: &'a str,
     path: &'a Path,
     map_seed: u64,
+    world_dir: &'a Path,
     dir: &'a Path,
 }
 
+/// What this invocation has generated for a world so far (the survey, the
+/// cells' logs), so a later draw reuses it instead of generating it again.
+#[derive(Default)]
+struct Made {
+    survey: bool,
+    logs: std::collections::HashSet<(String, u64)>,
+}
+
 /// Every pending cell of one world on one map draw (finished ones read back).
-fn compare_draw(draw: &Draw, plan: &SuitePlan, progress: Progress) -> Result<Vec<SuiteRow>> {
+fn compare_draw(
+    draw: &Draw,
+    plan: &SuitePlan,
+    made: &mut Made,
+    progress: Progress,
+) -> Result<Vec<SuiteRow>> {
     // Every run of the suite uses maps of this model, made at this draw's seed.
     let base = Recipe {
         map: crate::recipe::MapSettings {
@@ -247,7 +265,12 @@ fn compare_draw(draw: &Draw, plan: &SuitePlan, progress: Progress) -> Result<Vec
     progress(&format!("suite: {label}: survey and map …"));
     std::fs::create_dir_all(world_dir)
         .map_err(|e| Error::invalid(format!("cannot create {}: {e}", world_dir.display())))?;
-    let surveyed = base.survey_and_map(&scene, world_dir);
+    let survey = draw.world_dir.join("survey.mcap");
+    let surveyed = match made.survey {
+        true => Ok(()),
+        false => base.survey(&scene, &survey).map(|_| made.survey = true),
+    }
+    .and_then(|()| base.map_survey(survey, world_dir));
     for (d, seed, cell_dir) in pending {
         let failed = |what: String| SuiteRow {
             world: name.into(),
@@ -278,14 +301,18 @@ fn compare_draw(draw: &Draw, plan: &SuitePlan, progress: Progress) -> Result<Vec
         };
         std::fs::create_dir_all(&cell_dir)
             .map_err(|e| Error::invalid(format!("cannot create {}: {e}", cell_dir.display())))?;
+        let logs_dir = self::cell_dir(draw.world_dir, d, seed);
+        std::fs::create_dir_all(&logs_dir)
+            .map_err(|e| Error::invalid(format!("cannot create {}: {e}", logs_dir.display())))?;
         let cell = Cell {
             world: name,
             distortion: d,
             seed,
             map_seed,
+            logs_dir: &logs_dir,
             dir: &cell_dir,
         };
-        let cell_rows = match run_cell(&scene, &recipe, surveyed, plan.duration_s, &cell) {
+        let cell_rows = match run_cell(&scene, &recipe, surveyed, plan, made, &cell) {
             Ok(r) => r,
             Err(e) => vec![failed(format!("run: {e}"))],
         };
@@ -317,6 +344,8 @@ struct Cell<'a> {
     distortion: &'a str,
     seed: u64,
     map_seed: u64,
+    /// Where the cell's logs are (draw 0's folder), and its draw's p-cal and rows.
+    logs_dir: &'a Path,
     dir: &'a Path,
 }
 
@@ -324,7 +353,8 @@ fn run_cell(
     scene: &Scene,
     recipe: &Recipe,
     surveyed: &crate::recipe::Surveyed,
-    duration_s: Option<f64>,
+    plan: &SuitePlan,
+    made: &mut Made,
     cell: &Cell,
 ) -> Result<Vec<SuiteRow>> {
     let Cell {
@@ -332,12 +362,19 @@ fn run_cell(
         distortion: d,
         seed,
         map_seed,
+        logs_dir,
         dir,
     } = *cell;
-    let files = recipe.seed_run(scene, surveyed, seed, duration_s, (dir, ""))?;
-    let input = estimator::log::read_robot_input(&files.log)?;
-    let truth = estimator::log::read_truth(&files.log)?;
-    let evaluation = Evaluation::new(&input, &files.log, &truth, &surveyed.map, &files.pcal, seed)?;
+    let calibration_log = logs_dir.join("calibration.mcap");
+    let log = logs_dir.join("run.mcap");
+    if !made.logs.contains(&(d.to_string(), seed)) {
+        recipe.seed_logs(scene, seed, plan.duration_s, (logs_dir, ""))?;
+        made.logs.insert((d.to_string(), seed));
+    }
+    let (_, pcal, _) = recipe.seed_pcal(&calibration_log, &surveyed.map, seed, (dir, ""))?;
+    let input = estimator::log::read_robot_input(&log)?;
+    let truth = estimator::log::read_truth(&log)?;
+    let evaluation = Evaluation::new(&input, &log, &truth, &surveyed.map, &pcal, seed)?;
     let mut rows = Vec::new();
     for method in Method::ALL {
         for input in INPUTS {
@@ -409,7 +446,7 @@ pub const STAYED_LOST_S: f64 = 5.0;
 pub fn tables(rows: &[SuiteRow]) -> String {
     let draws: std::collections::BTreeSet<u64> = rows.iter().map(|r| r.map_seed).collect();
     let several = draws.len() > 1;
-    let f = |v: Option<f64>, unit: &str| v.map_or("—".to_string(), |v| format!("{v:.3} {unit}"));
+    let f = figure;
     let (draw_head, draw_rule) = if several {
         ("| map seed ", "| --- ")
     } else {
@@ -464,10 +501,15 @@ pub fn tables(rows: &[SuiteRow]) -> String {
     out
 }
 
+/// A figure to three decimals with its unit, or "—" for none.
+fn figure(v: Option<f64>, unit: &str) -> String {
+    v.map_or("—".to_string(), |v| format!("{v:.3} {unit}"))
+}
+
 /// The summary's cells for one method and input (on one map draw, or all):
 /// `| cells | failed | … | runs > 1 m for > 5 s |` and a newline.
 fn summary_line(rows: &[SuiteRow], method: &str, input: &str, draw: Option<u64>) -> String {
-    let f = |v: Option<f64>, unit: &str| v.map_or("—".to_string(), |v| format!("{v:.3} {unit}"));
+    let f = figure;
     let mine: Vec<&SuiteRow> = rows
         .iter()
         .filter(|r| (r.method == method && r.input == input) || r.method == EVERY_METHOD)
