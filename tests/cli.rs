@@ -213,6 +213,22 @@ fn bad_inputs_fail_cleanly() {
         &["--map-draws must be between 1 and 100, got 0"],
         &json,
     );
+    // Draws are of a survey's pose noise: the true field has one map.
+    fails(
+        &[
+            "compare",
+            "--suite",
+            suite,
+            "--map-model",
+            "truth",
+            "--map-draws",
+            "2",
+            "--json",
+            json_s,
+        ],
+        &["a truth map (--map-model truth) has none"],
+        &json,
+    );
 }
 
 /// `estimate`'s settings files are read (and refused) before the log: a bad one is

@@ -183,16 +183,9 @@ fn profiles_name_the_effects_and_flags_override_them() {
 /// The |B| RMSE of the default recipe's map of `survey` against `validate`'s
 /// calibrated readings at its true poses (`map --survey --validate`), µT.
 fn validated_rmse_ut(survey: &std::path::Path, validate: &std::path::Path) -> f64 {
-    let settings = lab::recipe::Recipe::default().map;
     let job = estimator::gp::pipeline::MapJob {
-        model: settings.model,
-        resolution_m: settings.resolution_m,
-        heights_m: settings.heights_m,
-        seed: settings.pose_seed,
-        holdout_every: 0,
-        lines_every: 1,
         validate: Some(validate.to_path_buf()),
-        read: Default::default(),
+        ..lab::recipe::Recipe::default().map.survey_job().unwrap()
     };
     let outcome = estimator::gp::pipeline::build(survey, &job).unwrap();
     outcome.validation.expect("validated").metrics.rmse_norm_ut

@@ -129,7 +129,8 @@ fn the_suite_is_its_regeneration() {
 /// `compare --suite` with seeds, on a one-world suite of an 8 m floor and 3 s runs:
 /// every (distortion, seed) cell runs every method on both inputs; a second call
 /// resumes (nothing is run again), a call with more seeds runs only the new cells,
-/// and the rows of a work dir from before seeds were counted read as seed 1's.
+/// the rows of a work dir from before seeds were counted read as seed 1's, and
+/// `MapSource::Truth` runs the cells on the true field's map instead.
 #[test]
 fn the_suite_runs_every_seed_and_resumes_by_cell() {
     use lab::suite::{compare_suite, Suite, SuiteRow};
@@ -149,7 +150,7 @@ fn the_suite_runs_every_seed_and_resumes_by_cell() {
     let suite = Suite::from_file(&suite_path).unwrap();
     let work = dir.path().join("work");
     let messages = std::sync::Mutex::new(Vec::<String>::new());
-    let run_draws = |seeds: u64, map_draws: u64| -> Vec<SuiteRow> {
+    let run_on = |seeds: u64, map_draws: u64, map_source| -> Vec<SuiteRow> {
         messages.lock().unwrap().clear();
         let log = |line: &str| messages.lock().unwrap().push(line.to_string());
         let plan = lab::suite::SuitePlan {
@@ -157,10 +158,11 @@ fn the_suite_runs_every_seed_and_resumes_by_cell() {
             map_draws,
             duration_s: Some(3.0),
             shard: None,
-            map_model: estimator::gp::model::MapModel::DEFAULT,
+            map_source,
         };
         compare_suite(&suite, &plan, &work, &log).unwrap()
     };
+    let run_draws = |seeds, map_draws| run_on(seeds, map_draws, lab::recipe::MapSource::DEFAULT);
     let run = |seeds: u64| run_draws(seeds, 1);
     let count = |needle: &str| {
         let m = messages.lock().unwrap();
@@ -288,6 +290,28 @@ fn the_suite_runs_every_seed_and_resumes_by_cell() {
     assert!(tables.contains("| world | distortion | seed | map seed | method |"));
     assert!(tables.contains("| roslac | raw | 1 | 2 | 0 |"), "{tables}");
     assert!(!lab::suite::tables(&resumed).contains("map seed"));
+
+    // On the true field's map: a folder of its own, no survey, every cell run on
+    // that map (so other figures than the GP map's from the same run logs).
+    let on_truth = run_on(1, 1, lab::recipe::MapSource::Truth);
+    assert_eq!(count("the true field's map"), 1);
+    assert_eq!(count("survey"), 0);
+    assert_eq!(on_truth.len(), 12);
+    assert!(on_truth
+        .iter()
+        .all(|r| r.error.is_none() && r.ate_m.is_some()));
+    let truth_dir = world_dir.with_file_name(
+        world_dir
+            .file_name()
+            .unwrap()
+            .to_string_lossy()
+            .replace("-curl-free", "-truth"),
+    );
+    assert!(truth_dir.join("map.mcap").exists() && !truth_dir.join("survey.mcap").exists());
+    assert_ne!(
+        on_truth.iter().map(|r| r.ate_m).collect::<Vec<_>>(),
+        resumed.iter().map(|r| r.ate_m).collect::<Vec<_>>()
+    );
 }
 
 #[test]

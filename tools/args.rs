@@ -109,9 +109,10 @@ pub struct CompareArgs {
     #[arg(long, conflicts_with = "suite")]
     pub profile: Option<PathBuf>,
     /// The survey maps' field model (as `magsim map --model`): se-fixed, se or
-    /// curl-free.
-    #[arg(long = "map-model", default_value_t = estimator::gp::model::MapModel::DEFAULT)]
-    pub map_model: estimator::gp::model::MapModel,
+    /// curl-free; or truth, the world's true field (as `magsim map --truth`; no
+    /// survey): a perfect map, to tell the map's share of each method's error.
+    #[arg(long = "map-model", default_value_t = lab::recipe::MapSource::DEFAULT)]
+    pub map_model: lab::recipe::MapSource,
 }
 
 #[derive(Args, Debug)]

@@ -36,7 +36,7 @@ pub fn run(args: CompareArgs) -> Result<()> {
     let scene = Scene::load(profile.world.as_deref(), None)?;
     scene.world.survey_route()?;
     let mut recipe = Recipe::default().with_profile(&profile, &scene.robot)?;
-    recipe.map.model = args.map_model;
+    recipe.map.source = args.map_model;
     let temporary = args.work_dir.is_none();
     let dir = args.work_dir.clone().unwrap_or_else(|| {
         std::env::temp_dir().join(format!("magsim-compare-{}", std::process::id()))
@@ -49,6 +49,7 @@ pub fn run(args: CompareArgs) -> Result<()> {
         let _ = std::fs::remove_dir_all(&dir);
     }
     let rows = result?;
+    print!("{}", args.map_model.tables_note().unwrap_or_default());
     print!(
         "{}",
         lab::compare::tables(&rows, &scene.world.name, rayon::current_num_threads())

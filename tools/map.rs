@@ -28,7 +28,7 @@ pub fn run(args: MapArgs) -> Result<()> {
     let settings = MapSettings {
         resolution_m: args.resolution,
         pose_seed: args.seed,
-        model: args.model,
+        source: lab::recipe::MapSource::Survey(args.model),
         ..Default::default()
     };
     let mut meta = BTreeMap::new();

@@ -17,6 +17,10 @@ pub fn run(suite: &Path, args: &CompareArgs) -> Result<()> {
         "--map-draws must be between 1 and 100, got {}",
         args.map_draws
     );
+    anyhow::ensure!(
+        args.map_draws == 1 || args.map_model != lab::recipe::MapSource::Truth,
+        "--map-draws draws the survey's pose noise; a truth map (--map-model truth) has none"
+    );
     let suite = lab::suite::Suite::from_file(suite)?;
     let dir = args.work_dir.clone().unwrap_or_else(|| {
         std::env::temp_dir().join(format!("magsim-suite-{}", std::process::id()))
@@ -27,13 +31,14 @@ pub fn run(suite: &Path, args: &CompareArgs) -> Result<()> {
         map_draws: args.map_draws,
         duration_s: args.duration,
         shard: args.shard,
-        map_model: args.map_model,
+        map_source: args.map_model,
     };
     let result = lab::suite::compare_suite(&suite, &plan, &dir, &|l| eprintln!("{l}"));
     if args.work_dir.is_none() {
         let _ = std::fs::remove_dir_all(&dir);
     }
     let rows = result?;
+    print!("{}", args.map_model.tables_note().unwrap_or_default());
     print!("{}", lab::suite::tables(&rows));
     if let Some(path) = &args.json {
         let json = serde_json::to_string_pretty(&rows)?;

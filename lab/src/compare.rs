@@ -130,7 +130,10 @@ pub fn compare(
     dir: &Path,
     progress: Progress,
 ) -> Result<Vec<Row>> {
-    progress("compare: survey …");
+    progress(match recipe.needs_survey() {
+        true => "compare: survey …",
+        false => "compare: the true field's map …",
+    });
     let surveyed = recipe.survey_and_map(scene, dir)?;
     let mut rows = Vec::new();
     for seed in 1..=seeds {

@@ -2,7 +2,8 @@
 //!
 //! 1. a survey: the world's survey route with calibrated sensors (a mapping robot
 //!    is calibrated beforehand), seed 11;
-//! 2. its GP map (`estimator::gp`), 0.1 m grid, layers at 0.1, 0.2 and 0.3 m;
+//! 2. its GP map (`estimator::gp`), 0.1 m grid, layers at 0.1, 0.2 and 0.3 m (or,
+//!    with [`MapSource::Truth`], the world's true field on that grid, and no survey);
 //! 3. per run seed s, a calibration drive (120 s of the localization route, seed
 //!    1000 + s, the run's distortions) and its offline p-cal;
 //! 4. the run itself (seed s): the localization route with raw, distorted sensors.
@@ -12,6 +13,7 @@
 
 use std::path::{Path, PathBuf};
 
+use estimator::gp::model::MapModel;
 use estimator::map::GridMap;
 use magsim_msgs::Calibration;
 use sim::run::{RunConfig, RunSummary};
@@ -64,7 +66,52 @@ impl Scene {
     }
 }
 
-/// How a map is built from a survey.
+/// Where the map the runs are estimated on comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MapSource {
+    /// A GP regression of the survey with this field model (README "Maps").
+    Survey(MapModel),
+    /// The world's true field, as surveyed (without movers or later changes), at
+    /// the map's nodes: what `magsim map --truth` writes. A perfect map is the
+    /// reference that tells a map's share of an estimator's error from the
+    /// estimator's own; no survey is driven for it.
+    Truth,
+}
+
+impl MapSource {
+    pub const NAMES: &'static str = "se-fixed, se, curl-free, truth";
+    pub const DEFAULT: MapSource = MapSource::Survey(MapModel::DEFAULT);
+
+    /// The line a comparison's tables start with on this source's maps, if any.
+    pub fn tables_note(&self) -> Option<&'static str> {
+        (*self == MapSource::Truth)
+            .then_some("Maps: the world's true field (--map-model truth), not a survey's GP.\n\n")
+    }
+}
+
+impl std::fmt::Display for MapSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            MapSource::Survey(model) => model.fmt(f),
+            MapSource::Truth => f.write_str("truth"),
+        }
+    }
+}
+
+impl std::str::FromStr for MapSource {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "truth" => Ok(MapSource::Truth),
+            _ => s
+                .parse()
+                .map(MapSource::Survey)
+                .map_err(|_| format!("unknown map model '{s}' (one of {})", Self::NAMES)),
+        }
+    }
+}
+
+/// How a map is built.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MapSettings {
     /// Grid spacing, m. Default 0.1 (the paper's).
@@ -75,8 +122,8 @@ pub struct MapSettings {
     pub heights_m: Vec<f64>,
     /// Seed of the survey's LiDAR-like pose noise (and of the fit's window sample).
     pub pose_seed: u64,
-    /// The field model (README "Maps").
-    pub model: estimator::gp::model::MapModel,
+    /// The survey's field model, or the true field (README "Maps").
+    pub source: MapSource,
 }
 
 impl Default for MapSettings {
@@ -85,8 +132,30 @@ impl Default for MapSettings {
             resolution_m: 0.1,
             heights_m: vec![0.1, 0.2, 0.3],
             pose_seed: 0,
-            model: estimator::gp::model::MapModel::DEFAULT,
+            source: MapSource::DEFAULT,
         }
+    }
+}
+
+impl MapSettings {
+    /// The GP regression job that maps a survey with these settings; a truth map has
+    /// none (`Recipe::map_survey` makes it from the world).
+    pub fn survey_job(&self) -> Result<estimator::gp::pipeline::MapJob> {
+        let MapSource::Survey(model) = self.source else {
+            return Err(crate::error::Error::invalid(
+                "a truth map is not made from a survey (Recipe::map_survey makes it)",
+            ));
+        };
+        Ok(estimator::gp::pipeline::MapJob {
+            model,
+            resolution_m: self.resolution_m,
+            heights_m: self.heights_m.clone(),
+            seed: self.pose_seed,
+            holdout_every: 0,
+            lines_every: 1,
+            validate: None,
+            read: Default::default(),
+        })
     }
 }
 
@@ -166,31 +235,45 @@ impl Recipe {
 
     /// The GP map of a survey log, and what the regression used.
     pub fn survey_map(&self, survey: &Path) -> Result<(GridMap, String)> {
-        let job = estimator::gp::pipeline::MapJob {
-            model: self.map.model,
-            resolution_m: self.map.resolution_m,
-            heights_m: self.map.heights_m.clone(),
-            seed: self.map.pose_seed,
-            holdout_every: 0,
-            lines_every: 1,
-            validate: None,
-            read: Default::default(),
-        };
+        let job = self.map.survey_job()?;
         let outcome = estimator::gp::pipeline::build(survey, &job)?;
         Ok((outcome.map, outcome.report.join("; ")))
     }
 
-    /// Survey into `dir/survey.mcap` and map it into `dir/map.mcap`.
+    /// Survey into `dir/survey.mcap` (unless the map is the true field's) and map
+    /// it into `dir/map.mcap`.
     pub fn survey_and_map(&self, scene: &Scene, dir: &Path) -> Result<Surveyed> {
         let survey = dir.join("survey.mcap");
-        self.survey(scene, &survey)?;
-        self.map_survey(survey, dir)
+        if self.needs_survey() {
+            self.survey(scene, &survey)?;
+        }
+        self.map_survey(scene, survey, dir)
     }
 
-    /// The GP map of the survey log `survey`, written to `dir/map.mcap`.
-    pub fn map_survey(&self, survey: PathBuf, dir: &Path) -> Result<Surveyed> {
-        let (map, _) = self.survey_map(&survey)?;
+    /// Whether the map is made from a survey (not [`MapSource::Truth`]).
+    pub fn needs_survey(&self) -> bool {
+        self.map.source != MapSource::Truth
+    }
+
+    /// The map of `scene` into `dir/map.mcap`: the GP of the survey log `survey`,
+    /// or with [`MapSource::Truth`] the true field of the world as surveyed (the
+    /// survey is not read).
+    pub fn map_survey(&self, scene: &Scene, survey: PathBuf, dir: &Path) -> Result<Surveyed> {
         let map_path = dir.join("map.mcap");
+        if !self.needs_survey() {
+            let surveyed = sim::changes::as_surveyed(&scene.world);
+            let map = crate::truth_map::truth_map(&surveyed, &self.map);
+            map.write(
+                &map_path,
+                [("world".to_string(), scene.world.name.clone())].into(),
+            )?;
+            return Ok(Surveyed {
+                survey,
+                map_path,
+                map,
+            });
+        }
+        let (map, _) = self.survey_map(&survey)?;
         // The survey as the map's folder reaches it.
         let name = survey.file_name().unwrap_or_default().to_string_lossy();
         let from_map = match survey.parent() {
@@ -311,5 +394,48 @@ impl Recipe {
             pcal.iter().map(|(f, c)| (f.as_str(), c)),
         )?;
         Ok((pcal_path, pcal, pcal_noise_ut))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn map_sources_parse_as_they_print() {
+        for name in ["se-fixed", "se", "curl-free", "truth"] {
+            let source: MapSource = name.parse().unwrap();
+            assert_eq!(source.to_string(), name);
+        }
+        assert_eq!(MapSource::DEFAULT, MapSource::Survey(MapModel::DEFAULT));
+        let err = "exact".parse::<MapSource>().unwrap_err();
+        assert!(
+            err.contains("'exact'") && err.contains(MapSource::NAMES),
+            "{err}"
+        );
+    }
+
+    /// A truth-map recipe drives no survey and maps the world as surveyed, node for
+    /// node the true field's map; a GP from a survey is refused, not made of nothing.
+    #[test]
+    fn a_truth_map_needs_no_survey_and_is_the_true_field() {
+        let world = concat!(env!("CARGO_MANIFEST_DIR"), "/../worlds/suite/real-lab.toml");
+        let scene = Scene::load(Some(Path::new(world)), None).unwrap();
+        let recipe = Recipe {
+            map: MapSettings {
+                source: MapSource::Truth,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        assert!(!recipe.needs_survey());
+        let dir = tempfile::tempdir().unwrap();
+        let surveyed = recipe.survey_and_map(&scene, dir.path()).unwrap();
+        assert!(!dir.path().join("survey.mcap").exists(), "no survey driven");
+        let read = GridMap::read(&surveyed.map_path).unwrap();
+        let truth =
+            crate::truth_map::truth_map(&sim::changes::as_surveyed(&scene.world), &recipe.map);
+        assert_eq!(read.values_ut, truth.values_ut);
+        assert!(recipe.survey_map(&surveyed.survey).is_err());
     }
 }

@@ -27,7 +27,7 @@ use sim::worldgen::{Kind, Params};
 use crate::compare::{Evaluation, INPUTS};
 use crate::dataset::Shard;
 use crate::error::{Error, Result};
-use crate::recipe::{Recipe, Scene};
+use crate::recipe::{MapSource, Recipe, Scene};
 use crate::Progress;
 
 #[derive(Deserialize)]
@@ -157,7 +157,9 @@ pub struct SuitePlan {
     pub map_draws: u64,
     pub duration_s: Option<f64>,
     pub shard: Option<Shard>,
-    pub map_model: estimator::gp::model::MapModel,
+    /// The survey's GP model, or the true field ([`MapSource::Truth`]: one map,
+    /// no survey, no draws).
+    pub map_source: MapSource,
 }
 
 /// Every method on every (shard's) world of the suite, with the distortions,
@@ -178,7 +180,7 @@ pub fn compare_suite(
         // Keyed by the file's bytes and the map model too: a changed world or
         // another model is never resumed from another's rows.
         let sha = crate::dataset::spec::sha256_hex(text.as_bytes());
-        let model = plan.map_model;
+        let model = plan.map_source;
         let world_dir = dir.join(format!("{}-{}-{model}", world.name, &sha[..12]));
         let mut made = Made::default();
         for map_seed in 0..plan.map_draws {
@@ -228,7 +230,7 @@ fn compare_draw(
     // Every run of the suite uses maps of this model, made at this draw's seed.
     let base = Recipe {
         map: crate::recipe::MapSettings {
-            model: plan.map_model,
+            source: plan.map_source,
             pose_seed: draw.map_seed,
             ..Default::default()
         },
@@ -262,15 +264,19 @@ fn compare_draw(
         return Ok(rows);
     }
     let scene = Scene::load(Some(draw.path), None)?;
-    progress(&format!("suite: {label}: survey and map …"));
+    let step = match base.needs_survey() {
+        true => "survey and map",
+        false => "the true field's map",
+    };
+    progress(&format!("suite: {label}: {step} …"));
     std::fs::create_dir_all(world_dir)
         .map_err(|e| Error::invalid(format!("cannot create {}: {e}", world_dir.display())))?;
     let survey = draw.world_dir.join("survey.mcap");
-    let surveyed = match made.survey {
+    let surveyed = match made.survey || !base.needs_survey() {
         true => Ok(()),
         false => base.survey(&scene, &survey).map(|_| made.survey = true),
     }
-    .and_then(|()| base.map_survey(survey, world_dir));
+    .and_then(|()| base.map_survey(&scene, survey, world_dir));
     for (d, seed, cell_dir) in pending {
         let failed = |what: String| SuiteRow {
             world: name.into(),
