@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Rewrite a magsim log the way a robot's recorder writes its bag, with the
-`mcap` package (software magsim did not write), for tests/closed_loop.rs.
+`mcap` package (software magsim did not write), for tests/closed_loop/input.rs.
 
 Each magnetometer i is stamped i x SKEW later than sensor 0 (sensors read in
 sequence on one bus) plus a small jitter; every reading and odometry message is
