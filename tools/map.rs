@@ -39,14 +39,11 @@ pub fn run(args: MapArgs) -> Result<()> {
     } else if let Some(survey) = &args.survey {
         let started = std::time::Instant::now();
         let job = MapJob {
-            model: args.model,
-            resolution_m: settings.resolution_m,
-            heights_m: settings.heights_m.clone(),
-            seed: settings.pose_seed,
             holdout_every: args.holdout_lines,
             lines_every: args.survey_lines_every,
             validate: args.validate.clone(),
             read: args.read.options()?,
+            ..settings.survey_job()?
         };
         let outcome =
             build(survey, &job).with_context(|| format!("mapping {}", survey.display()))?;

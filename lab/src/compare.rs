@@ -130,10 +130,7 @@ pub fn compare(
     dir: &Path,
     progress: Progress,
 ) -> Result<Vec<Row>> {
-    progress(match recipe.needs_survey() {
-        true => "compare: survey …",
-        false => "compare: the true field's map …",
-    });
+    progress(&format!("compare: {} …", recipe.map_step()));
     let surveyed = recipe.survey_and_map(scene, dir)?;
     let mut rows = Vec::new();
     for seed in 1..=seeds {

@@ -195,7 +195,8 @@ impl Default for Recipe {
 
 /// The survey and its map, shared by every run of a comparison.
 pub struct Surveyed {
-    pub survey: PathBuf,
+    /// The survey log; none for a truth map ([`MapSource::Truth`]).
+    pub survey: Option<PathBuf>,
     pub map_path: PathBuf,
     pub map: GridMap,
 }
@@ -255,20 +256,27 @@ impl Recipe {
         self.map.source != MapSource::Truth
     }
 
+    /// What [`Recipe::survey_and_map`] does, for progress lines.
+    pub fn map_step(&self) -> &'static str {
+        match self.needs_survey() {
+            true => "survey and map",
+            false => "the true field's map",
+        }
+    }
+
     /// The map of `scene` into `dir/map.mcap`: the GP of the survey log `survey`,
-    /// or with [`MapSource::Truth`] the true field of the world as surveyed (the
-    /// survey is not read).
+    /// or with [`MapSource::Truth`] the building's true field, as `magsim map
+    /// --truth` samples it (the survey is not read).
     pub fn map_survey(&self, scene: &Scene, survey: PathBuf, dir: &Path) -> Result<Surveyed> {
         let map_path = dir.join("map.mcap");
         if !self.needs_survey() {
-            let surveyed = sim::changes::as_surveyed(&scene.world);
-            let map = crate::truth_map::truth_map(&surveyed, &self.map);
+            let map = crate::truth_map::truth_map(&scene.world, &self.map);
             map.write(
                 &map_path,
                 [("world".to_string(), scene.world.name.clone())].into(),
             )?;
             return Ok(Surveyed {
-                survey,
+                survey: None,
                 map_path,
                 map,
             });
@@ -283,7 +291,7 @@ impl Recipe {
         };
         map.write(&map_path, [("survey".to_string(), from_map)].into())?;
         Ok(Surveyed {
-            survey,
+            survey: Some(survey),
             map_path,
             map,
         })
@@ -432,10 +440,10 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let surveyed = recipe.survey_and_map(&scene, dir.path()).unwrap();
         assert!(!dir.path().join("survey.mcap").exists(), "no survey driven");
+        assert!(surveyed.survey.is_none());
         let read = GridMap::read(&surveyed.map_path).unwrap();
-        let truth =
-            crate::truth_map::truth_map(&sim::changes::as_surveyed(&scene.world), &recipe.map);
+        let truth = crate::truth_map::truth_map(&scene.world, &recipe.map);
         assert_eq!(read.values_ut, truth.values_ut);
-        assert!(recipe.survey_map(&surveyed.survey).is_err());
+        assert!(recipe.survey_map(&dir.path().join("survey.mcap")).is_err());
     }
 }

@@ -264,11 +264,7 @@ fn compare_draw(
         return Ok(rows);
     }
     let scene = Scene::load(Some(draw.path), None)?;
-    let step = match base.needs_survey() {
-        true => "survey and map",
-        false => "the true field's map",
-    };
-    progress(&format!("suite: {label}: {step} …"));
+    progress(&format!("suite: {label}: {} …", base.map_step()));
     std::fs::create_dir_all(world_dir)
         .map_err(|e| Error::invalid(format!("cannot create {}: {e}", world_dir.display())))?;
     let survey = draw.world_dir.join("survey.mcap");

@@ -5,7 +5,9 @@ use estimator::map::{GridMap, MAX_MAP_FIELD_UT};
 
 use crate::recipe::MapSettings;
 
-/// The true field over the whole floor of `world`, at `settings`' grid and heights.
+/// The true field over the whole floor of `world`, at `settings`' grid and heights:
+/// Earth's and the building's, as surveyed (movers, mains and changes since the
+/// survey are not in it).
 pub fn truth_map(world: &sim::world::World, settings: &MapSettings) -> GridMap {
     truth_map_over(
         world,
