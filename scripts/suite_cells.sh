@@ -4,6 +4,8 @@
 # distortion's folder, seed k's in its seed-k/), on raw and p-cal input, with the
 # cell's seed as start-pose noise, as the suite has; print one line per cell:
 #   world distortion seed K input ATE_m e_theta_uT longest_over_1m_s field_error_uT
+#   longest_tracking_over_1m_s (the longest stretch beyond 1 m the method called
+#   `tracking`; - for a method without states)
 # (`scripts/suite_cells_summary.py FILE` turns them into the suite's tables).
 # For comparing an estimator change on the suite in a minute instead of re-making
 # the suite's logs and maps.
@@ -42,9 +44,11 @@ for world in "$dir"/*/; do
       "$bin" score --log "$cell/run.mcap" --estimate "$est" --json |
         python3 -c "import json, sys; d = json.load(sys.stdin); e = d['calib_error_ut']
 f = d.get('calib_field_error_ut')
+i = d.get('integrity')
 print('$label', round(d['ate_m'], 4),
       '-' if e is None else round(e, 3), d['longest_over_1m_s'],
-      '-' if f is None else round(f, 3))"
+      '-' if f is None else round(f, 3),
+      '-' if i is None else round(i['longest_tracking_over_1m_s'], 2))"
     done
   done < <(suite_world_cells "$world")
 done

@@ -5,7 +5,8 @@
     scripts/suite_cells_summary.py cells.txt [more.txt ...]
 
 Each input line is `world distortion seed K input ATE_m e_theta_uT
-longest_over_1m_s field_error_uT` (what suite_cells.sh prints). For each file it
+longest_over_1m_s field_error_uT [longest_tracking_over_1m_s]` (what
+suite_cells.sh prints; files from before the last figure have eight). For each file it
 prints, per input (raw, pcal), the runs, median and worst ATE, e_θ and e_B, and the
 runs beyond 1 m for more than 5 s (the robustness issue's bounds), then per world
 the medians of ATE, e_θ and e_B with the worst e_B and ATE. A `-` figure (no
@@ -33,10 +34,11 @@ def load(path):
             words = line.split()
             if not words:
                 continue
-            if len(words) != 9 or words[2] != "seed":
+            if len(words) not in (9, 10) or words[2] != "seed":
                 sys.exit(f"{path}:{number}: not a suite_cells.sh line: {line.strip()}")
             try:
                 ate, e_theta, over, e_b = (figure(w) for w in words[5:9])
+                unnoticed = figure(words[9]) if len(words) == 10 else None
             except ValueError:
                 sys.exit(f"{path}:{number}: a figure is not a number: {line.strip()}")
             rows.append(
@@ -47,6 +49,7 @@ def load(path):
                     "e_theta": e_theta,
                     "over": over,
                     "e_b": e_b,
+                    "unnoticed": unnoticed,
                 }
             )
     if not rows:
@@ -63,14 +66,17 @@ def stats(values):
 
 def summary(path, rows):
     print(f"## {path}\n")
-    print("| input | runs | median ATE | worst ATE | median e_θ | worst e_θ | median e_B | worst e_B | runs > 1 m for > 5 s |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| input | runs | median ATE | worst ATE | median e_θ | worst e_θ | median e_B | worst e_B "
+          "| runs > 1 m for > 5 s | of them saying tracking |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for inp in sorted({r["input"] for r in rows}, key=lambda i: (i != "raw", i)):
         cells = [r for r in rows if r["input"] == inp]
         ate, e_theta, e_b = (stats([r[k] for r in cells]) for k in ("ate", "e_theta", "e_b"))
         lost = sum(1 for r in cells if r["over"] is not None and r["over"] > LOST_S)
+        states = [r["unnoticed"] for r in cells if r["unnoticed"] is not None]
+        unnoticed = sum(1 for s in states if s > LOST_S) if states else "—"
         print(f"| {inp} | {len(cells)} | {ate[0]} m | {ate[1]} m | {e_theta[0]} µT | {e_theta[1]} µT "
-              f"| {e_b[0]} µT | {e_b[1]} µT | {lost} |")
+              f"| {e_b[0]} µT | {e_b[1]} µT | {lost} | {unnoticed} |")
     print("\n| world | runs | median ATE | median e_θ | median e_B (worst) | worst ATE |")
     print("| --- | --- | --- | --- | --- | --- |")
     for world in sorted({r["world"] for r in rows}):

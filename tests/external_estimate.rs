@@ -302,3 +302,60 @@ fn bad_tum_lines_name_the_file_and_line() {
     let out = score_run(&f.tum.join("estimate.tum"), &["--estimate-topic", "/x"]);
     assert!(String::from_utf8_lossy(&out.stderr).contains("TUM trajectory"));
 }
+
+/// `score --timeline`: one CSV row per scored frame with both poses, the error
+/// (the distance between the row's own poses) and the estimate's state; magsim's
+/// estimate carries states and so an integrity score, a TUM trajectory neither.
+#[test]
+fn a_timeline_has_a_row_per_scored_frame_with_its_error_and_state() {
+    let f = fixture();
+    for (estimate, name, states) in [
+        (f.estimate.clone(), "roslac.csv", true),
+        (f.tum.join("estimate.tum"), "tum.csv", false),
+    ] {
+        let csv = f.dir.path().join(name);
+        let v = score_json(&estimate, &["--timeline", s(&csv)]);
+        let text = std::fs::read_to_string(&csv).unwrap();
+        let mut lines = text.lines();
+        assert_eq!(
+            lines.next(),
+            Some(estimator::score::integrity::TIMELINE_HEADER)
+        );
+        let rows: Vec<Vec<String>> = lines
+            .map(|l| l.split(',').map(str::to_string).collect())
+            .collect();
+        assert_eq!(rows.len() as u64, v["frames"].as_u64().unwrap(), "{name}");
+        let mut max_error = 0.0f64;
+        for row in &rows {
+            let x: Vec<f64> = row[1..9].iter().map(|c| c.parse().unwrap()).collect();
+            let error = (x[3] - x[0]).hypot(x[4] - x[1]);
+            assert!((error - x[6]).abs() < 2e-4, "{name}: {row:?}");
+            max_error = max_error.max(x[6]);
+            assert_eq!(row[9].is_empty(), !states, "{name}: {row:?}");
+        }
+        let scored = v["max_error_m"].as_f64().unwrap();
+        assert!(
+            (max_error - scored).abs() < 1e-3,
+            "{name}: {max_error} {scored}"
+        );
+        let integrity = &v["integrity"];
+        assert_eq!(integrity.is_null(), !states, "{name}: {integrity}");
+        if states {
+            // A 20 s warehouse run on its true field stays within 1 m.
+            assert_eq!(integrity["over_1m_s"].as_f64(), Some(0.0), "{integrity}");
+            assert_eq!(integrity["tracking_over_1m_s"].as_f64(), Some(0.0));
+        }
+    }
+}
+
+#[test]
+fn a_timeline_into_a_missing_folder_is_refused_before_scoring() {
+    let f = fixture();
+    let csv = f.dir.path().join("no-such-folder").join("t.csv");
+    let out = score_run(&f.estimate, &["--timeline", s(&csv)]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(stderr.contains("no-such-folder"), "{stderr}");
+    assert!(out.stdout.is_empty(), "nothing scored or printed");
+}

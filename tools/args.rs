@@ -249,6 +249,11 @@ pub struct ScoreArgs {
     /// Also write ground truth and estimate as TUM trajectories into this folder.
     #[arg(long = "tum-dir")]
     pub tum_dir: Option<PathBuf>,
+    /// Also write the scored frames as CSV: time, true and estimated pose, error
+    /// and the estimate's state (tracking, degraded, lost) with its consistency
+    /// and reading scale, one row per frame.
+    #[arg(long)]
+    pub timeline: Option<PathBuf>,
     /// Gate: after the score, exit with code 3 if ATE (unaligned) exceeds this, m.
     #[arg(long = "max-ate-m")]
     pub max_ate_m: Option<f64>,

@@ -6,7 +6,7 @@
 //! input (1).
 
 use anyhow::Result;
-use estimator::score::{score, write_tum};
+use estimator::score::{score, timeline, write_tum};
 
 use crate::args::ScoreArgs;
 
@@ -33,6 +33,9 @@ pub fn run(args: ScoreArgs) -> Result<()> {
         if v.is_some_and(|v| !(v.is_finite() && v >= 0.0)) {
             anyhow::bail!("{flag} {} is not a finite value ≥ 0", v.unwrap_or_default());
         }
+    }
+    if let Some(path) = &args.timeline {
+        magsim_msgs::atomic::check_writable(path)?;
     }
     let profile = args
         .profile
@@ -87,6 +90,10 @@ pub fn run(args: ScoreArgs) -> Result<()> {
             &dir.join("estimate.tum"),
             track.poses.iter().map(|(t, p)| (*t, p)),
         )?;
+    }
+    if let Some(path) = &args.timeline {
+        let csv = estimator::score::integrity::timeline_csv(&timeline(&truth, &track));
+        magsim_msgs::atomic::write_atomic(path, csv.as_bytes())?;
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&score)?);
@@ -148,6 +155,9 @@ fn print_table(
         "  ATE {:.4} m (aligned {:.4} m, max {:.3} m; longest stretch beyond 1 m {:.1} s)",
         score.ate_m, score.ate_aligned_m, score.max_error_m, score.longest_over_1m_s
     );
+    if let Some(i) = &score.integrity {
+        print_integrity(i);
+    }
     if let Some(e) = &score.calib_error_ut_per_sensor {
         let per_sensor: Vec<String> = e.iter().map(|v| format!("{v:.3}")).collect();
         println!(
@@ -178,4 +188,23 @@ fn print_table(
             score.frame_ms_mean, score.frame_ms_p99, score.skipped, score.resets
         );
     }
+}
+
+/// What the estimator said of itself against its error (`Score::integrity`).
+fn print_integrity(i: &estimator::score::Integrity) {
+    let flagged = match i.first_flag_after_1m_s {
+        Some(d) => format!(", first flagged {d:.1} s after passing 1 m"),
+        None if i.over_1m_s > 0.0 => ", never flagged".into(),
+        None => String::new(),
+    };
+    println!(
+        "  states: tracking while beyond 1 m {:.1} s of {:.1} s beyond (longest {:.1} s){flagged}; \
+degraded {:.1} s, lost {:.1} s ({:.1} s of it within 1 m)",
+        i.tracking_over_1m_s,
+        i.over_1m_s,
+        i.longest_tracking_over_1m_s,
+        i.degraded_s,
+        i.lost_s,
+        i.lost_within_1m_s
+    );
 }

@@ -26,7 +26,10 @@ use crate::session::Outcome;
 
 mod calibration;
 pub mod external;
+pub mod integrity;
 pub mod tum;
+
+pub use integrity::{FrameHealth, Integrity};
 
 pub use calibration::{aligned_calibration_error, calibration_errors, calibration_field_errors};
 
@@ -80,6 +83,10 @@ pub struct Score {
     /// The longest stretch of estimate time with a position error above
     /// [`LOST_ERROR_M`], s (0 if never): how long an estimator stayed lost.
     pub longest_over_1m_s: f64,
+    /// The estimate's own states (`tracking`, `degraded`, `lost`) against its
+    /// error ([`integrity`]); `null` for an estimate without states (an external
+    /// one, PF).
+    pub integrity: Option<Integrity>,
 }
 
 /// A position error above this is "lost" for [`Score::longest_over_1m_s`], m (the
@@ -114,6 +121,9 @@ pub struct EstimateTrack {
     /// that instant when θ drifts. `None`: against the log's last true θ.
     pub calibration_t_ns: Option<u64>,
     pub frame_ms: Vec<f64>,
+    /// The state each frame reported, by stamp (empty for a method that reports
+    /// none, and for external estimates).
+    pub health: BTreeMap<u64, FrameHealth>,
     pub skipped: u64,
     pub resets: u64,
     /// Where an external estimate came from (a TUM file, a topic of an MCAP), for
@@ -140,6 +150,18 @@ impl EstimateTrack {
             calibration: outcome.final_calibration(),
             calibration_t_ns: run.t_ns.last().copied(),
             frame_ms: run.frame_ms.clone(),
+            health: run
+                .t_ns
+                .iter()
+                .zip(&run.estimates)
+                .filter_map(|(t, e)| {
+                    let h = e.health?;
+                    Some((
+                        *t,
+                        FrameHealth::parse(h.state.name(), h.consistency, h.sigma_r_ut)?,
+                    ))
+                })
+                .collect(),
             skipped: run.skipped_readings,
             resets: run.resets,
             external: None,
@@ -168,6 +190,12 @@ impl EstimateTrack {
                 }
             } else if topic == msgs::topics::ESTIMATE_DIAGNOSTICS {
                 if let Ok(d) = msgs::decode::<msgs::EstimatorDiagnostics>(data) {
+                    let stamp = crate::log::stamps::stamp_or_log_time(d.header.stamp, t);
+                    if let Some(h) =
+                        FrameHealth::parse(&d.state, d.consistency, d.residual_sigma_ut)
+                    {
+                        track.health.insert(stamp, h);
+                    }
                     track.frame_ms.push(d.frame_ms);
                     track.skipped += u64::from(d.skipped_readings);
                     track.method = d.method;
@@ -222,6 +250,7 @@ pub fn score(truth: &Truth, estimate: &EstimateTrack) -> Result<Score> {
     // e_θ needs both sides: a method that estimates θ, and a log that knows the
     // true θ (a real robot's log with mocap poses has none: its e_θ is null).
     let longest_over_1m_s = longest_above(&errors, LOST_ERROR_M);
+    let integrity = integrity::integrity(&errors, &estimate.health);
     let calibration = match &estimate.calibration {
         Some(c) if !truth.calibration_history.is_empty() => {
             // A drifting θ (more than one true θ of a sensor over the log) is scored
@@ -274,7 +303,29 @@ pub fn score(truth: &Truth, estimate: &EstimateTrack) -> Result<Score> {
         resets: estimate.resets,
         max_error_m,
         longest_over_1m_s,
+        integrity,
     })
+}
+
+/// The scored frames of `estimate` (those within the truth's span) with the
+/// truth at their stamps, for [`integrity::timeline_csv`].
+pub fn timeline(truth: &Truth, estimate: &EstimateTrack) -> Vec<integrity::TimelineFrame> {
+    let planar = |p: &Isometry3<f64>| {
+        let v = p.translation.vector;
+        [v.x, v.y, p.rotation.euler_angles().2]
+    };
+    estimate
+        .poses
+        .iter()
+        .filter_map(|(&t, e)| {
+            Some(integrity::TimelineFrame {
+                t_ns: t,
+                truth: planar(&truth.pose_at(t)?),
+                estimate: planar(e),
+                health: estimate.health.get(&t).copied(),
+            })
+        })
+        .collect()
 }
 
 /// ATE (raw, aligned, max) of matched position pairs (estimate, truth).

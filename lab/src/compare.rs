@@ -29,6 +29,9 @@ pub struct Row {
     pub frame_ms_mean: f64,
     /// The longest stretch with a position error above 1 m, s.
     pub longest_over_1m_s: f64,
+    /// The longest stretch beyond 1 m while the estimator said `tracking`, s
+    /// (null for a method that reports no state).
+    pub longest_tracking_over_1m_s: Option<f64>,
     /// θ's error on the run's own readings, µT (null where e_θ is).
     pub calib_field_error_ut: Option<f64>,
 }
@@ -113,6 +116,10 @@ impl<'a> Evaluation<'a> {
             calib_error_ut: score.calib_error_ut,
             frame_ms_mean: score.frame_ms_mean,
             longest_over_1m_s: score.longest_over_1m_s,
+            longest_tracking_over_1m_s: score
+                .integrity
+                .as_ref()
+                .map(|i| i.longest_tracking_over_1m_s),
             calib_field_error_ut: score.calib_field_error_ut,
         };
         Ok((row, outcome))

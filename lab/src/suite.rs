@@ -126,6 +126,11 @@ pub struct SuiteRow {
     /// The longest stretch with a position error above 1 m, s.
     #[serde(default)]
     pub longest_over_1m_s: Option<f64>,
+    /// The longest of those stretches while the estimator said `tracking`, s
+    /// ([`estimator::score::Integrity`]); none for a method without states and
+    /// for rows saved before states were scored.
+    #[serde(default)]
+    pub longest_tracking_over_1m_s: Option<f64>,
     /// θ's error on the run's own readings, µT
     /// ([`estimator::score::Score::calib_field_error_ut`]); rows saved before it
     /// was scored have none.
@@ -284,6 +289,7 @@ fn compare_draw(
             ate_m: None,
             calib_error_ut: None,
             longest_over_1m_s: None,
+            longest_tracking_over_1m_s: None,
             calib_field_error_ut: None,
             error: Some(what),
         };
@@ -391,6 +397,7 @@ fn run_cell(
                     ate_m: Some(r.ate_m),
                     calib_error_ut: r.calib_error_ut,
                     longest_over_1m_s: Some(r.longest_over_1m_s),
+                    longest_tracking_over_1m_s: r.longest_tracking_over_1m_s,
                     calib_field_error_ut: r.calib_field_error_ut,
                     error: None,
                 },
@@ -404,6 +411,7 @@ fn run_cell(
                     ate_m: None,
                     calib_error_ut: None,
                     longest_over_1m_s: None,
+                    longest_tracking_over_1m_s: None,
                     calib_field_error_ut: None,
                     error: Some(e.to_string()),
                 },
@@ -480,8 +488,8 @@ pub fn tables(rows: &[SuiteRow]) -> String {
         );
     }
     let head = "| cells | failed | median ATE | worst ATE | median e_θ | worst e_θ | median e_B \
-                | worst e_B | runs > 1 m for > 5 s |\n";
-    let rule = "| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
+                | worst e_B | runs > 1 m for > 5 s | of them saying tracking |\n";
+    let rule = "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
     out += &format!("\n| method | input {head}| --- | --- {rule}");
     for method in Method::ALL {
         for input in INPUTS {
@@ -509,7 +517,10 @@ fn figure(v: Option<f64>, unit: &str) -> String {
 }
 
 /// The summary's cells for one method and input (on one map draw, or all):
-/// `| cells | failed | … | runs > 1 m for > 5 s |` and a newline.
+/// `| cells | failed | … | runs > 1 m for > 5 s | of them saying tracking |` and
+/// a newline: the last, runs that stayed beyond 1 m for more than
+/// [`STAYED_LOST_S`] while the estimator said `tracking` (lost unnoticed; "—"
+/// for a method that reports no state).
 fn summary_line(rows: &[SuiteRow], method: &str, input: &str, draw: Option<u64>) -> String {
     let f = figure;
     let mine: Vec<&SuiteRow> = rows
@@ -525,8 +536,19 @@ fn summary_line(rows: &[SuiteRow], method: &str, input: &str, draw: Option<u64>)
         .iter()
         .filter(|r| r.longest_over_1m_s.is_some_and(|s| s > STAYED_LOST_S))
         .count();
+    let unnoticed = match mine.iter().any(|r| r.longest_tracking_over_1m_s.is_some()) {
+        true => mine
+            .iter()
+            .filter(|r| {
+                r.longest_tracking_over_1m_s
+                    .is_some_and(|s| s > STAYED_LOST_S)
+            })
+            .count()
+            .to_string(),
+        false => "—".into(),
+    };
     format!(
-        "| {} | {} | {} | {} | {} | {} | {} | {} | {stayed_lost} |\n",
+        "| {} | {} | {} | {} | {} | {} | {} | {} | {stayed_lost} | {unnoticed} |\n",
         mine.len(),
         mine.iter().filter(|r| r.error.is_some()).count(),
         f(ate.map(|s| s.median), "m"),
