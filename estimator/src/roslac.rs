@@ -72,6 +72,7 @@ mod gauge;
 mod health;
 mod probation;
 mod recovery;
+mod slide;
 mod snapshot;
 #[cfg(test)]
 mod tests;
@@ -82,6 +83,7 @@ pub use config::{RoslacConfig, DEGENERATE_GRADIENT_UT_PER_M};
 pub use gauge::HeadingGauge;
 pub use health::{HealthConfig, LossDetector, TrackState};
 pub use recovery::RecoveryConfig;
+pub use slide::SlideConfig;
 pub use window_theta::calibration_gradient;
 
 use magsim_msgs::calibration::{regressor, Calibration, M12};
@@ -128,6 +130,8 @@ pub struct Roslac {
     /// information forgotten, follow the last few readings' pose and map errors.
     rls_early: Vec<RlsPart>,
     health: Health,
+    /// The window's fit against odometry ([`slide`]).
+    slide: slide::SlideTest,
     /// The search while lost.
     search: Option<Relocalizer>,
     /// The last tracking frame's pose and odometry (the start pose and the first
@@ -210,6 +214,7 @@ impl Roslac {
             rls_prior,
             rls_early: at_prior.early.clone(),
             health: Health::new(config.health.clone(), config.residual_sigma_ut),
+            slide: slide::SlideTest::new(config.slide.clone()),
             search: None,
             good: None,
             since_handover: None,
@@ -496,10 +501,30 @@ impl Localizer for Roslac {
         // degraded until it was declared lost, 3.5 s in, and relocalized wrongly).
         // A window inconsistent past `lost_q` is still a loss.
         let calibrating = self.calibrating();
-        match self
+        // A fit that moved against odometry more than both fits' σ and odometry's
+        // drift explain has slid onto another place the map explains as well
+        // ([`slide`]): degraded. Not while a hand-over is on probation (it moved
+        // the pose on purpose; probation tests it).
+        let sensors = window.iter().filter(|s| !s.is_empty()).count();
+        let covariance =
+            slide::fit_covariance(&degeneracy, fit.q.max(1.0) * fit.model_var_ut2, sensors);
+        let slid = !on_probation
+            && fit.samples > 0
+            && self.slide.update(
+                self.pose,
+                odom,
+                self.travelled_m,
+                covariance,
+                !degeneracy.degenerate(),
+                self.config.window_m,
+            );
+        let mut state = self
             .health
-            .update(fit, moved_m, self.config.window_m, !on_probation)
-        {
+            .update(fit, moved_m, self.config.window_m, !on_probation);
+        if slid {
+            state = self.health.demote();
+        }
+        match state {
             // 4. RLS post-filter (Eq. 22–25), only from a consistent window.
             // Nor while a hand-over is on probation: its pose may be the wrong one.
             TrackState::Tracking if on_probation => self.good = Some((self.pose, odom)),

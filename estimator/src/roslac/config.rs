@@ -1,6 +1,6 @@
 //! RoSLAC's settings, each with why its default is what it is.
 
-use super::{HealthConfig, RecoveryConfig};
+use super::{HealthConfig, RecoveryConfig, SlideConfig};
 
 /// The default degeneracy threshold on a floor direction's RMS field gradient,
 /// µT/m: below it, a residual bias of a few tenths of a µT (map error, calibration
@@ -194,6 +194,8 @@ pub struct RoslacConfig {
     pub health: HealthConfig,
     /// The relocalization when lost ([`RecoveryConfig`]).
     pub recovery: RecoveryConfig,
+    /// The test of the window's fit against odometry ([`SlideConfig`]).
+    pub slide: SlideConfig,
 }
 
 impl RoslacConfig {
@@ -225,6 +227,7 @@ impl RoslacConfig {
             ("recovery.spread_m", self.recovery.spread_m),
             ("recovery.spread_rad", self.recovery.spread_rad),
             ("recovery.give_up_m", self.recovery.give_up_m),
+            ("slide.gate_chi2", self.slide.gate_chi2),
             (
                 "recovery.particles_per_m2_rad",
                 self.recovery.particles_per_m2_rad,
@@ -243,6 +246,7 @@ impl RoslacConfig {
             ),
             ("recovery.attempt_memory_m", self.recovery.attempt_memory_m),
             ("recovery.confirm_m", self.recovery.confirm_m),
+            ("slide.odometry_drift", self.slide.odometry_drift),
         ] {
             require_at_least(name, v, 0.0)?;
         }
@@ -303,6 +307,7 @@ impl Default for RoslacConfig {
             degenerate_gradient_ut_per_m: DEGENERATE_GRADIENT_UT_PER_M,
             health: HealthConfig::default(),
             recovery: RecoveryConfig::default(),
+            slide: SlideConfig::default(),
         }
     }
 }

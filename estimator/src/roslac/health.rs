@@ -91,6 +91,9 @@ pub struct WindowFit {
     pub q: f64,
     /// The median over samples of ‖r‖²/3 − σ_map², µT² (what σ_r² should be).
     pub excess_var_ut2: f64,
+    /// The mean residual variance per component the model predicts,
+    /// σ_r² + σ_map², µT².
+    pub model_var_ut2: f64,
     pub samples: usize,
 }
 
@@ -114,12 +117,14 @@ impl WindowFit {
             .map(|(r2, s)| r2 / 3.0 - s * s)
             .collect();
         excess.sort_by(f64::total_cmp);
+        let model_var_ut2 = map_sigma_ut.iter().map(|s| s2 + s * s).sum::<f64>() / n as f64;
         Self {
             q,
             // The median of χ²₃/3 is 0.789: the median excess, divided by it,
             // estimates the variance of Gaussian residuals without bias, and is
             // not pulled by the few samples where the map is badly wrong.
             excess_var_ut2: excess[n / 2] / MEDIAN_CHI2_3_OVER_3,
+            model_var_ut2,
             samples: n,
         }
     }
@@ -165,6 +170,15 @@ impl LossDetector {
         } else {
             TrackState::Tracking
         };
+        self.state
+    }
+
+    /// A frame that passed the consistency test but failed another (the slide
+    /// test): `degraded` instead of `tracking`.
+    pub fn demote(&mut self) -> TrackState {
+        if self.state == TrackState::Tracking {
+            self.state = TrackState::Degraded;
+        }
         self.state
     }
 
@@ -253,6 +267,12 @@ impl Health {
         state
     }
 
+    /// The frame's state demoted to `degraded` if it was `tracking`
+    /// ([`LossDetector::demote`]).
+    pub fn demote(&mut self) -> TrackState {
+        self.detector.demote()
+    }
+
     /// Take a window's excess residual variance as the reading scale if it is
     /// larger: after a search found no pose that explains the readings better than
     /// the one these residuals are from.
@@ -307,6 +327,7 @@ mod tests {
         let fit = WindowFit {
             q: 15.0,
             excess_var_ut2: 25.0,
+            model_var_ut2: 0.09,
             samples: 40,
         };
         h.update(fit, 1.0, 0.5, true);
@@ -339,6 +360,7 @@ mod tests {
         let fit = |excess_var_ut2: f64| WindowFit {
             q: 40.0,
             excess_var_ut2,
+            model_var_ut2: 0.09,
             samples: 40,
         };
         // A window whose excess is (13 µT)²: 0.25 → 0.5 µT, not 13.
@@ -361,6 +383,7 @@ mod tests {
         let bad = WindowFit {
             q: 50.0,
             excess_var_ut2: 100.0,
+            model_var_ut2: 0.09,
             samples: 40,
         };
         // 0.4 m of bad windows: degraded, not yet lost.
@@ -378,6 +401,7 @@ mod tests {
         let good = WindowFit {
             q: 1.0,
             excess_var_ut2: 0.25,
+            model_var_ut2: 0.09,
             samples: 40,
         };
         assert_eq!(h.update(good, 0.01, 0.5, true), TrackState::Tracking);

@@ -145,6 +145,7 @@ impl Roslac {
                 self.pose = probation.replaced;
                 self.undone_handovers += 1;
                 self.health.reset();
+                self.slide.reset();
             }
         }
         self.good = Some((self.pose, odom));

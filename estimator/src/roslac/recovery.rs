@@ -273,6 +273,7 @@ impl super::Roslac {
         );
         search.follow(odom);
         self.search = Some(search);
+        self.slide.reset();
     }
 
     /// A frame while lost: the pose follows odometry, θ stays frozen, the search
@@ -333,6 +334,7 @@ impl super::Roslac {
                 }
                 self.good = Some((self.pose, odom));
                 self.health.reset();
+                self.slide.reset();
             }
             Search::GaveUp => {
                 let attempt = search.attempt + 1;
