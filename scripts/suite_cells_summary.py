@@ -66,8 +66,8 @@ def stats(values):
 
 def summary(path, rows):
     print(f"## {path}\n")
-    print("| input | runs | median ATE | worst ATE | median e_θ | worst e_θ | median e_B | worst e_B "
-          "| runs > 1 m for > 5 s | of them saying tracking |")
+    print("| input | runs | median ATE | worst ATE | median e_θ | worst e_θ | median e_B "
+          "| worst e_B | runs > 1 m for > 5 s | of them saying tracking |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for inp in sorted({r["input"] for r in rows}, key=lambda i: (i != "raw", i)):
         cells = [r for r in rows if r["input"] == inp]
@@ -75,8 +75,8 @@ def summary(path, rows):
         lost = sum(1 for r in cells if r["over"] is not None and r["over"] > LOST_S)
         states = [r["unnoticed"] for r in cells if r["unnoticed"] is not None]
         unnoticed = sum(1 for s in states if s > LOST_S) if states else "—"
-        print(f"| {inp} | {len(cells)} | {ate[0]} m | {ate[1]} m | {e_theta[0]} µT | {e_theta[1]} µT "
-              f"| {e_b[0]} µT | {e_b[1]} µT | {lost} | {unnoticed} |")
+        print(f"| {inp} | {len(cells)} | {ate[0]} m | {ate[1]} m | {e_theta[0]} µT "
+              f"| {e_theta[1]} µT | {e_b[0]} µT | {e_b[1]} µT | {lost} | {unnoticed} |")
     print("\n| world | runs | median ATE | median e_θ | median e_B (worst) | worst ATE |")
     print("| --- | --- | --- | --- | --- | --- |")
     for world in sorted({r["world"] for r in rows}):

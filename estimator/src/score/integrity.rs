@@ -146,11 +146,12 @@ pub fn timeline_csv(frames: &[TimelineFrame]) -> String {
             Some(h) => (h.state.name(), figure(h.consistency), figure(h.sigma_r_ut)),
             None => ("", String::new(), String::new()),
         };
-        writeln!(
+        let t = (f.t_ns - t0) as f64 * 1e-9;
+        write!(
             text,
-            "{:.3},{gx:.4},{gy:.4},{gyaw:.5},{x:.4},{y:.4},{yaw:.5},{error:.4},{yaw_error:.5},{state},{q},{s}",
-            (f.t_ns - t0) as f64 * 1e-9
+            "{t:.3},{gx:.4},{gy:.4},{gyaw:.5},{x:.4},{y:.4},{yaw:.5},"
         )
+        .and_then(|()| writeln!(text, "{error:.4},{yaw_error:.5},{state},{q},{s}"))
         .expect("writing to a String cannot fail");
     }
     text
