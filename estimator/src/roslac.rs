@@ -99,6 +99,10 @@ pub use snapshot::SNAPSHOT_WINDOWS;
 use snapshot::{RlsPart, RlsState};
 use window::{History, Past, Sample};
 
+/// The log-likelihood lead the pose before a slide needs to replace the slid fit
+/// (odds of 1000 to 1, the slide gate's χ²₂ 99.9 % level).
+const SLIDE_PROBATION_MARGIN: f64 = 6.907_755;
+
 /// The RoSLAC localizer.
 pub struct Roslac {
     config: RoslacConfig,
@@ -523,6 +527,17 @@ impl Localizer for Roslac {
             .update(fit, moved_m, self.config.window_m, !on_probation);
         if slid {
             state = self.health.demote();
+            // The pose before the slide, moved by odometry, is a second
+            // hypothesis: refined and scored alongside, it replaces the slid fit
+            // if it explains the readings after better by χ²₂'s 99.9 % odds
+            // (the gate's), ln 1000.
+            if let (Some(before), true) = (self.slide.began_from, self.config.slide.probation) {
+                self.probation = Some(Probation::new(
+                    before,
+                    self.health.sigma_r_ut(),
+                    SLIDE_PROBATION_MARGIN,
+                ));
+            }
         }
         match state {
             // 4. RLS post-filter (Eq. 22–25), only from a consistent window.

@@ -17,6 +17,9 @@
 //!   found pose may be the wrong one. The last tracking pose a new search starts
 //!   from follows the found pose; a loss during probation searches from the
 //!   replaced pose instead if that leads.
+//! - A slide ([`super::slide`]) is put on probation the same way: the pose
+//!   before it, carried by odometry, is the replaced hypothesis, with a margin of
+//!   ln 1000 (the slide gate's odds) in place of the search's ln N.
 //! - On the warehouse with changes since its survey every search (seeds 1–10)
 //!   hands over beside a rebar pallet the map lacks to a place 1.6 m off that fits
 //!   the pallet's readings; the undo, with the bounded reading scale of
@@ -139,7 +142,7 @@ impl Roslac {
         probation.add(&self.pose, &at, &self.rls, readings_ut, moved_m);
         match probation.verdict(self.config.window_m, self.config.recovery.confirm_m) {
             Verdict::OnProbation => return Some(probation),
-            Verdict::Confirmed => {}
+            Verdict::Confirmed => self.slide.reset(),
             Verdict::Undone => {
                 // The misfit the loss detector counted was the found pose's.
                 self.pose = probation.replaced;

@@ -28,13 +28,16 @@
 //! slide the fit is odometry's, which says nothing about which of the two was
 //! right, so the frame stays `degraded`.
 //!
-//! What it can and cannot see (README "Knowing when it is lost"): a slide of
-//! 0.8 m over a metre of travel against fits good to 0.2 m reaches an NIS of
-//! about 14, at the gate, and only while it happens; once odometry's drift and
-//! the fits' σ cover the offset, a fit 1 m off agrees with the reference, so a
-//! slide onto a wrong place is flagged as it happens, not for as long as it
-//! lasts. A correct relock after an excursion is a slide too (the fix before it
-//! was the wrong one): this test cannot tell which of the two fits was right.
+//! The test cannot tell which of the two fits was right: a correct relock after
+//! an excursion is a slide too (the fix before it was the wrong one). And it sees
+//! a slide only as it happens: 0.8 m over a metre of travel against fits good to
+//! 0.2 m reaches an NIS of about 14, at the gate; once odometry's drift and the
+//! fits' σ cover the offset, a fit 1 m off agrees with the reference. So on the
+//! frame a slide begins, the reference carried to now ([`SlideTest::began_from`])
+//! becomes a second hypothesis on probation ([`super::probation`]: moved by
+//! odometry, refined on each window, both scored on the readings after), and
+//! replaces the slid fit if it explains them better by the gate's odds
+//! (README "Knowing when it is lost").
 
 use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
@@ -56,6 +59,9 @@ pub struct SlideConfig {
     /// few per cent (the real lab log of the robustness issue drifts 5 %), so a
     /// slide is told from drift only where it exceeds that.
     pub odometry_drift: f64,
+    /// Whether a slide puts the fit on probation against the pose before it,
+    /// moved by odometry ([`super::probation`]). Default true.
+    pub probation: bool,
 }
 
 impl Default for SlideConfig {
@@ -64,6 +70,7 @@ impl Default for SlideConfig {
             enabled: true,
             gate_chi2: 13.8,
             odometry_drift: 0.05,
+            probation: true,
         }
     }
 }
@@ -123,6 +130,8 @@ pub struct SlideTest {
     anchor: Option<Fix>,
     /// The last frame's NIS (NaN without a reference).
     pub last_nis: f64,
+    /// On the frame a slide began: the reference carried to now by odometry.
+    pub began_from: Option<Planar>,
 }
 
 /// Fixes kept: enough to reach two windows back.
@@ -135,6 +144,7 @@ impl SlideTest {
             fixes: Vec::new(),
             anchor: None,
             last_nis: f64::NAN,
+            began_from: None,
         }
     }
 
@@ -169,6 +179,10 @@ impl SlideTest {
         // then disagrees with it until odometry's drift covers both.
         let gate = self.config.gate_chi2;
         let disagrees = nis.is_some_and(|n| n > gate);
+        self.began_from = match (self.anchor, disagrees, reference) {
+            (None, true, Some(r)) => Some(r.pose.compose(&r.odom.between(&odom))),
+            _ => None,
+        };
         match (self.anchor, disagrees) {
             (_, true) => {
                 self.anchor = reference;
@@ -254,14 +268,21 @@ mod tests {
         d
     }
 
+    /// One frame driving along x, odometry at `travelled_m` and the fit at
+    /// `fit`; a window is informative unless its covariance is untold.
+    fn at(test: &mut SlideTest, fit: (f64, f64), travelled_m: f64, cov: Matrix2<f64>) -> bool {
+        let odom = Planar::new(travelled_m, 0.0, 0.0);
+        let informative = cov[(0, 0)] < UNTOLD_VAR_M2;
+        let pose = Planar::new(fit.0, fit.1, 0.0);
+        test.update(pose, odom, travelled_m, cov, informative, 0.5)
+    }
+
     /// Drive along x at 0.01 m per frame with fits off by `offset(travel)` along x.
     fn drive(test: &mut SlideTest, cov: Matrix2<f64>, offset: impl Fn(f64) -> f64) -> Vec<bool> {
         (0..600)
             .map(|k| {
                 let t = k as f64 * 0.01;
-                let odom = Planar::new(t, 0.0, 0.0);
-                let pose = Planar::new(t + offset(t), 0.0, 0.0);
-                test.update(pose, odom, t, cov, true, 0.5)
+                at(test, (t + offset(t), 0.0), t, cov)
             })
             .collect()
     }
@@ -278,6 +299,22 @@ mod tests {
         let slid = drive(&mut test, cov, |t| if t >= 3.0 { 1.2 } else { 0.0 });
         assert!(slid[..300].iter().all(|s| !s));
         assert!(slid[300], "the jump is flagged at once");
+        // Only then is the pose before it offered as a second hypothesis: the fix
+        // 1 m back carried to now by odometry, which is where the robot is.
+        let mut test = SlideTest::new(SlideConfig::default());
+        for k in 0..=300 {
+            let t = k as f64 * 0.01;
+            let offset = if k == 300 { 1.2 } else { 0.0 };
+            at(&mut test, (t + offset, 0.0), t, cov);
+            assert_eq!(test.began_from.is_some(), k == 300, "frame {k}");
+        }
+        let before = test.began_from.expect("began");
+        assert!(
+            (before.x - 3.0).abs() < 1e-9 && before.y.abs() < 1e-9,
+            "{before:?}"
+        );
+        at(&mut test, (4.21, 0.0), 3.01, cov);
+        assert!(test.began_from.is_none(), "a held slide offers it once");
         // Held at the pre-slide fix until odometry's drift covers 1.2 m
         // (σ ≈ 1.2 / √13.8 = 0.32 m: 6 m of travel), so to the end here.
         assert!(slid[300..].iter().all(|s| *s));
@@ -286,79 +323,37 @@ mod tests {
     #[test]
     fn a_slide_is_held_on_flat_floor_and_cleared_when_a_window_agrees() {
         let cov = fit_covariance(&informative(2.0), 1.0, 8);
+        let flat = Matrix2::identity() * UNTOLD_VAR_M2;
         let mut test = SlideTest::new(SlideConfig::default());
         for k in 0..300 {
             let t = k as f64 * 0.01;
-            test.update(
-                Planar::new(t, 0.0, 0.0),
-                Planar::new(t, 0.0, 0.0),
-                t,
-                cov,
-                true,
-                0.5,
-            );
+            at(&mut test, (t, 0.0), t, cov);
         }
         // A jump, then flat floor (uninformative, the fit follows odometry), then
         // the fit is back where odometry carries the pre-slide pose.
-        let t = 3.0;
-        assert!(test.update(
-            Planar::new(t + 1.2, 0.0, 0.0),
-            Planar::new(t, 0.0, 0.0),
-            t,
-            cov,
-            true,
-            0.5
-        ));
-        let flat = Matrix2::identity() * UNTOLD_VAR_M2;
-        assert!(test.update(
-            Planar::new(3.5, 0.0, 0.0),
-            Planar::new(3.5, 0.0, 0.0),
-            3.5,
-            flat,
-            false,
-            0.5
-        ));
-        assert!(!test.update(
-            Planar::new(4.0, 0.0, 0.0),
-            Planar::new(4.0, 0.0, 0.0),
-            4.0,
-            cov,
-            true,
-            0.5
-        ));
+        assert!(at(&mut test, (4.2, 0.0), 3.0, cov));
+        assert!(at(&mut test, (3.5, 0.0), 3.5, flat));
+        assert!(test.anchor.is_some());
+        assert!(!at(&mut test, (4.0, 0.0), 4.0, cov));
         assert!(test.anchor.is_none());
     }
 
     #[test]
     fn a_relock_after_a_long_flat_stretch_is_not_a_slide() {
         // Odometry carried a fix over 20 m of flat floor (σ 1 m of drift): the
-        // window relocking 0.5 m away is within what odometry could have drifted.
+        // window relocking 1.1 m away is within what odometry could have drifted
+        // (NIS 1.2).
         let cov = fit_covariance(&informative(2.0), 1.0, 8);
-        let mut test = SlideTest::new(SlideConfig::default());
-        test.update(
-            Planar::new(0.0, 0.0, 0.0),
-            Planar::new(0.0, 0.0, 0.0),
-            0.0,
-            cov,
-            true,
-            0.5,
-        );
         let flat = Matrix2::identity() * UNTOLD_VAR_M2;
-        assert!(!test.update(
-            Planar::new(20.0, 0.0, 0.0),
-            Planar::new(20.0, 0.0, 0.0),
-            20.0,
-            flat,
-            false,
-            0.5
-        ));
-        assert!(!test.update(
-            Planar::new(20.5, 0.5, 0.0),
-            Planar::new(20.0, 0.0, 0.0),
-            20.0,
-            cov,
-            true,
-            0.5
-        ));
+        let mut test = SlideTest::new(SlideConfig::default());
+        at(&mut test, (0.0, 0.0), 0.0, cov);
+        assert!(!at(&mut test, (20.0, 0.0), 20.0, flat));
+        assert!(!at(&mut test, (21.0, 0.5), 20.0, cov));
+        // The same relock after 2 m is a slide: odometry drifts 0.1 m in 2 m
+        // (NIS 17).
+        let mut test = SlideTest::new(SlideConfig::default());
+        at(&mut test, (0.0, 0.0), 0.0, cov);
+        assert!(!at(&mut test, (2.0, 0.0), 2.0, flat));
+        assert!(at(&mut test, (3.0, 0.5), 2.0, cov));
     }
 }
