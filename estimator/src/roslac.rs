@@ -64,6 +64,11 @@
 //!   replaced, refined alongside, explains the readings after it better
 //!   ([`probation`]). (The paper resets the pose to ground truth instead; magsim
 //!   never does.)
+//! - Each frame's fit is also tested against an earlier fit carried by odometry
+//!   ([`slide`]): a fit that moved further than both fits' σ and odometry's drift
+//!   explain is `degraded`, and the pose before it is put against it on
+//!   probation, since a window can slide onto a wrong place that a wrong map
+//!   explains as well as the right one.
 
 use nalgebra::{Matrix3, SVector, Vector3};
 
