@@ -51,8 +51,9 @@ pub struct SlideConfig {
     /// Whether the test runs. Default true.
     pub enabled: bool,
     /// NIS above this is a slide. Default 13.8, χ²₂'s 99.9 % point: the test
-    /// runs every frame, and one agreeing frame in a thousand above it would hold
-    /// `degraded` only until the next agreeing frame.
+    /// runs every frame, and a false slide costs a probation that the doubted
+    /// fit then wins, 5 m of travel without learning θ (on the suite's three
+    /// map draws the median e_θ moved by −0.08 to +0.03 µT with the test).
     pub gate_chi2: f64,
     /// Odometry's drift per metre travelled, σ per floor axis. Default 0.05:
     /// wheel odometry of a skid-steer robot misjudges distance and heading by a
