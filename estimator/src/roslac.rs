@@ -104,10 +104,6 @@ pub use snapshot::SNAPSHOT_WINDOWS;
 use snapshot::{RlsPart, RlsState};
 use window::{History, Past, Sample};
 
-/// The log-likelihood lead the pose before a slide needs to replace the slid fit
-/// (odds of 1000 to 1, the slide gate's χ²₂ 99.9 % level).
-const SLIDE_PROBATION_MARGIN: f64 = 6.907_755;
-
 /// The RoSLAC localizer.
 pub struct Roslac {
     config: RoslacConfig,
@@ -510,40 +506,10 @@ impl Localizer for Roslac {
         // degraded until it was declared lost, 3.5 s in, and relocalized wrongly).
         // A window inconsistent past `lost_q` is still a loss.
         let calibrating = self.calibrating();
-        // A fit that moved against odometry more than both fits' σ and odometry's
-        // drift explain has slid onto another place the map explains as well
-        // ([`slide`]): degraded. Not while a hand-over is on probation (it moved
-        // the pose on purpose; probation tests it).
-        let sensors = window.iter().filter(|s| !s.is_empty()).count();
-        let covariance =
-            slide::fit_covariance(&degeneracy, fit.q.max(1.0) * fit.model_var_ut2, sensors);
-        let slid = !on_probation
-            && fit.samples > 0
-            && self.slide.update(
-                self.pose,
-                odom,
-                self.travelled_m,
-                covariance,
-                !degeneracy.degenerate(),
-                self.config.window_m,
-            );
-        let mut state = self
+        let state = self
             .health
             .update(fit, moved_m, self.config.window_m, !on_probation);
-        if slid {
-            state = self.health.demote();
-            // The pose before the slide, moved by odometry, is a second
-            // hypothesis: refined and scored alongside, it replaces the slid fit
-            // if it explains the readings after better by χ²₂'s 99.9 % odds
-            // (the gate's), ln 1000.
-            if let (Some(before), true) = (self.slide.began_from, self.config.slide.probation) {
-                self.probation = Some(Probation::new(
-                    before,
-                    self.health.sigma_r_ut(),
-                    SLIDE_PROBATION_MARGIN,
-                ));
-            }
-        }
+        let state = self.slide_step(state, &fit, &degeneracy, &window, odom, on_probation);
         match state {
             // 4. RLS post-filter (Eq. 22–25), only from a consistent window.
             // Nor while a hand-over is on probation: its pose may be the wrong one.

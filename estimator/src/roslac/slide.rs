@@ -42,6 +42,9 @@
 use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
+use super::health::{TrackState, WindowFit};
+use super::probation::Probation;
+use super::window::Sample;
 use crate::localizer::{Degeneracy, Planar};
 
 /// Settings of the slide test.
@@ -137,6 +140,51 @@ pub struct SlideTest {
 
 /// Fixes kept: enough to reach two windows back.
 const KEPT_FIXES: usize = 4;
+
+/// The log-likelihood lead the pose before a slide needs to replace the slid fit
+/// (odds of 1000 to 1, the slide gate's χ²₂ 99.9 % level).
+const SLIDE_PROBATION_MARGIN: f64 = 6.907_755;
+
+impl super::Roslac {
+    /// The slide test of this frame's fit (`fit` and `degeneracy` of `window` at
+    /// RoSLAC's pose, odometry `odom`), given the consistency test's `state`:
+    /// a fit that slid is `degraded`, and the pose before it, moved by odometry,
+    /// a second hypothesis on probation (refined and scored alongside, it
+    /// replaces the slid fit if it explains the readings after better by the
+    /// gate's odds, ln 1000). Not while a hand-over is on probation: it moved
+    /// the pose on purpose, and its probation tests it.
+    pub(super) fn slide_step(
+        &mut self,
+        state: TrackState,
+        fit: &WindowFit,
+        degeneracy: &Degeneracy,
+        window: &[Vec<Sample>],
+        odom: Planar,
+        on_probation: bool,
+    ) -> TrackState {
+        if on_probation || fit.samples == 0 {
+            return state;
+        }
+        let sensors = window.iter().filter(|s| !s.is_empty()).count();
+        let covariance = fit_covariance(degeneracy, fit.q.max(1.0) * fit.model_var_ut2, sensors);
+        let slid = self.slide.update(
+            self.pose,
+            odom,
+            self.travelled_m,
+            covariance,
+            !degeneracy.degenerate(),
+            self.config.window_m,
+        );
+        if !slid {
+            return state;
+        }
+        if let (Some(before), true) = (self.slide.began_from, self.config.slide.probation) {
+            let sigma_r = self.health.sigma_r_ut();
+            self.probation = Some(Probation::new(before, sigma_r, SLIDE_PROBATION_MARGIN));
+        }
+        self.health.demote()
+    }
+}
 
 impl SlideTest {
     pub fn new(config: SlideConfig) -> Self {
