@@ -29,7 +29,7 @@ pub mod external;
 pub mod integrity;
 pub mod tum;
 
-pub use integrity::{FrameHealth, Integrity};
+pub use integrity::Integrity;
 
 pub use calibration::{aligned_calibration_error, calibration_errors, calibration_field_errors};
 
@@ -123,7 +123,7 @@ pub struct EstimateTrack {
     pub frame_ms: Vec<f64>,
     /// The state each frame reported, by stamp (empty for a method that reports
     /// none, and for external estimates).
-    pub health: BTreeMap<u64, FrameHealth>,
+    pub health: BTreeMap<u64, crate::localizer::Health>,
     pub skipped: u64,
     pub resets: u64,
     /// Where an external estimate came from (a TUM file, a topic of an MCAP), for
@@ -154,13 +154,7 @@ impl EstimateTrack {
                 .t_ns
                 .iter()
                 .zip(&run.estimates)
-                .filter_map(|(t, e)| {
-                    let h = e.health?;
-                    Some((
-                        *t,
-                        FrameHealth::parse(h.state.name(), h.consistency, h.sigma_r_ut)?,
-                    ))
-                })
+                .filter_map(|(t, e)| Some((*t, e.health?)))
                 .collect(),
             skipped: run.skipped_readings,
             resets: run.resets,
@@ -191,10 +185,13 @@ impl EstimateTrack {
             } else if topic == msgs::topics::ESTIMATE_DIAGNOSTICS {
                 if let Ok(d) = msgs::decode::<msgs::EstimatorDiagnostics>(data) {
                     let stamp = crate::log::stamps::stamp_or_log_time(d.header.stamp, t);
-                    if let Some(h) =
-                        FrameHealth::parse(&d.state, d.consistency, d.residual_sigma_ut)
-                    {
-                        track.health.insert(stamp, h);
+                    if let Some(state) = crate::roslac::TrackState::from_name(&d.state) {
+                        let health = crate::localizer::Health {
+                            state,
+                            consistency: d.consistency,
+                            sigma_r_ut: d.residual_sigma_ut,
+                        };
+                        track.health.insert(stamp, health);
                     }
                     track.frame_ms.push(d.frame_ms);
                     track.skipped += u64::from(d.skipped_readings);

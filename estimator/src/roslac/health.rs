@@ -49,6 +49,14 @@ impl TrackState {
             TrackState::Lost => "lost",
         }
     }
+
+    /// The state of a diagnostics message's `state` field ([`TrackState::name`]);
+    /// `None` for a method that reports none (an empty or unknown name).
+    pub fn from_name(name: &str) -> Option<Self> {
+        [Self::Tracking, Self::Degraded, Self::Lost]
+            .into_iter()
+            .find(|s| s.name() == name)
+    }
 }
 
 /// Settings of the consistency test.

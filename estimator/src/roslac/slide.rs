@@ -132,8 +132,6 @@ pub struct SlideTest {
     fixes: Vec<Fix>,
     /// While sliding: the fix before the slide.
     anchor: Option<Fix>,
-    /// The last frame's NIS (NaN without a reference).
-    pub last_nis: f64,
     /// On the frame a slide began: the reference carried to now by odometry.
     pub began_from: Option<Planar>,
 }
@@ -192,7 +190,6 @@ impl SlideTest {
             config,
             fixes: Vec::new(),
             anchor: None,
-            last_nis: f64::NAN,
             began_from: None,
         }
     }
@@ -221,7 +218,6 @@ impl SlideTest {
                 .copied()
         });
         let nis = reference.map(|r| self.nis(&r, &pose, &odom, travelled_m, &covariance));
-        self.last_nis = nis.unwrap_or(f64::NAN);
         // One gate both ways. A lower one to clear a held slide (χ²₂'s 95 %
         // point) held the southern warehouse `degraded` for 20 s after a
         // relock: the fix before a slide may be the wrong one, and the right fit
@@ -259,7 +255,6 @@ impl SlideTest {
     pub fn reset(&mut self) {
         self.fixes.clear();
         self.anchor = None;
-        self.last_nis = f64::NAN;
     }
 
     fn take_fix(

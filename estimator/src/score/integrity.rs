@@ -13,36 +13,8 @@ use std::fmt::Write;
 
 use serde::Serialize;
 
+use crate::localizer::Health;
 use crate::roslac::TrackState;
-
-/// One frame's report of an estimate log's diagnostics.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct FrameHealth {
-    pub state: TrackState,
-    /// The window's consistency q (1 when the residuals are what the estimator's σ
-    /// predict); NaN where the method reports none.
-    pub consistency: f64,
-    /// The reading scale σ_r the estimator weighed residuals with, µT.
-    pub sigma_r_ut: f64,
-}
-
-impl FrameHealth {
-    /// From a diagnostics message's fields; `None` for a method that reports no
-    /// state (an empty or unknown state string).
-    pub fn parse(state: &str, consistency: f64, sigma_r_ut: f64) -> Option<Self> {
-        let state = match state {
-            "tracking" => TrackState::Tracking,
-            "degraded" => TrackState::Degraded,
-            "lost" => TrackState::Lost,
-            _ => return None,
-        };
-        Some(Self {
-            state,
-            consistency,
-            sigma_r_ut,
-        })
-    }
-}
 
 /// The estimator's states against its error, as `magsim score --json` prints
 /// them under `integrity`.
@@ -69,7 +41,7 @@ pub struct Integrity {
 
 /// The integrity figures of `errors` (stamp ns, position error m, in time order)
 /// against `health` (by stamp); `None` if no scored frame has a state.
-pub fn integrity(errors: &[(u64, f64)], health: &BTreeMap<u64, FrameHealth>) -> Option<Integrity> {
+pub fn integrity(errors: &[(u64, f64)], health: &BTreeMap<u64, Health>) -> Option<Integrity> {
     let threshold = super::LOST_ERROR_M;
     let mut out = Integrity::default();
     let (mut any, mut run, mut first_over) = (false, 0.0f64, None::<u64>);
@@ -127,7 +99,7 @@ pub struct TimelineFrame {
     /// True and estimated (x, y, yaw), m and rad.
     pub truth: [f64; 3],
     pub estimate: [f64; 3],
-    pub health: Option<FrameHealth>,
+    pub health: Option<Health>,
 }
 
 /// A timeline as CSV ([`TIMELINE_HEADER`]): one row per frame, time from the
@@ -170,8 +142,8 @@ fn figure(v: f64) -> String {
 mod tests {
     use super::*;
 
-    fn at(state: TrackState) -> FrameHealth {
-        FrameHealth {
+    fn at(state: TrackState) -> Health {
+        Health {
             state,
             consistency: 1.0,
             sigma_r_ut: 0.5,
@@ -230,9 +202,10 @@ mod tests {
     #[test]
     fn states_parse_as_the_diagnostics_write_them() {
         for s in [TrackState::Tracking, TrackState::Degraded, TrackState::Lost] {
-            assert_eq!(FrameHealth::parse(s.name(), 1.0, 0.5).unwrap().state, s);
+            assert_eq!(TrackState::from_name(s.name()), Some(s));
         }
-        assert_eq!(FrameHealth::parse("", 1.0, 0.5), None);
+        assert_eq!(TrackState::from_name(""), None);
+        assert_eq!(TrackState::from_name("Tracking"), None);
     }
 
     #[test]
