@@ -13,6 +13,7 @@ mod common;
 mod arrays;
 mod compare;
 mod input;
+mod rates;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
