@@ -7,9 +7,9 @@ use super::*;
 /// MMC5983MA at every physics step (100 Hz) and at a 20 Hz output rate, RoSLAC
 /// from identity on each. RoSLAC's window and its slide test are in metres and
 /// radians of travel; only its odometry prior is per frame (`prior_xy_m`,
-/// `prior_yaw_rad`), so at 20 Hz it holds the pose five times more loosely per
-/// metre. A fifth of the frames must not cost accuracy beyond the seed-to-seed
-/// spread.
+/// `prior_yaw_rad`), so at 20 Hz the readings pull the pose toward their fit a
+/// fifth as often per metre. A fifth of the frames must not cost accuracy beyond
+/// the seed-to-seed spread.
 ///
 /// Thresholds: each ATE within 1.5× its measurement (this file's convention, the
 /// warehouse's seed-to-seed spread being about ±15 %), and the 20 Hz ATE within
