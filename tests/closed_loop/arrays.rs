@@ -159,7 +159,8 @@ fn array_closed_loop(
             s["calib_error_ut"].as_f64().unwrap(),
         );
         eprintln!(
-            "{name} sensor(s), {method}: ATE {ate:.4} m (dead reckoning {:.4}), e_θ {e_theta:.3} µT (identity {:.3})",
+            "{name} sensor(s), {method}: ATE {ate:.4} m (dead reckoning {:.4}), \
+             e_θ {e_theta:.3} µT (identity {:.3})",
             baseline.ate_m,
             baseline.calib_error_ut.unwrap()
         );
