@@ -413,8 +413,12 @@ impl Localizer for Roslac {
             ));
         }
         if self.undone_handovers > 0 {
+            // Hand-overs are a relocalization's and a slide's second hypothesis
+            // (`slide`), so this stands on its own, with or without relocalizations.
             w.push(format!(
-                "RoSLAC undid {} of those: the pose it had replaced, refined alongside, explained the readings after better",
+                "RoSLAC undid {} hand-over(s) of its pose (a relocalization or a slide's \
+                 second hypothesis): the pose it had replaced, refined alongside, explained \
+                 the readings after better",
                 self.undone_handovers
             ));
         }
