@@ -373,8 +373,9 @@ impl Roslac {
     /// turned by `heading_after_turn_rad` ([`RoslacConfig`]), and after that,
     /// where the last window's field was uniform (both floor directions
     /// degenerate), until [`SNAPSHOT_WINDOWS`] windows of travel past the turn
-    /// (the span after which a calibration snapshot is trusted). A uniform field tells the heading only through
-    /// its direction in the calibrated readings, and a sensor's hard iron b
+    /// (the span after which a calibration snapshot is trusted). A uniform field
+    /// tells the heading only through its direction in the calibrated readings,
+    /// and a sensor's hard iron b
     /// is told from a heading error only once the RLS has readings from the
     /// second heading; a varying field also tells it by its pattern across the
     /// array, whatever b. The suite's arctic plant (random distortions, seed 2)
@@ -408,7 +409,8 @@ impl Localizer for Roslac {
         let mut w = Vec::new();
         if self.relocalizations > 0 {
             w.push(format!(
-                "RoSLAC lost track and relocalized {} time(s) (see `state` in /estimate/diagnostics)",
+                "RoSLAC lost track and relocalized {} time(s) (see `state` in \
+                 /estimate/diagnostics)",
                 self.relocalizations
             ));
         }
