@@ -54,7 +54,7 @@ fn one_and_four_sensor_robots_localize_and_calibrate() {
     }
 }
 
-/// A 32-magnetometer board (the largest array): a 8 × 4 grid over the
+/// A 32-magnetometer board (the largest array): an 8 × 4 grid over the
 /// Scout Mini's top plate (0.6 × 0.28 m), yawed by 0, 90, 180 and 270° in turn and
 /// every fifth upside down, RoSLAC from identity on the default distortions, with
 /// the thresholds of the four-sensor robot. Measured (seed 41, 60 s, release):
