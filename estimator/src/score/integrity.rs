@@ -119,11 +119,11 @@ pub fn timeline_csv(frames: &[TimelineFrame]) -> String {
             None => ("", String::new(), String::new()),
         };
         let t = (f.t_ns - t0) as f64 * 1e-9;
-        write!(
+        writeln!(
             text,
-            "{t:.3},{gx:.4},{gy:.4},{gyaw:.5},{x:.4},{y:.4},{yaw:.5},"
+            "{t:.3},{gx:.4},{gy:.4},{gyaw:.5},{x:.4},{y:.4},{yaw:.5},\
+             {error:.4},{yaw_error:.5},{state},{q},{s}"
         )
-        .and_then(|()| writeln!(text, "{error:.4},{yaw_error:.5},{state},{q},{s}"))
         .expect("writing to a String cannot fail");
     }
     text
