@@ -403,6 +403,27 @@ impl Rbpf {
         thetas.iter().map(Calibration::from_vector).collect()
     }
 
+    /// The set's spread ([`ParticleSet::spread`]), for RoSLAC's search, which
+    /// runs an RBPF while RoSLAC's θ is still its prior ([`crate::roslac`]).
+    pub fn spread(&self) -> (f64, f64) {
+        self.set.spread()
+    }
+
+    /// The set's pose estimate.
+    pub fn pose(&self) -> Planar {
+        self.set.estimate
+    }
+
+    /// The particles in the set.
+    pub fn particles(&self) -> usize {
+        self.set.poses.len()
+    }
+
+    /// Take the frame's odometry without weighing (a search's first frame).
+    pub fn follow(&mut self, odom: Planar) {
+        self.set.advance(odom);
+    }
+
     /// The particles' weighted mean of their Kalman means.
     fn kalman_mean(&self) -> Vec<Calibration> {
         let ws = self.set.relative_weights();

@@ -75,6 +75,7 @@ use nalgebra::{Matrix3, SVector, Vector3};
 mod config;
 mod gauge;
 mod health;
+mod lost;
 mod probation;
 mod recovery;
 mod slide;
@@ -360,8 +361,7 @@ impl Roslac {
                 if map_sigma >= crate::map::OFF_MAP_SIGMA_UT {
                     continue; // off the map a reading tests nothing
                 }
-                let h = regressor(&s.raw_ut);
-                let theta_var = s2 * (h * cov * h.transpose()).trace() / 3.0;
+                let theta_var = theta_variance_ut2(&cov, &s.raw_ut, s2);
                 r2.push((theta.apply(&s.raw_ut) - expected).norm_squared());
                 sig.push((map_sigma * map_sigma + theta_var).sqrt());
             }
@@ -398,6 +398,14 @@ impl Roslac {
     fn calibrating(&self) -> bool {
         self.snapshots < 2
     }
+}
+
+/// What a θ of covariance `cov` (in the RLS's units, σ_r⁻² for the reading
+/// scale's variance `s2`) does not know of the calibrated reading `raw`, per
+/// component: s2 h cov hᵀ / 3, µT².
+fn theta_variance_ut2(cov: &M12, raw: &Vector3<f64>, s2: f64) -> f64 {
+    let h = regressor(raw);
+    s2 * (h * cov * h.transpose()).trace() / 3.0
 }
 
 impl Localizer for Roslac {
@@ -558,7 +566,7 @@ impl Localizer for Roslac {
                     }
                     _ => 0,
                 };
-                self.start_search(odom, attempt);
+                self.start_search(odom, attempt, readings_ut);
                 self.pose = self.propagated(&odom);
             }
         }

@@ -6,6 +6,7 @@ use nalgebra::{Matrix3, Vector3};
 use crate::localizer::{rot_z, wrap, Estimate, Planar};
 use crate::map::GridMap;
 use crate::roslac::TrackState;
+use magsim_msgs::Calibration;
 
 /// A floor with anomalies of several µT over tens of centimetres: Earth's field
 /// plus seeded dipoles half a metre below the floor, sampled on a grid map.
@@ -63,6 +64,8 @@ pub struct Kidnap<F> {
     field: F,
     pub extrinsics: Vec<(Matrix3<f64>, Vector3<f64>)>,
     pub z0: f64,
+    /// Each sensor's θ (identity: ideal sensors).
+    pub distortion: Vec<Calibration>,
 }
 
 /// Per frame: time (s), position error (m), state.
@@ -87,11 +90,31 @@ impl Kidnap<()> {
                 .map(|&(x, y)| (Matrix3::identity(), Vector3::new(x, y, 0.1)))
                 .collect(),
             z0: 0.05,
+            distortion: vec![Calibration::identity(); 4],
         }
     }
 }
 
 impl<F: Fn([f64; 3]) -> Vector3<f64>> Kidnap<F> {
+    /// The same run read by sensors of hard iron 5–9 µT and soft iron a few
+    /// per cent off the identity, each its own.
+    pub fn distorted(self) -> Self {
+        let theta = |b: [f64; 3], scale: [f64; 3], cross: f64| Calibration {
+            c: Matrix3::from_diagonal(&Vector3::from(scale))
+                + Matrix3::new(0.0, cross, 0.0, -cross, 0.0, 0.5 * cross, 0.0, 0.0, 0.0),
+            b_ut: Vector3::from(b),
+        };
+        Self {
+            distortion: vec![
+                theta([6.0, -4.0, 3.0], [1.04, 0.97, 1.01], 0.02),
+                theta([-8.0, 2.0, 5.0], [0.96, 1.03, 0.98], -0.03),
+                theta([3.0, 7.0, -6.0], [1.02, 1.05, 0.95], 0.01),
+                theta([-5.0, -6.0, -4.0], [0.98, 1.01, 1.03], -0.02),
+            ],
+            ..self
+        }
+    }
+
     /// The circle, as odometry sees it (in its own frame, without the kidnap).
     fn circle(t: f64) -> Planar {
         let a = SPEED_MPS * t / RADIUS_M;
@@ -149,11 +172,13 @@ impl<F: Fn([f64; 3]) -> Vector3<f64>> Kidnap<F> {
             let readings: Vec<Option<Vector3<f64>>> = self
                 .extrinsics
                 .iter()
-                .map(|(r, p)| {
+                .zip(&self.distortion)
+                .map(|((r, p), theta)| {
                     let at = rot_z(x.yaw) * p + Vector3::new(x.x, x.y, self.z0);
                     let b = (self.field)([at.x, at.y, at.z]);
                     let b_sensor = (rot_z(x.yaw) * r).transpose() * b;
-                    Some(b_sensor + Vector3::from_fn(|_, _| noise.sample(&mut rng)))
+                    let raw = theta.distort(&b_sensor);
+                    Some(raw + Vector3::from_fn(|_, _| noise.sample(&mut rng)))
                 })
                 .collect();
             let e = step(Self::circle(t), &readings);

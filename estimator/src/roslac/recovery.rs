@@ -3,9 +3,27 @@
 //! with the frozen long-run θ (the PF's likelihood, [`crate::pf::log_likelihoods`]),
 //! handed back to RoSLAC's window once it has narrowed to within the window's
 //! reach. No ground truth is involved. RoSLAC's frames while lost
-//! (`Roslac::search_step`) are here too.
+//! (`Roslac::search_step`) are in [`super::lost`].
 //!
 //! Choices, documented:
+//! - A search weighs poses with the frozen θ only where that θ tells the
+//!   readings: what the RLS does not know of this frame's readings (the
+//!   consistency test's θ variance, mean over the sensors) is at most σ_r².
+//!   Otherwise, a loss met while θ is still its prior (a wrong start, or a
+//!   first informative floor after a long flat one, where the RLS learnt
+//!   nothing), every particle misfits by the hard iron, the set ranks θ's error
+//!   rather than the poses, and no pose passes the hand-over test: the search
+//!   is then joint, an RBPF (`--method rbpf`'s filter and settings, RoSLAC's θ
+//!   prior and heading gauge) over the same particles and spread, and the
+//!   hand-over test reads each trajectory with the θ the RLS would learn along
+//!   it; a hand-over teaches the RLS those frames at the found trajectory. The
+//!   suite's arctic plant, seed 8 (a 22 m straight flat start: heading held, θ
+//!   unlearnt, the start's 1.7° become 0.53 m by the first informative window):
+//!   two pose searches found nothing, the reading scale grew to 5 µT and the
+//!   run stayed 1–2 m off for 50 s (1.18 m, e_θ 42 µT); with a joint search
+//!   it is handed over 8 s after the loss (0.43 m, 4.0 s beyond 1 m). The
+//!   kidnapping run with distorted sensors from the identity θ is the unit
+//!   test (a pose search never recovers its wrong start).
 //! - The first search spreads `spread_m` (σ per axis) and `spread_rad`; each
 //!   further loss within `attempt_memory_m` of the last doubles both, up to
 //!   four doublings, since a pose lost again straight after a hand-over was not
@@ -52,10 +70,10 @@ use magsim_msgs::Calibration;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use super::probation::Probation;
-use crate::localizer::Planar;
-use crate::particles::{ParticleConfig, ParticleSet};
+use crate::localizer::{Localizer, Planar};
+use crate::particles::{ParticleConfig, ParticleSet, UPDATE_RAD};
 use crate::pf::{log_likelihoods, residuals, Placement};
+use crate::rbpf::{Rbpf, RbpfConfig};
 
 /// Windows of travel a search sees before it may hand over: one window's
 /// readings fit many places of a floor (that is how RoSLAC got lost); four
@@ -121,56 +139,111 @@ pub enum Search {
     GaveUp,
 }
 
+/// What weighs a search's particles.
+enum Weigher {
+    /// Poses, weighed by the readings calibrated with the frozen long-run θ,
+    /// each reading's σ widened by half the particles' spacing in heading (rad,
+    /// module docs).
+    Poses {
+        set: Box<ParticleSet>,
+        heading_spread_rad: f64,
+    },
+    /// Poses with a θ each, an RBPF from RoSLAC's prior, while RoSLAC's own θ
+    /// is still that prior (module docs).
+    Joint(Box<Rbpf>),
+}
+
 /// A running search.
 pub struct Relocalizer {
-    set: ParticleSet,
+    weigher: Weigher,
     travelled_m: f64,
-    /// Half the particles' spacing in heading, rad (module docs).
-    heading_spread_rad: f64,
+    /// Odometry at the last weighed frame (a joint search's RBPF updates on its
+    /// own schedule; the frames kept follow the pose search's).
+    last_frame: Option<Planar>,
     /// Each weighed frame's odometry and raw readings, for the hand-over test.
     frames: Vec<(Planar, Vec<Option<Vector3<f64>>>)>,
     /// The doublings this search used.
     pub attempt: u32,
 }
 
+/// The particle set of a search at doubling `attempt` (module docs), and half
+/// its particles' spacing in heading, rad.
+fn searched(config: &RecoveryConfig, attempt: u32, seed: u64) -> (ParticleConfig, f64) {
+    let k = 2f64.powi(attempt.min(4) as i32);
+    let (sxy, syaw) = (
+        config.spread_m * k,
+        (config.spread_rad * k).min(std::f64::consts::PI),
+    );
+    // The searched volume: the 2σ disc times the 2σ yaw range.
+    let volume =
+        std::f64::consts::PI * (2.0 * sxy).powi(2) * (4.0 * syaw).min(std::f64::consts::TAU);
+    let particles = ((volume * config.particles_per_m2_rad) as usize).clamp(
+        ParticleConfig::default().particles,
+        config.max_particles.max(1),
+    );
+    let set = ParticleConfig {
+        particles,
+        init_xy: sxy,
+        init_yaw: syaw,
+        seed: seed.wrapping_add(u64::from(attempt)),
+        ..Default::default()
+    };
+    (set, (volume / particles as f64).cbrt() / 2.0)
+}
+
 impl Relocalizer {
-    /// A search around `around` at doubling `attempt`, with the filter's own seed.
+    /// A search around `around` at doubling `attempt`, with the filter's own seed,
+    /// weighing poses with a frozen θ.
     pub fn start(config: &RecoveryConfig, around: Planar, attempt: u32, seed: u64) -> Self {
-        let k = 2f64.powi(attempt.min(4) as i32);
-        let (sxy, syaw) = (
-            config.spread_m * k,
-            (config.spread_rad * k).min(std::f64::consts::PI),
-        );
-        // The searched volume: the 2σ disc times the 2σ yaw range.
-        let volume =
-            std::f64::consts::PI * (2.0 * sxy).powi(2) * (4.0 * syaw).min(std::f64::consts::TAU);
-        let particles = ((volume * config.particles_per_m2_rad) as usize).clamp(
-            ParticleConfig::default().particles,
-            config.max_particles.max(1),
-        );
-        let heading_spread_rad = (volume / particles as f64).cbrt() / 2.0;
-        let set = ParticleSet::new(
-            ParticleConfig {
-                particles,
-                init_xy: sxy,
-                init_yaw: syaw,
-                seed: seed.wrapping_add(u64::from(attempt)),
-                ..Default::default()
+        let (set, heading_spread_rad) = searched(config, attempt, seed);
+        Self::with(
+            Weigher::Poses {
+                set: Box::new(ParticleSet::new(set, around)),
+                heading_spread_rad,
             },
-            around,
-        );
+            attempt,
+        )
+    }
+
+    /// A search as [`Relocalizer::start`]'s whose particles carry a θ each: an
+    /// RBPF with `rbpf`'s settings but for the particle set's size, spread and
+    /// seed.
+    pub fn start_joint(
+        config: &RecoveryConfig,
+        around: Planar,
+        attempt: u32,
+        seed: u64,
+        rbpf: RbpfConfig,
+        at: &Placement,
+    ) -> Self {
+        let (set, _) = searched(config, attempt, seed);
+        let rbpf = RbpfConfig {
+            particles: set,
+            ..rbpf
+        };
+        let filter = Rbpf::new(rbpf, at.map.clone(), at.extrinsics.to_vec(), around, at.z0);
+        Self::with(Weigher::Joint(Box::new(filter)), attempt)
+    }
+
+    fn with(weigher: Weigher, attempt: u32) -> Self {
         Self {
-            set,
+            weigher,
             travelled_m: 0.0,
-            heading_spread_rad,
+            last_frame: None,
             frames: Vec::new(),
             attempt,
         }
     }
 
+    /// Whether the particles carry their own θ ([`Relocalizer::start_joint`]).
+    pub fn joint(&self) -> bool {
+        matches!(self.weigher, Weigher::Joint(_))
+    }
+
     /// One frame: move and weigh the particles, and say whether the set has
     /// narrowed to `converge` (m, rad; the position bound is half the window's
-    /// length) or has searched `give_up_m` in vain.
+    /// length) or has searched `give_up_m` in vain. `calibration` is the frozen
+    /// θ a pose search weighs with.
     #[allow(clippy::too_many_arguments)]
     pub fn step(
         &mut self,
@@ -182,29 +255,50 @@ impl Relocalizer {
         sigma_r_ut: f64,
         converge: (f64, f64),
     ) -> Search {
-        let Some(increment) = self.set.advance(odom) else {
-            return Search::Searching;
+        let increment = match &mut self.weigher {
+            Weigher::Poses {
+                set,
+                heading_spread_rad,
+            } => {
+                let Some(increment) = set.advance(odom) else {
+                    return Search::Searching;
+                };
+                set.predict(&increment);
+                let log_ls = log_likelihoods(
+                    &set.poses,
+                    at,
+                    calibration,
+                    readings,
+                    sigma_r_ut,
+                    *heading_spread_rad,
+                    config.outlier_chi2,
+                );
+                set.reweight(&log_ls);
+                set.finish_update(&increment);
+                increment
+            }
+            Weigher::Joint(rbpf) => {
+                rbpf.step(odom, readings);
+                let increment = self.last_frame.unwrap_or(odom).between(&odom);
+                let update = ParticleConfig::default().update_m;
+                if increment.x.hypot(increment.y) < update && increment.yaw.abs() < UPDATE_RAD {
+                    return Search::Searching;
+                }
+                increment
+            }
         };
-        self.travelled_m += (increment.x.powi(2) + increment.y.powi(2)).sqrt();
-        self.set.predict(&increment);
-        let log_ls = log_likelihoods(
-            &self.set.poses,
-            at,
-            calibration,
-            readings,
-            sigma_r_ut,
-            self.heading_spread_rad,
-            config.outlier_chi2,
-        );
-        self.set.reweight(&log_ls);
-        self.set.finish_update(&increment);
+        self.last_frame = Some(odom);
+        self.travelled_m += increment.x.hypot(increment.y);
         self.frames.push((odom, readings.to_vec()));
-        let (sxy, syaw) = self.set.spread();
+        let ((sxy, syaw), estimate) = match &self.weigher {
+            Weigher::Poses { set, .. } => (set.spread(), set.estimate),
+            Weigher::Joint(rbpf) => (rbpf.spread(), rbpf.pose()),
+        };
         // A set that has seen little floor may be narrow by chance (a few
         // particles took all the weight), not by evidence.
         let seen_m = 2.0 * converge.0 * SEARCH_WINDOWS;
         if self.travelled_m >= seen_m && sxy < converge.0 && syaw < converge.1 {
-            Search::Found(self.set.estimate)
+            Search::Found(estimate)
         } else if self.travelled_m > config.give_up_m {
             Search::GaveUp
         } else {
@@ -212,12 +306,25 @@ impl Relocalizer {
         }
     }
 
+    /// The frames this search weighed, placed on the trajectory that ends at
+    /// `end` at odometry `odom` (now) and moves as odometry says.
+    pub(super) fn trajectory(
+        &self,
+        end: Planar,
+        odom: Planar,
+    ) -> impl Iterator<Item = (Planar, &[Option<Vector3<f64>>])> {
+        self.frames
+            .iter()
+            .map(move |(o, readings)| (end.compose(&odom.between(o)), readings.as_slice()))
+    }
+
     /// Whether to hand over to the pose `found` at odometry `odom` (now) rather
     /// than keep `dead_reckoned` (module docs): the found trajectory must explain
     /// the frames this search weighed as the model predicts (mean z² per component
     /// at most `consistent_q`, RoSLAC's `degraded_q`) and better than dead
     /// reckoning by more than chance among the particles allows. Both
-    /// trajectories move as odometry says.
+    /// trajectories move as odometry says; each is read with its own θ
+    /// (`calibrations`: the found one's, the dead-reckoned one's).
     #[allow(clippy::too_many_arguments)]
     pub fn hands_over(
         &self,
@@ -225,122 +332,43 @@ impl Relocalizer {
         dead_reckoned: Planar,
         odom: Planar,
         at: &Placement,
-        calibration: &[Calibration],
+        calibrations: (&[Calibration], &[Calibration]),
         sigma_r_ut: f64,
         consistent_q: f64,
     ) -> bool {
-        let fit = |end: Planar| -> TrajectoryFit {
+        let fit = |end: Planar, calibration: &[Calibration]| -> TrajectoryFit {
             let mut total = TrajectoryFit::default();
-            for (o, readings) in &self.frames {
-                let pose = end.compose(&odom.between(o));
+            for (pose, readings) in self.trajectory(end, odom) {
                 total.add(&robust_fit(&pose, at, calibration, readings, sigma_r_ut));
             }
             total
         };
-        let (a, b) = (fit(found), fit(dead_reckoned));
+        let (a, b) = (
+            fit(found, calibrations.0),
+            fit(dead_reckoned, calibrations.1),
+        );
         let chance = self.chance();
         a.readings > 0 && a.mean_q() <= consistent_q && a.log_l > b.log_l + chance
     }
 
     /// What the best of this search's particles gains from being chosen: ln N.
     pub fn chance(&self) -> f64 {
-        (self.set.poses.len().max(1) as f64).ln()
+        let n = match &self.weigher {
+            Weigher::Poses { set, .. } => set.poses.len(),
+            Weigher::Joint(rbpf) => rbpf.particles(),
+        };
+        (n.max(1) as f64).ln()
     }
 
     /// Take the frame's odometry without weighing (the first frame of a search).
     pub fn follow(&mut self, odom: Planar) {
-        self.set.advance(odom);
-    }
-}
-
-impl super::Roslac {
-    /// The pose a search starts from: the last tracking pose moved by odometry since.
-    pub(super) fn propagated(&self, odom: &Planar) -> Planar {
-        match self.good {
-            Some((pose, at)) => pose.compose(&at.between(odom)),
-            None => self.pose,
-        }
-    }
-
-    /// Begin a search around the odometry-propagated pose, wider if the last
-    /// hand-over was recent.
-    pub(super) fn start_search(&mut self, odom: Planar, attempt: u32) {
-        let mut search = Relocalizer::start(
-            &self.config.recovery,
-            self.propagated(&odom),
-            attempt,
-            self.seed,
-        );
-        search.follow(odom);
-        self.search = Some(search);
-        self.slide.reset();
-    }
-
-    /// A frame while lost: the pose follows odometry, θ stays frozen, the search
-    /// runs; on success RoSLAC takes over from the found pose.
-    pub(super) fn search_step(
-        &mut self,
-        odom: Planar,
-        prediction: Planar,
-        readings: &[Option<Vector3<f64>>],
-    ) {
-        self.pose = prediction;
-        let converge = (self.config.window_m / 2.0, self.config.window_rad / 2.0);
-        let Some(search) = self.search.as_mut() else {
-            return;
-        };
-        let at = Placement {
-            map: &self.map,
-            extrinsics: &self.extrinsics,
-            z0: self.z0,
-        };
-        let sigma_r = self.health.sigma_r_ut();
-        match search.step(
-            &self.config.recovery,
-            odom,
-            readings,
-            &at,
-            &self.rls,
-            sigma_r,
-            converge,
-        ) {
-            Search::Searching => {}
-            Search::Found(pose) => {
-                self.since_handover = Some((0.0, search.attempt));
-                // The found pose replaces dead reckoning only if it explains the
-                // search's readings as the model predicts and better than dead
-                // reckoning (recovery's module docs): a loss declared from a
-                // map's error or a field the map lacks leaves no pose consistent,
-                // and a particle search on that map then finds a wrong place as
-                // readily as the right one.
-                let degraded_q = self.health.config.degraded_q;
-                let hand_over =
-                    search.hands_over(pose, prediction, odom, &at, &self.rls, sigma_r, degraded_q);
-                let chance = search.chance();
-                self.search = None;
-                if hand_over {
-                    self.pose = pose;
-                    self.relocalizations += 1;
-                    self.probation = Some(Probation::new(prediction, sigma_r, chance));
-                } else {
-                    // No pose explains the readings better: the residuals are the
-                    // floor's, not a wrong pose's, so the reading scale takes them,
-                    // at most doubling per search (a disturbance above `lost_q`
-                    // times the scale never teaches it, and would keep RoSLAC
-                    // lost for good).
-                    let window = self.window(&odom);
-                    let fit = self.window_fit(&prediction, &window);
-                    self.health.accept_scale(&fit);
-                }
-                self.good = Some((self.pose, odom));
-                self.health.reset();
-                self.slide.reset();
+        match &mut self.weigher {
+            Weigher::Poses { set, .. } => {
+                set.advance(odom);
             }
-            Search::GaveUp => {
-                let attempt = search.attempt + 1;
-                self.start_search(odom, attempt);
-            }
+            Weigher::Joint(rbpf) => rbpf.follow(odom),
         }
+        self.last_frame = Some(odom);
     }
 }
 
@@ -448,7 +476,8 @@ mod tests {
                 extrinsics: &extrinsics,
                 z0: 0.0,
             };
-            search.hands_over(found, dead, now, &at, &calibration, 0.3, 4.0)
+            let calibrations = (calibration.as_slice(), calibration.as_slice());
+            search.hands_over(found, dead, now, &at, calibrations, 0.3, 4.0)
         };
         // The truth against a dead reckoning 0.6 m and 3° off: hand over.
         assert!(hands_over(0.0, truth, off));

@@ -42,7 +42,7 @@ pub(super) struct RlsPart {
 }
 
 impl RlsPart {
-    fn add(&mut self, other: &RlsPart) {
+    pub(super) fn add(&mut self, other: &RlsPart) {
         self.a += other.a;
         self.c += other.c;
         self.on_map.add_sums(&other.on_map);
@@ -232,8 +232,9 @@ impl Roslac {
     ) {
         let pose = self.pose;
         let calibrating = self.calibrating();
-        for (i, (reading, &(r_m, p_m))) in readings.iter().zip(&self.extrinsics).enumerate() {
+        for (i, reading) in readings.iter().enumerate().take(self.extrinsics.len()) {
             let Some(raw) = *reading else { continue };
+            let (r_m, p_m) = self.extrinsics[i];
             let s = Sample {
                 r_in_base: r_m,
                 p_in_base: p_m,
@@ -257,25 +258,47 @@ impl Roslac {
             self.rls_c[i] -= early.c * (1.0 - f);
             self.rls_on_map[i].sub_scaled(&early.on_map, 1.0 - f);
             early.scale(f);
-            if calibrating {
-                early.add(&part);
-            }
-            self.rls_a[i] += part.a;
-            self.rls_c[i] += part.c;
-            self.rls_on_map[i].add_sums(&part.on_map);
-            let factor = self.rls_a[i].cholesky();
-            if let Some(c) = &factor {
-                self.rls[i] = Calibration::from_vector(&c.solve(&self.rls_c[i]));
-            }
-            if self.config.hold_heading_gauge {
-                self.gauge.learn_sensor(i, factor.as_ref());
-            }
+            self.add_to_rls(i, &part, calibrating);
         }
+        self.hold_and_report();
+    }
+
+    /// Add sensor `i`'s sums `part` to its RLS (and to what it forgets, while
+    /// `calibrating`) and solve for its θ.
+    fn add_to_rls(&mut self, i: usize, part: &RlsPart, calibrating: bool) {
+        if calibrating {
+            self.rls_early[i].add(part);
+        }
+        self.rls_a[i] += part.a;
+        self.rls_c[i] += part.c;
+        self.rls_on_map[i].add_sums(&part.on_map);
+        let factor = self.rls_a[i].cholesky();
+        if let Some(c) = &factor {
+            self.rls[i] = Calibration::from_vector(&c.solve(&self.rls_c[i]));
+        }
+        if self.config.hold_heading_gauge {
+            self.gauge.learn_sensor(i, factor.as_ref());
+        }
+    }
+
+    /// The RLS's θ held to the heading gauge, and the θ reported from it.
+    fn hold_and_report(&mut self) {
         if self.config.hold_heading_gauge {
             self.gauge
                 .hold(&mut self.rls, self.config.heading_gauge_bound_rad);
         }
         self.refresh_reported();
+    }
+
+    /// Add each sensor's sums `parts` to its RLS (a search's frames along the
+    /// trajectory it handed over, [`super::recovery`]), as tracking frames
+    /// would be, without forgetting.
+    pub(super) fn learn(&mut self, parts: &[RlsPart]) {
+        let calibrating = self.calibrating();
+        for (i, part) in parts.iter().enumerate() {
+            self.add_to_rls(i, part, calibrating);
+        }
+        self.hold_and_report();
     }
 }
 
