@@ -546,3 +546,23 @@ fn a_run_that_cannot_finish_is_refused_up_front() {
     // Refused before the field or the physics are built (seconds, not hours).
     assert!(started.elapsed().as_secs() < 30, "{:?}", started.elapsed());
 }
+
+/// A reader that stops early (`magsim sources | head`): the program ends quietly
+/// with exit code 0, no panic, where `println!` would panic on the closed pipe.
+#[test]
+fn a_closed_stdout_pipe_ends_the_program_quietly() {
+    use std::io::Read;
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_magsim"))
+        .args(["sources", "--world", &world_path()])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut first = [0u8; 16];
+    child.stdout.take().unwrap().read_exact(&mut first).unwrap();
+    // The reader is gone (dropped above) while megabytes of JSON remain.
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{:?}: {stderr}", out.status);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}

@@ -49,8 +49,8 @@ pub fn run(args: CompareArgs) -> Result<()> {
         let _ = std::fs::remove_dir_all(&dir);
     }
     let rows = result?;
-    print!("{}", args.map_model.tables_note().unwrap_or_default());
-    print!(
+    out!("{}", args.map_model.tables_note().unwrap_or_default());
+    out!(
         "{}",
         lab::compare::tables(&rows, &scene.world.name, rayon::current_num_threads())
     );

@@ -46,7 +46,7 @@ fn generate(args: GenerateDatasetArgs) -> Result<()> {
     let spec = args.spec.context("--spec is required")?;
     if args.list {
         for id in lab::dataset::run_ids(&spec, args.shard)? {
-            println!("{id}");
+            outln!("{id}");
         }
         return Ok(());
     }

@@ -14,9 +14,9 @@ pub fn run(args: DemoArgs) -> Result<()> {
         duration_s: args.duration,
     };
     let report = lab::demo::run(&scene, &settings, &|line| eprintln!("{line}"))?;
-    println!();
-    print!("{}", report.tables);
-    println!();
+    outln!();
+    out!("{}", report.tables);
+    outln!();
     eprintln!();
     eprintln!(
         "demo finished in {:.0} s. Everything is in {}:",

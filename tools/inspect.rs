@@ -16,23 +16,30 @@ pub fn run(args: InspectArgs) -> Result<()> {
             "inspection": inspection,
             "suggested_profile": profile,
         });
-        println!("{}", serde_json::to_string_pretty(&value)?);
+        outln!("{}", serde_json::to_string_pretty(&value)?);
         return Ok(());
     }
     let opt = |v: Option<f64>, digits: usize| {
         v.map(|v| format!("{v:.digits$}"))
             .unwrap_or_else(|| "—".into())
     };
-    println!("# magsim inspect --log {}", args.log.display());
+    outln!("# magsim inspect --log {}", args.log.display());
     if let Some(damage) = &inspection.damage {
-        println!("# damaged: {damage} (summarised up to it)");
+        outln!("# damaged: {damage} (summarised up to it)");
     }
-    println!(
+    outln!(
         "# {:<32} {:<40} {:>8} {:>9} {:>11} {:>11} {:>5} {:>9}  frames",
-        "topic", "type", "messages", "rate Hz", "offset ms", "max ms", "gaps", "longest s"
+        "topic",
+        "type",
+        "messages",
+        "rate Hz",
+        "offset ms",
+        "max ms",
+        "gaps",
+        "longest s"
     );
     for t in &inspection.topics {
-        println!(
+        outln!(
             "# {:<32} {:<40} {:>8} {:>9} {:>11} {:>11} {:>5} {:>9}  {}",
             t.topic,
             t.schema,
@@ -45,21 +52,21 @@ pub fn run(args: InspectArgs) -> Result<()> {
             t.frame_ids.iter().cloned().collect::<Vec<_>>().join(",")
         );
     }
-    println!(
+    outln!(
         "# offset: log time − header stamp (median, largest); gaps: steps over {} median periods",
         estimator::log::inspect::GAP_PERIODS
     );
     if inspection.tf.is_empty() {
-        println!("# tf: none");
+        outln!("# tf: none");
     }
     for e in &inspection.tf {
-        println!("# tf {}: {} → {}", e.topic, e.parent, e.child);
+        outln!("# tf {}: {} → {}", e.topic, e.parent, e.child);
     }
     for (name, entries) in &inspection.metadata {
         let text: Vec<String> = entries.iter().map(|(k, v)| format!("{k}={v}")).collect();
-        println!("# metadata {name}: {}", text.join(" "));
+        outln!("# metadata {name}: {}", text.join(" "));
     }
-    println!("#\n# Suggested input profile (--profile FILE); check the frames and units.");
-    print!("{}", profile.to_text());
+    outln!("#\n# Suggested input profile (--profile FILE); check the frames and units.");
+    out!("{}", profile.to_text());
     Ok(())
 }

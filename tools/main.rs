@@ -2,6 +2,28 @@
 //! estimators. One small file per subcommand (validate the arguments, call the
 //! libraries, print); `main` alone maps errors to exit codes.
 
+/// `print!` to stdout that ends the program quietly where stdout is a pipe its
+/// reader closed (`magsim score --json | head`) instead of panicking as
+/// `print!` does; any other failure to print is an error message.
+macro_rules! out {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        if let Err(e) = write!(std::io::stdout(), $($arg)*) {
+            crate::stdout_failed(e);
+        }
+    }};
+}
+
+/// [`out!`] with a newline, as `println!`.
+macro_rules! outln {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        if let Err(e) = writeln!(std::io::stdout(), $($arg)*) {
+            crate::stdout_failed(e);
+        }
+    }};
+}
+
 mod args;
 mod calibrate;
 mod compare;
@@ -81,4 +103,16 @@ pub fn warn_about_input(log: &std::path::Path, input: &estimator::log::RobotInpu
             input.report.undecodable
         );
     }
+}
+
+/// Printing to stdout failed: where its reader has gone (a closed pipe) the
+/// program ends quietly, every file it wrote already complete (each is renamed
+/// into place only once whole); otherwise one message and exit code 1.
+fn stdout_failed(e: std::io::Error) -> ! {
+    magsim_msgs::atomic::remove_partial_files();
+    if e.kind() == std::io::ErrorKind::BrokenPipe {
+        std::process::exit(0);
+    }
+    eprintln!("magsim: cannot print to stdout: {e}");
+    std::process::exit(1);
 }

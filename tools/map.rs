@@ -51,10 +51,10 @@ pub fn run(args: MapArgs) -> Result<()> {
             eprintln!("{line}");
         }
         if let Some(v) = &outcome.validation {
-            println!("validation against {}", v.against);
-            println!("{}", v.metrics);
+            outln!("validation against {}", v.against);
+            outln!("{}", v.metrics);
         }
-        println!(
+        outln!(
             "hyperparameters ({}): length_m {:.4} sigma_f_ut {:.4} sigma_n_ut {:.4} sigma_mean_ut {:.4}",
             args.model,
             outcome.hyper.length_m,

@@ -96,7 +96,7 @@ pub fn run(args: ScoreArgs) -> Result<()> {
         magsim_msgs::atomic::write_atomic(path, csv.as_bytes())?;
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&score)?);
+        outln!("{}", serde_json::to_string_pretty(&score)?);
     } else {
         print_table(&track, &truth, &score);
     }
@@ -142,25 +142,28 @@ fn print_table(
     score: &estimator::score::Score,
 ) {
     match &track.external {
-        Some(source) => println!("external estimate ({source}): {} frames", score.frames),
-        None => println!("method {}: {} frames", track.method, score.frames),
+        Some(source) => outln!("external estimate ({source}): {} frames", score.frames),
+        None => outln!("method {}: {} frames", track.method, score.frames),
     }
     if score.outside_truth > 0 {
-        println!(
+        outln!(
             "  {} estimates outside the ground truth's time span (not scored)",
             score.outside_truth
         );
     }
-    println!(
+    outln!(
         "  ATE {:.4} m (aligned {:.4} m, max {:.3} m; longest stretch beyond 1 m {:.1} s)",
-        score.ate_m, score.ate_aligned_m, score.max_error_m, score.longest_over_1m_s
+        score.ate_m,
+        score.ate_aligned_m,
+        score.max_error_m,
+        score.longest_over_1m_s
     );
     if let Some(i) = &score.integrity {
         print_integrity(i);
     }
     if let Some(e) = &score.calib_error_ut_per_sensor {
         let per_sensor: Vec<String> = e.iter().map(|v| format!("{v:.3}")).collect();
-        println!(
+        outln!(
             "  calibration error e_θ {:.3} µT mean; per sensor {}",
             score.calib_error_ut.unwrap_or(f64::NAN),
             per_sensor.join(" ")
@@ -169,23 +172,26 @@ fn print_table(
             score.calib_error_aligned_ut,
             score.calib_aligned_rotation_deg,
         ) {
-            println!("  up to a common heading rotation ({deg:+.2}°): e_θ {a:.3} µT mean");
+            outln!("  up to a common heading rotation ({deg:+.2}°): e_θ {a:.3} µT mean");
         }
         if let Some(f) = score.calib_field_error_ut {
-            println!(
+            outln!(
                 "  on this run's readings: calibrated-field error {f:.3} µT RMS, mean over sensors"
             );
         }
     } else {
-        println!(
+        outln!(
             "  calibration: not scored ({})",
             no_calibration_reason(track, truth)
         );
     }
     if track.external.is_none() {
-        println!(
+        outln!(
             "  {:.3} ms per frame (p99 {:.3}), {} skipped readings, {} resets",
-            score.frame_ms_mean, score.frame_ms_p99, score.skipped, score.resets
+            score.frame_ms_mean,
+            score.frame_ms_p99,
+            score.skipped,
+            score.resets
         );
     }
 }
@@ -197,7 +203,7 @@ fn print_integrity(i: &estimator::score::Integrity) {
         None if i.over_1m_s > 0.0 => ", never flagged".into(),
         None => String::new(),
     };
-    println!(
+    outln!(
         "  states: tracking while beyond 1 m {:.1} s of {:.1} s beyond (longest {:.1} s){flagged}; \
 degraded {:.1} s, lost {:.1} s ({:.1} s of it within 1 m)",
         i.tracking_over_1m_s,

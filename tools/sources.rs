@@ -26,7 +26,7 @@ pub fn run(args: SourcesArgs) -> Result<()> {
             magsim_msgs::atomic::check_writable(path)?;
             magsim_msgs::atomic::write_atomic(path, json.as_bytes())?;
         }
-        None => println!("{json}"),
+        None => outln!("{json}"),
     }
     Ok(())
 }

@@ -38,8 +38,8 @@ pub fn run(suite: &Path, args: &CompareArgs) -> Result<()> {
         let _ = std::fs::remove_dir_all(&dir);
     }
     let rows = result?;
-    print!("{}", args.map_model.tables_note().unwrap_or_default());
-    print!("{}", lab::suite::tables(&rows));
+    out!("{}", args.map_model.tables_note().unwrap_or_default());
+    out!("{}", lab::suite::tables(&rows));
     if let Some(path) = &args.json {
         let json = serde_json::to_string_pretty(&rows)?;
         magsim_msgs::atomic::write_atomic(path, json.as_bytes())?;

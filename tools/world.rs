@@ -79,9 +79,9 @@ fn stats(args: WorldStatsArgs) -> Result<()> {
         ));
     }
     if args.json {
-        print!("{}", lab::field_stats::json(&rows));
+        out!("{}", lab::field_stats::json(&rows));
     } else {
-        print!("{}", lab::field_stats::table(&rows));
+        out!("{}", lab::field_stats::table(&rows));
     }
     Ok(())
 }
@@ -97,9 +97,9 @@ fn plot(args: WorldPlotArgs) -> Result<()> {
 pub fn stats_log(args: StatsArgs) -> Result<()> {
     let row = lab::field_stats::of_log(&args.log)?;
     if args.json {
-        print!("{}", lab::field_stats::json(&[row]));
+        out!("{}", lab::field_stats::json(&[row]));
     } else {
-        print!("{}", lab::field_stats::table(&[row]));
+        out!("{}", lab::field_stats::table(&[row]));
     }
     Ok(())
 }
