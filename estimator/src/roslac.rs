@@ -272,13 +272,26 @@ impl Roslac {
         window: &[Vec<Sample>],
         calib: &[Calibration],
     ) -> (Planar, f64, Degeneracy) {
+        let prior = (self.config.prior_xy_m, self.config.prior_yaw_rad);
+        self.gauss_newton_with(pose, prediction, window, calib, prior)
+    }
+
+    /// [`Roslac::gauss_newton`] with a prior of σ `prior` (m, rad) on `prediction`.
+    fn gauss_newton_with(
+        &self,
+        pose: Planar,
+        prediction: &Planar,
+        window: &[Vec<Sample>],
+        calib: &[Calibration],
+        (prior_xy_m, prior_yaw_rad): (f64, f64),
+    ) -> (Planar, f64, Degeneracy) {
         let mut x = pose;
         let sigma_r = self.health.sigma_r_ut();
         let s2 = sigma_r * sigma_r;
         let prior = SVector::<f64, 3>::new(
-            self.config.prior_xy_m.powi(-2),
-            self.config.prior_xy_m.powi(-2),
-            self.config.prior_yaw_rad.powi(-2),
+            prior_xy_m.powi(-2),
+            prior_xy_m.powi(-2),
+            prior_yaw_rad.powi(-2),
         );
         let mut mean_residual = 0.0;
         let mut degeneracy = Degeneracy::default();

@@ -96,12 +96,12 @@ impl super::Roslac {
                 // and a particle search on that map then finds a wrong place as
                 // readily as the right one. A joint search's trajectories are
                 // each read with the θ the RLS would learn along it.
-                let (found_theta, dead_theta) = match search.joint() {
-                    true => (
-                        self.fitted_along(&search, pose, odom).0,
-                        self.fitted_along(&search, prediction, odom).0,
-                    ),
-                    false => (self.rls.clone(), self.rls.clone()),
+                let (pose, found_theta, dead_theta) = match search.joint() {
+                    true => {
+                        let (pose, theta) = self.refined(&search, pose, odom);
+                        (pose, theta, self.fitted_along(&search, prediction, odom).0)
+                    }
+                    false => (pose, self.rls.clone(), self.rls.clone()),
                 };
                 let degraded_q = self.health.config.degraded_q;
                 let hand_over = search.hands_over(
@@ -162,6 +162,29 @@ impl super::Roslac {
             n += 1;
         }
         n == 0 || sum / n as f64 <= s2
+    }
+
+    /// A joint search's pose `found` refined on the search's frames: θ fitted
+    /// along its trajectory ([`Roslac::fitted_along`]) and the end pose by
+    /// Gauss–Newton in turn, the pose's prior the window's reach (the bound the
+    /// search converged within); with that pose's θ. The set's mean pose is a
+    /// mean over particles whose θ each absorbed part of their pose error.
+    fn refined(
+        &self,
+        search: &Relocalizer,
+        found: Planar,
+        odom: Planar,
+    ) -> (Planar, Vec<Calibration>) {
+        let window = search.samples(odom, &self.extrinsics);
+        let prior = (self.config.window_m / 2.0, self.config.window_rad / 2.0);
+        let mut pose = found;
+        for _ in 0..self.config.alternations {
+            let (theta, _) = self.fitted_along(search, pose, odom);
+            pose = self
+                .gauss_newton_with(pose, &found, &window, &theta, prior)
+                .0;
+        }
+        (pose, self.fitted_along(search, pose, odom).0)
     }
 
     /// θ as the RLS would have it with the search's frames learnt along the

@@ -67,10 +67,11 @@
 //!   it replaced explains the readings after it better ([`super::probation`]).
 
 use magsim_msgs::Calibration;
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::localizer::{Localizer, Planar};
+use super::window::Sample;
+use crate::localizer::{rot_z, Localizer, Planar};
 use crate::particles::{ParticleConfig, ParticleSet, UPDATE_RAD};
 use crate::pf::{log_likelihoods, residuals, Placement};
 use crate::rbpf::{Rbpf, RbpfConfig};
@@ -316,6 +317,31 @@ impl Relocalizer {
         self.frames
             .iter()
             .map(move |(o, readings)| (end.compose(&odom.between(o)), readings.as_slice()))
+    }
+
+    /// The frames this search weighed as a window at odometry `odom` (now):
+    /// each sensor's samples placed in the current base frame by odometry.
+    pub(super) fn samples(
+        &self,
+        odom: Planar,
+        extrinsics: &[(Matrix3<f64>, Vector3<f64>)],
+    ) -> Vec<Vec<Sample>> {
+        let mut per_sensor = vec![Vec::new(); extrinsics.len()];
+        for (o, readings) in &self.frames {
+            let rel = odom.between(o);
+            let (r_rel, t_rel) = (rot_z(rel.yaw), Vector3::new(rel.x, rel.y, 0.0));
+            for ((samples, (r_m, p_m)), raw) in per_sensor.iter_mut().zip(extrinsics).zip(readings)
+            {
+                if let Some(raw_ut) = *raw {
+                    samples.push(Sample {
+                        r_in_base: r_rel * r_m,
+                        p_in_base: t_rel + r_rel * p_m,
+                        raw_ut,
+                    });
+                }
+            }
+        }
+        per_sensor
     }
 
     /// Whether to hand over to the pose `found` at odometry `odom` (now) rather
