@@ -270,6 +270,13 @@ fn estimate_refuses_bad_or_mismatched_settings_files() {
         est("rbpf", "--rbpf-config", &misplaced),
         &["misplaced.toml:2", "update_rad"],
     );
+    // A start offset needs three finite numbers.
+    for bad in ["1,2", "1,2,nan", "1,x,3"] {
+        run(
+            est("roslac", "--start-offset", bad),
+            &["--start-offset", "DX,DY,DYAW_DEG"],
+        );
+    }
     // The seed is the session's (--seed), never a file's.
     let seeded = write("seeded.toml", "seed = 4\n");
     run(

@@ -160,6 +160,7 @@ fn roslac_case(distortions: &[magsim_msgs::Calibration], noise_seed: u64) -> (f6
         start_noise: StartNoise {
             sigma_m: 0.0,
             sigma_rad: 0.0,
+            ..Default::default()
         },
         ..Default::default()
     };

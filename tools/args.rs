@@ -175,6 +175,11 @@ pub struct EstimateArgs {
     /// Seed of the start-pose noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Start this far off the true start, before the noise: DX,DY,DYAW_DEG (m,
+    /// m, degrees, in the true start pose's frame), a wrong start to test a
+    /// method's recovery, e.g. 1.2,1.6,30 (2 m and 30° off).
+    #[arg(long = "start-offset", allow_hyphen_values = true)]
+    pub start_offset: Option<String>,
     /// RoSLAC settings (TOML with any of `estimator::roslac::RoslacConfig`'s
     /// fields, e.g. `degenerate_gradient_ut_per_m = 0.0`); the rest keep their
     /// defaults.

@@ -39,6 +39,13 @@ pub fn run(args: EstimateArgs) -> Result<()> {
             None => Default::default(),
         },
         read: args.read.options()?,
+        start_noise: estimator::session::StartNoise {
+            offset: match &args.start_offset {
+                Some(text) => start_offset(text)?,
+                None => Default::default(),
+            },
+            ..Default::default()
+        },
         ..Default::default()
     };
     let outcome = estimate_files(&args.log, &args.map, args.precalibration.as_deref(), config)?;
@@ -68,4 +75,23 @@ pub fn run(args: EstimateArgs) -> Result<()> {
         outcome.run.skipped_readings
     );
     Ok(())
+}
+
+/// `--start-offset DX,DY,DYAW_DEG`: three finite numbers, the yaw in degrees.
+fn start_offset(text: &str) -> anyhow::Result<estimator::localizer::Planar> {
+    let values: Vec<f64> = text
+        .split(',')
+        .filter_map(|v| v.trim().parse::<f64>().ok())
+        .filter(|v| v.is_finite())
+        .collect();
+    match (values.as_slice(), text.split(',').count()) {
+        (&[x, y, yaw_deg], 3) => Ok(estimator::localizer::Planar::new(
+            x,
+            y,
+            yaw_deg.to_radians(),
+        )),
+        _ => anyhow::bail!(
+            "--start-offset {text:?}: expected DX,DY,DYAW_DEG (three finite numbers: m, m, degrees)"
+        ),
+    }
 }

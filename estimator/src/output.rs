@@ -76,7 +76,7 @@ pub fn write_estimate_log(out: &Path, outcome: &Outcome, from: &Provenance) -> R
     } = outcome;
     let mut log = msgs::LogWriter::create(out)?;
     let path = |p: &Path| p.display().to_string();
-    let meta = BTreeMap::from([
+    let mut meta = BTreeMap::from([
         ("method".to_string(), method.name().to_string()),
         ("log".into(), path(from.log)),
         ("map".into(), path(from.map)),
@@ -100,6 +100,13 @@ pub fn write_estimate_log(out: &Path, outcome: &Outcome, from: &Provenance) -> R
         ("resets".into(), run.resets.to_string()),
         ("version".into(), env!("CARGO_PKG_VERSION").into()),
     ]);
+    let offset = outcome.start_noise.offset;
+    if offset != crate::localizer::Planar::default() {
+        meta.insert(
+            "start_pose_offset".into(),
+            format!("x_m={} y_m={} yaw_rad={}", offset.x, offset.y, offset.yaw),
+        );
+    }
     log.metadata("magsim_estimate", meta)?;
     let frames = outcome.input.frame_ids();
     let last = run.estimates.len().saturating_sub(1);

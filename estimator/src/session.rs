@@ -79,6 +79,10 @@ pub struct StartNoise {
     pub sigma_m: f64,
     /// Yaw, rad. Default 0.0175 (1°).
     pub sigma_rad: f64,
+    /// A deliberate error before the noise, in the true start pose's frame (x,
+    /// y in m, yaw in rad): a wrong start, to test a method's recovery
+    /// (`magsim estimate --start-offset`). Default none.
+    pub offset: Planar,
 }
 
 impl Default for StartNoise {
@@ -86,6 +90,7 @@ impl Default for StartNoise {
         Self {
             sigma_m: 0.05,
             sigma_rad: 0.0175,
+            offset: Planar::default(),
         }
     }
 }
@@ -140,7 +145,8 @@ impl Outcome {
     }
 }
 
-/// The start pose from the first ground-truth pose: (x, y, yaw) with noise, and z.
+/// The start pose from the first ground-truth pose: (x, y, yaw) moved by the
+/// offset, with noise, and z.
 pub fn start_pose(first: &Isometry3<f64>, noise: &StartNoise, seed: u64) -> Result<(Planar, f64)> {
     let normal = |s: f64| {
         Normal::new(0.0, s).map_err(|_| Error::Invalid {
@@ -151,10 +157,11 @@ pub fn start_pose(first: &Isometry3<f64>, noise: &StartNoise, seed: u64) -> Resu
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let (_, _, yaw) = first.rotation.euler_angles();
     let t = first.translation.vector;
+    let off = Planar::new(t.x, t.y, yaw).compose(&noise.offset);
     let start = Planar::new(
-        t.x + n_xy.sample(&mut rng),
-        t.y + n_xy.sample(&mut rng),
-        yaw + n_yaw.sample(&mut rng),
+        off.x + n_xy.sample(&mut rng),
+        off.y + n_xy.sample(&mut rng),
+        off.yaw + n_yaw.sample(&mut rng),
     );
     Ok((start, t.z))
 }
@@ -385,6 +392,25 @@ mod tests {
         for m in Method::ALL {
             assert_eq!(m.name().parse::<Method>().unwrap(), m);
         }
+    }
+
+    /// A start offset moves the start in the true start pose's frame.
+    #[test]
+    fn a_start_offset_is_in_the_true_start_frame() {
+        let first = Isometry3::new(
+            Vector3::new(3.0, 4.0, 0.2),
+            Vector3::z() * std::f64::consts::FRAC_PI_2,
+        );
+        let exact = StartNoise {
+            sigma_m: 0.0,
+            sigma_rad: 0.0,
+            offset: Planar::new(1.0, 0.5, 0.3),
+        };
+        let (start, z) = start_pose(&first, &exact, 1).unwrap();
+        // Heading +y: 1 m ahead is +y, 0.5 m left is −x.
+        assert!((start.x - 2.5).abs() < 1e-12 && (start.y - 5.0).abs() < 1e-12);
+        assert!((start.yaw - (std::f64::consts::FRAC_PI_2 + 0.3)).abs() < 1e-12);
+        assert_eq!(z, 0.2);
     }
 
     /// Readings with no odometry for minutes were used silently with a robot that
