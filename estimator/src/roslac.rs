@@ -92,13 +92,13 @@ pub use recovery::RecoveryConfig;
 pub use slide::SlideConfig;
 pub use window_theta::calibration_gradient;
 
-use magsim_msgs::calibration::{regressor, Calibration, M12};
+use magsim_msgs::calibration::{Calibration, M12};
 
 use crate::localizer::{Degeneracy, Estimate, Localizer, Planar};
 use crate::map::GridMap;
 use crate::observability::PoseInformation;
-use crate::sensor_model::{field_only, predict, SensorPrediction};
-use health::{Health, WindowFit};
+use crate::sensor_model::{predict, SensorPrediction};
+use health::Health;
 use probation::Probation;
 use recovery::Relocalizer;
 pub use snapshot::SNAPSHOT_WINDOWS;
@@ -140,6 +140,12 @@ pub struct Roslac {
     slide: slide::SlideTest,
     /// The search while lost.
     search: Option<Relocalizer>,
+    /// The start check: a joint search beside the tracking while the start's
+    /// θ is its prior ([`lost`]).
+    start_check: Option<Relocalizer>,
+    /// The start check replaced the pose this frame: the pose tracked until
+    /// now was lost, and this frame says so.
+    replaced_by_check: bool,
     /// The last tracking frame's pose and odometry (the start pose and the first
     /// odometry before any): the odometry-propagated pose a search starts from.
     good: Option<(Planar, Planar)>,
@@ -195,14 +201,7 @@ impl Roslac {
             (config.residual_sigma_ut / sigma).powi(2)
         });
         let prior = M12::from_diagonal(&rls_prior);
-        let theta0 = Calibration::identity().vector();
-        let at_prior = RlsState {
-            a: vec![prior; n],
-            c: vec![prior * theta0; n],
-            theta: vec![Calibration::identity(); n],
-            on_map: vec![Default::default(); n],
-            early: vec![RlsPart::default(); n],
-        };
+        let at_prior = RlsState::prior(&rls_prior, n);
         let rotations: Vec<Matrix3<f64>> = extrinsics.iter().map(|(r, _)| *r).collect();
         Self {
             map,
@@ -222,6 +221,8 @@ impl Roslac {
             health: Health::new(config.health.clone(), config.residual_sigma_ut),
             slide: slide::SlideTest::new(config.slide.clone()),
             search: None,
+            start_check: None,
+            replaced_by_check: false,
             good: None,
             since_handover: None,
             probation: None,
@@ -356,32 +357,6 @@ impl Roslac {
         (x, mean_residual, degeneracy)
     }
 
-    /// The window's residuals at `pose` with the long-run (RLS) θ, for the
-    /// consistency test. Each residual's expected variance includes what the RLS
-    /// itself does not know of θ: σ_r² h A⁻¹ hᵀ (A the RLS information, in units
-    /// of σ_r⁻²), so an uncalibrated start, whose θ is still the prior, is not
-    /// taken for a lost one.
-    fn window_fit(&self, pose: &Planar, window: &[Vec<Sample>]) -> WindowFit {
-        let (mut r2, mut sig) = (Vec::new(), Vec::new());
-        let s2 = self.health.sigma_r_ut().powi(2);
-        for ((samples, theta), a) in window.iter().zip(&self.rls).zip(&self.rls_a) {
-            let Some(cov) = a.cholesky().map(|c| c.inverse()) else {
-                continue;
-            };
-            for s in samples {
-                let (expected, map_sigma) =
-                    field_only(&self.map, pose, self.z0, &(s.r_in_base, s.p_in_base));
-                if map_sigma >= crate::map::OFF_MAP_SIGMA_UT {
-                    continue; // off the map a reading tests nothing
-                }
-                let theta_var = theta_variance_ut2(&cov, &s.raw_ut, s2);
-                r2.push((theta.apply(&s.raw_ut) - expected).norm_squared());
-                sig.push((map_sigma * map_sigma + theta_var).sqrt());
-            }
-        }
-        WindowFit::of(&r2, &sig, self.health.sigma_r_ut())
-    }
-
     /// Whether the heading is odometry's alone this frame: until the array has
     /// turned by `heading_after_turn_rad` ([`RoslacConfig`]), and after that,
     /// where the last window's field was uniform (both floor directions
@@ -411,14 +386,6 @@ impl Roslac {
     fn calibrating(&self) -> bool {
         self.snapshots < 2
     }
-}
-
-/// What a θ of covariance `cov` (in the RLS's units, σ_r⁻² for the reading
-/// scale's variance `s2`) does not know of the calibrated reading `raw`, per
-/// component: s2 h cov hᵀ / 3, µT².
-fn theta_variance_ut2(cov: &M12, raw: &Vector3<f64>, s2: f64) -> f64 {
-    let h = regressor(raw);
-    s2 * (h * cov * h.transpose()).trace() / 3.0
 }
 
 impl Localizer for Roslac {
@@ -452,6 +419,9 @@ impl Localizer for Roslac {
     }
 
     fn step(&mut self, odom: Planar, readings_ut: &[Option<Vector3<f64>>]) -> Estimate {
+        if self.last_odom.is_none() {
+            self.begin_start_check(odom, readings_ut);
+        }
         // 1. Predict with the odometry increment.
         let increment = self.last_odom.map(|o| o.between(&odom)).unwrap_or_default();
         let moved_m = (increment.x.powi(2) + increment.y.powi(2)).sqrt();
@@ -555,22 +525,7 @@ impl Localizer for Roslac {
                     }
                 }
                 // Back to the calibration from before the drift.
-                let RlsState {
-                    a,
-                    c,
-                    theta,
-                    on_map,
-                    early,
-                } = self.confirmed.clone();
-                (
-                    self.rls_a,
-                    self.rls_c,
-                    self.rls,
-                    self.rls_on_map,
-                    self.rls_early,
-                ) = (a, c, theta, on_map, early);
-                self.gauge.learn(&self.rls_a);
-                self.refresh_reported();
+                self.restore(self.confirmed.clone());
                 self.pending = self.confirmed.clone();
                 self.tracked_since_snapshot_m = 0.0;
                 let attempt = match self.since_handover {
@@ -582,6 +537,11 @@ impl Localizer for Roslac {
                 self.start_search(odom, attempt, readings_ut);
                 self.pose = self.propagated(&odom);
             }
+        }
+        self.replaced_by_check = false;
+        match self.search {
+            None => self.check_start(odom, readings_ut),
+            Some(_) => self.start_check = None,
         }
         self.estimate(residual, Some(degeneracy))
     }
@@ -595,7 +555,7 @@ impl Roslac {
             residual_ut,
             degeneracy,
             health: Some(crate::localizer::Health {
-                state: if self.search.is_some() {
+                state: if self.search.is_some() || self.replaced_by_check {
                     TrackState::Lost
                 } else {
                     self.health.state()

@@ -14,6 +14,7 @@ mod arrays;
 mod compare;
 mod input;
 mod rates;
+mod wrong_start;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

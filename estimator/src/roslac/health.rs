@@ -24,7 +24,13 @@
 //! so a persistent small misfit raises it (and the calibration learns again)
 //! while a divergence cannot teach the test to accept itself.
 
+use magsim_msgs::calibration::{regressor, M12};
+use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
+
+use super::window::Sample;
+use crate::localizer::Planar;
+use crate::sensor_model::field_only;
 
 /// Where the estimator stands.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -295,6 +301,42 @@ impl Health {
     pub fn reset(&mut self) {
         self.detector.reset();
     }
+}
+
+impl super::Roslac {
+    /// The window's residuals at `pose` with the long-run (RLS) θ, for the
+    /// consistency test. Each residual's expected variance includes what the RLS
+    /// itself does not know of θ: σ_r² h A⁻¹ hᵀ (A the RLS information, in units
+    /// of σ_r⁻²), so an uncalibrated start, whose θ is still the prior, is not
+    /// taken for a lost one.
+    pub(super) fn window_fit(&self, pose: &Planar, window: &[Vec<Sample>]) -> WindowFit {
+        let (mut r2, mut sig) = (Vec::new(), Vec::new());
+        let s2 = self.health.sigma_r_ut().powi(2);
+        for ((samples, theta), a) in window.iter().zip(&self.rls).zip(&self.rls_a) {
+            let Some(cov) = a.cholesky().map(|c| c.inverse()) else {
+                continue;
+            };
+            for s in samples {
+                let (expected, map_sigma) =
+                    field_only(&self.map, pose, self.z0, &(s.r_in_base, s.p_in_base));
+                if map_sigma >= crate::map::OFF_MAP_SIGMA_UT {
+                    continue; // off the map a reading tests nothing
+                }
+                let theta_var = theta_variance_ut2(&cov, &s.raw_ut, s2);
+                r2.push((theta.apply(&s.raw_ut) - expected).norm_squared());
+                sig.push((map_sigma * map_sigma + theta_var).sqrt());
+            }
+        }
+        WindowFit::of(&r2, &sig, self.health.sigma_r_ut())
+    }
+}
+
+/// What a θ of covariance `cov` (in the RLS's units, σ_r⁻² for the reading
+/// scale's variance `s2`) does not know of the calibrated reading `raw`, per
+/// component: s2 h cov hᵀ / 3, µT².
+pub(super) fn theta_variance_ut2(cov: &M12, raw: &Vector3<f64>, s2: f64) -> f64 {
+    let h = regressor(raw);
+    s2 * (h * cov * h.transpose()).trace() / 3.0
 }
 
 #[cfg(test)]

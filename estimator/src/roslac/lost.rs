@@ -1,14 +1,15 @@
 //! RoSLAC's frames while lost ([`super::recovery`]): the search started
 //! around the odometry-propagated pose, a pose search or, while the long-run θ
-//! does not yet tell the readings, a joint one; the hand-over test; and what
-//! the RLS learns from a joint search's frames.
+//! does not yet tell the readings, a joint one; the hand-over test; what the
+//! RLS learns from a joint search's frames; and the start check, a joint
+//! search beside the tracking while the start's θ is its prior.
 
 use magsim_msgs::Calibration;
 use nalgebra::Vector3;
 
 use super::probation::Probation;
 use super::recovery::{Relocalizer, Search};
-use super::snapshot::RlsPart;
+use super::snapshot::{RlsPart, RlsState};
 use super::window::Sample;
 use crate::localizer::Planar;
 use crate::pf::Placement;
@@ -33,28 +34,122 @@ impl super::Roslac {
         readings: &[Option<Vector3<f64>>],
     ) {
         let around = self.propagated(&odom);
-        let (recovery, seed) = (&self.config.recovery, self.seed);
-        let mut search = if !self.theta_tells(readings) {
-            let rbpf = RbpfConfig {
-                prior_c: self.config.prior_c,
-                prior_b_ut: self.config.prior_b_ut,
-                heading_gauge_bound_rad: self
-                    .config
-                    .hold_heading_gauge
-                    .then_some(self.config.heading_gauge_bound_rad),
-                ..Default::default()
-            };
-            let at = Placement {
-                map: &self.map,
-                extrinsics: &self.extrinsics,
-                z0: self.z0,
-            };
-            Relocalizer::start_joint(recovery, around, attempt, seed, rbpf, &at)
-        } else {
-            Relocalizer::start(recovery, around, attempt, seed)
+        let mut search = match self.theta_tells(readings) {
+            true => Relocalizer::start(&self.config.recovery, around, attempt, self.seed),
+            false => self.joint_search(around, attempt, None),
         };
         search.follow(odom);
         self.search = Some(search);
+        self.slide.reset();
+    }
+
+    /// A joint search around `around` at doubling `attempt`, of `particles`
+    /// (`None`: the search's own number).
+    fn joint_search(&self, around: Planar, attempt: u32, particles: Option<usize>) -> Relocalizer {
+        let rbpf = RbpfConfig {
+            prior_c: self.config.prior_c,
+            prior_b_ut: self.config.prior_b_ut,
+            heading_gauge_bound_rad: self
+                .config
+                .hold_heading_gauge
+                .then_some(self.config.heading_gauge_bound_rad),
+            ..Default::default()
+        };
+        let at = Placement {
+            map: &self.map,
+            extrinsics: &self.extrinsics,
+            z0: self.z0,
+        };
+        let recovery = &self.config.recovery;
+        let mut search =
+            Relocalizer::start_joint(recovery, around, attempt, self.seed, rbpf, &at, particles);
+        search.rls_at_start = Some((self.rls_a.clone(), self.rls_c.clone()));
+        search
+    }
+
+    /// The first frame: where its readings are not told by θ (the prior), a
+    /// joint search around the start begins beside the tracking (the start
+    /// check, [`Roslac::check_start`]).
+    pub(super) fn begin_start_check(&mut self, odom: Planar, readings: &[Option<Vector3<f64>>]) {
+        if self.theta_tells(readings) {
+            return;
+        }
+        // RBPF's own particle count (the paper's n): the check runs at every
+        // start from the prior, beside the tracking, where a search's 50 000
+        // cost 2 s a run (warehouse, 90 s: 0.15 → 0.38 ms per frame; with
+        // 3000, 0.14 ms), and RBPF's per-particle θ and resampling narrow
+        // the set without a search's fine spacing (the warehouse's wrong
+        // starts below are found to within 9 cm either way).
+        let particles = RbpfConfig::default().particles.particles;
+        let mut check = self.joint_search(self.pose, 0, Some(particles));
+        check.follow(odom);
+        self.start_check = Some(check);
+    }
+
+    /// A frame of the start check. While θ is its prior the consistency test
+    /// expects the hard iron's tens of µT, so a wrong start is not inconsistent
+    /// and the θ learnt there fits it (README, "Knowing when it is lost"): the
+    /// start check is a joint search from the start pose, beside the tracking,
+    /// until it has narrowed or given up. Its pose, refined, replaces RoSLAC's
+    /// only if its trajectory explains the check's frames better, each with the
+    /// θ learnt along it, by the search's margin (the hand-over test, against
+    /// RoSLAC's own pose in place of dead reckoning); the RLS then starts again
+    /// from the prior with the check's frames along the found trajectory, and
+    /// the hand-over is on probation as a search's is.
+    pub(super) fn check_start(&mut self, odom: Planar, readings: &[Option<Vector3<f64>>]) {
+        let Some(mut check) = self.start_check.take() else {
+            return;
+        };
+        let at = Placement {
+            map: &self.map,
+            extrinsics: &self.extrinsics,
+            z0: self.z0,
+        };
+        let sigma_r = self.health.sigma_r_ut();
+        let converge = (self.config.window_m / 2.0, self.config.window_rad / 2.0);
+        let recovery = &self.config.recovery;
+        let found = match check.step(recovery, odom, readings, &at, &self.rls, sigma_r, converge) {
+            Search::Searching => {
+                self.start_check = Some(check);
+                return;
+            }
+            Search::GaveUp => return,
+            Search::Found(pose) => pose,
+        };
+        // Both refined on the check's frames: the tracked pose is a window's
+        // fit, not one on these frames, and left as it is would lose to any
+        // refined pose near it by what the refinement gains.
+        let (found, found_theta) = self.refined(&check, found, odom);
+        let (tracked, tracked_theta) = self.refined(&check, self.pose, odom);
+        // Within the window's reach (the bound the check converged within) the
+        // windows' own fits correct the start; the check is for a start beyond
+        // it. (Handing over within it, to the check's pose and a calibration
+        // started again from its frames, moved the suite's cells both ways:
+        // the parking deck 0.022 → 0.020 m, the hall on map draw 2 0.13 →
+        // 0.18–0.25 m, whose check headings, barely told on a straight drive
+        // with the hard iron unknown, were 2–3° off.)
+        let moved = tracked.between(&found);
+        if moved.x.hypot(moved.y) < converge.0 && moved.yaw.abs() < converge.1 {
+            return;
+        }
+        let degraded_q = self.health.config.degraded_q;
+        let calibrations = (found_theta.as_slice(), tracked_theta.as_slice());
+        if !check.hands_over(found, tracked, odom, &at, calibrations, sigma_r, degraded_q) {
+            return;
+        }
+        let prior = RlsState::prior(&self.rls_prior, self.extrinsics.len());
+        self.restore(prior.clone());
+        (self.confirmed, self.pending) = (prior.clone(), prior);
+        (self.snapshots, self.tracked_since_snapshot_m) = (0, 0.0);
+        let (_, parts) = self.fitted_along(&check, found, odom);
+        self.learn(&parts);
+        self.pose = found;
+        self.relocalizations += 1;
+        self.replaced_by_check = true;
+        self.since_handover = Some((0.0, 0));
+        self.probation = Some(Probation::new(tracked, sigma_r, check.chance()));
+        self.good = Some((found, odom));
+        self.health.reset();
         self.slide.reset();
     }
 
@@ -158,7 +253,7 @@ impl super::Roslac {
             let (Some(raw), Some(cov)) = (reading, a.cholesky().map(|c| c.inverse())) else {
                 continue;
             };
-            sum += super::theta_variance_ut2(&cov, raw, s2);
+            sum += super::health::theta_variance_ut2(&cov, raw, s2);
             n += 1;
         }
         n == 0 || sum / n as f64 <= s2
@@ -214,11 +309,13 @@ impl super::Roslac {
             .iter()
             .enumerate()
             .map(|(i, part)| {
-                (self.rls_a[i] + part.a)
-                    .cholesky()
-                    .map_or(self.rls[i], |c| {
-                        Calibration::from_vector(&c.solve(&(self.rls_c[i] + part.c)))
-                    })
+                let (a, c) = match &search.rls_at_start {
+                    Some((a, c)) => (a[i], c[i]),
+                    None => (self.rls_a[i], self.rls_c[i]),
+                };
+                (a + part.a).cholesky().map_or(self.rls[i], |f| {
+                    Calibration::from_vector(&f.solve(&(c + part.c)))
+                })
             })
             .collect();
         if self.config.hold_heading_gauge {

@@ -20,10 +20,20 @@
 //!   suite's arctic plant, seed 8 (a 22 m straight flat start: heading held, θ
 //!   unlearnt, the start's 1.7° become 0.53 m by the first informative window):
 //!   two pose searches found nothing, the reading scale grew to 5 µT and the
-//!   run stayed 1–2 m off for 50 s (1.18 m, e_θ 42 µT); with a joint search
-//!   it is handed over 8 s after the loss (0.43 m, 4.0 s beyond 1 m). The
-//!   kidnapping run with distorted sensors from the identity θ is the unit
-//!   test (a pose search never recovers its wrong start).
+//!   run stayed 1–2 m off for 50 s (1.18 m, e_θ 42 µT); with a joint search,
+//!   its found pose refined on its frames (`Roslac::refined`), it is handed
+//!   over 6 s after the loss (0.35 m, 3.1 s beyond 1 m). The kidnapping run
+//!   with distorted sensors from the identity θ is the unit test (a pose
+//!   search never recovers its wrong start).
+//! - The start check: while θ is its prior the consistency test expects the
+//!   hard iron's tens of µT, so a wrong start is never inconsistent, and the θ
+//!   learnt there fits it (the warehouse from 2 m and 30° off, raw readings:
+//!   20 m, `tracking`). So where the first frame's readings are not told by
+//!   θ, a joint search (at RBPF's own 3000 particles) runs from the start pose
+//!   beside the tracking until it narrows, and its pose replaces the tracked
+//!   one as a search's would, by the same hand-over test with RoSLAC's pose in
+//!   place of dead reckoning; that frame says `lost`, and the RLS starts again
+//!   from the prior with the check's frames (`Roslac::check_start`).
 //! - The first search spreads `spread_m` (σ per axis) and `spread_rad`; each
 //!   further loss within `attempt_memory_m` of the last doubles both, up to
 //!   four doublings, since a pose lost again straight after a hand-over was not
@@ -66,6 +76,7 @@
 //! - A hand-over is on probation for `confirm_m` of travel, and undone if the pose
 //!   it replaced explains the readings after it better ([`super::probation`]).
 
+use magsim_msgs::calibration::{M12, V12};
 use magsim_msgs::Calibration;
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -165,6 +176,9 @@ pub struct Relocalizer {
     frames: Vec<(Planar, Vec<Option<Vector3<f64>>>)>,
     /// The doublings this search used.
     pub attempt: u32,
+    /// A joint search's RLS sums as they were at its start, which the θ fitted
+    /// along a trajectory adds the search's frames to (`Roslac::fitted_along`).
+    pub(super) rls_at_start: Option<(Vec<M12>, Vec<V12>)>,
 }
 
 /// The particle set of a search at doubling `attempt` (module docs), and half
@@ -207,8 +221,8 @@ impl Relocalizer {
     }
 
     /// A search as [`Relocalizer::start`]'s whose particles carry a θ each: an
-    /// RBPF with `rbpf`'s settings but for the particle set's size, spread and
-    /// seed.
+    /// RBPF with `rbpf`'s settings but for the particle set's spread, seed and
+    /// size (`particles`, or the search's own).
     pub fn start_joint(
         config: &RecoveryConfig,
         around: Planar,
@@ -216,10 +230,14 @@ impl Relocalizer {
         seed: u64,
         rbpf: RbpfConfig,
         at: &Placement,
+        particles: Option<usize>,
     ) -> Self {
         let (set, _) = searched(config, attempt, seed);
         let rbpf = RbpfConfig {
-            particles: set,
+            particles: ParticleConfig {
+                particles: particles.unwrap_or(set.particles),
+                ..set
+            },
             ..rbpf
         };
         let filter = Rbpf::new(rbpf, at.map.clone(), at.extrinsics.to_vec(), around, at.z0);
@@ -233,6 +251,7 @@ impl Relocalizer {
             last_frame: None,
             frames: Vec::new(),
             attempt,
+            rls_at_start: None,
         }
     }
 

@@ -31,6 +31,20 @@ pub(super) struct RlsState {
     pub(super) early: Vec<RlsPart>,
 }
 
+impl RlsState {
+    /// `n` sensors at the prior θ = (I, 0) of information `prior` per entry.
+    pub(super) fn prior(prior: &V12, n: usize) -> Self {
+        let a = M12::from_diagonal(prior);
+        Self {
+            a: vec![a; n],
+            c: vec![a * Calibration::identity().vector(); n],
+            theta: vec![Calibration::identity(); n],
+            on_map: vec![Default::default(); n],
+            early: vec![RlsPart::default(); n],
+        }
+    }
+}
+
 /// A part of one sensor's RLS sums: information and its right-hand side, and
 /// the same samples as a regression of the reading on the map's field, from
 /// which θ is reported.
@@ -92,6 +106,26 @@ impl Roslac {
             self.tracked_since_snapshot_m = 0.0;
             self.snapshots += 1;
         }
+    }
+
+    /// Put the RLS back to `state` (a snapshot, or the prior).
+    pub(super) fn restore(&mut self, state: RlsState) {
+        let RlsState {
+            a,
+            c,
+            theta,
+            on_map,
+            early,
+        } = state;
+        (
+            self.rls_a,
+            self.rls_c,
+            self.rls,
+            self.rls_on_map,
+            self.rls_early,
+        ) = (a, c, theta, on_map, early);
+        self.gauge.learn(&self.rls_a);
+        self.refresh_reported();
     }
 
     /// Solve [`Roslac::reported`] again: after the RLS has changed (a frame

@@ -1,4 +1,5 @@
 use super::*;
+use magsim_msgs::calibration::regressor;
 
 mod recovery;
 
