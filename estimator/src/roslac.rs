@@ -63,7 +63,10 @@
 //!   follows odometry and θ stays frozen; a hand-over is undone if the pose it
 //!   replaced, refined alongside, explains the readings after it better
 //!   ([`probation`]). (The paper resets the pose to ground truth instead; magsim
-//!   never does.)
+//!   never does.) Where θ does not yet tell the readings (still its prior) the
+//!   particles carry a θ each (a joint search), and from such a start a joint
+//!   search runs beside the tracking until it has narrowed, replacing a wrong
+//!   start the consistency test cannot see ([`lost`]).
 //! - Each frame's fit is also tested against an earlier fit carried by odometry
 //!   ([`slide`]): a fit that moved further than both fits' σ and odometry's drift
 //!   explain is `degraded`, and the pose before it is put against it on

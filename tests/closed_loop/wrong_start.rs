@@ -61,7 +61,10 @@ fn a_wrong_start_with_uncalibrated_sensors_is_found_on_the_warehouse() {
     let mut after: Vec<f64> = frames.iter().filter(|f| at(f) >= 10.0).map(error).collect();
     after.sort_by(f64::total_cmp);
     let (median, worst) = (after[after.len() / 2], after[after.len() - 1]);
-    eprintln!("wrong start: lost at {lost_at:?} s, error from 10 s median {median:.3} m, worst {worst:.3} m");
+    eprintln!(
+        "wrong start: lost at {lost_at:?} s, error from 10 s: median {median:.3} m, \
+         worst {worst:.3} m"
+    );
     assert!(
         median < 0.15 && worst < 0.5,
         "median {median:.3} m, worst {worst:.3} m"

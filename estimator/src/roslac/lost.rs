@@ -16,6 +16,22 @@ use crate::pf::Placement;
 use crate::rbpf::RbpfConfig;
 
 impl super::Roslac {
+    /// The map, the sensors' mountings and the base's height, as the particle
+    /// sets read them.
+    fn placement(&self) -> Placement<'_> {
+        Placement {
+            map: &self.map,
+            extrinsics: &self.extrinsics,
+            z0: self.z0,
+        }
+    }
+
+    /// The window's reach, half its length and half its turning bound (m,
+    /// rad): a search narrowed within it hands over to the window's fits.
+    fn reach(&self) -> (f64, f64) {
+        (self.config.window_m / 2.0, self.config.window_rad / 2.0)
+    }
+
     /// The pose a search starts from: the last tracking pose moved by odometry since.
     pub(super) fn propagated(&self, odom: &Planar) -> Planar {
         match self.good {
@@ -55,11 +71,7 @@ impl super::Roslac {
                 .then_some(self.config.heading_gauge_bound_rad),
             ..Default::default()
         };
-        let at = Placement {
-            map: &self.map,
-            extrinsics: &self.extrinsics,
-            z0: self.z0,
-        };
+        let at = self.placement();
         let recovery = &self.config.recovery;
         let mut search =
             Relocalizer::start_joint(recovery, around, attempt, self.seed, rbpf, &at, particles);
@@ -100,13 +112,9 @@ impl super::Roslac {
         let Some(mut check) = self.start_check.take() else {
             return;
         };
-        let at = Placement {
-            map: &self.map,
-            extrinsics: &self.extrinsics,
-            z0: self.z0,
-        };
+        let at = self.placement();
         let sigma_r = self.health.sigma_r_ut();
-        let converge = (self.config.window_m / 2.0, self.config.window_rad / 2.0);
+        let converge = self.reach();
         let recovery = &self.config.recovery;
         let found = match check.step(recovery, odom, readings, &at, &self.rls, sigma_r, converge) {
             Search::Searching => {
@@ -162,15 +170,11 @@ impl super::Roslac {
         readings: &[Option<Vector3<f64>>],
     ) {
         self.pose = prediction;
-        let converge = (self.config.window_m / 2.0, self.config.window_rad / 2.0);
+        let converge = self.reach();
         let Some(mut search) = self.search.take() else {
             return;
         };
-        let at = Placement {
-            map: &self.map,
-            extrinsics: &self.extrinsics,
-            z0: self.z0,
-        };
+        let at = self.placement();
         let sigma_r = self.health.sigma_r_ut();
         match search.step(
             &self.config.recovery,
@@ -183,7 +187,6 @@ impl super::Roslac {
         ) {
             Search::Searching => self.search = Some(search),
             Search::Found(pose) => {
-                self.since_handover = Some((0.0, search.attempt));
                 // The found pose replaces dead reckoning only if it explains the
                 // search's readings as the model predicts and better than dead
                 // reckoning (recovery's module docs): a loss declared from a
@@ -209,6 +212,7 @@ impl super::Roslac {
                     degraded_q,
                 );
                 let chance = search.chance();
+                self.since_handover = Some((0.0, search.attempt));
                 if hand_over {
                     if search.joint() {
                         // The RLS learns the search's frames at the found
@@ -271,7 +275,7 @@ impl super::Roslac {
         odom: Planar,
     ) -> (Planar, Vec<Calibration>) {
         let window = search.samples(odom, &self.extrinsics);
-        let prior = (self.config.window_m / 2.0, self.config.window_rad / 2.0);
+        let prior = self.reach();
         let mut pose = found;
         for _ in 0..self.config.alternations {
             let (theta, _) = self.fitted_along(search, pose, odom);
