@@ -73,10 +73,10 @@ impl super::Roslac {
         };
         let at = self.placement();
         let recovery = &self.config.recovery;
-        let mut search =
-            Relocalizer::start_joint(recovery, around, attempt, self.seed, rbpf, &at, particles);
-        search.rls_at_start = Some((self.rls_a.clone(), self.rls_c.clone()));
-        search
+        let rls = (self.rls_a.clone(), self.rls_c.clone());
+        Relocalizer::start_joint(
+            recovery, around, attempt, self.seed, rbpf, &at, particles, rls,
+        )
     }
 
     /// The first frame: where its readings are not told by θ (the prior), a
@@ -313,7 +313,7 @@ impl super::Roslac {
             .iter()
             .enumerate()
             .map(|(i, part)| {
-                let (a, c) = match &search.rls_at_start {
+                let (a, c) = match search.rls_at_start() {
                     Some((a, c)) => (a[i], c[i]),
                     None => (self.rls_a[i], self.rls_c[i]),
                 };

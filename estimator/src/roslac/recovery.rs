@@ -82,7 +82,7 @@ use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::window::Sample;
-use crate::localizer::{rot_z, Localizer, Planar};
+use crate::localizer::{Localizer, Planar};
 use crate::particles::{ParticleConfig, ParticleSet, UPDATE_RAD};
 use crate::pf::{log_likelihoods, residuals, Placement};
 use crate::rbpf::{Rbpf, RbpfConfig};
@@ -151,6 +151,9 @@ pub enum Search {
     GaveUp,
 }
 
+/// Each sensor's RLS information and right-hand side.
+pub(super) type RlsSums = (Vec<M12>, Vec<V12>);
+
 /// What weighs a search's particles.
 enum Weigher {
     /// Poses, weighed by the readings calibrated with the frozen long-run θ,
@@ -161,8 +164,10 @@ enum Weigher {
         heading_spread_rad: f64,
     },
     /// Poses with a θ each, an RBPF from RoSLAC's prior, while RoSLAC's own θ
-    /// is still that prior (module docs).
-    Joint(Box<Rbpf>),
+    /// is still that prior (module docs), and RoSLAC's RLS sums as they were at
+    /// the search's start, to which the θ fitted along a trajectory adds the
+    /// search's frames (`Roslac::fitted_along`).
+    Joint(Box<Rbpf>, RlsSums),
 }
 
 /// A running search.
@@ -176,9 +181,6 @@ pub struct Relocalizer {
     frames: Vec<(Planar, Vec<Option<Vector3<f64>>>)>,
     /// The doublings this search used.
     pub attempt: u32,
-    /// A joint search's RLS sums as they were at its start, which the θ fitted
-    /// along a trajectory adds the search's frames to (`Roslac::fitted_along`).
-    pub(super) rls_at_start: Option<(Vec<M12>, Vec<V12>)>,
 }
 
 /// The particle set of a search at doubling `attempt` (module docs), and half
@@ -223,6 +225,7 @@ impl Relocalizer {
     /// A search as [`Relocalizer::start`]'s whose particles carry a θ each: an
     /// RBPF with `rbpf`'s settings but for the particle set's spread, seed and
     /// size (`particles`, or the search's own).
+    #[allow(clippy::too_many_arguments)]
     pub fn start_joint(
         config: &RecoveryConfig,
         around: Planar,
@@ -231,6 +234,7 @@ impl Relocalizer {
         rbpf: RbpfConfig,
         at: &Placement,
         particles: Option<usize>,
+        rls: RlsSums,
     ) -> Self {
         let (set, _) = searched(config, attempt, seed);
         let rbpf = RbpfConfig {
@@ -241,7 +245,7 @@ impl Relocalizer {
             ..rbpf
         };
         let filter = Rbpf::new(rbpf, at.map.clone(), at.extrinsics.to_vec(), around, at.z0);
-        Self::with(Weigher::Joint(Box::new(filter)), attempt)
+        Self::with(Weigher::Joint(Box::new(filter), rls), attempt)
     }
 
     fn with(weigher: Weigher, attempt: u32) -> Self {
@@ -251,13 +255,20 @@ impl Relocalizer {
             last_frame: None,
             frames: Vec::new(),
             attempt,
-            rls_at_start: None,
         }
     }
 
     /// Whether the particles carry their own θ ([`Relocalizer::start_joint`]).
     pub fn joint(&self) -> bool {
-        matches!(self.weigher, Weigher::Joint(_))
+        self.rls_at_start().is_some()
+    }
+
+    /// A joint search's RLS sums at its start (`None` for a pose search).
+    pub(super) fn rls_at_start(&self) -> Option<&RlsSums> {
+        match &self.weigher {
+            Weigher::Joint(_, rls) => Some(rls),
+            Weigher::Poses { .. } => None,
+        }
     }
 
     /// One frame: move and weigh the particles, and say whether the set has
@@ -297,7 +308,7 @@ impl Relocalizer {
                 set.finish_update(&increment);
                 increment
             }
-            Weigher::Joint(rbpf) => {
+            Weigher::Joint(rbpf, _) => {
                 rbpf.step(odom, readings);
                 let increment = self.last_frame.unwrap_or(odom).between(&odom);
                 let update = ParticleConfig::default().update_m;
@@ -312,7 +323,7 @@ impl Relocalizer {
         self.frames.push((odom, readings.to_vec()));
         let ((sxy, syaw), estimate) = match &self.weigher {
             Weigher::Poses { set, .. } => (set.spread(), set.estimate),
-            Weigher::Joint(rbpf) => (rbpf.spread(), rbpf.pose()),
+            Weigher::Joint(rbpf, _) => (rbpf.spread(), rbpf.pose()),
         };
         // A set that has seen little floor may be narrow by chance (a few
         // particles took all the weight), not by evidence.
@@ -347,18 +358,7 @@ impl Relocalizer {
     ) -> Vec<Vec<Sample>> {
         let mut per_sensor = vec![Vec::new(); extrinsics.len()];
         for (o, readings) in &self.frames {
-            let rel = odom.between(o);
-            let (r_rel, t_rel) = (rot_z(rel.yaw), Vector3::new(rel.x, rel.y, 0.0));
-            for ((samples, (r_m, p_m)), raw) in per_sensor.iter_mut().zip(extrinsics).zip(readings)
-            {
-                if let Some(raw_ut) = *raw {
-                    samples.push(Sample {
-                        r_in_base: r_rel * r_m,
-                        p_in_base: t_rel + r_rel * p_m,
-                        raw_ut,
-                    });
-                }
-            }
+            super::window::place(&odom, o, readings, extrinsics, &mut per_sensor);
         }
         per_sensor
     }
@@ -400,7 +400,7 @@ impl Relocalizer {
     pub fn chance(&self) -> f64 {
         let n = match &self.weigher {
             Weigher::Poses { set, .. } => set.poses.len(),
-            Weigher::Joint(rbpf) => rbpf.particles(),
+            Weigher::Joint(rbpf, _) => rbpf.particles(),
         };
         (n.max(1) as f64).ln()
     }
@@ -411,7 +411,7 @@ impl Relocalizer {
             Weigher::Poses { set, .. } => {
                 set.advance(odom);
             }
-            Weigher::Joint(rbpf) => rbpf.follow(odom),
+            Weigher::Joint(rbpf, _) => rbpf.follow(odom),
         }
         self.last_frame = Some(odom);
     }

@@ -120,19 +120,37 @@ impl History {
         let mut f = 0.0;
         while (f as usize) < frames.len() {
             let past = frames[f as usize];
-            let rel = odom.between(&past.odom); // past frame in the current base frame
-            let (r_rel, t_rel) = (rot_z(rel.yaw), Vector3::new(rel.x, rel.y, 0.0));
-            for (i, (r_m, p_m)) in extrinsics.iter().enumerate() {
-                if let Some(raw) = past.readings[i] {
-                    per_sensor[i].push(Sample {
-                        r_in_base: r_rel * r_m,
-                        p_in_base: t_rel + r_rel * p_m,
-                        raw_ut: raw,
-                    });
-                }
-            }
+            place(
+                odom,
+                &past.odom,
+                &past.readings,
+                extrinsics,
+                &mut per_sensor,
+            );
             f += step;
         }
         per_sensor
+    }
+}
+
+/// Add a past frame's readings (at odometry `past`) to each sensor's samples,
+/// placed in the base frame at odometry `now`.
+pub(super) fn place(
+    now: &Planar,
+    past: &Planar,
+    readings: &[Option<Vector3<f64>>],
+    extrinsics: &[(Matrix3<f64>, Vector3<f64>)],
+    per_sensor: &mut [Vec<Sample>],
+) {
+    let rel = now.between(past); // the past frame in the current base frame
+    let (r_rel, t_rel) = (rot_z(rel.yaw), Vector3::new(rel.x, rel.y, 0.0));
+    for ((samples, (r_m, p_m)), raw) in per_sensor.iter_mut().zip(extrinsics).zip(readings) {
+        if let Some(raw_ut) = *raw {
+            samples.push(Sample {
+                r_in_base: r_rel * r_m,
+                p_in_base: t_rel + r_rel * p_m,
+                raw_ut,
+            });
+        }
     }
 }
