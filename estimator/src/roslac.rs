@@ -16,8 +16,10 @@
 //! - The state is planar (x, y, yaw): the robot drives on a flat floor; z, roll and
 //!   pitch stay at the start pose's values.
 //! - The Gauss-Newton cost adds a prior on the odometry prediction
-//!   (`prior_xy_m`, `prior_yaw_rad` per frame), so a flat field cannot pull the pose
-//!   far; where the field is informative the readings dominate.
+//!   (`prior_xy_m`, `prior_yaw_rad` per centimetre the frame moved the array,
+//!   its variance growing with the travel as odometry's error does), so a flat
+//!   field cannot pull the pose far; where the field is informative the
+//!   readings dominate.
 //! - The gradient step is preconditioned per parameter (the C entries multiply raw
 //!   fields of ~50 µT, the b entries 1), and the L2 term pulls C toward I rather than
 //!   toward 0, which would bias the scale.
@@ -108,12 +110,41 @@ pub use snapshot::SNAPSHOT_WINDOWS;
 use snapshot::{RlsPart, RlsState};
 use window::{History, Past, Sample};
 
+/// The travel the odometry prior's σ (`prior_xy_m`, `prior_yaw_rad`) is given
+/// per, m: one frame at 1 m/s and 100 Hz, the rate and speed the first stage
+/// set those σ per frame at, so that runs there keep their figures.
+pub const PRIOR_TRAVEL_M: f64 = 0.01;
+
+/// The travel a radian of odometry's turning counts as in the heading's prior,
+/// m: a skid steer's heading errs in turns by their slip (a few per cent of the
+/// turn) more than on a metre straight, and the readings must be free to
+/// correct it there. 1 m/rad keeps the first stage's per-frame σ in the
+/// generator's turns in place (1 rad/s at 100 Hz), as [`PRIOR_TRAVEL_M`] does at
+/// 1 m/s. The position's prior counts a turn as the arc the sensors sweep
+/// (their RMS radius: 0.32 m on the Scout Mini), the new field they read; the
+/// base itself does not move. Measured on the suite's cells (three map draws)
+/// and five unseen worlds: the arc for both gave the arctic plant's worst run
+/// on the second map draw 0.337 → 0.432 m (5 s beyond 1 m); 1 m/rad for both
+/// the equatorial hall, which spins in place, 0.325 → 0.407 m on the first;
+/// split as here, the worst runs of those draws are 0.331 and 0.357 m (0.356
+/// and 0.337 with the per-frame prior); 3 m/rad for both lost an unseen
+/// parking deck again (2.99 m).
+pub const TURN_TRAVEL_M_PER_RAD: f64 = 1.0;
+
+/// The least travel a frame's prior counts, m: a numerical guard only, so that a
+/// standing robot's prior stays finite (1 µm: its σ a hundredth of the
+/// configured one).
+const MIN_PRIOR_TRAVEL_M: f64 = 1e-6;
+
 /// The RoSLAC localizer.
 pub struct Roslac {
     config: RoslacConfig,
     map: GridMap,
     /// Extrinsics: rotation and position of each sensor in `base_link`.
     extrinsics: Vec<(Matrix3<f64>, Vector3<f64>)>,
+    /// The sensors' RMS distance from the base's z axis, m: the arc a turn moves
+    /// them along ([`Roslac::frame_prior`]).
+    array_radius_m: f64,
     z0: f64,
     pose: Planar,
     last_odom: Option<Planar>,
@@ -206,9 +237,16 @@ impl Roslac {
         let prior = M12::from_diagonal(&rls_prior);
         let at_prior = RlsState::prior(&rls_prior, n);
         let rotations: Vec<Matrix3<f64>> = extrinsics.iter().map(|(r, _)| *r).collect();
+        let array_radius_m = (extrinsics
+            .iter()
+            .map(|(_, p)| p.x * p.x + p.y * p.y)
+            .sum::<f64>()
+            / n.max(1) as f64)
+            .sqrt();
         Self {
             map,
             extrinsics,
+            array_radius_m,
             z0,
             pose: start,
             last_odom: None,
@@ -267,17 +305,40 @@ impl Roslac {
         predict(&self.map, x, self.z0, &(s.r_in_base, s.p_in_base))
     }
 
-    /// Eq. 18–21: Gauss-Newton of the pose with the odometry prior, updating only
-    /// the floor directions the window's field can see (see [`Degeneracy`]).
+    /// Eq. 18–21: Gauss-Newton of the pose with the odometry prior of a frame
+    /// whose odometry moved by `increment` ([`Roslac::frame_prior`]), updating
+    /// only the floor directions the window's field can see (see [`Degeneracy`]).
     fn gauss_newton(
         &self,
         pose: Planar,
         prediction: &Planar,
+        increment: &Planar,
         window: &[Vec<Sample>],
         calib: &[Calibration],
     ) -> (Planar, f64, Degeneracy) {
-        let prior = (self.config.prior_xy_m, self.config.prior_yaw_rad);
+        let prior = self.frame_prior(increment);
         self.gauss_newton_with(pose, prediction, window, calib, prior)
+    }
+
+    /// The σ (m, rad) of the odometry prior of a frame whose odometry moved by
+    /// `increment`: the configured σ per [`PRIOR_TRAVEL_M`] of travel, a turn
+    /// counted at [`TURN_TRAVEL_M_PER_RAD`] for the heading and as the array's
+    /// arc for the position, the variance growing with the travel, as
+    /// odometry's error does and as the map tells more of the pose. Each
+    /// frame's fit starts from the last one moved by odometry and sees mostly
+    /// the same window, so a prior per frame would let a map's error of a given
+    /// size pull the pose by as much per frame at any speed or rate: further per metre the
+    /// slower the robot drives or the faster it reads (an unseen parking deck at 0.6 m/s,
+    /// its GP map 2–3 µT off under a 14 µT horizontal field, went 12° off in 3 s and was
+    /// lost for 39 s at 3.3 m ATE; its true-field map 0.012 m). A standing robot's pose
+    /// stays where odometry holds it.
+    fn frame_prior(&self, increment: &Planar) -> (f64, f64) {
+        let (moved_m, turned_rad) = (increment.x.hypot(increment.y), increment.yaw.abs());
+        let scale = |travel_m: f64| (travel_m.max(MIN_PRIOR_TRAVEL_M) / PRIOR_TRAVEL_M).sqrt();
+        (
+            self.config.prior_xy_m * scale(moved_m + self.array_radius_m * turned_rad),
+            self.config.prior_yaw_rad * scale(moved_m + TURN_TRAVEL_M_PER_RAD * turned_rad),
+        )
     }
 
     /// [`Roslac::gauss_newton`] with a prior of σ `prior` (m, rad) on `prediction`.
@@ -477,7 +538,7 @@ impl Localizer for Roslac {
                     .hold_at(&mut calib, self.gauge.rotation(&self.rls));
             }
             // b. pose by Gauss-Newton (Eq. 18–21)
-            let (x, r, d) = self.gauss_newton(pose, &prediction, &window, &calib);
+            let (x, r, d) = self.gauss_newton(pose, &prediction, &increment, &window, &calib);
             pose = x;
             residual = r;
             degeneracy = d;

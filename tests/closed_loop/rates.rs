@@ -5,17 +5,17 @@ use super::*;
 
 /// The same 60 s of the aisles (seed 24, default distortions) read by an
 /// MMC5983MA at every physics step (100 Hz) and at a 20 Hz output rate, RoSLAC
-/// from identity on each. RoSLAC's window and its slide test are in metres and
-/// radians of travel; only its odometry prior is per frame (`prior_xy_m`,
-/// `prior_yaw_rad`), so at 20 Hz the readings pull the pose toward their fit a
-/// fifth as often per metre. A fifth of the frames must not cost accuracy beyond
-/// the seed-to-seed spread.
+/// from identity on each. RoSLAC's window, its slide test and its odometry prior
+/// are in metres and radians of travel (the prior's variance grows with a
+/// frame's travel, so at 20 Hz each frame may move the pose further, and the
+/// readings pull it as far per metre). A fifth of the frames must not cost
+/// accuracy beyond the seed-to-seed spread.
 ///
 /// Thresholds: each ATE within 1.5× its measurement (this file's convention, the
 /// warehouse's seed-to-seed spread being about ±15 %), and the 20 Hz ATE within
-/// 1.5× the 100 Hz one's. Measured: 100 Hz 0.0342 m / 0.64 µT, 20 Hz 0.0312 m /
-/// 0.69 µT, on this file's survey map (the demo's; RBPF on the same logs 0.024 /
-/// 0.028 m).
+/// 1.5× the 100 Hz one's. Measured: 100 Hz 0.0334 m / 0.65 µT, 20 Hz 0.0294 m /
+/// 0.75 µT (with the per-frame prior before: 0.0342 / 0.64 and 0.0312 / 0.69),
+/// on this file's survey map (the demo's; RBPF on the same logs 0.024 / 0.028 m).
 #[test]
 fn roslac_holds_at_a_fifth_of_the_reading_rate() {
     let run = |rate_hz: Option<f64>| {
@@ -57,5 +57,5 @@ fn roslac_holds_at_a_fifth_of_the_reading_rate() {
     );
 }
 
-const RATE_FULL_ATE_M: f64 = 0.034;
-const RATE_FIFTH_ATE_M: f64 = 0.031;
+const RATE_FULL_ATE_M: f64 = 0.033;
+const RATE_FIFTH_ATE_M: f64 = 0.029;

@@ -119,7 +119,11 @@ pub struct RoslacConfig {
     /// (see [`health`]). Default 0.5: a few times a typical magnetometer's noise,
     /// since an uncalibrated start also misfits.
     pub residual_sigma_ut: f64,
-    /// Prior σ on the odometry prediction per frame, m and rad. Defaults 0.01, 0.003.
+    /// Prior σ on the odometry prediction per centimetre of the array's travel
+    /// ([`super::PRIOR_TRAVEL_M`]; a frame's variance grows with its travel, see
+    /// `Roslac::frame_prior`), m and rad. Defaults 0.01, 0.003: the first stage's
+    /// per-frame σ, set on the warehouse at 1 m/s and 100 Hz, where one frame is
+    /// a centimetre.
     pub prior_xy_m: f64,
     pub prior_yaw_rad: f64,
     /// σ of the RLS prior θ = (I, 0): of C's entries (dimensionless) and of b

@@ -132,7 +132,7 @@ impl Roslac {
     ) -> Option<Probation> {
         let prediction = probation.replaced.compose(increment);
         probation.replaced = self
-            .gauss_newton(prediction, &prediction, window, &self.rls)
+            .gauss_newton(prediction, &prediction, increment, window, &self.rls)
             .0;
         let at = Placement {
             map: &self.map,

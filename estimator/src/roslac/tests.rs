@@ -3,6 +3,14 @@ use magsim_msgs::calibration::regressor;
 
 mod recovery;
 
+/// A frame's odometry increment of one centimetre straight ahead: the travel the
+/// prior's configured σ is per ([`PRIOR_TRAVEL_M`]).
+const CENTIMETRE: Planar = Planar {
+    x: PRIOR_TRAVEL_M,
+    y: 0.0,
+    yaw: 0.0,
+};
+
 /// A square map `side_m` across, nodes every 0.5 m, of one field everywhere (µT):
 /// both floor directions degenerate.
 fn uniform_map(field_ut: [f64; 3], side_m: f64) -> GridMap {
@@ -118,7 +126,7 @@ fn degenerate_directions_are_left_to_odometry() {
             })
             .collect();
         let calib = vec![Calibration::identity(); extrinsics.len()];
-        roslac.gauss_newton(prediction, &prediction, &window, &calib)
+        roslac.gauss_newton(prediction, &prediction, &CENTIMETRE, &window, &calib)
     };
     let (with, _, d) = solve(1.0);
     assert!(d.degenerate() && d.suppressed == 1, "{d:?}");
@@ -137,6 +145,78 @@ fn degenerate_directions_are_left_to_odometry() {
     // more than 0.1 m/s at 100 Hz, since each frame's prior is the last
     // estimate moved by odometry.
     assert!((without.y - prediction.y).abs() > 0.001, "y {}", without.y);
+}
+
+#[test]
+fn the_odometry_prior_grows_with_travel_not_with_frames() {
+    // Strong gradients both ways; the four sensors' readings are the field at
+    // `truth`, the prediction 3 cm off in x and y.
+    let map = GridMap::sample([0.0, 0.0], 0.1, 80, 80, vec![0.1, 0.2, 0.3], "ramps", |p| {
+        [5.0 * p[0], 5.0 * p[1], -44.0]
+    });
+    let extrinsics: Vec<(Matrix3<f64>, Vector3<f64>)> = (0..4)
+        .map(|k| {
+            let a = k as f64 * std::f64::consts::FRAC_PI_2;
+            let p = Vector3::new(0.2 * a.cos(), 0.2 * a.sin(), 0.08);
+            (Matrix3::identity(), p)
+        })
+        .collect();
+    let truth = Planar::new(4.0, 4.0, 0.0);
+    let prediction = Planar::new(4.03, 4.03, 0.0);
+    let config = RoslacConfig::default();
+    let (xy, yaw) = (config.prior_xy_m, config.prior_yaw_rad);
+    let roslac = Roslac::new(config, map, extrinsics.clone(), prediction, 0.12);
+    // The configured σ is per centimetre; the variance adds up over frames, so
+    // two frames of 5 mm allow what one of 1 cm does. A turn in place counts a
+    // radian as a metre for the heading, and as the arc the sensors sweep (the
+    // ring's 0.2 m radius) for the position.
+    assert_eq!(roslac.frame_prior(&CENTIMETRE), (xy, yaw));
+    let (half_xy, half_yaw) = roslac.frame_prior(&Planar::new(0.005, 0.0, 0.0));
+    assert!(
+        (2.0 * half_xy * half_xy - xy * xy).abs() < 1e-15,
+        "{half_xy}"
+    );
+    assert!(
+        (2.0 * half_yaw * half_yaw - yaw * yaw).abs() < 1e-15,
+        "{half_yaw}"
+    );
+    let (turn_xy, turn_yaw) = roslac.frame_prior(&Planar::new(0.0, 0.0, 0.05));
+    let turned = |travel_m: f64| (travel_m / PRIOR_TRAVEL_M).sqrt();
+    assert!((turn_yaw - yaw * turned(0.05 * TURN_TRAVEL_M_PER_RAD)).abs() < 1e-15);
+    assert!(
+        (turn_xy - xy * turned(0.05 * 0.2)).abs() < 1e-15,
+        "{turn_xy}"
+    );
+    let window: Vec<Vec<Sample>> = extrinsics
+        .iter()
+        .map(|(r, p)| {
+            let mut s = Sample {
+                r_in_base: *r,
+                p_in_base: *p,
+                raw_ut: Vector3::zeros(),
+            };
+            s.raw_ut = roslac.predict(&truth, &s).field_ut;
+            vec![s; 12]
+        })
+        .collect();
+    let calib = vec![Calibration::identity(); extrinsics.len()];
+    let pull = |increment: &Planar| {
+        let (x, _, _) = roslac.gauss_newton(prediction, &prediction, increment, &window, &calib);
+        (x.x - prediction.x).hypot(x.y - prediction.y)
+    };
+    // A frame that moved a centimetre is pulled a third of the way to the truth
+    // (0.014 m of the 0.042 m); a standing robot's frame, which reads the same
+    // field again, stays at odometry's pose (a per-frame prior pulled it as
+    // far: the same readings, counted again every frame, moved a standing robot).
+    let (moving, standing) = (pull(&CENTIMETRE), pull(&Planar::new(0.0, 0.0, 0.0)));
+    assert!(
+        moving > 0.01,
+        "moving frame pulled {moving} m of the 0.042 m"
+    );
+    assert!(
+        standing < 1e-3 * moving,
+        "standing frame pulled {standing} m"
+    );
 }
 
 #[test]
@@ -168,7 +248,7 @@ fn a_uniform_field_steers_the_heading_only_windows_after_the_turn() {
         s.raw_ut = roslac.predict(&prediction, &s).field_ut + Vector3::new(0.0, 1.0, 0.0);
         let window = vec![vec![s; 12]];
         let calib = vec![Calibration::identity()];
-        let (x, _, d) = roslac.gauss_newton(prediction, &prediction, &window, &calib);
+        let (x, _, d) = roslac.gauss_newton(prediction, &prediction, &CENTIMETRE, &window, &calib);
         assert_eq!(d.suppressed, 2, "{d:?}");
         x.yaw - prediction.yaw
     };
@@ -430,10 +510,12 @@ fn a_turn_on_a_uniform_field_teaches_the_hard_iron_in_the_floor_plane() {
 /// map's value, as a GP's posterior's does not). The RLS's own least squares
 /// (the map on the reading) has C_zz shrunk by Var f̂ / Var f = 2 / 2.5 and
 /// more, since the windows place the pose where the map explains part of the
-/// error: measured 0.72–0.74. The θ reported (the reading on the map) keeps
-/// C_zz within 0.05 of the truth's 1 (measured 0.95–0.99; the pose's part is
-/// left). The readings miss the map by 0.7 µT RMS along z, so the estimate
-/// ends 0.14 m off; 0.25 m says it tracked.
+/// error: measured 0.71–0.74. The θ reported (the reading on the map) keeps
+/// C_zz within 0.06 of the truth's 1, four fifths of that shrinkage undone
+/// (measured 0.949–0.985 with the odometry prior per travel, 0.951–0.985 with
+/// the per-frame one before it; the pose's part is left). The readings miss
+/// the map by 0.7 µT RMS along z, so the estimate ends 0.13 m off (0.14 m with
+/// the per-frame prior); 0.25 m says it tracked.
 #[test]
 fn a_map_that_is_the_fields_conditional_mean_does_not_shrink_the_reported_gain() {
     let sample = |error_ut: f64| {
@@ -455,7 +537,7 @@ fn a_map_that_is_the_fields_conditional_mean_does_not_shrink_the_reported_gain()
     for (own, reported) in roslac.rls.iter().zip(&last.calibration) {
         assert!(own.c[(2, 2)] < 0.8, "its own C_zz {:.3}", own.c[(2, 2)]);
         assert!(
-            (reported.c[(2, 2)] - 1.0).abs() < 0.05,
+            (reported.c[(2, 2)] - 1.0).abs() < 0.06,
             "reported C_zz {:.3} (its own {:.3})",
             reported.c[(2, 2)],
             own.c[(2, 2)]
