@@ -26,6 +26,28 @@ fn uniform_map(field_ut: [f64; 3], side_m: f64) -> GridMap {
     )
 }
 
+/// A window of twelve copies of each sensor's reading at `truth` on RoSLAC's map,
+/// plus `bias_ut` (µT, in the sensor frame).
+fn window_at(
+    roslac: &Roslac,
+    extrinsics: &[(Matrix3<f64>, Vector3<f64>)],
+    truth: &Planar,
+    bias_ut: Vector3<f64>,
+) -> Vec<Vec<Sample>> {
+    extrinsics
+        .iter()
+        .map(|(r, p)| {
+            let mut s = Sample {
+                r_in_base: *r,
+                p_in_base: *p,
+                raw_ut: Vector3::zeros(),
+            };
+            s.raw_ut = roslac.predict(truth, &s).field_ut + bias_ut;
+            vec![s; 12]
+        })
+        .collect()
+}
+
 /// Each sensor's reading at `truth` on `map`: the field less `hard_iron`,
 /// plus 0.2 µT of noise per axis drawn from `rng`.
 fn noisy_readings(
@@ -113,18 +135,7 @@ fn degenerate_directions_are_left_to_odometry() {
             ..Default::default()
         };
         let roslac = Roslac::new(config, map.clone(), extrinsics.clone(), prediction, 0.12);
-        let window: Vec<Vec<Sample>> = extrinsics
-            .iter()
-            .map(|(r, p)| {
-                let mut s = Sample {
-                    r_in_base: *r,
-                    p_in_base: *p,
-                    raw_ut: Vector3::zeros(),
-                };
-                s.raw_ut = roslac.predict(&truth, &s).field_ut + Vector3::new(0.0, 0.5, 0.0);
-                vec![s; 12]
-            })
-            .collect();
+        let window = window_at(&roslac, &extrinsics, &truth, Vector3::new(0.0, 0.5, 0.0));
         let calib = vec![Calibration::identity(); extrinsics.len()];
         roslac.gauss_newton(prediction, &prediction, &CENTIMETRE, &window, &calib)
     };
@@ -149,18 +160,12 @@ fn degenerate_directions_are_left_to_odometry() {
 
 #[test]
 fn the_odometry_prior_grows_with_travel_not_with_frames() {
-    // Strong gradients both ways; the four sensors' readings are the field at
-    // `truth`, the prediction 3 cm off in x and y.
+    // Strong gradients both ways; the readings of a ring of four sensors (0.2 m
+    // radius) are the field at `truth`, the prediction 3 cm off in x and y.
     let map = GridMap::sample([0.0, 0.0], 0.1, 80, 80, vec![0.1, 0.2, 0.3], "ramps", |p| {
         [5.0 * p[0], 5.0 * p[1], -44.0]
     });
-    let extrinsics: Vec<(Matrix3<f64>, Vector3<f64>)> = (0..4)
-        .map(|k| {
-            let a = k as f64 * std::f64::consts::FRAC_PI_2;
-            let p = Vector3::new(0.2 * a.cos(), 0.2 * a.sin(), 0.08);
-            (Matrix3::identity(), p)
-        })
-        .collect();
+    let extrinsics = crate::sensor_model::ring_of_four();
     let truth = Planar::new(4.0, 4.0, 0.0);
     let prediction = Planar::new(4.03, 4.03, 0.0);
     let config = RoslacConfig::default();
@@ -187,18 +192,7 @@ fn the_odometry_prior_grows_with_travel_not_with_frames() {
         (turn_xy - xy * turned(0.05 * 0.2)).abs() < 1e-15,
         "{turn_xy}"
     );
-    let window: Vec<Vec<Sample>> = extrinsics
-        .iter()
-        .map(|(r, p)| {
-            let mut s = Sample {
-                r_in_base: *r,
-                p_in_base: *p,
-                raw_ut: Vector3::zeros(),
-            };
-            s.raw_ut = roslac.predict(&truth, &s).field_ut;
-            vec![s; 12]
-        })
-        .collect();
+    let window = window_at(&roslac, &extrinsics, &truth, Vector3::zeros());
     let calib = vec![Calibration::identity(); extrinsics.len()];
     let pull = |increment: &Planar| {
         let (x, _, _) = roslac.gauss_newton(prediction, &prediction, increment, &window, &calib);
