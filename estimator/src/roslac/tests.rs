@@ -328,10 +328,22 @@ fn the_reported_calibration_is_not_shrunk_by_the_readings_noise() {
         start,
         z0,
     );
+    // Odometry is exact here, so each frame's error is its pose's distance
+    // from odometry's.
+    let (mut squared_m2, mut frames) = (0.0, 0.0);
     let last = crate::test_floor::drive_weak_vertical(&map, &extrinsics, z0, 120.0, |odom, r| {
-        roslac.step(odom, r)
+        let estimate = roslac.step(odom, r);
+        squared_m2 += (estimate.pose.x - odom.x).powi(2) + (estimate.pose.y - odom.y).powi(2);
+        frames += 1.0;
+        estimate
     });
     crate::test_floor::assert_weak_vertical_reported(&last, &roslac.rls);
+    // The end bound is one frame's (0.053 m with the odometry prior per travel,
+    // 0.049 m with the per-frame one before it); over the whole drive the error
+    // is smaller than the per-frame prior's: RMS 0.0285 m against its 0.0341 m
+    // (max 0.074 against 0.081 m).
+    let rms_m = (squared_m2 / frames).sqrt();
+    assert!(rms_m < 0.034, "RMS error {rms_m:.4} m over the drive");
 }
 
 /// A drive on a uniform field with a hard iron: a 2 m circle (odometry exact:
